@@ -1,0 +1,1 @@
+"""Hardware and protocol adapters (camera, autopilot, systemd)."""

@@ -1,0 +1,1 @@
+"""Benchmarks: `companion bench NAME`, one module each; they print figures, they do not assert."""

@@ -1,0 +1,119 @@
+"""Messages that flow between stages: frozen dataclasses, units in field names.
+
+Frames: world = PX4 local NED (x north, y east, z down), body = FRD, camera = OpenCV (x right, y down,
+z out of the lens).  Angles in radians.  Every message carries the time it *describes* (``t_s``: frame capture
+or FC sample time) on the daemon's monotonic clock, in seconds.
+
+Append new message types at the end; do not change the meaning of an existing field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DeckObservation:
+    """One observation of the deck attitude: roll b4 and pitch b5 of the pad relative to the world horizontal.
+
+    ``heave_m`` is the deck height (NED z of the pad centre, metres, down positive) when known, else NaN.
+    A NaN roll or pitch marks a missing observation (dropped frame) and is skipped by the estimators.
+    """
+
+    t_s: float
+    roll_rad: float
+    pitch_rad: float
+    heave_m: float = float("nan")
+
+
+@dataclass(frozen=True)
+class DeckForecast:
+    """Deck-tilt forecast on a uniform grid ``t_s[k] = t0_s + k * step_s``, k = 0..n-1 (paper eq. 12).
+
+    ``*_var_rad2`` is the forecast variance per step.  ``ready`` is the readiness criterion of the forecaster
+    at ``t0_s`` (see the forecaster's docs); the MPC switches J2 on only when it is true.
+    """
+
+    t0_s: float
+    step_s: float
+    roll_rad: np.ndarray
+    pitch_rad: np.ndarray
+    roll_var_rad2: np.ndarray
+    pitch_var_rad2: np.ndarray
+    ready: bool
+    model: str = ""
+    heave_m: np.ndarray | None = None
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return self.t0_s + self.step_s * np.arange(len(self.roll_rad))
+
+    @property
+    def tilt_rad(self) -> np.ndarray:
+        """Angle between the pad normal and the vertical: arccos(cos b4 · cos b5) (DESIGN.md §2)."""
+        return np.arccos(np.clip(np.cos(self.roll_rad) * np.cos(self.pitch_rad), -1.0, 1.0))
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """Vehicle state in the world frame at ``t_s``: position, velocity, acceleration (NED) and attitude.
+
+    ``attitude_q`` is the body-FRD → NED rotation as a unit quaternion (w, x, y, z).
+    """
+
+    t_s: float
+    position_ned_m: tuple[float, float, float]
+    velocity_ned_m_s: tuple[float, float, float]
+    acceleration_ned_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    attitude_q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    yaw_rate_rad_s: float = 0.0
+    fc_time_boot_ms: int | None = None
+
+    @property
+    def yaw_rad(self) -> float:
+        w, x, y, z = self.attitude_q
+        return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+@dataclass(frozen=True)
+class TagDetection:
+    """One tag found in one frame: id, its four corners in pixels (OpenCV convention, pixel centres at
+    integer coordinates, order: the tag's own corner order), and the detector's decision margin."""
+
+    tag_id: int
+    corners_px: np.ndarray
+    decision_margin: float = 0.0
+
+
+@dataclass(frozen=True)
+class DeckPose:
+    """Pose of the pad in the world (NED) at the capture time ``t_s`` of the frame it was measured in.
+
+    Position of the pad centre in metres; roll/pitch/yaw (ZYX) of the pad frame relative to NED in radians;
+    ``tilt_rad`` = arccos(cos roll · cos pitch).  ``sigma_*`` are 1-σ uncertainties.
+    """
+
+    t_s: float
+    position_ned_m: tuple[float, float, float]
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    tilt_rad: float
+    reprojection_error_px: float = float("nan")
+    sigma_tilt_rad: float = float("nan")
+    sigma_position_m: float = float("nan")
+    tag_ids: tuple[int, ...] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """What the daemon commands: NED velocity and yaw rate (SET_POSITION_TARGET_LOCAL_NED, type_mask 0x05C7)."""
+
+    t_s: float
+    velocity_ned_m_s: tuple[float, float, float]
+    yaw_rate_rad_s: float
+
+    def is_finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.velocity_ned_m_s)) and np.isfinite(self.yaw_rate_rad_s))
