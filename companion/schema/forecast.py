@@ -1,4 +1,9 @@
-"""Deck-motion forecaster settings (paper §III-A; DESIGN.md §3)."""
+"""Deck-motion forecaster settings (paper §III-A; DESIGN.md §3).
+
+See :mod:`companion.pipeline.forecaster` for the readiness criterion and the model choice, and
+:mod:`companion.pipeline.modes` / :mod:`companion.pipeline.observer` for identification and observer.
+Angles in radians, variances in rad².
+"""
 
 from __future__ import annotations
 
@@ -10,24 +15,76 @@ from typing import Literal
 class ForecastConfig:
     """Mode identification, Kalman observer, forecast horizon, readiness and model choice."""
 
+    # which forecaster: FFT modes + Kalman observer, sliding-window AR(p), or "auto" (per axis, online by the
+    # recent measured forecast error of both)
     model: Literal["fft_kalman", "ar", "auto"] = "fft_kalman"
     horizon_s: float = 1.0
     step_s: float = 0.01
+    # --- mode identification (modes.py): the window grows from min_window_s up to window_s
     window_s: float = 60.0
+    min_window_s: float = 6.0
     fft_interval_s: float = 5.0
-    resample_rate_hz: float = 30.0
+    # re-identification interval while the forecast is not ready yet (faster convergence)
+    warmup_interval_s: float = 2.0
+    # rate of the uniform grid the samples are binned onto before FFT and least squares (capped by the data's
+    # own rate)
+    resample_rate_hz: float = 10.0
     amp_gate: float = 0.05
     max_modes: int = 6
+    min_freq_hz: float = 0.03
+    max_freq_hz: float = 1.0
+    # --- Kalman observer (observer.py)
     process_noise_lambda: float = 0.001
+    # "measured": R = noise variance estimated from the data at each identification (floored at
+    # observation_noise_floor_rad2); "fixed": R = observation_noise_rad2 (the authors' 0.05)
+    observation_noise_mode: Literal["measured", "fixed"] = "measured"
     observation_noise_rad2: float = 0.05
+    observation_noise_floor_rad2: float = 1e-6
+    outlier_gate_sigma: float = 5.0
+    outlier_max_consecutive: int = 5
+    mode_match_tol_hz: float = 0.01
+    # --- readiness (forecaster.py): measured error of forecasts made ready_horizon_s earlier
+    ready_horizon_s: float = 1.0
+    ready_nrmse: float = 0.15
+    ready_window_s: float = 4.0
+    ready_fast_window_s: float = 1.0
+    ready_min_scored_s: float = 2.0
+    score_interval_s: float = 0.1
+    # --- AR(p) baseline (ar_forecast.py)
+    ar_order: int = 20
+    ar_rate_hz: float = 10.0
+    ar_window_s: float = 60.0
+    ar_refit_interval_s: float = 1.0
+    ar_ridge: float = 1e-4
+    # --- auto: window over which the models' recent errors are compared
+    auto_window_s: float = 20.0
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
-        for key in ("horizon_s", "step_s", "window_s", "fft_interval_s", "resample_rate_hz"):
+        for key in ("horizon_s", "step_s", "window_s", "min_window_s", "fft_interval_s", "warmup_interval_s",
+                    "resample_rate_hz", "max_freq_hz", "process_noise_lambda", "observation_noise_rad2",
+                    "observation_noise_floor_rad2", "outlier_gate_sigma", "mode_match_tol_hz", "ready_horizon_s",
+                    "ready_nrmse", "ready_window_s", "ready_fast_window_s", "score_interval_s", "ar_rate_hz",
+                    "ar_window_s", "ar_refit_interval_s", "auto_window_s"):
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
+        for key in ("min_freq_hz", "ready_min_scored_s", "ar_ridge"):
+            if getattr(self, key) < 0:
+                problems.append((key, "must be >= 0"))
         if not 0 <= self.amp_gate < 1:
             problems.append(("amp_gate", "must be in [0, 1)"))
         if self.max_modes < 1:
             problems.append(("max_modes", "must be >= 1"))
+        if self.ar_order < 1:
+            problems.append(("ar_order", "must be >= 1"))
+        if self.outlier_max_consecutive < 0:
+            problems.append(("outlier_max_consecutive", "must be >= 0"))
+        if self.min_window_s > self.window_s:
+            problems.append(("min_window_s", "must be <= window_s"))
+        if self.min_freq_hz >= self.max_freq_hz:
+            problems.append(("max_freq_hz", "must be > min_freq_hz"))
+        if self.step_s > self.horizon_s:
+            problems.append(("step_s", "must be <= horizon_s"))
+        if self.ar_order >= self.ar_window_s * self.ar_rate_hz / 2:
+            problems.append(("ar_order", "must be < half the AR window in samples (ar_window_s × ar_rate_hz / 2)"))
         return problems

@@ -1,0 +1,213 @@
+"""Baselines behind the forecaster interface: sliding-window AR(p) and persistence.
+
+AR(p) (:class:`ArForecaster`), per axis:
+
+- the observations are put on a uniform grid at ``ar_rate_hz`` (grid point value = linear interpolation between
+  the two valid observations around it; a gap longer than 2 s restarts the grid);
+- every ``ar_refit_interval_s`` the coefficients of z_k = Σ_{j=1..p} a_j z_{k−j} + e_k (z = value − window mean)
+  are fitted by ridge-regularised least squares over the last ``ar_window_s`` of the grid;
+  σ_e² = mean squared one-step residual;
+- forecast: the recursion run forward from the latest grid values (observations newer than the last grid point
+  are not lost: the grid reaches the last valid observation's time within 1/ar_rate_hz), linearly interpolated
+  at the requested times; variance σ_e² Σ_{j<k} ψ_j² with ψ the impulse response of the AR filter.
+- outliers: an observation farther than 5 σ_e from the AR one-step prediction is treated as missing (at most 5
+  in a row).
+
+Persistence (:class:`PersistenceForecaster`): the last valid observation held; variance (σ_v τ)² capped at
+2·var(signal), with σ_v² the mean squared rate of change between successive observations.
+
+Readiness is the common criterion of :mod:`companion.pipeline.forecaster` (measured held-back error).
+Units: rad, s.  Pure numpy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.pipeline.forecaster import _ForecasterBase
+from companion.schema.forecast import ForecastConfig
+
+GAP_RESTART_S = 2.0
+AR_OUTLIER_SIGMA = 5.0
+AR_MAX_REJECTIONS = 5
+
+
+class _ArAxis:
+    """AR(p) model of one axis on a uniform grid (see the module docstring)."""
+
+    def __init__(self, cfg: ForecastConfig):
+        self.p = cfg.ar_order
+        self.dt = 1.0 / cfg.ar_rate_hz
+        self.n_win = int(round(cfg.ar_window_s * cfg.ar_rate_hz))
+        self.ridge = cfg.ar_ridge
+        self.refit_interval = cfg.ar_refit_interval_s
+        cap = 4 * self.n_win + 16
+        self.z = np.empty(cap)
+        self.n = 0  # grid points stored
+        self.t0 = math.nan  # time of grid point 0
+        self.last_t = math.nan
+        self.last_y = math.nan
+        self.coef: np.ndarray | None = None
+        self.mean = 0.0
+        self.sigma2 = math.inf
+        self.psi2_cum: np.ndarray | None = None
+        self.next_fit = -math.inf
+        self.rejected = 0
+
+    @property
+    def fitted(self) -> bool:
+        return self.coef is not None
+
+    def _grid_t(self, k: int) -> float:
+        return self.t0 + k * self.dt
+
+    def _append(self, v: np.ndarray) -> None:
+        if self.n + len(v) > len(self.z):
+            keep = self.n_win + self.p + 1
+            self.z[:keep] = self.z[self.n - keep:self.n]
+            self.t0 += (self.n - keep) * self.dt
+            self.n = keep
+        self.z[self.n:self.n + len(v)] = v
+        self.n += len(v)
+
+    def one_step(self, t_s: float) -> float:
+        """AR prediction of the value at ``t_s`` (for outlier gating)."""
+        return float(self.predict(np.array([t_s]))[0][0])
+
+    def update(self, t_s: float, y: float) -> None:
+        if not math.isfinite(y):
+            return
+        if self.fitted and self.n >= self.p and t_s - self.last_t < GAP_RESTART_S:
+            e = y - self.one_step(t_s)
+            if e * e > AR_OUTLIER_SIGMA**2 * self.sigma2 and self.rejected < AR_MAX_REJECTIONS:
+                self.rejected += 1
+                return
+        self.rejected = 0
+        if not math.isfinite(self.last_t) or t_s - self.last_t > GAP_RESTART_S:
+            self.t0 = t_s
+            self.n = 0
+            self._append(np.array([y]))
+        else:
+            k_next = self.n  # next grid index to fill
+            t_next = self._grid_t(k_next)
+            if t_next <= t_s:
+                k_end = int(math.floor((t_s - self.t0) / self.dt + 1e-9))
+                tk = self.t0 + self.dt * np.arange(k_next, k_end + 1)
+                frac = (tk - self.last_t) / (t_s - self.last_t)
+                self._append(self.last_y + (y - self.last_y) * frac)
+        self.last_t, self.last_y = t_s, y
+        if t_s >= self.next_fit and self.n >= 3 * self.p + 10:
+            self._fit()
+            self.next_fit = t_s + self.refit_interval
+
+    def _fit(self) -> None:
+        n = min(self.n, self.n_win)
+        z = self.z[self.n - n:self.n]
+        mean = float(z.mean())
+        z = z - mean
+        p = self.p
+        # lagged design: row k predicts z[k] from z[k-1..k-p]
+        x = np.lib.stride_tricks.sliding_window_view(z[:-1], p)[:, ::-1]
+        target = z[p:]
+        g = x.T @ x
+        lam = self.ridge * (np.trace(g) / p + 1e-12)
+        coef = np.linalg.solve(g + lam * np.eye(p), x.T @ target)
+        res = target - x @ coef
+        self.coef = coef
+        self.mean = mean
+        self.sigma2 = max(float(res @ res) / max(len(res) - p, 1), 1e-12)
+        self.psi2_cum = None
+
+    def _psi2(self, k: int) -> np.ndarray:
+        """Cumulative Σ_{j<k} ψ_j² for k = 0..K (impulse response of the AR filter)."""
+        if self.psi2_cum is None or len(self.psi2_cum) <= k:
+            kk = max(k + 1, 64)
+            psi = np.zeros(kk)
+            psi[0] = 1.0
+            a = self.coef
+            for j in range(1, kk):
+                m = min(j, self.p)
+                psi[j] = a[:m] @ psi[j - m:j][::-1]
+            self.psi2_cum = np.concatenate([[0.0], np.cumsum(psi**2)])
+        return self.psi2_cum
+
+    def predict(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t_s = np.asarray(t_s, dtype=float)
+        if self.n == 0:
+            return np.zeros(t_s.shape), np.full(t_s.shape, math.inf)
+        if not self.fitted or self.n < self.p:
+            return np.full(t_s.shape, self.last_y), np.full(t_s.shape, math.inf)
+        k_last = self.n - 1
+        t_last = self._grid_t(k_last)
+        steps = int(math.ceil((float(t_s.max()) - t_last) / self.dt)) + 1
+        steps = max(steps, 1)
+        p = self.p
+        buf = np.empty(p + steps)
+        buf[:p] = self.z[self.n - p:self.n] - self.mean
+        a = self.coef[::-1]
+        for j in range(steps):
+            buf[p + j] = a @ buf[j:j + p]
+        path = buf[p - 1:] + self.mean  # path[0] = last grid point
+        u = (t_s - t_last) / self.dt
+        u = np.clip(u, 0.0, steps)
+        mean = np.interp(u, np.arange(steps + 1), path)
+        cum = self._psi2(steps + 1)
+        var = self.sigma2 * np.interp(u, np.arange(len(cum)), cum)
+        return mean, var
+
+
+class ArForecaster(_ForecasterBase):
+    """Sliding-window AR(p) forecaster (baseline; see the module docstring)."""
+
+    name = "ar"
+
+    def __init__(self, cfg: ForecastConfig):
+        super().__init__(cfg)
+        self.axes = [_ArAxis(cfg), _ArAxis(cfg)]
+
+    def _model_usable(self, axis: int) -> bool:
+        return self.axes[axis].fitted
+
+    def _update_model(self, t_s: float, ys: tuple[float, float]) -> None:
+        for ax, y in zip(self.axes, ys):
+            ax.update(t_s, y)
+
+    def _predict_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.axes[axis].predict(t_s)
+
+
+class PersistenceForecaster(_ForecasterBase):
+    """The last valid observation held (reference baseline; see the module docstring)."""
+
+    name = "persistence"
+
+    def __init__(self, cfg: ForecastConfig):
+        super().__init__(cfg)
+        self.last = [math.nan, math.nan]
+        self.last_t = [math.nan, math.nan]
+        self.rate2 = [0.0, 0.0]
+        self.n_rate = [0, 0]
+
+    def _model_usable(self, axis: int) -> bool:
+        return math.isfinite(self.last[axis])
+
+    def _update_model(self, t_s: float, ys: tuple[float, float]) -> None:
+        for i, y in enumerate(ys):
+            if not math.isfinite(y):
+                continue
+            if math.isfinite(self.last[i]) and t_s > self.last_t[i]:
+                r2 = ((y - self.last[i]) / (t_s - self.last_t[i])) ** 2
+                self.n_rate[i] += 1
+                self.rate2[i] += (r2 - self.rate2[i]) / min(self.n_rate[i], 1000)
+            self.last[i], self.last_t[i] = y, t_s
+
+    def _predict_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t_s = np.asarray(t_s, dtype=float)
+        y = self.last[axis] if math.isfinite(self.last[axis]) else 0.0
+        tau = np.maximum(t_s - self.last_t[axis], 0.0) if math.isfinite(self.last_t[axis]) else np.zeros(t_s.shape)
+        std = self.signal_std[axis]
+        cap = 2.0 * std**2 if std > 0 else math.inf
+        var = np.minimum(self.rate2[axis] * tau**2, cap)
+        return np.full(t_s.shape, y), var

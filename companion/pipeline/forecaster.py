@@ -1,0 +1,474 @@
+"""Deck-tilt forecaster: the interface every model implements, the readiness criterion, and the factory.
+
+Interface (INTERFACES.md)::
+
+    f = make_forecaster(cfg)            # cfg: companion.schema.forecast.ForecastConfig
+    f.update(obs)                       # DeckObservation, causal, one at a time; NaN roll/pitch = missing
+    f.forecast(t_s) -> DeckForecast     # grid t_s + k·step_s, k = 0..n−1, n = round(horizon_s/step_s) + 1
+    f.ready, f.ready_since_s, f.model_name
+
+Models (``cfg.model``):
+
+- ``fft_kalman`` (:class:`FftKalmanForecaster`) — the paper's §III-A: mode identification over a growing,
+  sliding window (:mod:`companion.pipeline.modes`) re-run every ``fft_interval_s`` (``warmup_interval_s``
+  until ready), feeding one Kalman observer per axis (:mod:`companion.pipeline.observer`).
+- ``ar`` (:class:`companion.pipeline.ar_forecast.ArForecaster`) — sliding-window AR(p), the baseline.
+- ``auto`` (:class:`AutoForecaster`) — runs both and, per axis, forecasts with the one whose measured error
+  over the last ``auto_window_s`` is lower.
+- ``persistence`` (:class:`companion.pipeline.ar_forecast.PersistenceForecaster`, not selectable by config:
+  a benchmark reference) — the last observation held.
+
+Readiness criterion (the paper's "FFT accuracy" made measurable), the same for every model:
+
+    Every ``score_interval_s`` the forecaster records its own forecast of each axis ``ready_horizon_s`` ahead.
+    When observations covering that instant arrive, the forecast is scored against them (linear interpolation
+    between the two valid observations around the target time; gaps longer than 0.5 s are not scored).
+    These are *held-back* samples: none of them was known when the forecast was made.  Per axis,
+    nRMSE = RMS error / standard deviation of the axis' observations over the last ``window_s``.
+    The forecaster is **ready** when, for both roll and pitch,
+
+    1. the model has been identified/fitted,
+    2. at least ``ready_min_scored_s / score_interval_s`` scored forecasts (×0.8, for dropped frames) lie in
+       the last ``ready_window_s``,
+    3. nRMSE over the last ``ready_window_s`` ≤ ``ready_nrmse``, and
+    4. nRMSE over the last ``ready_fast_window_s`` ≤ ``ready_nrmse`` (at least one scored forecast there),
+       so that a regime change, a broken model or a long loss of observations withdraws readiness at once.
+
+    ``ready_since_s`` is the time of the observation at which it last became ready (None while not ready).
+    Pure noise is never ready (its best forecast has nRMSE ≈ 1).
+
+Pure: no clock reads, no I/O; times come from the observations.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections import deque
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from companion.messages import DeckForecast, DeckObservation
+from companion.pipeline.modes import identify_modes
+from companion.pipeline.observer import AxisObserver
+from companion.schema.forecast import ForecastConfig
+
+AXES = ("roll", "pitch")
+MAX_SCORE_GAP_S = 0.5
+
+
+@runtime_checkable
+class DeckForecaster(Protocol):
+    """What the MPC, the dry-run and the daemon call (INTERFACES.md)."""
+
+    def update(self, obs: DeckObservation) -> None: ...
+
+    def forecast(self, t_s: float) -> DeckForecast: ...
+
+    @property
+    def ready(self) -> bool: ...
+
+    @property
+    def ready_since_s(self) -> float | None: ...
+
+    @property
+    def model_name(self) -> str: ...
+
+
+# ------------------------------------------------------------------------------------------------------------
+# sample buffer and error tracking
+
+
+class SampleBuffer:
+    """Growing ring of (t_s, roll, pitch) samples; keeps at least the last ``keep_s`` seconds."""
+
+    def __init__(self, keep_s: float, capacity: int = 4096):
+        self.keep_s = keep_s
+        self.t = np.empty(capacity)
+        self.v = np.empty((2, capacity))
+        self.start = 0
+        self.end = 0
+
+    def append(self, t_s: float, roll: float, pitch: float) -> None:
+        if self.end == len(self.t):
+            # drop what is older than keep_s, then compact or grow
+            lo = int(np.searchsorted(self.t[self.start:self.end], t_s - self.keep_s)) + self.start
+            lo = min(lo, self.end)
+            n = self.end - lo
+            if n > len(self.t) // 2:
+                cap = 2 * len(self.t)
+                t = np.empty(cap)
+                v = np.empty((2, cap))
+            else:
+                t, v = self.t, self.v
+            t[:n] = self.t[lo:self.end]
+            v[:, :n] = self.v[:, lo:self.end]
+            self.t, self.v, self.start, self.end = t, v, 0, n
+        self.t[self.end] = t_s
+        self.v[0, self.end] = roll
+        self.v[1, self.end] = pitch
+        self.end += 1
+
+    def window(self, t_from_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Views (t, values[2, n]) of the samples with t ≥ t_from_s."""
+        lo = int(np.searchsorted(self.t[self.start:self.end], t_from_s)) + self.start
+        return self.t[lo:self.end], self.v[:, lo:self.end]
+
+    @property
+    def first_t(self) -> float:
+        return float(self.t[self.start]) if self.end > self.start else math.nan
+
+    def __len__(self) -> int:
+        return self.end - self.start
+
+
+class _WindowMean:
+    """Running mean of values stamped with times over the last ``window_s``."""
+
+    def __init__(self, window_s: float):
+        self.window_s = window_s
+        self.items: deque[tuple[float, float]] = deque()
+        self.total = 0.0
+
+    def add(self, t_s: float, value: float) -> None:
+        self.items.append((t_s, value))
+        self.total += value
+
+    def trim(self, now_s: float) -> None:
+        lim = now_s - self.window_s
+        while self.items and self.items[0][0] < lim:
+            self.total -= self.items.popleft()[1]
+        if not self.items:
+            self.total = 0.0
+
+    @property
+    def count(self) -> int:
+        return len(self.items)
+
+    def mean(self) -> float:
+        return self.total / len(self.items) if self.items else math.inf
+
+
+class ErrorTracker:
+    """Scores forecasts of one axis made ``horizon_s`` ahead against the observations that later arrive."""
+
+    def __init__(self, windows_s: tuple[float, ...]):
+        self.pending: deque[tuple[float, float]] = deque()
+        self.windows = [_WindowMean(w) for w in windows_s]
+        self.prev_t = math.nan
+        self.prev_y = math.nan
+
+    def push(self, target_t_s: float, prediction: float) -> None:
+        self.pending.append((target_t_s, prediction))
+
+    def observe(self, t_s: float, y: float) -> None:
+        """A valid observation: resolve every pending forecast whose target time it reaches."""
+        pt, py = self.prev_t, self.prev_y
+        while self.pending and self.pending[0][0] <= t_s:
+            target, pred = self.pending.popleft()
+            if target >= pt and t_s - pt <= MAX_SCORE_GAP_S:
+                truth = py + (y - py) * ((target - pt) / (t_s - pt)) if t_s > pt else y
+                e2 = (pred - truth) ** 2
+                for w in self.windows:
+                    w.add(target, e2)
+        self.prev_t, self.prev_y = t_s, y
+
+    def trim(self, now_s: float) -> None:
+        for w in self.windows:
+            w.trim(now_s)
+
+    def reset(self) -> None:
+        self.pending.clear()
+        for w in self.windows:
+            w.items.clear()
+            w.total = 0.0
+
+
+# ------------------------------------------------------------------------------------------------------------
+# base class: buffer, scoring, readiness, forecast grid
+
+
+class _ForecasterBase(ABC):
+    """Shared machinery: sample buffer, held-back scoring of the model's own forecasts, readiness."""
+
+    name = "base"
+
+    def __init__(self, cfg: ForecastConfig):
+        self.cfg = cfg
+        self.n_steps = int(round(cfg.horizon_s / cfg.step_s)) + 1
+        self._tau_grid = cfg.step_s * np.arange(self.n_steps)
+        self.buffer = SampleBuffer(max(cfg.window_s, cfg.ar_window_s) + 1.0)
+        wins = (cfg.ready_window_s, cfg.ready_fast_window_s, cfg.auto_window_s)
+        self.trackers = [ErrorTracker(wins) for _ in AXES]
+        self.t_last: float | None = None
+        self.t_first: float | None = None
+        self._next_score_t = -math.inf
+        self._next_std_t = -math.inf
+        self.signal_std = np.full(2, math.nan)
+        self._axis_ready = [False, False]
+        self._ready = False
+        self._ready_since: float | None = None
+        self._min_scored = max(1, int(math.ceil(0.8 * cfg.ready_min_scored_s / cfg.score_interval_s)))
+        self.n_updates = 0
+        self.n_missing = 0
+
+    # -- to be provided by the models ----------------------------------------------------------------------
+    @abstractmethod
+    def _update_model(self, t_s: float, ys: tuple[float, float]) -> None:
+        """Feed one observation (time, (roll, pitch); NaN = missing) to the model."""
+
+    @abstractmethod
+    def _predict_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and variance of axis ``axis`` at absolute times ``t_s`` (≥ the last observation)."""
+
+    def _model_usable(self, axis: int) -> bool:
+        return True
+
+    # -- interface --------------------------------------------------------------------------------------------
+    @property
+    def model_name(self) -> str:
+        return self.name
+
+    @property
+    def ready(self) -> bool:
+        return self._ready
+
+    @property
+    def ready_since_s(self) -> float | None:
+        return self._ready_since
+
+    def axis_ready(self, axis: int) -> bool:
+        return self._axis_ready[axis]
+
+    def recent_mse(self, axis: int) -> float:
+        """Mean squared error of the scored forecasts over the last ``auto_window_s`` (inf if none)."""
+        return self.trackers[axis].windows[2].mean()
+
+    def update(self, obs: DeckObservation) -> None:
+        t = float(obs.t_s)
+        if not math.isfinite(t) or (self.t_last is not None and t < self.t_last):
+            return  # out-of-order or invalid time: ignored (the replay tool rejects such input earlier)
+        ys = (float(obs.roll_rad), float(obs.pitch_rad))
+        if self.t_first is None:
+            self.t_first = t
+        self.n_updates += 1
+        if not (math.isfinite(ys[0]) and math.isfinite(ys[1])):
+            self.n_missing += 1
+        self.buffer.append(t, ys[0], ys[1])
+        self._update_model(t, ys)
+        self.t_last = t
+        for i, y in enumerate(ys):
+            if math.isfinite(y):
+                self.trackers[i].observe(t, y)
+        if t >= self._next_std_t:
+            self._refresh_std(t)
+        if t >= self._next_score_t:
+            self._next_score_t = t + self.cfg.score_interval_s
+            self._score_and_check(t)
+
+    def forecast(self, t_s: float) -> DeckForecast:
+        times = t_s + self._tau_grid
+        means, vars_ = [], []
+        for i in range(2):
+            m, v = self._predict_axis(i, times)
+            means.append(m)
+            vars_.append(v)
+        return DeckForecast(
+            t0_s=float(t_s), step_s=self.cfg.step_s, roll_rad=means[0], pitch_rad=means[1],
+            roll_var_rad2=vars_[0], pitch_var_rad2=vars_[1], ready=self._ready, model=self.model_name,
+        )
+
+    # -- readiness ------------------------------------------------------------------------------------------
+    def _refresh_std(self, t: float) -> None:
+        self._next_std_t = t + 1.0
+        _, v = self.buffer.window(t - self.cfg.window_s)
+        for i in range(2):
+            x = v[i][np.isfinite(v[i])]
+            self.signal_std[i] = float(x.std()) if len(x) >= 2 else math.nan
+
+    def _score_and_check(self, t: float) -> None:
+        h = self.cfg.ready_horizon_s
+        target = np.array([t + h])
+        for i in range(2):
+            if self._model_usable(i):
+                self.trackers[i].push(t + h, float(self._predict_axis(i, target)[0][0]))
+            self.trackers[i].trim(t)
+            self._axis_ready[i] = self._check_axis(i)
+        self._set_ready(all(self._axis_ready), t)
+
+    def _check_axis(self, i: int) -> bool:
+        tr = self.trackers[i]
+        std = self.signal_std[i]
+        if not self._model_usable(i) or not (std > 0):
+            return False
+        slow, fast = tr.windows[0], tr.windows[1]
+        if slow.count < self._min_scored or fast.count < 1:
+            return False
+        lim = (self.cfg.ready_nrmse * std) ** 2
+        return slow.mean() <= lim and fast.mean() <= lim
+
+    def _set_ready(self, ready: bool, t: float) -> None:
+        if ready and not self._ready:
+            self._ready_since = t
+        if not ready:
+            self._ready_since = None
+        self._ready = ready
+
+    def nrmse_recent(self, axis: int) -> float:
+        """nRMSE of the scored forecasts over the last ``ready_window_s`` (inf if none)."""
+        std = self.signal_std[axis]
+        m = self.trackers[axis].windows[0].mean()
+        return math.sqrt(m) / std if std > 0 and math.isfinite(m) else math.inf
+
+
+# ------------------------------------------------------------------------------------------------------------
+# FFT modes + Kalman observer
+
+
+class FftKalmanForecaster(_ForecasterBase):
+    """The paper's §III-A estimator: FFT/least-squares modes re-identified periodically, Kalman observer per axis.
+
+    Identification of axis j runs when ``t ≥ next_id[j]`` over the last ``min(window_s, t − t_first)`` seconds
+    (once at least ``min_window_s`` of data exist), every ``warmup_interval_s`` while not ready and every
+    ``fft_interval_s`` afterwards.  Roll and pitch are identified on different updates so that one update never
+    pays for both.  R is the measured noise variance of the window (``observation_noise_mode: measured``).
+    """
+
+    name = "fft_kalman"
+
+    def __init__(self, cfg: ForecastConfig):
+        super().__init__(cfg)
+        r0 = cfg.observation_noise_rad2 if cfg.observation_noise_mode == "fixed" else 1e-4
+        self.observers = [
+            AxisObserver(cfg.process_noise_lambda, r0, cfg.outlier_gate_sigma, cfg.outlier_max_consecutive,
+                         cfg.mode_match_tol_hz)
+            for _ in AXES
+        ]
+        self.next_id = [math.inf, math.inf]
+        self.identified = [False, False]
+        self.last_modes = [None, None]
+        self.n_identifications = 0
+
+    def _model_usable(self, axis: int) -> bool:
+        return self.identified[axis]
+
+    def _update_model(self, t: float, ys: tuple[float, float]) -> None:
+        cfg = self.cfg
+        if self.t_first == t and self.n_updates == 1:
+            self.next_id = [t + cfg.min_window_s, t + cfg.min_window_s + 1e-6]
+        for i in range(2):
+            self.observers[i].update(t, ys[i])
+        for i in range(2):
+            if t >= self.next_id[i]:
+                self._identify(i, t)
+                break  # at most one identification per update
+
+    def _identify(self, i: int, t: float) -> None:
+        cfg = self.cfg
+        tw, v = self.buffer.window(t - cfg.window_s)
+        prior = self.observers[i].freq_hz
+        modes = identify_modes(tw, v[i], fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
+                               max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
+                               prior_freq_hz=prior)
+        interval = cfg.fft_interval_s if self._ready else cfg.warmup_interval_s
+        self.next_id[i] = t + interval
+        if modes is None:
+            return
+        obs = self.observers[i]
+        if cfg.observation_noise_mode == "measured":
+            obs.r = max(modes.noise_var, cfg.observation_noise_floor_rad2)
+        obs.set_modes(modes)
+        self.identified[i] = True
+        self.last_modes[i] = modes
+        self.n_identifications += 1
+
+    def _predict_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        obs = self.observers[axis]
+        t0 = obs.t_s if obs.t_s is not None else float(t_s[0])
+        m, v = obs.forecast(np.asarray(t_s) - t0)
+        return m, v
+
+
+# ------------------------------------------------------------------------------------------------------------
+# auto
+
+
+class AutoForecaster:
+    """Runs FFT-Kalman and AR(p) side by side; per axis, forecasts with the one of lower recent measured error.
+
+    The error is the mean squared error of each model's own forecasts ``ready_horizon_s`` ahead, scored on
+    held-back observations over the last ``auto_window_s`` (see the readiness criterion).  Until both have
+    scores, FFT-Kalman is used.  Ready when, for each axis, the chosen model is ready for that axis.
+    """
+
+    name = "auto"
+
+    def __init__(self, cfg: ForecastConfig):
+        from companion.pipeline.ar_forecast import ArForecaster
+
+        self.cfg = cfg
+        self.models = [FftKalmanForecaster(cfg), ArForecaster(cfg)]
+        self.choice = [0, 0]
+        self._ready = False
+        self._ready_since: float | None = None
+
+    @property
+    def model_name(self) -> str:
+        return self.name
+
+    @property
+    def chosen(self) -> tuple[str, str]:
+        return tuple(self.models[c].name for c in self.choice)  # type: ignore[return-value]
+
+    @property
+    def ready(self) -> bool:
+        return self._ready
+
+    @property
+    def ready_since_s(self) -> float | None:
+        return self._ready_since
+
+    def axis_ready(self, axis: int) -> bool:
+        return self.models[self.choice[axis]].axis_ready(axis)
+
+    def update(self, obs: DeckObservation) -> None:
+        for m in self.models:
+            m.update(obs)
+        for i in range(2):
+            e = [m.recent_mse(i) for m in self.models]
+            if all(math.isfinite(x) for x in e):
+                self.choice[i] = int(np.argmin(e))
+        ready = all(self.models[self.choice[i]].axis_ready(i) for i in range(2))
+        t = float(obs.t_s)
+        if ready and not self._ready:
+            self._ready_since = t
+        if not ready:
+            self._ready_since = None
+        self._ready = ready
+
+    def forecast(self, t_s: float) -> DeckForecast:
+        f = [self.models[c].forecast(t_s) for c in set(self.choice)]
+        by = {c: fc for c, fc in zip(set(self.choice), f)}
+        fr, fp = by[self.choice[0]], by[self.choice[1]]
+        return DeckForecast(
+            t0_s=float(t_s), step_s=self.cfg.step_s, roll_rad=fr.roll_rad, pitch_rad=fp.pitch_rad,
+            roll_var_rad2=fr.roll_var_rad2, pitch_var_rad2=fp.pitch_var_rad2, ready=self._ready,
+            model=f"auto(roll={self.chosen[0]},pitch={self.chosen[1]})",
+        )
+
+
+# ------------------------------------------------------------------------------------------------------------
+
+
+def make_forecaster(cfg: ForecastConfig, model: str | None = None) -> DeckForecaster:
+    """The forecaster selected by ``cfg.model`` (or ``model``: fft_kalman, ar, auto, persistence)."""
+    from companion.pipeline.ar_forecast import ArForecaster, PersistenceForecaster
+
+    name = model or cfg.model
+    table = {"fft_kalman": FftKalmanForecaster, "ar": ArForecaster, "auto": AutoForecaster,
+             "persistence": PersistenceForecaster}
+    try:
+        return table[name](cfg)
+    except KeyError:
+        raise ValueError(f"unknown forecast model {name!r}; known: {', '.join(table)}") from None

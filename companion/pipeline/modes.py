@@ -1,0 +1,424 @@
+"""Mode identification of one deck axis: frequencies, amplitudes and phases of its sinusoids (paper §III-A).
+
+Model (paper eq. 1), written relative to a reference time ``t_ref_s`` (the end of the window)::
+
+    b(t) = offset + Σ_i amp_i · sin(2π freq_hz_i · (t − t_ref_s) + phase_rad_i)
+
+This is the **sine convention** used everywhere in the forecaster: ``phase_rad`` is the phase of a *sine* at
+``t_ref_s``.  The observer state of a mode at ``t_ref_s`` is then ``[amp·sin(phase), ω·amp·cos(phase)]``
+(paper eq. 5, ω = 2π·freq_hz); :func:`mode_state` does that conversion and the tests pin it.
+
+Pipeline (:func:`identify_modes`), for camera samples that arrive at ~30 Hz with jitter, drops and outliers:
+
+1. **Uniform grid** — the valid samples are averaged into bins of width 1/f_g, f_g = min(fit_rate_hz, the data's
+   own rate); each bin keeps the mean time and mean value of its samples (this removes the timestamp jitter the
+   paper blames for mis-identified modes and averages the noise).  Empty bins (dropped frames) are left out of
+   the least-squares fit and linearly interpolated for the FFT.
+2. **FFT** — Hann-windowed, zero-padded FFT of the gridded window: amplitude spectrum in signal units (window
+   gain corrected).  :func:`fft_peaks` lists its local maxima in the search band, gated at ``amp_gate × max``
+   (paper eq. 2), with sidelobe twins (a weaker maximum within 1.5 bins of a stronger one) merged into the
+   stronger one; phases are converted to the sine convention.
+3. **Joint refinement beyond the bin** — with a short window (the FFT bin is 1/T = 0.05 Hz at 20 s) close modes
+   such as 0.083/0.119 Hz share one FFT peak, so peak-picking alone cannot separate them.  The modes are found
+   greedily and refined *jointly*: start from the strongest FFT peak (or from the previous identification's
+   frequencies), fit all frequencies by nonlinear least squares with the amplitudes and phases solved
+   linearly (variable projection, Golub & Pereyra 1973; Kaufman's Jacobian), look for the strongest peak of
+   the *residual* spectrum, add it, refit, and stop when the new mode is under the amplitude gate, does not
+   pay for its three parameters (Bayesian information criterion), or ``max_modes`` is reached.
+4. **Robust pass** — bins whose residual exceeds 5 robust σ (outliers) are removed and the fit repeated once.
+
+Everything here is pure numpy/scipy: no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class ModeSet:
+    """Identified modes of one axis, sine convention relative to ``t_ref_s`` (see the module docstring).
+
+    ``residual_rms`` is the RMS of the gridded fit residual (axis units); ``noise_var`` is the variance of the
+    white measurement noise of the *raw* samples, estimated from successive differences (robust, MAD);
+    ``signal_std`` is the standard deviation of the valid samples in the window; ``window_s`` the span used.
+    """
+
+    t_ref_s: float
+    freq_hz: np.ndarray
+    amp: np.ndarray
+    phase_rad: np.ndarray
+    offset: float
+    residual_rms: float = 0.0
+    noise_var: float = 0.0
+    signal_std: float = 0.0
+    window_s: float = 0.0
+
+    @property
+    def n_modes(self) -> int:
+        return int(len(self.freq_hz))
+
+    def sample(self, t_s: np.ndarray) -> np.ndarray:
+        """b(t) of the identified model (eq. 1) at absolute times ``t_s``."""
+        tau = np.asarray(t_s, dtype=float) - self.t_ref_s
+        out = np.full(tau.shape, self.offset, dtype=float)
+        for f, a, p in zip(self.freq_hz, self.amp, self.phase_rad):
+            out += a * np.sin(TWO_PI * f * tau + p)
+        return out
+
+
+def mode_state(amp: float, phase_rad: float, freq_hz: float) -> tuple[float, float]:
+    """Observer state of one mode (paper eq. 5): ``[A sin Φ, 2π f A cos Φ]`` for b = A sin Φ."""
+    w = TWO_PI * freq_hz
+    return amp * math.sin(phase_rad), w * amp * math.cos(phase_rad)
+
+
+def state_amp_phase(v1: np.ndarray, v2: np.ndarray, omega_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`mode_state`: A = ‖(v1, v2/ω)‖, Φ = atan2(ω v1, v2) (atan2 keeps the quadrant)."""
+    return np.hypot(v1, v2 / omega_rad_s), np.arctan2(omega_rad_s * v1, v2)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# 1. uniform grid
+
+
+def grid_samples(t_s: np.ndarray, y: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Average the valid samples into bins of width 1/rate_hz ending at the last sample.
+
+    Returns ``(tg, yg, filled)``: bin mean times (bin centres for empty bins), bin mean values (linearly
+    interpolated for empty bins) and a boolean mask of the bins that hold at least one sample.
+    """
+    ok = np.isfinite(y)
+    t = t_s[ok]
+    v = y[ok]
+    dt = 1.0 / rate_hz
+    t_end = t[-1]
+    nbins = int(math.floor((t_end - t[0]) / dt)) + 1
+    # bin 0 is the last one (ending at t_end), counted backwards, then reversed
+    idx = nbins - 1 - np.minimum(((t_end - t) / dt).astype(np.int64), nbins - 1)
+    counts = np.bincount(idx, minlength=nbins).astype(float)
+    sum_t = np.bincount(idx, weights=t, minlength=nbins)
+    sum_v = np.bincount(idx, weights=v, minlength=nbins)
+    filled = counts > 0
+    centres = t_end - (nbins - 1 - np.arange(nbins) + 0.5) * dt
+    tg = np.where(filled, sum_t / np.maximum(counts, 1.0), centres)
+    yg = np.empty(nbins)
+    yg[filled] = sum_v[filled] / counts[filled]
+    if not filled.all():
+        yg[~filled] = np.interp(tg[~filled], tg[filled], yg[filled])
+    return tg, yg, filled
+
+
+def data_rate_hz(t_s: np.ndarray) -> float:
+    """The data's own sample rate: 1 / median spacing of the timestamps (finite and positive)."""
+    d = np.diff(t_s)
+    d = d[d > 0]
+    if len(d) == 0:
+        return float("inf")
+    return 1.0 / float(np.median(d))
+
+
+def noise_variance(y: np.ndarray) -> float:
+    """White-noise variance of raw samples from successive differences: (1.4826 · MAD(Δy))² / 2.
+
+    Robust to outliers and dropped samples (NaN pairs are skipped); the smooth signal contributes little at
+    camera rates.
+    """
+    d = np.diff(y)
+    d = d[np.isfinite(d)]
+    if len(d) < 3:
+        return 0.0
+    mad = float(np.median(np.abs(d - np.median(d))))
+    return (1.4826 * mad) ** 2 / 2.0
+
+
+# --------------------------------------------------------------------------------------------------------------
+# 2. FFT
+
+
+@dataclass(frozen=True)
+class Spectrum:
+    """One-sided amplitude spectrum of a uniformly sampled window (signal units; Hann, zero padded)."""
+
+    freq_hz: np.ndarray
+    amp: np.ndarray
+    phase_rad: np.ndarray  # sine convention, at the window's last sample
+    bin_hz: float  # true resolution 1/T (not the zero-padded spacing)
+
+
+def amplitude_spectrum(y: np.ndarray, rate_hz: float, pad: int = 8) -> Spectrum:
+    """Hann-windowed, zero-padded FFT of uniform samples ``y`` (the last sample at τ = 0).
+
+    Amplitude = 2|Y|/Σw (exact for a sinusoid on a bin).  Phase is converted to the sine convention at the last
+    sample: numpy's FFT phase θ refers to a cosine at sample 0, so the sine phase there is θ + π/2, and at the
+    last sample (τ = (n−1)/f_s later) it is θ + π/2 + 2π f (n−1)/f_s.
+    """
+    n = len(y)
+    w = np.hanning(n)
+    nfft = 1 << int(math.ceil(math.log2(max(n * pad, 16))))
+    spec = np.fft.rfft((y - y.mean()) * w, nfft)
+    f = np.fft.rfftfreq(nfft, 1.0 / rate_hz)
+    amp = 2.0 * np.abs(spec) / w.sum()
+    phase = np.angle(spec) + 0.5 * math.pi + TWO_PI * f * (n - 1) / rate_hz
+    phase = (phase + math.pi) % TWO_PI - math.pi
+    return Spectrum(f, amp, phase, rate_hz / n)
+
+
+def fft_peaks(spec: Spectrum, amp_gate: float, min_freq_hz: float, max_freq_hz: float,
+              max_peaks: int) -> list[tuple[float, float, float]]:
+    """Local maxima of the spectrum in [min_freq_hz, max_freq_hz] as (freq_hz, amp, phase_rad), strongest first.
+
+    Gated at ``amp_gate × max`` (paper eq. 2); a maximum within 1.5 bins (1/T) of a stronger one is a
+    sidelobe twin of it and is merged (dropped).  The frequency of each peak is refined by a parabola through
+    the log amplitudes of the three highest zero-padded samples.
+    """
+    a = spec.amp
+    band = (spec.freq_hz >= min_freq_hz) & (spec.freq_hz <= max_freq_hz)
+    interior = np.zeros_like(band)
+    interior[1:-1] = (a[1:-1] >= a[:-2]) & (a[1:-1] > a[2:])
+    cand = np.flatnonzero(band & interior)
+    if len(cand) == 0:
+        return []
+    cand = cand[np.argsort(-a[cand])]
+    top = a[cand[0]]
+    df = spec.freq_hz[1] - spec.freq_hz[0]
+    peaks: list[tuple[float, float, float]] = []
+    for k in cand:
+        if a[k] < amp_gate * top:
+            break
+        la, lb, lc = np.log(a[k - 1:k + 2] + 1e-300)
+        den = la - 2 * lb + lc
+        off = 0.5 * (la - lc) / den if den < 0 else 0.0
+        f = spec.freq_hz[k] + off * df
+        if any(abs(f - p[0]) < 1.5 * spec.bin_hz for p in peaks):
+            continue
+        peaks.append((float(f), float(a[k]), float(spec.phase_rad[k])))
+        if len(peaks) >= max_peaks:
+            break
+    return peaks
+
+
+# --------------------------------------------------------------------------------------------------------------
+# 3. variable-projection least squares
+
+
+class _VarPro:
+    """Residual and Jacobian of y ≈ X(ω) c with c solved linearly (Golub–Pereyra; Kaufman's Jacobian).
+
+    The linear solve carries a small ridge ``ridge·‖c_osc‖²`` (offset not penalised): without it two modes
+    can collapse onto one frequency with huge opposite amplitudes (which imitates a beat) and trap the fit.
+    The ridge rows are part of the residual, so the Jacobian stays consistent.
+    """
+
+    def __init__(self, tau: np.ndarray, y: np.ndarray, ridge: float = 0.0):
+        self.tau = tau
+        self.n = len(tau)
+        self.y = y
+        self.sqrt_ridge = math.sqrt(ridge)
+        self._key: bytes | None = None
+
+    def _solve(self, w: np.ndarray) -> None:
+        key = w.tobytes()
+        if key == self._key:
+            return
+        ph = np.outer(self.tau, w)
+        cos, sin = np.cos(ph), np.sin(ph)
+        k = len(w)
+        m = 2 * k + 1
+        rows = self.n + (m - 1 if self.sqrt_ridge > 0 else 0)
+        x = np.zeros((rows, m))
+        x[: self.n, 0] = 1.0
+        x[: self.n, 1::2] = cos
+        x[: self.n, 2::2] = sin
+        yy = self.y
+        if self.sqrt_ridge > 0:
+            x[self.n + np.arange(m - 1), 1 + np.arange(m - 1)] = self.sqrt_ridge
+            yy = np.concatenate([self.y, np.zeros(m - 1)])
+        q, r = np.linalg.qr(x)
+        if _well_conditioned(r):
+            c = np.linalg.solve(r, q.T @ yy)
+        else:
+            c = np.linalg.lstsq(x, yy, rcond=None)[0]
+        self._key, self.cos, self.sin, self.q, self.c = key, cos, sin, q, c
+        self.res = yy - x @ c
+
+    def residual(self, w: np.ndarray) -> np.ndarray:
+        self._solve(w)
+        return self.res
+
+    def jacobian(self, w: np.ndarray) -> np.ndarray:
+        self._solve(w)
+        a = self.c[1::2]
+        b = self.c[2::2]
+        # d(model)/dω_k = τ (−a_k sin ω_k τ + b_k cos ω_k τ); residual Jacobian is −P⊥ of that (Kaufman).
+        d = np.zeros((self.q.shape[0], len(w)))
+        d[: self.n] = self.tau[:, None] * (self.cos * b - self.sin * a)
+        d -= self.q @ (self.q.T @ d)
+        return -d
+
+
+def _well_conditioned(r: np.ndarray) -> bool:
+    diag = np.abs(np.diag(r))
+    return bool(diag.min() > 1e-9 * diag.max())
+
+
+def fit_frequencies(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, min_freq_hz: float,
+                    max_freq_hz: float, max_nfev: int = 60,
+                    ridge_per_sample: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint NLS refinement of all frequencies (variable projection, ridge ``ridge_per_sample × n``).
+
+    Returns ``(freq_hz, coef, residual)`` with ``coef = [offset, a_1, b_1, a_2, b_2, …]`` for the model
+    offset + Σ a_i cos(ω_i τ) + b_i sin(ω_i τ); the residual covers the samples only (no ridge rows).
+    """
+    vp = _VarPro(tau, y, ridge_per_sample * len(tau))
+    w0 = TWO_PI * np.clip(np.asarray(freq_hz, dtype=float), min_freq_hz, max_freq_hz)
+    sol = least_squares(vp.residual, w0, jac=vp.jacobian, method="lm", max_nfev=max_nfev, x_scale="jac",
+                        xtol=1e-10, ftol=1e-10)
+    w = sol.x
+    vp._solve(w)
+    return w / TWO_PI, vp.c.copy(), vp.res[: len(tau)].copy()
+
+
+def _linear_fit(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    vp = _VarPro(tau, y)
+    vp._solve(TWO_PI * np.asarray(freq_hz, dtype=float))
+    return vp.c.copy(), vp.res.copy()
+
+
+def _bic(rss: float, n: int, k_params: int) -> float:
+    return n * math.log(max(rss, 1e-300) / n) + k_params * math.log(n)
+
+
+def _prune(freq: np.ndarray, coef: np.ndarray, bin_hz: float, amp_gate: float, min_freq_hz: float,
+           max_freq_hz: float, max_amp: float) -> np.ndarray:
+    """Frequencies kept: inside the band, above the amplitude gate, not a degenerate pair (amplitude above
+    ``max_amp``, i.e. far beyond the signal), and no twin closer than 0.1 bin."""
+    amp = np.hypot(coef[1::2], coef[2::2])
+    order = np.argsort(-amp)
+    keep: list[int] = []
+    top = amp[order[0]] if len(order) else 0.0
+    for i in order:
+        if not (min_freq_hz <= freq[i] <= max_freq_hz) or amp[i] < amp_gate * top or amp[i] > max_amp:
+            continue
+        if any(abs(freq[i] - freq[j]) < 0.1 * bin_hz for j in keep):
+            continue
+        keep.append(int(i))
+    return freq[np.array(keep, dtype=int)]
+
+
+def identify_modes(
+    t_s: np.ndarray,
+    y: np.ndarray,
+    *,
+    fit_rate_hz: float = 10.0,
+    amp_gate: float = 0.05,
+    max_modes: int = 6,
+    min_freq_hz: float = 0.03,
+    max_freq_hz: float = 1.0,
+    prior_freq_hz: np.ndarray | tuple[float, ...] = (),
+) -> ModeSet | None:
+    """Identify the sinusoidal modes of one axis from raw samples (NaN = missing); see the module docstring.
+
+    ``t_s`` increasing times (s), ``y`` values (rad).  ``prior_freq_hz`` (the previous identification) seeds the
+    joint fit so that persisting modes keep their identity.  The reference time is the last valid sample.
+    Returns ``None`` when there are too few samples (fewer than 16 filled bins).
+    """
+    t_s = np.asarray(t_s, dtype=float)
+    y = np.asarray(y, dtype=float)
+    ok = np.isfinite(y)
+    if ok.sum() < 16:
+        return None
+    rate = min(fit_rate_hz, data_rate_hz(t_s[ok]))
+    tg, yg, filled = grid_samples(t_s, y, rate)
+    if filled.sum() < 16:
+        return None
+    t_ref = float(t_s[ok][-1])
+    span = float(tg[-1] - tg[0]) + 1.0 / rate
+    bin_hz = 1.0 / span
+    max_f = min(max_freq_hz, 0.45 * rate)
+    tau_all = tg - t_ref
+    tau, yy = tau_all[filled], yg[filled]
+    n = len(yy)
+
+    spec = amplitude_spectrum(yg, rate)
+    peaks = fft_peaks(spec, amp_gate, min_freq_hz, max_f, max_modes)
+
+    seeds = [f for f in np.asarray(prior_freq_hz, dtype=float) if min_freq_hz <= f <= max_f]
+    for f, _, _ in peaks:
+        if all(abs(f - g) > 0.5 * bin_hz for g in seeds):
+            seeds.append(f)
+    freq = np.array(seeds[:max_modes])
+    if len(freq) == 0:
+        coef = np.array([float(yy.mean())])
+        return _modeset(t_ref, np.zeros(0), coef, yy - coef[0], y, span)
+    sig_amp = 3.0 * float(np.std(yy)) * math.sqrt(2.0) + 1e-12
+
+    def refine(fr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        fr, c, _ = fit_frequencies(tau, yy, fr, min_freq_hz, max_f)
+        fr = _prune(fr, c, bin_hz, amp_gate, min_freq_hz, max_f, sig_amp)
+        if len(fr) == 0:
+            c = np.array([float(yy.mean())])
+            return fr, c, yy - c[0]
+        c, r = _linear_fit(tau, yy, fr)
+        return fr, c, r
+
+    freq, coef, res = refine(freq)
+    # greedy growth: add the strongest peaks of the residual spectrum, refit all frequencies jointly, keep the
+    # best trial if it lowers the BIC
+    for _ in range(max_modes):
+        if len(freq) >= max_modes:
+            break
+        k_now = 3 * len(freq) + 1
+        bic_now = _bic(float(res @ res), n, k_now)
+        full_res = np.interp(tau_all, tau, res)
+        rspec = amplitude_spectrum(full_res, rate)
+        top_amp = float(np.max(np.hypot(coef[1::2], coef[2::2]))) if len(freq) else 0.0
+        cands = [c for c in fft_peaks(rspec, 0.0, min_freq_hz, max_f, 3) if c[1] >= amp_gate * top_amp]
+        best = None
+        for f_c, _, _ in cands:
+            trial = refine(np.append(freq, f_c))
+            if len(trial[0]) <= len(freq):
+                continue
+            b_trial = _bic(float(trial[2] @ trial[2]), n, 3 * len(trial[0]) + 1)
+            if b_trial < bic_now and (best is None or b_trial < best[0]):
+                best = (b_trial, trial)
+        if best is None:
+            break
+        freq, coef, res = best[1]
+
+    # robust pass: remove outlier bins (> 5 robust sigma) and refit once
+    mad = float(np.median(np.abs(res - np.median(res))))
+    bad = np.abs(res) > 5.0 * 1.4826 * mad + 1e-12
+    if bad.any() and (~bad).sum() >= max(16, 3 * len(freq) + 2) and len(freq):
+        tau, yy = tau[~bad], yy[~bad]
+        freq, coef, res = refine(freq)
+
+    return _modeset(t_ref, freq, coef, res, y, span)
+
+
+def _modeset(t_ref: float, freq: np.ndarray, coef: np.ndarray, res: np.ndarray, y_raw: np.ndarray,
+             span: float) -> ModeSet:
+    a = coef[1::2]
+    b = coef[2::2]
+    amp = np.hypot(a, b)
+    # a cos ωτ + b sin ωτ = A sin(ωτ + φ) with A sin φ = a, A cos φ = b
+    phase = np.arctan2(a, b)
+    order = np.argsort(-amp)
+    valid = y_raw[np.isfinite(y_raw)]
+    return ModeSet(
+        t_ref_s=t_ref,
+        freq_hz=np.asarray(freq, dtype=float)[order],
+        amp=amp[order],
+        phase_rad=phase[order],
+        offset=float(coef[0]),
+        residual_rms=float(np.sqrt(np.mean(res**2))) if len(res) else 0.0,
+        noise_var=noise_variance(y_raw),
+        signal_std=float(valid.std()) if len(valid) else 0.0,
+        window_s=span,
+    )
