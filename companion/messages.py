@@ -117,3 +117,24 @@ class Setpoint:
 
     def is_finite(self) -> bool:
         return bool(np.all(np.isfinite(self.velocity_ned_m_s)) and np.isfinite(self.yaw_rate_rad_s))
+
+
+@dataclass(frozen=True)
+class FlightControllerStatus:
+    """What the flight controller reports about itself at ``t_s`` (daemon monotonic clock, seconds).
+
+    ``flight_mode``: PX4 mode name decoded from HEARTBEAT.custom_mode (``OFFBOARD``, ``HOLD``, ``POSCTL``,
+    ``ALTCTL``, ``MANUAL``, ``LAND``, ``RTL``, ``TAKEOFF``, ``MISSION``, ... or ``UNKNOWN``).
+    ``landed_state``: EXTENDED_SYS_STATE.landed_state (0 undefined, 1 on ground, 2 in air, 3 taking off,
+    4 landing).  ``battery_fraction``: remaining charge in [0, 1], NaN when unknown.
+    ``thrust_fraction``: collective thrust in [0, 1] when known, else NaN.
+    """
+
+    t_s: float
+    armed: bool
+    flight_mode: str
+    landed_state: int = 0
+    battery_fraction: float = float("nan")
+    connected: bool = True
+    thrust_fraction: float = float("nan")
+    fc_time_boot_ms: int | None = None

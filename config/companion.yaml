@@ -42,18 +42,18 @@ mpc:
   control_steps: 40
   alpha_landing: 1200.0
   wait_height_m: 1.1
-  xy_position_weight: 10.0
-  xy_velocity_weight: 2.0
-  xy_acceleration_weight: 0.05
-  xy_input_rate_weight: 0.0001
-  z_position_weight: 10.0
+  xy_position_weight: 3.0
+  xy_velocity_weight: 1.0
+  xy_acceleration_weight: 0.1
+  xy_input_rate_weight: 0.001
+  z_position_weight: 3.0
   z_velocity_weight: 1.0
-  z_acceleration_weight: 0.05
-  z_input_rate_weight: 0.0001
-  heading_position_weight: 5.0
+  z_acceleration_weight: 0.1
+  z_input_rate_weight: 0.001
+  heading_position_weight: 3.0
   heading_velocity_weight: 1.0
-  heading_acceleration_weight: 0.05
-  heading_input_rate_weight: 0.0001
+  heading_acceleration_weight: 0.1
+  heading_input_rate_weight: 0.001
   velocity_max_m_s: 2.0
   acceleration_max_m_s2: 3.0
   vertical_velocity_max_m_s: 1.5
@@ -62,8 +62,8 @@ mpc:
   heading_acceleration_max_rad_s2: 3.0
   soft_velocity_weight: 1000.0
   soft_acceleration_weight: 100.0
-  jerk_max_m_s3: 60.0
-  heading_jerk_max_rad_s3: 60.0
+  jerk_max_m_s3: 100.0
+  heading_jerk_max_rad_s3: 100.0
   landing_reference_below_deck_m: 0.3
   landing_xy_error_max_m: 0.3
   landing_horizontal_speed_max_m_s: 0.3
@@ -73,7 +73,7 @@ mpc:
   solver_ftol_rel: 1.0e-07
   solver_max_evals: 40
   solver_probe_evals: 12
-  active_set_max_iterations: 25
+  newton_max_iterations: 30
   setpoint_lookahead_steps: 5
   control_period_s: 0.05
   setpoint_horizontal_speed_max_m_s: 2.0
@@ -131,9 +131,9 @@ vision:
   aruco_corner_refinement: subpix
   border_margin_px: 3.0
   tracking: true
-  track_margin_frac: 0.5
-  track_min_margin_px: 24.0
-  track_px_per_cell: 6.0
+  track_margin_frac: 0.3
+  track_min_margin_px: 16.0
+  track_px_per_cell: 4.0
   track_min_tag_px: 14.0
   ambiguity_ratio: 1.5
   max_reprojection_error_px: 4.0

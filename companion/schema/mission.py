@@ -1,4 +1,4 @@
-"""Mission state machine settings (DESIGN.md §5)."""
+"""Mission state machine settings (DESIGN.md §5; paper §III intro and "Landing approach")."""
 
 from __future__ import annotations
 
@@ -7,16 +7,58 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class MissionConfig:
-    """Heights and timeouts of search, align, wait and land."""
+    """Heights, tolerances and timeouts of climb & search, align, wait (collect deck motion), land, touchdown.
+
+    Heights named ``*_height_m`` are above the pad (metres, up positive) except ``search_height_m``, which is
+    above the point where the mission started.  Speeds in m/s, durations in seconds.
+    """
 
     control_rate_hz: float = 20.0
+    offboard_prestream_s: float = 1.2
     search_height_m: float = 8.0
+    search_climb_rate_m_s: float = 1.0
+    search_timeout_s: float = 60.0
     align_height_m: float = 3.0
+    align_tolerance_m: float = 0.3
+    align_speed_tolerance_m_s: float = 0.3
+    align_settle_s: float = 2.0
+    align_timeout_s: float = 60.0
+    forecast_timeout_s: float = 240.0
+    landing_xy_tolerance_m: float = 0.3
+    landing_speed_tolerance_m_s: float = 0.4
+    landing_window_timeout_s: float = 90.0
+    forecast_loss_grace_s: float = 2.0
+    touchdown_height_m: float = 0.12
+    touchdown_confirm_s: float = 0.15
+    touchdown_press_m_s: float = 0.5
+    gear_height_m: float = 0.0
+    disarm_after_touchdown: bool = True
+    max_attempts: int = 3
+    abort_height_m: float = 5.0
+    abort_climb_rate_m_s: float = 1.0
+    deck_pose_max_age_s: float = 0.4
+    reference_filter_tau_s: float = 0.5
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
-        if self.control_rate_hz <= 0:
-            problems.append(("control_rate_hz", "must be > 0"))
-        if self.align_height_m <= 0:
-            problems.append(("align_height_m", "must be > 0"))
+        positive = (
+            "control_rate_hz", "offboard_prestream_s", "search_height_m", "search_climb_rate_m_s", "search_timeout_s",
+            "align_height_m", "align_tolerance_m", "align_speed_tolerance_m_s", "align_timeout_s",
+            "forecast_timeout_s", "landing_xy_tolerance_m", "landing_speed_tolerance_m_s",
+            "landing_window_timeout_s", "touchdown_height_m", "abort_height_m", "abort_climb_rate_m_s",
+            "deck_pose_max_age_s",
+        )
+        for key in positive:
+            if getattr(self, key) <= 0:
+                problems.append((key, "must be > 0"))
+        for key in ("align_settle_s", "forecast_loss_grace_s", "touchdown_confirm_s", "touchdown_press_m_s",
+                    "gear_height_m", "reference_filter_tau_s"):
+            if getattr(self, key) < 0:
+                problems.append((key, "must be >= 0"))
+        if self.max_attempts < 1:
+            problems.append(("max_attempts", "must be >= 1"))
+        if self.offboard_prestream_s < 1.0 and self.offboard_prestream_s > 0:
+            problems.append(("offboard_prestream_s", "PX4 needs setpoints for about 1 s before OFFBOARD: must be >= 1.0"))
+        if self.abort_height_m < self.align_height_m:
+            problems.append(("abort_height_m", f"must be >= align_height_m ({self.align_height_m})"))
         return problems

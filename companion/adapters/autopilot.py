@@ -1,0 +1,593 @@
+"""The autopilot port: one interface, two implementations (DESIGN.md §6).
+
+- :class:`MavsdkAutopilot` — PX4 over MAVLink through MAVSDK 4 (``mavsdk.asyncio``).  MAVSDK is configured as a
+  companion computer, so it sends our own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) once a second.  Telemetry is read
+  with the MavlinkDirect plugin's message callbacks (HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE_QUATERNION,
+  EXTENDED_SYS_STATE, SYS_STATUS, BATTERY_STATUS) straight into latest-value mailboxes on MAVSDK's callback thread
+  (no queue), at the rates we ask for with MAV_CMD_SET_MESSAGE_INTERVAL (511).  Setpoints:
+
+  * ``local_ned`` (default): SET_POSITION_TARGET_LOCAL_NED, frame MAV_FRAME_LOCAL_NED (1), type_mask 0x05C7 (1479:
+    ignore position, acceleration and yaw; use vx, vy, vz and yaw_rate), sent by MavlinkDirect.  Nothing re-sends it
+    for us: if our loop stops, the stream stops (PX4's COM_OF_LOSS_T then acts, our deadman first).
+  * ``body_ned``: MAVSDK Offboard ``set_velocity_body`` with the NED velocity rotated into the yaw-only body frame
+    (forward = cos ψ vN + sin ψ vE, right = −sin ψ vN + cos ψ vE, down = vD) and yawspeed in deg/s.  MAVSDK re-sends
+    it every 50 ms from its own thread, which is exactly why the deadman exists.
+
+  Commands go as COMMAND_LONG through MavlinkDirect ``send_command`` (waits for the COMMAND_ACK): arm/disarm
+  MAV_CMD_COMPONENT_ARM_DISARM (400, param2 21196 forces), MAV_CMD_DO_SET_MODE (176, param1 1 = custom mode;
+  OFFBOARD main 6; Hold = AUTO 4 / LOITER 3).  Parameters are read with the Param plugin.
+- :class:`FakeAutopilot` — an in-process PX4-like vehicle for unit tests: first-order velocity tracking, arming,
+  the offboard entry rule (setpoints at > 2 Hz for about 1 s), offboard loss after COM_OF_LOSS_T into the
+  COM_OBL_RC_ACT mode, landed state on a deck plane, battery drain, and a pilot who can take over.
+
+Time: every measurement is stamped on the daemon's monotonic clock; FC ``time_boot_ms`` is mapped to it with
+:class:`FcClock` (the smallest observed receive-minus-boot offset, i.e. the least-delayed message).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable, Protocol
+
+import numpy as np
+
+from companion.mailbox import Mailbox
+from companion.messages import FlightControllerStatus, Setpoint, VehicleState
+
+TYPE_MASK_VELOCITY_YAW_RATE = 0x05C7
+MAV_FRAME_LOCAL_NED = 1
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+FORCE_DISARM_MAGIC = 21196
+MSG_ID = {"HEARTBEAT": 0, "SYS_STATUS": 1, "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32,
+          "BATTERY_STATUS": 147, "EXTENDED_SYS_STATE": 245}
+
+PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
+PX4_AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "HOLD", 4: "MISSION", 5: "RTL", 6: "LAND", 8: "FOLLOW", 9: "PRECLAND"}
+AUDIT_PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RC_OVERRIDE")
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """PX4 mode from HEARTBEAT.custom_mode: main mode in bits 16–23, sub mode in bits 24–31."""
+    main = (int(custom_mode) >> 16) & 0xFF
+    sub = (int(custom_mode) >> 24) & 0xFF
+    if main == 4:
+        return PX4_AUTO_SUB.get(sub, f"AUTO{sub}")
+    return PX4_MAIN.get(main, "UNKNOWN")
+
+
+def px4_custom_mode(name: str) -> tuple[int, int]:
+    """(main, sub) PX4 mode numbers for DO_SET_MODE param2/param3."""
+    for k, v in PX4_MAIN.items():
+        if v == name:
+            return k, 0
+    for k, v in PX4_AUTO_SUB.items():
+        if v == name:
+            return 4, k
+    raise ValueError(f"unknown PX4 mode {name!r}")
+
+
+def ned_to_body_yaw(v_ned, yaw_rad: float) -> tuple[float, float, float]:
+    """NED velocity → yaw-only body frame (forward, right, down): rotation by −ψ about down."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return (c * v_ned[0] + s * v_ned[1], -s * v_ned[0] + c * v_ned[1], float(v_ned[2]))
+
+
+def quaternion_to_euler(q) -> tuple[float, float, float]:
+    """(w, x, y, z) body→NED → roll, pitch, yaw (ZYX), radians."""
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class FcClock:
+    """Map FC ``time_boot_ms`` to the daemon's monotonic clock.
+
+    offset = min over messages of (t_receive − time_boot_ms/1000): the least-delayed message bounds the transport
+    delay from below.  The minimum is re-learnt over a sliding set of windows so an FC reboot (time going back) or
+    clock drift is followed; a boot-time jump backwards resets it."""
+
+    def __init__(self, window_s: float = 10.0):
+        self.window_s = window_s
+        self._offset: float | None = None
+        self._cand: float | None = None
+        self._cand_since: float | None = None
+        self._last_boot_s: float | None = None
+
+    def update(self, boot_ms: int, t_recv_s: float) -> float:
+        boot_s = boot_ms / 1000.0
+        if self._last_boot_s is not None and boot_s + 1.0 < self._last_boot_s:
+            self._offset = None
+        self._last_boot_s = boot_s
+        off = t_recv_s - boot_s
+        if self._offset is None or off < self._offset:
+            self._offset = off
+        if self._cand is None or off < self._cand:
+            self._cand = off
+        if self._cand_since is None:
+            self._cand_since = t_recv_s
+        elif t_recv_s - self._cand_since > self.window_s:
+            self._offset = self._cand
+            self._cand, self._cand_since = None, None
+        return boot_s + self._offset
+
+    def to_monotonic(self, boot_ms: int) -> float | None:
+        return None if self._offset is None else boot_ms / 1000.0 + self._offset
+
+
+class RateMeter:
+    """Counts messages per name to measure stream rates (Hz) over a window."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._counts: dict[str, int] = {}
+
+    def tick(self, name: str) -> None:
+        with self._lock:
+            self._counts[name] = self._counts.get(name, 0) + 1
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._counts)
+
+
+class Autopilot(Protocol):
+    """The port the orchestrator uses.  Telemetry lands in ``vehicle`` and ``status`` mailboxes."""
+
+    vehicle: Mailbox[VehicleState]
+    status: Mailbox[FlightControllerStatus]
+
+    async def connect(self) -> None: ...
+    async def wait_healthy(self, timeout_s: float) -> None: ...
+    async def request_rates(self) -> None: ...
+    async def measure_rates(self, duration_s: float) -> dict[str, float]: ...
+    async def read_params(self, names: tuple[str, ...]) -> dict[str, float | None]: ...
+    async def arm(self) -> bool: ...
+    async def disarm(self, force: bool = False) -> bool: ...
+    async def start_offboard(self) -> bool: ...
+    async def hold(self) -> bool: ...
+    async def send_setpoint(self, sp: Setpoint) -> None: ...
+    def send_setpoint_threadsafe(self, sp: Setpoint) -> None: ...
+    def hold_threadsafe(self) -> None: ...
+    async def close(self) -> None: ...
+
+
+# =====================================================================================================  MAVSDK
+
+
+class AutopilotError(RuntimeError):
+    pass
+
+
+class MavsdkAutopilot:
+    """PX4 through MAVSDK 4 (see the module docstring).  ``clock``: the daemon's monotonic clock."""
+
+    def __init__(self, cfg, clock: Callable[[], float] = time.monotonic, on_event: Callable[[str], None] | None = None):
+        self.cfg = cfg
+        self.clock = clock
+        self.vehicle: Mailbox[VehicleState] = Mailbox("vehicle")
+        self.status: Mailbox[FlightControllerStatus] = Mailbox("fc_status")
+        self.rates = RateMeter()
+        self.fc_clock = FcClock()
+        self._on_event = on_event or (lambda _m: None)
+        self._mavsdk = None
+        self._system = None
+        self._direct = None
+        self._direct_async = None
+        self._offboard = None
+        self._param = None
+        self._subs: list = []
+        self.target_system = 1
+        self.target_component = 1
+        self._lock = threading.Lock()
+        self._armed = False
+        self._mode = "UNKNOWN"
+        self._landed_state = 0
+        self._battery = float("nan")
+        self._att_q = (1.0, 0.0, 0.0, 0.0)
+        self._yaw_rate = 0.0
+        self._last_vel: tuple[float, np.ndarray] | None = None
+        self._acc = np.zeros(3)
+        self._boot_ms: int | None = None
+        self._heartbeat_t: float | None = None
+        self._send_lock = threading.Lock()
+
+    # ------------------------------------------------------------------ connection
+    async def connect(self) -> None:
+        from mavsdk.asyncio import Configuration, Mavsdk
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.param import ParamAsync
+        from mavsdk.component_type import ComponentType
+
+        config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        self._mavsdk = Mavsdk(config)
+        await self._mavsdk.add_any_connection(self.cfg.connection_url)
+        system = await self._mavsdk.first_autopilot(timeout_s=self.cfg.connect_timeout_s)
+        if system is None:
+            raise AutopilotError(f"no autopilot on {self.cfg.connection_url} within {self.cfg.connect_timeout_s:g} s")
+        self._system = system
+        self.target_system = await system.get_system_id()
+        self._direct_async = MavlinkDirectAsync(system)
+        self._direct = self._direct_async._plugin  # the synchronous plugin: callbacks and thread-safe sends
+        self._offboard = OffboardAsync(system)
+        self._param = ParamAsync(system)
+        for name in ("HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "EXTENDED_SYS_STATE", "SYS_STATUS",
+                     "BATTERY_STATUS"):
+            self._subs.append(self._direct.subscribe_message(name, self._on_message))
+        self._on_event(f"autopilot: connected to system {self.target_system} on {self.cfg.connection_url}")
+
+    async def wait_healthy(self, timeout_s: float) -> None:
+        """Wait until HEARTBEAT, local position and attitude all arrive (the estimator is up)."""
+        t_end = self.clock() + timeout_s
+        while self.clock() < t_end:
+            if self.status.get() is not None and self.vehicle.get() is not None:
+                return
+            await asyncio.sleep(0.1)
+        missing = [n for n, box in (("HEARTBEAT", self.status), ("LOCAL_POSITION_NED", self.vehicle)) if box.get() is None]
+        raise AutopilotError(f"vehicle not healthy within {timeout_s:g} s: no {', '.join(missing)}")
+
+    async def request_rates(self) -> None:
+        for name, rate in (("LOCAL_POSITION_NED", self.cfg.position_rate_hz),
+                           ("ATTITUDE_QUATERNION", self.cfg.attitude_rate_hz),
+                           ("EXTENDED_SYS_STATE", self.cfg.landed_state_rate_hz),
+                           ("SYS_STATUS", self.cfg.battery_rate_hz)):
+            ok = await self._command(MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID[name], 1e6 / rate)
+            if not ok:
+                self._on_event(f"autopilot: SET_MESSAGE_INTERVAL {name} {rate:g} Hz not accepted")
+
+    async def measure_rates(self, duration_s: float) -> dict[str, float]:
+        a = self.rates.snapshot()
+        await asyncio.sleep(duration_s)
+        b = self.rates.snapshot()
+        per = {k: (b.get(k, 0) - a.get(k, 0)) / duration_s for k in set(a) | set(b)}
+        return {"position": per.get("LOCAL_POSITION_NED", 0.0), "attitude": per.get("ATTITUDE_QUATERNION", 0.0),
+                "landed_state": per.get("EXTENDED_SYS_STATE", 0.0), "heartbeat": per.get("HEARTBEAT", 0.0)}
+
+    async def read_params(self, names: tuple[str, ...] = AUDIT_PARAMS) -> dict[str, float | None]:
+        out: dict[str, float | None] = {}
+        for n in names:
+            value = None
+            for getter in (self._param.get_param_int, self._param.get_param_float):
+                try:
+                    value = float(await asyncio.wait_for(getter(n), self.cfg.command_timeout_s))
+                    break
+                except Exception:
+                    continue
+            out[n] = value
+        return out
+
+    # ------------------------------------------------------------------ telemetry callbacks (MAVSDK thread)
+    def _on_message(self, msg, _user_data=None) -> None:
+        if msg.system_id != self.target_system or msg.component_id not in (self.target_component, 0):
+            return
+        try:
+            f = json.loads(msg.fields_json)
+        except ValueError:
+            return
+        now = self.clock()
+        name = msg.message_name
+        self.rates.tick(name)
+        boot_ms = f.get("time_boot_ms")
+        t_meas = self.fc_clock.update(int(boot_ms), now) if boot_ms is not None else now
+        if boot_ms is not None:
+            self._boot_ms = int(boot_ms)
+        with self._lock:
+            if name == "HEARTBEAT":
+                self._armed = bool(int(f.get("base_mode", 0)) & 128)
+                self._mode = px4_mode_name(int(f.get("custom_mode", 0)))
+                self._heartbeat_t = now
+            elif name == "EXTENDED_SYS_STATE":
+                self._landed_state = int(f.get("landed_state", 0))
+            elif name == "SYS_STATUS":
+                rem = int(f.get("battery_remaining", -1))
+                if rem >= 0:
+                    self._battery = rem / 100.0
+            elif name == "BATTERY_STATUS":
+                rem = int(f.get("battery_remaining", -1))
+                if rem >= 0:
+                    self._battery = rem / 100.0
+            elif name == "ATTITUDE_QUATERNION":
+                self._att_q = (float(f["q1"]), float(f["q2"]), float(f["q3"]), float(f["q4"]))
+                self._yaw_rate = float(f.get("yawspeed", 0.0))
+            elif name == "LOCAL_POSITION_NED":
+                vel = np.array([float(f["vx"]), float(f["vy"]), float(f["vz"])])
+                if self._last_vel is not None and t_meas > self._last_vel[0]:
+                    dt = t_meas - self._last_vel[0]
+                    raw = (vel - self._last_vel[1]) / dt
+                    k = min(1.0, dt / 0.1)  # 0.1 s low-pass on the differentiated velocity
+                    self._acc = self._acc + k * (raw - self._acc)
+                self._last_vel = (t_meas, vel)
+                self.vehicle.put(VehicleState(t_meas, (float(f["x"]), float(f["y"]), float(f["z"])),
+                                              tuple(float(c) for c in vel), tuple(float(c) for c in self._acc),
+                                              self._att_q, self._yaw_rate, self._boot_ms), t_meas)
+            if name in ("HEARTBEAT", "EXTENDED_SYS_STATE", "SYS_STATUS", "BATTERY_STATUS"):
+                self.status.put(FlightControllerStatus(now, self._armed, self._mode, self._landed_state, self._battery,
+                                                       True, float("nan"), self._boot_ms), now)
+
+    # ------------------------------------------------------------------ commands
+    def _command_msg(self, command: int, *params: float):
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        p = list(params) + [0.0] * (7 - len(params))
+        fields = {"target_system": self.target_system, "target_component": self.target_component,
+                  "command": command, "confirmation": 0}
+        fields.update({f"param{i + 1}": float(v) for i, v in enumerate(p)})
+        return MavlinkMessage("COMMAND_LONG", 0, 0, self.target_system, self.target_component, json.dumps(fields))
+
+    async def _command(self, command: int, *params: float) -> bool:
+        try:
+            ack = await asyncio.wait_for(self._direct_async.send_command(self._command_msg(command, *params)),
+                                         self.cfg.command_timeout_s)
+        except Exception as exc:
+            self._on_event(f"autopilot: command {command} failed: {exc!r}")
+            return False
+        try:
+            result = int(json.loads(ack.fields_json).get("result", -1))
+        except (ValueError, AttributeError):
+            return False
+        return result == 0
+
+    def _command_blocking(self, command: int, *params: float) -> bool:
+        try:
+            ack = self._direct.send_command(self._command_msg(command, *params))
+            return int(json.loads(ack.fields_json).get("result", -1)) == 0
+        except Exception as exc:
+            self._on_event(f"autopilot: command {command} failed: {exc!r}")
+            return False
+
+    async def arm(self) -> bool:
+        return await self._command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+
+    async def disarm(self, force: bool = False) -> bool:
+        return await self._command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_DISARM_MAGIC if force else 0.0)
+
+    async def start_offboard(self) -> bool:
+        main, sub = px4_custom_mode("OFFBOARD")
+        return await self._command(MAV_CMD_DO_SET_MODE, 1.0, main, sub)
+
+    async def hold(self) -> bool:
+        """Offboard stop into PX4 Hold (AUTO.LOITER)."""
+        if self.cfg.setpoint_method == "body_ned" and self._offboard is not None:
+            try:
+                await asyncio.wait_for(self._offboard.stop(), self.cfg.command_timeout_s)
+            except Exception:
+                pass
+        main, sub = px4_custom_mode("HOLD")
+        return await self._command(MAV_CMD_DO_SET_MODE, 1.0, main, sub)
+
+    def hold_threadsafe(self) -> None:
+        main, sub = px4_custom_mode("HOLD")
+        self._command_blocking(MAV_CMD_DO_SET_MODE, 1.0, main, sub)
+
+    # ------------------------------------------------------------------ setpoints
+    def _setpoint_msg(self, sp: Setpoint):
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        boot = self._boot_ms or 0
+        fields = {"time_boot_ms": int(boot), "target_system": self.target_system,
+                  "target_component": self.target_component, "coordinate_frame": MAV_FRAME_LOCAL_NED,
+                  "type_mask": TYPE_MASK_VELOCITY_YAW_RATE, "x": 0.0, "y": 0.0, "z": 0.0,
+                  "vx": sp.velocity_ned_m_s[0], "vy": sp.velocity_ned_m_s[1], "vz": sp.velocity_ned_m_s[2],
+                  "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": 0.0, "yaw_rate": sp.yaw_rate_rad_s}
+        return MavlinkMessage("SET_POSITION_TARGET_LOCAL_NED", 0, 0, self.target_system, self.target_component,
+                              json.dumps(fields))
+
+    def send_setpoint_threadsafe(self, sp: Setpoint) -> None:
+        if not sp.is_finite():
+            raise ValueError("refusing to send a non-finite setpoint")
+        if self.cfg.setpoint_method == "body_ned":
+            self._send_body_blocking(sp)
+            return
+        with self._send_lock:
+            self._direct.send_message(self._setpoint_msg(sp))
+
+    def _send_body_blocking(self, sp: Setpoint) -> None:
+        from mavsdk.plugins.offboard import VelocityBodyYawspeed
+
+        v = self.vehicle.get()
+        yaw = v.value.yaw_rad if v is not None else 0.0
+        f, r, d = ned_to_body_yaw(sp.velocity_ned_m_s, yaw)
+        with self._send_lock:
+            self._offboard._plugin.set_velocity_body(VelocityBodyYawspeed(f, r, d, math.degrees(sp.yaw_rate_rad_s)))
+
+    async def send_setpoint(self, sp: Setpoint) -> None:
+        # The C call only enqueues a UDP datagram (well under a millisecond): called inline, no executor hop.
+        self.send_setpoint_threadsafe(sp)
+
+    async def close(self) -> None:
+        for h in self._subs:
+            try:
+                self._direct.unsubscribe_message(h)
+            except Exception:
+                pass
+        self._subs.clear()
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None
+
+
+# =====================================================================================================  fake
+
+
+@dataclass
+class FakeParams:
+    COM_OF_LOSS_T: float = 1.0
+    COM_OBL_RC_ACT: float = 5.0
+    COM_RC_OVERRIDE: float = 3.0
+
+
+@dataclass
+class FakeAutopilot:
+    """In-process PX4-like vehicle for tests (lockstep: call :meth:`step`; or async: :meth:`run_realtime`).
+
+    Velocity tracking: v̇ = (v_sp − v)/tau_s in OFFBOARD, v → 0 in HOLD/POSCTL; the vehicle cannot go below
+    ``deck_z_fn(t)`` (NED z of the deck); ``landed_state`` 1 when resting on it.  OFFBOARD is accepted only after
+    setpoints at > 2 Hz for the last ~1 s; in OFFBOARD a setpoint gap longer than COM_OF_LOSS_T switches to the
+    COM_OBL_RC_ACT mode (5 → HOLD, 0 → POSCTL, 4 → LAND).  :meth:`pilot_takeover` switches to POSCTL.
+    """
+
+    t_s: float = 0.0
+    position_ned_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity_ned_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    yaw_rad: float = 0.0
+    yaw_rate_rad_s: float = 0.0
+    armed: bool = False
+    mode: str = "POSCTL"
+    tau_s: float = 0.25
+    battery_fraction: float = 1.0
+    battery_drain_per_s: float = 0.0
+    params: FakeParams = field(default_factory=FakeParams)
+    deck_z_fn: Callable[[float], float] = lambda t: 0.0
+    rates_hz: dict = field(default_factory=lambda: {"position": 50.0, "attitude": 50.0, "landed_state": 10.0})
+    refuse_arm: bool = False
+    sent: list = field(default_factory=list)
+    commands: list = field(default_factory=list)
+    boot_ms_offset: int = 12345
+
+    def __post_init__(self) -> None:
+        self.vehicle: Mailbox[VehicleState] = Mailbox("vehicle")
+        self.status: Mailbox[FlightControllerStatus] = Mailbox("fc_status")
+        self._sp: Setpoint | None = None
+        self._sp_times: list[float] = []
+        self._lock = threading.Lock()
+        self.publish()
+
+    # ---- vehicle physics
+    @property
+    def landed_state(self) -> int:
+        on_deck = self.position_ned_m[2] >= self.deck_z_fn(self.t_s) - 1e-3
+        if on_deck and abs(self.velocity_ned_m_s[2]) < 0.3:
+            return 1
+        return 2 if self.armed else 1
+
+    def step(self, dt_s: float) -> None:
+        with self._lock:
+            self.t_s += dt_s
+            self.battery_fraction = max(0.0, self.battery_fraction - self.battery_drain_per_s * dt_s)
+            if self.mode == "OFFBOARD" and self._sp is not None and self.t_s - self._sp.t_s > self.params.COM_OF_LOSS_T:
+                self.mode = {5: "HOLD", 0: "POSCTL", 4: "LAND", 3: "RTL"}.get(int(self.params.COM_OBL_RC_ACT), "HOLD")
+            if self.mode == "OFFBOARD" and self._sp is not None:
+                target = np.asarray(self._sp.velocity_ned_m_s, dtype=float)
+                yaw_rate = self._sp.yaw_rate_rad_s
+            elif self.mode == "LAND":
+                target, yaw_rate = np.array([0.0, 0.0, 0.7]), 0.0
+            else:
+                target, yaw_rate = np.zeros(3), 0.0
+            if not self.armed:
+                target, yaw_rate = np.array([0.0, 0.0, 2.0]), 0.0
+            k = min(1.0, dt_s / self.tau_s)
+            self.velocity_ned_m_s = self.velocity_ned_m_s + k * (target - self.velocity_ned_m_s)
+            self.yaw_rate_rad_s += k * (yaw_rate - self.yaw_rate_rad_s)
+            self.yaw_rad = math.remainder(self.yaw_rad + self.yaw_rate_rad_s * dt_s, 2 * math.pi)
+            self.position_ned_m = self.position_ned_m + self.velocity_ned_m_s * dt_s
+            deck = self.deck_z_fn(self.t_s)
+            if self.position_ned_m[2] > deck:
+                self.position_ned_m[2] = deck
+                self.velocity_ned_m_s = np.array([0.0, 0.0, 0.0])
+        self.publish()
+
+    def publish(self) -> None:
+        q = (math.cos(self.yaw_rad / 2), 0.0, 0.0, math.sin(self.yaw_rad / 2))
+        boot = int(self.t_s * 1000) + self.boot_ms_offset
+        self.vehicle.put(VehicleState(self.t_s, tuple(float(c) for c in self.position_ned_m),
+                                      tuple(float(c) for c in self.velocity_ned_m_s), (0.0, 0.0, 0.0), q,
+                                      self.yaw_rate_rad_s, boot), self.t_s)
+        self.status.put(FlightControllerStatus(self.t_s, self.armed, self.mode, self.landed_state,
+                                               self.battery_fraction, True, float("nan"), boot), self.t_s)
+
+    def pilot_takeover(self, mode: str = "POSCTL") -> None:
+        with self._lock:
+            self.mode = mode
+        self.publish()
+
+    # ---- the port, synchronous forms (lockstep)
+    def apply_setpoint(self, sp: Setpoint) -> None:
+        if not sp.is_finite():
+            raise ValueError("non-finite setpoint reached the autopilot")
+        with self._lock:
+            self._sp = replace(sp, t_s=self.t_s)
+            self._sp_times.append(self.t_s)
+            self._sp_times = [t for t in self._sp_times if self.t_s - t <= 1.0]
+            self.sent.append(self._sp)
+
+    def do_action(self, action: str, force_disarm: bool = True) -> bool:
+        with self._lock:
+            self.commands.append((self.t_s, action))
+            if action == "arm":
+                if self.refuse_arm:
+                    return False
+                self.armed = True
+                ok = True
+            elif action == "disarm":
+                ok = bool(force_disarm or self.landed_state == 1)
+                if ok:
+                    self.armed = False
+            elif action == "start_offboard":
+                streamed = len(self._sp_times) >= 3 and self._sp_times and self.t_s - self._sp_times[0] >= 0.8
+                ok = bool(self.armed and streamed)
+                if ok:
+                    self.mode = "OFFBOARD"
+            elif action in ("hand_back", "hold"):
+                self.mode = "HOLD"
+                ok = True
+            else:
+                raise ValueError(f"unknown action {action!r}")
+        self.publish()
+        return ok
+
+    # ---- the port, async forms (the orchestrator)
+    async def connect(self) -> None:
+        return None
+
+    async def wait_healthy(self, timeout_s: float) -> None:
+        return None
+
+    async def request_rates(self) -> None:
+        return None
+
+    async def measure_rates(self, duration_s: float) -> dict[str, float]:
+        return dict(self.rates_hz)
+
+    async def read_params(self, names: tuple[str, ...] = AUDIT_PARAMS) -> dict[str, float | None]:
+        return {n: getattr(self.params, n, None) for n in names}
+
+    async def arm(self) -> bool:
+        return self.do_action("arm")
+
+    async def disarm(self, force: bool = False) -> bool:
+        return self.do_action("disarm", force)
+
+    async def start_offboard(self) -> bool:
+        return self.do_action("start_offboard")
+
+    async def hold(self) -> bool:
+        return self.do_action("hold")
+
+    async def send_setpoint(self, sp: Setpoint) -> None:
+        self.apply_setpoint(sp)
+
+    def send_setpoint_threadsafe(self, sp: Setpoint) -> None:
+        self.apply_setpoint(sp)
+
+    def hold_threadsafe(self) -> None:
+        self.do_action("hold")
+
+    async def close(self) -> None:
+        return None
+
+    async def run_realtime(self, clock: Callable[[], float] = time.monotonic, dt_s: float = 0.01) -> None:
+        """Advance in real time (for orchestrator tests); ``t_s`` follows ``clock``."""
+        with self._lock:
+            self.t_s = clock()
+        while True:
+            await asyncio.sleep(dt_s)
+            self.step(clock() - self.t_s)

@@ -1,0 +1,318 @@
+"""The synchronous per-tick decision: ``Core.step(inputs, t_s) -> CoreOutputs`` (DESIGN.md §1).
+
+The same code runs in the real-time daemon (:mod:`companion.orchestrator`, once per 20 Hz tick, in a worker
+thread) and in a lockstep simulation faster than real time.  It reads no clock: ``t_s`` and every message's time
+come in as arguments (daemon monotonic clock, seconds).
+
+One tick:
+
+1. feed every new deck pose (capture time ``t_s``, world NED) to the forecaster as a
+   :class:`~companion.messages.DeckObservation` (roll b4, pitch b5, heave = pad NED z);
+2. forecast the deck tilt from ``t_s`` over the horizon (paper eq. 12) when the forecaster has data;
+3. run the mission state machine (:mod:`companion.mission`);
+4. if the mission asks for MPC: build the 12-state [x, vx, ax, y, vy, ay, z, vz, az, ψ, ψ̇, ψ̈] (paper eq. 13),
+   the reference (pad position, heading, deck height for z̃) and — only in LAND with a ready forecast — the
+   deck tilt over the horizon for J2 (paper eq. 17-18); solve MPC-NE; its first-step velocity and heading rate
+   are the setpoint;
+5. safety filter: NaN guard, speed and yaw-rate limits, the box around the deck (:mod:`companion.safety`).
+
+A controller exception or non-finite solution never reaches the FC: the setpoint becomes zero velocity and the
+event is recorded.  The returned :class:`CoreOutputs` carries one flight-record row (:data:`RECORD_COLUMNS`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from companion.messages import DeckForecast, DeckObservation, DeckPose, FlightControllerStatus, Setpoint, VehicleState
+from companion.mission import PHASE_CODES, Mission, MissionInputs, Phase
+from companion.safety import box_filter, limit_setpoint
+
+#: Vehicle state older than this (s) is not used: the mission holds / sends nothing, the deadman and PX4 act.
+VEHICLE_MAX_AGE_S = 0.5
+
+RECORD_COLUMNS: tuple[str, ...] = (
+    "t_s", "fc_time_boot_ms", "phase", "phase_code", "attempt",
+    "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "yaw_rad", "yaw_rate_rad_s",
+    "fc_armed", "fc_mode", "fc_landed_state", "battery_fraction",
+    "deck_t_s", "deck_age_s", "deck_x_m", "deck_y_m", "deck_z_m", "deck_roll_rad", "deck_pitch_rad", "deck_tilt_rad",
+    "deck_obs_new", "height_above_deck_m",
+    "forecast_ready", "forecast_model", "forecast_tilt_now_rad", "forecast_tilt_min_rad", "forecast_tilt_1s_rad",
+    "ref_x_m", "ref_y_m", "ref_z_m", "deck_z_ref_m", "landing_j2",
+    "mpc_status", "mpc_j1", "mpc_j2", "mpc_iterations", "mpc_solve_ms", "mpc_fallback",
+    "sp_sent", "sp_vx_m_s", "sp_vy_m_s", "sp_vz_m_s", "sp_yaw_rate_rad_s", "safety_flags",
+    "actions", "tick_late_ms", "tick_overruns",
+)
+
+
+class Forecaster(Protocol):
+    def update(self, obs: DeckObservation) -> None: ...
+    def forecast(self, t_s: float) -> DeckForecast: ...
+    @property
+    def ready(self) -> bool: ...
+    @property
+    def model_name(self) -> str: ...
+
+
+class Controller(Protocol):
+    def reset(self) -> None: ...
+    def solve(self, state: np.ndarray, reference: Any, deck: Any, landing: bool) -> Any: ...
+
+
+@dataclass(frozen=True)
+class CoreInputs:
+    """Inputs of one tick.  ``deck_poses``: every deck pose measured since the previous tick, oldest first.
+    ``command``: operator command (``start``/``abort``) or None."""
+
+    vehicle: VehicleState | None
+    fc: FlightControllerStatus | None
+    deck_poses: tuple[DeckPose, ...] = ()
+    command: str | None = None
+    deadman_tripped: bool = False
+    audit_ok: bool = True
+
+
+@dataclass(frozen=True)
+class CoreOutputs:
+    """Result of one tick: the setpoint to send (None = send nothing), autopilot actions, the phase, events and
+    one flight-record row."""
+
+    setpoint: Setpoint | None
+    actions: tuple[str, ...]
+    phase: str
+    events: tuple[str, ...]
+    record: dict[str, Any] = field(default_factory=dict)
+    forecast: DeckForecast | None = None
+
+
+def vehicle_state_vector(v: VehicleState) -> np.ndarray:
+    """The MPC state (12,) of paper eq. 13 from telemetry: per axis [position, velocity, acceleration] in NED and
+    heading [ψ, ψ̇, ψ̈] (ψ̈ not measured: 0)."""
+    p, vel, acc = v.position_ned_m, v.velocity_ned_m_s, v.acceleration_ned_m_s2
+    return np.array([p[0], vel[0], acc[0], p[1], vel[1], acc[1], p[2], vel[2], acc[2],
+                     v.yaw_rad, v.yaw_rate_rad_s, 0.0], dtype=float)
+
+
+class Core:
+    """Per-tick decision.  Construct with :meth:`from_config` (real forecaster and controller) or inject them."""
+
+    def __init__(self, cfg, forecaster: Forecaster, controller: Controller, autostart: bool = False,
+                 mpc_reference_cls=None, deck_tilt_cls=None, clock_for_solve=None):
+        self.cfg = cfg
+        self.forecaster = forecaster
+        self.controller = controller
+        self.mission = Mission(cfg.mission, cfg.safety, autostart=autostart)
+        self._ref_cls = mpc_reference_cls
+        self._tilt_cls = deck_tilt_cls
+        self._solve_clock = clock_for_solve
+        self.last_pose: DeckPose | None = None
+        self.observations = 0
+        self.ticks = 0
+        self.mpc_fallbacks = 0
+        self._pad_filt: np.ndarray | None = None
+        self._pad_filt_t: float | None = None
+        self._landing_prev = False
+        self.tick_late_ms = 0.0
+        self.tick_overruns = 0
+        self.forecast_ready_since_s: float | None = None
+
+    @classmethod
+    def from_config(cls, cfg, autostart: bool = False, clock_for_solve=None) -> "Core":
+        """Build with the configured forecaster (``make_forecaster``) and controller (``make_controller``)."""
+        from companion.pipeline.forecaster import make_forecaster
+        from companion.pipeline.mpc import DeckTilt, MpcReference, make_controller
+
+        return cls(cfg, make_forecaster(cfg.forecast), make_controller(cfg.mpc), autostart=autostart,
+                   mpc_reference_cls=MpcReference, deck_tilt_cls=DeckTilt, clock_for_solve=clock_for_solve)
+
+    # ------------------------------------------------------------------
+    def _pad_reference(self, pose: DeckPose, t_s: float) -> np.ndarray:
+        """Pad position for the reference: x/y low-passed (τ = reference_filter_tau_s, vision noise), z raw
+        (heave must not lag)."""
+        p = np.asarray(pose.position_ned_m, dtype=float)
+        tau = self.cfg.mission.reference_filter_tau_s
+        if self._pad_filt is None or tau <= 0 or self._pad_filt_t is None:
+            self._pad_filt = p.copy()
+        else:
+            dt = max(0.0, pose.t_s - self._pad_filt_t)
+            k = 1.0 - math.exp(-dt / tau) if dt > 0 else 0.0
+            self._pad_filt[:2] += k * (p[:2] - self._pad_filt[:2])
+            self._pad_filt[2] = p[2]
+        self._pad_filt_t = pose.t_s
+        return self._pad_filt.copy()
+
+    def step(self, inputs: CoreInputs, t_s: float) -> CoreOutputs:
+        self.ticks += 1
+        events: list[str] = []
+        new_obs = 0
+        for pose in inputs.deck_poses:
+            if not (math.isfinite(pose.t_s) and math.isfinite(pose.roll_rad) and math.isfinite(pose.pitch_rad)
+                    and all(math.isfinite(c) for c in pose.position_ned_m)):
+                continue
+            if self.last_pose is not None and pose.t_s <= self.last_pose.t_s:
+                continue
+            self.forecaster.update(DeckObservation(pose.t_s, pose.roll_rad, pose.pitch_rad, pose.position_ned_m[2]))
+            self._pad_reference(pose, t_s)
+            self.last_pose = pose
+            self.observations += 1
+            new_obs += 1
+
+        forecast: DeckForecast | None = None
+        if self.observations > 0:
+            try:
+                forecast = self.forecaster.forecast(t_s)
+            except Exception as exc:  # a forecaster bug must not stop the loop
+                events.append(f"forecaster error: {exc!r}")
+        ready = bool(forecast is not None and forecast.ready and self.forecaster.ready)
+        if ready and self.forecast_ready_since_s is None:
+            self.forecast_ready_since_s = t_s
+            events.append("forecast ready")
+        elif not ready and self.forecast_ready_since_s is not None:
+            events.append("forecast no longer ready")
+            self.forecast_ready_since_s = None
+
+        vehicle = inputs.vehicle
+        if vehicle is not None and t_s - vehicle.t_s > VEHICLE_MAX_AGE_S:
+            events.append(f"vehicle state stale ({t_s - vehicle.t_s:.2f} s)")
+            vehicle = None
+
+        pose = self.last_pose
+        fresh = pose is not None and (t_s - pose.t_s) <= self.cfg.mission.deck_pose_max_age_s
+        pad_pose = None
+        if pose is not None and self._pad_filt is not None:
+            pad_pose = DeckPose(pose.t_s, tuple(float(c) for c in self._pad_filt), pose.roll_rad, pose.pitch_rad,
+                                pose.yaw_rad, pose.tilt_rad)
+        deck_z = None
+        if forecast is not None and forecast.heave_m is not None and ready and len(forecast.heave_m) > 0 \
+                and np.isfinite(forecast.heave_m[0]):
+            deck_z = float(forecast.heave_m[0])
+        decision = self.mission.update(
+            MissionInputs(vehicle, inputs.fc, pad_pose, fresh, ready, inputs.command, inputs.deadman_tripped,
+                          inputs.audit_ok, deck_z), t_s)
+        events.extend(decision.events)
+
+        sp: Setpoint | None = None
+        mpc_row: dict[str, Any] = {"mpc_status": "", "mpc_j1": "", "mpc_j2": "", "mpc_iterations": "",
+                                   "mpc_solve_ms": "", "mpc_fallback": ""}
+        flags: tuple[str, ...] = ()
+        if decision.mode == "mpc" and vehicle is not None:
+            if decision.landing != self._landing_prev:
+                self._landing_prev = decision.landing
+            sp, mpc_row, ev = self._solve(vehicle, decision, forecast if ready else None, t_s)
+            events.extend(ev)
+        elif decision.mode == "velocity":
+            sp = Setpoint(t_s, decision.velocity_ned_m_s, decision.yaw_rate_rad_s)
+        if sp is not None:
+            lim = limit_setpoint(sp, self.cfg.safety)
+            sp, flags = lim.setpoint, lim.flags
+            if "nan" in flags:
+                events.append("NaN guard: non-finite setpoint replaced by zero velocity")
+            if vehicle is not None and pad_pose is not None:
+                box = box_filter(sp, vehicle.position_ned_m, pad_pose.position_ned_m, self.cfg.safety)
+                sp, flags = box.setpoint, flags + box.flags
+
+        record = self._record(t_s, vehicle, inputs.fc, pose, new_obs, decision, forecast, ready, sp, flags, mpc_row)
+        return CoreOutputs(sp, decision.actions, decision.phase.value, tuple(events), record, forecast)
+
+    def _solve(self, vehicle: VehicleState, decision, forecast: DeckForecast | None, t_s: float):
+        events: list[str] = []
+        state = vehicle_state_vector(vehicle)
+        row: dict[str, Any] = {"mpc_status": "", "mpc_j1": "", "mpc_j2": "", "mpc_iterations": "", "mpc_solve_ms": "",
+                               "mpc_fallback": ""}
+        # Keep the heading error in (-π, π] so the quadratic heading axis never turns the long way round.
+        heading_ref = state[9] + math.remainder(decision.heading_rad - state[9], 2.0 * math.pi)
+        ref_args = (np.asarray(decision.reference_ned_m, dtype=float), float(heading_ref), float(decision.deck_z_ned_m))
+        reference = self._ref_cls(*ref_args) if self._ref_cls is not None else ref_args
+        deck = None
+        if decision.landing and forecast is not None:
+            deck = self._tilt_cls.from_forecast(forecast) if self._tilt_cls is not None else forecast
+        t0 = self._solve_clock() if self._solve_clock else None
+        try:
+            sol = self.controller.solve(state, reference, deck, bool(decision.landing and deck is not None))
+            v = np.asarray(sol.velocity_ned_m_s, dtype=float)
+            r = float(sol.yaw_rate_rad_s)
+            if not (np.all(np.isfinite(v)) and math.isfinite(r)):
+                raise FloatingPointError("non-finite MPC solution")
+            sp = Setpoint(t_s, (float(v[0]), float(v[1]), float(v[2])), r)
+            row.update(mpc_status=str(getattr(sol, "status", "")), mpc_j1=_num(getattr(sol, "j1", float("nan"))),
+                       mpc_j2=_num(getattr(sol, "j2", float("nan"))), mpc_iterations=getattr(sol, "iterations", ""),
+                       mpc_fallback=getattr(sol, "fallback_reason", None) or "")
+        except Exception as exc:
+            self.mpc_fallbacks += 1
+            events.append(f"MPC failed ({exc!r}): zero velocity")
+            sp = Setpoint(t_s, (0.0, 0.0, 0.0), 0.0)
+            row.update(mpc_status="exception", mpc_fallback=type(exc).__name__)
+        if t0 is not None:
+            row["mpc_solve_ms"] = round((self._solve_clock() - t0) * 1e3, 3)
+        return sp, row, events
+
+    def _record(self, t_s, vehicle, fc, pose, new_obs, decision, forecast, ready, sp, flags, mpc_row) -> dict[str, Any]:
+        row: dict[str, Any] = {k: "" for k in RECORD_COLUMNS}
+        row.update(t_s=round(t_s, 4), phase=decision.phase.value, phase_code=PHASE_CODES[decision.phase.value],
+                   attempt=decision.attempt, deck_obs_new=new_obs, height_above_deck_m=_num(decision.height_above_deck_m))
+        if vehicle is not None:
+            row.update(fc_time_boot_ms=vehicle.fc_time_boot_ms if vehicle.fc_time_boot_ms is not None else "",
+                       x_m=_num(vehicle.position_ned_m[0]), y_m=_num(vehicle.position_ned_m[1]),
+                       z_m=_num(vehicle.position_ned_m[2]), vx_m_s=_num(vehicle.velocity_ned_m_s[0]),
+                       vy_m_s=_num(vehicle.velocity_ned_m_s[1]), vz_m_s=_num(vehicle.velocity_ned_m_s[2]),
+                       yaw_rad=_num(vehicle.yaw_rad), yaw_rate_rad_s=_num(vehicle.yaw_rate_rad_s))
+        if fc is not None:
+            row.update(fc_armed=int(fc.armed), fc_mode=fc.flight_mode, fc_landed_state=fc.landed_state,
+                       battery_fraction=_num(fc.battery_fraction))
+            if row["fc_time_boot_ms"] == "" and fc.fc_time_boot_ms is not None:
+                row["fc_time_boot_ms"] = fc.fc_time_boot_ms
+        if pose is not None:
+            row.update(deck_t_s=round(pose.t_s, 4), deck_age_s=round(t_s - pose.t_s, 4),
+                       deck_x_m=_num(pose.position_ned_m[0]), deck_y_m=_num(pose.position_ned_m[1]),
+                       deck_z_m=_num(pose.position_ned_m[2]), deck_roll_rad=_num(pose.roll_rad),
+                       deck_pitch_rad=_num(pose.pitch_rad), deck_tilt_rad=_num(pose.tilt_rad))
+        row["forecast_ready"] = int(ready)
+        if forecast is not None and len(forecast.roll_rad) > 0:
+            tilt = forecast.tilt_rad
+            k1 = min(len(tilt) - 1, int(round(1.0 / forecast.step_s))) if forecast.step_s > 0 else len(tilt) - 1
+            row.update(forecast_model=forecast.model or getattr(self.forecaster, "model_name", ""),
+                       forecast_tilt_now_rad=_num(tilt[0]), forecast_tilt_min_rad=_num(float(np.min(tilt))),
+                       forecast_tilt_1s_rad=_num(tilt[k1]))
+        if decision.reference_ned_m is not None:
+            row.update(ref_x_m=_num(decision.reference_ned_m[0]), ref_y_m=_num(decision.reference_ned_m[1]),
+                       ref_z_m=_num(decision.reference_ned_m[2]),
+                       deck_z_ref_m=_num(decision.deck_z_ned_m) if decision.deck_z_ned_m is not None else "",
+                       landing_j2=int(decision.landing))
+        row.update(mpc_row)
+        row["sp_sent"] = int(sp is not None)
+        if sp is not None:
+            row.update(sp_vx_m_s=_num(sp.velocity_ned_m_s[0]), sp_vy_m_s=_num(sp.velocity_ned_m_s[1]),
+                       sp_vz_m_s=_num(sp.velocity_ned_m_s[2]), sp_yaw_rate_rad_s=_num(sp.yaw_rate_rad_s))
+        row["safety_flags"] = "|".join(flags)
+        row["actions"] = "|".join(decision.actions)
+        row["tick_late_ms"] = round(self.tick_late_ms, 3)
+        row["tick_overruns"] = self.tick_overruns
+        return row
+
+    # ------------------------------------------------------------------ summary
+    def touchdown_summary(self) -> dict[str, Any] | None:
+        """Touchdown figures as the mission saw them (the SITL's own touchdown record is the ground truth)."""
+        td = self.mission.touchdown
+        if td is None:
+            return None
+        since = (td.t_s - self.forecast_ready_since_s) if self.forecast_ready_since_s is not None else float("nan")
+        return {"t_s": td.t_s, "reason": td.reason, "height_above_deck_m": td.height_above_deck_m,
+                "sink_m_s": td.sink_m_s, "offset_m": td.offset_m, "time_since_ready_s": since,
+                "deck_tilt_rad": self.last_pose.tilt_rad if self.last_pose is not None else float("nan")}
+
+    @property
+    def phase(self) -> Phase:
+        return self.mission.phase
+
+
+def _num(x: float) -> float | str:
+    """A float for the CSV: rounded, empty cell for NaN/inf (PlotJuggler shows a gap)."""
+    try:
+        xf = float(x)
+    except (TypeError, ValueError):
+        return ""
+    return round(xf, 6) if math.isfinite(xf) else ""

@@ -1,0 +1,192 @@
+"""Mission state machine against the fake autopilot, in lockstep (see test_mission_harness)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from companion.config import CompanionConfig
+from companion.mission import Mission, MissionInputs, Phase
+from companion.messages import FlightControllerStatus, VehicleState
+from test_mission_harness import Harness, PController
+
+
+def _cfg(**mission):
+    c = CompanionConfig()
+    return dataclasses.replace(c, mission=dataclasses.replace(c.mission, **mission))
+
+
+def test_complete_landing_goes_through_every_phase_and_disarms():
+    h = Harness(cfg=_cfg(search_height_m=4.0, align_settle_s=3.0), hidden=((0.0, 4.0),), ready_after_n=400)
+    out = h.run(200.0, until_phase="DONE")
+    assert out is not None and out.phase == "DONE", h.phases()
+    assert h.phases() == ["ARMING", "PRESTREAM", "ENGAGING", "SEARCH", "ALIGN", "WAIT", "LAND", "TOUCHDOWN", "DONE"]
+    # SEARCH climbed until the tag came into view (hidden for the first 4 s).
+    z_found = next(o.record["z_m"] for _, o in h.outputs if o.phase == "ALIGN")
+    assert z_found < -1.0
+    assert not h.fc.armed
+    td = h.core.touchdown_summary()
+    assert td is not None and td["offset_m"] < 0.3
+    # Landed through a window: the true deck tilt at touchdown is small (the P-controller waits for < 0.12 rad).
+    tilt = h.deck_pose(td["t_s"]).tilt_rad
+    assert tilt < np.radians(10), np.degrees(tilt)
+    # J2 (landing flag) was only on in LAND.
+    for _, o in h.outputs:
+        if o.record["landing_j2"] == 1:
+            assert o.phase == "LAND"
+
+
+def test_offboard_is_requested_only_after_a_second_of_setpoints():
+    h = Harness()
+    h.run(4.0)
+    t_start = [t for t, a in h.fc.commands if a == "start_offboard"]
+    t_first_sp = min(sp.t_s for sp in h.fc.sent)
+    assert t_start and t_start[0] - t_first_sp >= 1.0
+    assert h.fc.mode == "OFFBOARD"
+
+
+def test_pilot_takeover_mid_descent_stands_down_in_the_same_tick_and_never_reengages():
+    h = Harness(cfg=_cfg(search_height_m=4.0))
+    h.run(200.0, until_phase="LAND")
+    h.run(1.0)
+    assert h.core.phase == Phase.LAND
+    h.fc.pilot_takeover("POSCTL")
+    t_takeover = h.t_s
+    n_sent = len(h.fc.sent)
+    h.run(0.06)  # at least one control tick
+    # The first tick that saw POSCTL is STAND_DOWN and sent nothing.
+    tick = next(o for t, o in h.outputs if t >= t_takeover and o.record["fc_mode"] == "POSCTL")
+    assert tick.phase == "STAND_DOWN" and tick.setpoint is None and tick.actions == ()
+    h.run(10.0)
+    assert len(h.fc.sent) == n_sent, "setpoints were sent after standing down"
+    assert "start_offboard" not in [a for t, a in h.fc.commands if t > tick.record["t_s"]]
+    assert h.fc.mode == "POSCTL"
+    # A new command re-engages.
+    h.commands[h.t_s + 0.01] = "start"
+    h.run(5.0)
+    assert h.fc.mode == "OFFBOARD"
+
+
+def test_px4_failsafe_leaving_offboard_also_stands_down():
+    h = Harness(cfg=_cfg(search_height_m=4.0))
+    h.run(200.0, until_phase="ALIGN")
+    h.fc.pilot_takeover("HOLD")
+    h.run(0.1)
+    assert h.core.phase == Phase.STAND_DOWN
+
+
+def test_tag_hidden_during_descent_climbs_and_reacquires():
+    h = Harness(cfg=_cfg(search_height_m=4.0))
+    h.run(200.0, until_phase="LAND")
+    t0 = h.t_s
+    # Hide the tag for 5 s while still well above the deck.
+    h.hidden = ((t0, t0 + 5.0),)
+    z_before = h.fc.position_ned_m[2]
+    h.run(5.0)
+    phases = h.phases()
+    assert "REACQUIRE" in phases
+    i = len(phases) - 1 - phases[::-1].index("REACQUIRE")
+    assert h.fc.position_ned_m[2] < z_before - 0.5, "did not climb while the tag was lost"
+    out = h.run(200.0, until_phase="DONE")
+    assert out.phase == "DONE"
+    assert "ALIGN" in h.phases()[i:]
+
+
+def test_tag_lost_for_longer_than_the_timeout_hands_back():
+    h = Harness(cfg=_cfg(search_height_m=4.0), ready_after_n=10**6)
+    h.run(200.0, until_phase="WAIT")
+    h.hidden = ((h.t_s, 1e9),)
+    h.run(h.cfg.safety.tag_loss_timeout_s + 2.0)
+    assert h.core.phase == Phase.HANDED_BACK
+    assert h.fc.mode == "HOLD"
+
+
+def test_no_window_in_time_aborts_to_safe_height_and_retries_then_hands_back():
+    cfg = _cfg(search_height_m=4.0, landing_window_timeout_s=8.0, max_attempts=2)
+    # A controller that never finds a window (tilt threshold below zero).
+    h = Harness(cfg=cfg, controller=PController(window_rad=-1.0))
+    h.run(400.0, until_phase="HANDED_BACK")
+    p = h.phases()
+    assert p.count("LAND") == 2 and p.count("ABORT") == 2, p
+    assert p[-1] == "HANDED_BACK"
+    heights = [o.record["height_above_deck_m"] for _, o in h.outputs if o.phase == "ALIGN" and o.record["attempt"] == 2]
+    assert heights and max(heights) >= cfg.mission.abort_height_m - 0.35
+
+
+def test_forecast_losing_confidence_during_landing_aborts():
+    h = Harness(cfg=_cfg(search_height_m=4.0, max_attempts=1), controller=PController(window_rad=-1.0))
+    h.run(200.0, until_phase="LAND")
+    h.forecaster.lose_at_s = h.t_s + 1.0
+    h.run(10.0)
+    assert "ABORT" in h.phases()
+    assert any("forecast lost confidence" in e for _, e in h.events)
+    # Without a forecast the vehicle never went down to the deck.
+    heights = [o.record["height_above_deck_m"] for t, o in h.outputs
+               if t > h.forecaster.lose_at_s and o.record["height_above_deck_m"] != ""]
+    assert heights and min(heights) > 0.9
+
+
+def test_battery_below_reserve_hands_back_before_landing_and_critical_anytime():
+    h = Harness(cfg=_cfg(search_height_m=4.0), ready_after_n=10**6)
+    h.run(200.0, until_phase="WAIT")
+    h.fc.battery_fraction = 0.2
+    h.run(0.2)
+    assert h.core.phase == Phase.HANDED_BACK
+    assert any("reserve" in e for _, e in h.events)
+    # Critical during LAND also hands back.
+    h2 = Harness(cfg=_cfg(search_height_m=4.0), controller=PController(window_rad=-1.0))
+    h2.run(200.0, until_phase="LAND")
+    h2.fc.battery_fraction = 0.2
+    h2.run(0.2)
+    assert h2.core.phase == Phase.LAND, "reserve must not interrupt the final descent"
+    h2.fc.battery_fraction = 0.05
+    h2.run(0.2)
+    assert h2.core.phase == Phase.HANDED_BACK
+
+
+def test_deadman_tripped_stands_down():
+    h = Harness(cfg=_cfg(search_height_m=4.0))
+    h.run(200.0, until_phase="ALIGN")
+    v = h.fc.vehicle.get().value
+    s = h.fc.status.get().value
+    from companion.core import CoreInputs
+    out = h.core.step(CoreInputs(v, s, (), None, deadman_tripped=True), h.t_s + 0.05)
+    assert out.phase == "STAND_DOWN" and out.setpoint is None
+
+
+def test_mpc_nan_never_reaches_the_autopilot():
+    h = Harness(cfg=_cfg(search_height_m=4.0), controller=PController(nan_after=5))
+    h.run(60.0)
+    assert h.fc.sent, "nothing sent"
+    assert all(sp.is_finite() for sp in h.fc.sent)
+    assert any(o.record["mpc_status"] == "exception" for _, o in h.outputs)
+
+
+def test_arming_refused_fails_cleanly():
+    h = Harness()
+    h.fc.refuse_arm = True
+    h.run(15.0)
+    assert h.core.phase == Phase.FAILED
+    assert all(a == "arm" for _, a in h.fc.commands)
+
+
+def test_mission_without_vehicle_state_sends_nothing_before_engaging():
+    m = Mission(CompanionConfig().mission, CompanionConfig().safety, autostart=True)
+    d = m.update(MissionInputs(None, None, None, False, False), 0.0)
+    assert d.mode == "none" and d.actions == ()
+
+
+def test_landed_state_confirms_touchdown():
+    cfg = CompanionConfig()
+    m = Mission(cfg.mission, cfg.safety)
+    m.phase = Phase.LAND
+    m.phase_since_s = 0.0
+    from companion.messages import DeckPose
+    pad = DeckPose(1.0, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0)
+    v = VehicleState(1.0, (0.0, 0.0, -0.5), (0.0, 0.0, 0.0))
+    fc = FlightControllerStatus(1.0, True, "OFFBOARD", landed_state=1)
+    m.offboard.expect_offboard()
+    d = m.update(MissionInputs(v, fc, pad, True, True), 1.0)
+    assert d.phase == Phase.TOUCHDOWN and "landed_state" in m.touchdown.reason
