@@ -135,7 +135,7 @@ vision:
   track_min_margin_px: 16.0
   track_px_per_cell: 4.0
   track_min_tag_px: 14.0
-  ambiguity_ratio: 1.5
+  ambiguity_ratio: 2.0
   max_reprojection_error_px: 4.0
   corner_sigma_px: 0.1
   worker_threads: 1
@@ -192,7 +192,7 @@ mission:
   touchdown_height_m: 0.12
   touchdown_confirm_s: 0.15
   touchdown_press_m_s: 0.5
-  gear_height_m: 0.0
+  gear_height_m: 0.15
   disarm_after_touchdown: true
   max_attempts: 3
   abort_height_m: 5.0

@@ -256,6 +256,8 @@ def _render_scene(K: np.ndarray, size: tuple[int, int], tags: list[Tag], R: np.n
     img = _background(size, deck_gray).copy()
     H = _project_plane_homography(K, R, t)
     # Pad board (white square) under the tags.
+    if not tags and pad_size_m is None:
+        return img
     if pad_size_m is None:
         ext = max(max(abs(tg.x_m), abs(tg.y_m)) + tg.size_m * TAG_FULL_CELLS / TAG_CELLS / 2 for tg in tags)
         pad_size_m = 2.0 * ext + 0.05

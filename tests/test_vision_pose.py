@@ -1,0 +1,124 @@
+"""Pad pose from rendered frames of known pose: single tag, bundle, IPPE ambiguity, outliers, uncertainty."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.messages import TagDetection
+from companion.pipeline.detect import DetectorSettings, detect_full, make_backend
+from companion.pipeline.geometry import Extrinsics, deck_pose_world, VehiclePose
+from companion.pipeline.pose import PadLayout, PadTracker, estimate_pad_pose
+from companion.schema.vision import DEFAULT_PAD, VisionConfig
+from sitl.render import R_DOWN_CAM, Degradations, Tag, look_down_pose, project_tag_corners, render_pad, rpy_matrix
+
+K = np.array([[700.0, 0, 479.5], [0, 700.0, 359.5], [0, 0, 1]])
+SIZE = (960, 720)
+LAYOUT = PadLayout.from_specs(DEFAULT_PAD)
+TAGS = [Tag(t.id, t.size_m, t.x_m, t.y_m) for t in DEFAULT_PAD]
+DOWN = Extrinsics(R_DOWN_CAM, np.zeros(3))
+
+
+@pytest.fixture(scope="module")
+def backend():
+    return make_backend(DetectorSettings(quad_decimate=1.0))
+
+
+def _deck_rp(pose):
+    """Deck roll/pitch (world) from a camera-frame pose when the camera is level, looking down (R_DOWN_CAM)."""
+    d = deck_pose_world(0.0, pose.R_cam_pad, pose.t_cam_pad, DOWN, VehiclePose(0.0, np.zeros(3), np.eye(3)))
+    return d.roll_rad, d.pitch_rad
+
+
+@pytest.mark.parametrize("roll,pitch", [(0.3, -0.2), (-0.4, 0.1), (0.05, 0.25)])
+def test_single_tag_roll_and_pitch(backend, roll, pitch):
+    layout = PadLayout({0: (0.3, 0.0, 0.0)})
+    R, t = look_down_pose(1.2, roll, pitch, 0.4)
+    img = render_pad(K, None, SIZE, [Tag(0, 0.3)], R, t, degradations=Degradations(noise_sigma=1.5), seed=1)
+    dets = detect_full(backend, img, DetectorSettings(quad_decimate=1.0), [0])
+    pose = estimate_pad_pose(dets, layout, K, None)
+    assert pose is not None and pose.tag_ids == (0,)
+    r, p = _deck_rp(pose)
+    assert abs(r - roll) < np.radians(0.5) and abs(p - pitch) < np.radians(0.5)
+    assert np.linalg.norm(pose.t_cam_pad - t) < 0.01
+
+
+def test_bundle_beats_a_single_small_tag_and_uses_every_visible_tag(backend):
+    R, t = look_down_pose(3.0, 0.2, -0.3, 1.0)
+    img = render_pad(K, None, SIZE, TAGS, R, t, degradations=Degradations(noise_sigma=2.0), seed=2)
+    dets = detect_full(backend, img, DetectorSettings(quad_decimate=1.0), LAYOUT.ids)
+    assert len(dets) == len(TAGS)
+    pose = estimate_pad_pose(dets, LAYOUT, K, None)
+    err_bundle = np.degrees(np.arccos(np.clip(pose.normal_cam @ R[:, 2], -1, 1)))
+    single = estimate_pad_pose([d for d in dets if d.tag_id == 0], LAYOUT, K, None)
+    err_single = np.degrees(np.arccos(np.clip(single.normal_cam @ R[:, 2], -1, 1)))
+    assert err_bundle < 0.1
+    assert pose.sigma_tilt_rad < single.sigma_tilt_rad  # the uncertainty knows it too
+    assert err_bundle < err_single
+    assert np.all(np.isfinite(pose.cov_rvec_tvec)) and pose.sigma_position_m > 0
+
+
+def test_ambiguity_near_zero_tilt_is_resolved_by_continuity(backend):
+    # A tag far away and nearly face-on: IPPE's two solutions fit the corners about equally well (here the
+    # wrong one even fits a little better) and mirror the small tilt.  The continuity prior must decide.
+    layout = PadLayout({0: (0.3, 0.0, 0.0)})
+    roll = 0.03
+    R, t = look_down_pose(5.0, roll, 0.0, 0.6, cam_offset_ne_m=(0.3, 0.2))
+    img = render_pad(K, None, SIZE, [Tag(0, 0.3)], R, t, degradations=Degradations(noise_sigma=0.3), seed=3)
+    dets = detect_full(backend, img, DetectorSettings(quad_decimate=1.0), [0])
+    assert len(dets) == 1
+    true_n = R[:, 2]
+    good = estimate_pad_pose(dets, layout, K, None, prior_normal_cam=true_n, ambiguity_ratio=3.0)
+    assert good.ambiguous
+    r_good, p_good = _deck_rp(good)
+    assert abs(r_good - roll) < np.radians(2.5) and abs(p_good) < np.radians(2.5)
+    # The mirrored prior selects the other candidate: the flip is real and it is the prior that decides.
+    ray = t / np.linalg.norm(t)
+    flipped = 2 * (true_n @ ray) * ray - true_n
+    bad = estimate_pad_pose(dets, layout, K, None, prior_normal_cam=flipped, ambiguity_ratio=3.0)
+    assert np.degrees(np.arccos(np.clip(bad.normal_cam @ good.normal_cam, -1, 1))) > 5.0
+
+
+def test_tracker_keeps_the_sign_of_a_small_tilt_through_a_sequence(backend):
+    # A lone far tag: the error ratio is an unreliable judge here, so only a large one overrides continuity.
+    cfg = VisionConfig(pad_tags=(DEFAULT_PAD[0].__class__(0, 0.3, 0.0, 0.0),), quad_decimate=1.0,
+                       ambiguity_ratio=8.0)
+    tracker = PadTracker.from_config(cfg, K, None)
+    errs = []
+    for k, roll in enumerate(np.linspace(0.08, 0.0, 6)):
+        R, t = look_down_pose(5.0, roll, 0.01, 0.6, cam_offset_ne_m=(0.3, 0.2))
+        img = render_pad(K, None, SIZE, [Tag(0, 0.3)], R, t, degradations=Degradations(noise_sigma=0.3), seed=k)
+        # First frame: the prior is the normal of an earlier, unambiguous pose; then only continuity.
+        res = tracker.process(backend, img, prior_normal_cam=R[:, 2] if k == 0 else None)
+        assert res.pose is not None
+        r, _ = _deck_rp(res.pose)
+        errs.append(abs(r - roll))
+        if k > 0:
+            assert res.mode == "track"
+    assert max(errs) < np.radians(2.5), np.degrees(errs)
+
+
+def test_outlier_tag_is_dropped_from_the_joint_fit():
+    R, t = look_down_pose(2.0, 0.1, 0.2, 0.0)
+    truth = project_tag_corners(K, None, TAGS, R, t)
+    dets = [TagDetection(i, c.copy(), 50.0) for i, c in truth.items()]
+    dets[3] = TagDetection(dets[3].tag_id, dets[3].corners_px + np.array([[9.0, 0], [9.0, 2], [0, 7], [3, 0]]), 50.0)
+    pose = estimate_pad_pose(dets, LAYOUT, K, None)
+    assert pose.rejected_ids == (dets[3].tag_id,)
+    assert pose.reprojection_error_px < 0.01
+    assert np.degrees(np.arccos(np.clip(pose.normal_cam @ R[:, 2], -1, 1))) < 0.01
+
+
+def test_no_known_tag_gives_no_pose():
+    assert estimate_pad_pose([TagDetection(99, np.zeros((4, 2)))], LAYOUT, K, None) is None
+    assert estimate_pad_pose([], LAYOUT, K, None) is None
+
+
+def test_distortion_is_handled(backend):
+    dist = np.array([-0.15, 0.03, 0.0, 0.0, 0.0])
+    R, t = look_down_pose(2.5, -0.25, 0.15, 0.0, cam_offset_ne_m=(0.6, -0.8))
+    img = render_pad(K, dist, SIZE, TAGS, R, t)
+    dets = detect_full(backend, img, DetectorSettings(quad_decimate=1.0), LAYOUT.ids)
+    pose = estimate_pad_pose(dets, LAYOUT, K, dist)
+    assert np.degrees(np.arccos(np.clip(pose.normal_cam @ R[:, 2], -1, 1))) < 0.2
+    assert rpy_matrix(0, 0, 0).shape == (3, 3)
