@@ -20,7 +20,8 @@ velocity command (climb, hold, press), or no setpoint at all — plus actions fo
 Touchdown (deck contact) is confirmed from any of: height above the deck ≤ touchdown_height_m for
 touchdown_confirm_s; PX4 ``landed_state`` = 1 (on ground); thrust fraction low while near the deck.
 
-Frames: NED metres; heights above the pad are ``z_pad − z`` (up positive); seconds; radians.
+Frames: NED metres; heights above the deck are of the landing gear: ``z_pad − gear_height_m − z`` (up positive);
+the deck height handed to MPC-NE (``deck_z_ned_m``, for z̃) is that gear-contact plane.  Seconds; radians.
 """
 
 from __future__ import annotations
@@ -63,6 +64,8 @@ BLIND_HEIGHT_M = 0.8
 ENGAGE_TIMEOUT_S = 5.0
 ARM_TIMEOUT_S = 10.0
 DISARM_RETRY_S = 1.0
+#: LAND reference this far below the gear-contact plane (m).
+LAND_AIM_BELOW_M = 0.1
 
 
 @dataclass(frozen=True)
@@ -210,8 +213,10 @@ class Mission:
 
         pos = v.position_ned_m
         pad = self._last_pad
-        deck_z = inp.deck_z_ned_m if inp.deck_z_ned_m is not None else (pad.position_ned_m[2] if pad else None)
-        height = (deck_z - pos[2] - self.cfg.gear_height_m) if deck_z is not None else float("nan")
+        pad_z = inp.deck_z_ned_m if inp.deck_z_ned_m is not None else (pad.position_ned_m[2] if pad else None)
+        # The plane the reported (body-origin) position reaches at gear contact: deck minus gear height.
+        deck_z = pad_z - self.cfg.gear_height_m if pad_z is not None else None
+        height = (deck_z - pos[2]) if deck_z is not None else float("nan")
 
         # Whole-mission guards while engaged.
         if self.phase in ENGAGED and self.phase != Phase.TOUCHDOWN:
@@ -344,7 +349,8 @@ class Mission:
                     self._goto(Phase.ABORT, t_s, events, f"no landing window within {self.cfg.landing_window_timeout_s:g} s")
                 if self.phase == Phase.LAND:
                     if inp.forecast_ready:
-                        ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z)
+                        # Aim slightly below the contact plane so the descent ends in contact, not a hover.
+                        ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z + LAND_AIM_BELOW_M)
                         return self._mpc(ref, deck_z, True, events, actions, height)
                     # No forecast, no J2: the deck reference would descend blind.  Hold at the align height.
                     ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z - self.cfg.align_height_m)

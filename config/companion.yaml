@@ -23,6 +23,7 @@ forecast:
   outlier_gate_sigma: 5.0
   outlier_max_consecutive: 5
   mode_match_tol_hz: 0.01
+  reid_state: fit
   ready_horizon_s: 1.0
   ready_nrmse: 0.15
   ready_window_s: 4.0
@@ -46,8 +47,8 @@ mpc:
   xy_velocity_weight: 1.0
   xy_acceleration_weight: 0.1
   xy_input_rate_weight: 0.001
-  z_position_weight: 3.0
-  z_velocity_weight: 1.0
+  z_position_weight: 12.0
+  z_velocity_weight: 3.0
   z_acceleration_weight: 0.1
   z_input_rate_weight: 0.001
   heading_position_weight: 3.0
@@ -74,7 +75,7 @@ mpc:
   solver_max_evals: 40
   solver_probe_evals: 12
   newton_max_iterations: 30
-  setpoint_lookahead_steps: 5
+  setpoint_lookahead_steps: 20
   control_period_s: 0.05
   setpoint_horizontal_speed_max_m_s: 2.0
   setpoint_vertical_speed_max_m_s: 1.5

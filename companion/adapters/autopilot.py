@@ -36,7 +36,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from companion.mailbox import Mailbox
+from companion.mailbox import History, Mailbox
 from companion.messages import FlightControllerStatus, Setpoint, VehicleState
 
 TYPE_MASK_VELOCITY_YAW_RATE = 0x05C7
@@ -144,6 +144,7 @@ class Autopilot(Protocol):
 
     vehicle: Mailbox[VehicleState]
     status: Mailbox[FlightControllerStatus]
+    history: History[VehicleState]
 
     async def connect(self) -> None: ...
     async def wait_healthy(self, timeout_s: float) -> None: ...
@@ -175,6 +176,7 @@ class MavsdkAutopilot:
         self.clock = clock
         self.vehicle: Mailbox[VehicleState] = Mailbox("vehicle")
         self.status: Mailbox[FlightControllerStatus] = Mailbox("fc_status")
+        self.history: History[VehicleState] = History(256, "vehicle")
         self.rates = RateMeter()
         self.fc_clock = FcClock()
         self._on_event = on_event or (lambda _m: None)
@@ -306,9 +308,11 @@ class MavsdkAutopilot:
                     k = min(1.0, dt / 0.1)  # 0.1 s low-pass on the differentiated velocity
                     self._acc = self._acc + k * (raw - self._acc)
                 self._last_vel = (t_meas, vel)
-                self.vehicle.put(VehicleState(t_meas, (float(f["x"]), float(f["y"]), float(f["z"])),
-                                              tuple(float(c) for c in vel), tuple(float(c) for c in self._acc),
-                                              self._att_q, self._yaw_rate, self._boot_ms), t_meas)
+                state = VehicleState(t_meas, (float(f["x"]), float(f["y"]), float(f["z"])),
+                                     tuple(float(c) for c in vel), tuple(float(c) for c in self._acc),
+                                     self._att_q, self._yaw_rate, self._boot_ms)
+                self.vehicle.put(state, t_meas)
+                self.history.append(t_meas, state)
             if name in ("HEARTBEAT", "EXTENDED_SYS_STATE", "SYS_STATUS", "BATTERY_STATUS"):
                 self.status.put(FlightControllerStatus(now, self._armed, self._mode, self._landed_state, self._battery,
                                                        True, float("nan"), self._boot_ms), now)
@@ -430,7 +434,7 @@ class FakeAutopilot:
     """In-process PX4-like vehicle for tests (lockstep: call :meth:`step`; or async: :meth:`run_realtime`).
 
     Velocity tracking: v̇ = (v_sp − v)/tau_s in OFFBOARD, v → 0 in HOLD/POSCTL; the vehicle cannot go below
-    ``deck_z_fn(t)`` (NED z of the deck); ``landed_state`` 1 when resting on it.  OFFBOARD is accepted only after
+    ``deck_z_fn(t)`` − gear_height_m (NED z of the deck, minus the gear); ``landed_state`` 1 when resting on it.  OFFBOARD is accepted only after
     setpoints at > 2 Hz for the last ~1 s; in OFFBOARD a setpoint gap longer than COM_OF_LOSS_T switches to the
     COM_OBL_RC_ACT mode (5 → HOLD, 0 → POSCTL, 4 → LAND).  :meth:`pilot_takeover` switches to POSCTL.
     """
@@ -452,10 +456,12 @@ class FakeAutopilot:
     sent: list = field(default_factory=list)
     commands: list = field(default_factory=list)
     boot_ms_offset: int = 12345
+    gear_height_m: float = 0.15
 
     def __post_init__(self) -> None:
         self.vehicle: Mailbox[VehicleState] = Mailbox("vehicle")
         self.status: Mailbox[FlightControllerStatus] = Mailbox("fc_status")
+        self.history: History[VehicleState] = History(256, "vehicle")
         self._sp: Setpoint | None = None
         self._sp_times: list[float] = []
         self._lock = threading.Lock()
@@ -464,7 +470,7 @@ class FakeAutopilot:
     # ---- vehicle physics
     @property
     def landed_state(self) -> int:
-        on_deck = self.position_ned_m[2] >= self.deck_z_fn(self.t_s) - 1e-3
+        on_deck = self.position_ned_m[2] >= self.deck_z_fn(self.t_s) - self.gear_height_m - 1e-3
         if on_deck and abs(self.velocity_ned_m_s[2]) < 0.3:
             return 1
         return 2 if self.armed else 1
@@ -489,7 +495,7 @@ class FakeAutopilot:
             self.yaw_rate_rad_s += k * (yaw_rate - self.yaw_rate_rad_s)
             self.yaw_rad = math.remainder(self.yaw_rad + self.yaw_rate_rad_s * dt_s, 2 * math.pi)
             self.position_ned_m = self.position_ned_m + self.velocity_ned_m_s * dt_s
-            deck = self.deck_z_fn(self.t_s)
+            deck = self.deck_z_fn(self.t_s) - self.gear_height_m
             if self.position_ned_m[2] > deck:
                 self.position_ned_m[2] = deck
                 self.velocity_ned_m_s = np.array([0.0, 0.0, 0.0])
@@ -498,9 +504,11 @@ class FakeAutopilot:
     def publish(self) -> None:
         q = (math.cos(self.yaw_rad / 2), 0.0, 0.0, math.sin(self.yaw_rad / 2))
         boot = int(self.t_s * 1000) + self.boot_ms_offset
-        self.vehicle.put(VehicleState(self.t_s, tuple(float(c) for c in self.position_ned_m),
-                                      tuple(float(c) for c in self.velocity_ned_m_s), (0.0, 0.0, 0.0), q,
-                                      self.yaw_rate_rad_s, boot), self.t_s)
+        state = VehicleState(self.t_s, tuple(float(c) for c in self.position_ned_m),
+                             tuple(float(c) for c in self.velocity_ned_m_s), (0.0, 0.0, 0.0), q,
+                             self.yaw_rate_rad_s, boot)
+        self.vehicle.put(state, self.t_s)
+        self.history.append(self.t_s, state)
         self.status.put(FlightControllerStatus(self.t_s, self.armed, self.mode, self.landed_state,
                                                self.battery_fraction, True, float("nan"), boot), self.t_s)
 

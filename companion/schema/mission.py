@@ -10,7 +10,8 @@ class MissionConfig:
     """Heights, tolerances and timeouts of climb & search, align, wait (collect deck motion), land, touchdown.
 
     Heights named ``*_height_m`` are above the pad (metres, up positive) except ``search_height_m``, which is
-    above the point where the mission started.  Speeds in m/s, durations in seconds.
+    above the point where the mission started.  ``gear_height_m``: the landing gear's depth below the point whose
+    position the FC reports (body origin); heights above the deck are of the gear.  Speeds in m/s, durations in s.
     """
 
     control_rate_hz: float = 20.0
@@ -31,7 +32,7 @@ class MissionConfig:
     touchdown_height_m: float = 0.12
     touchdown_confirm_s: float = 0.15
     touchdown_press_m_s: float = 0.5
-    gear_height_m: float = 0.0
+    gear_height_m: float = 0.15
     disarm_after_touchdown: bool = True
     max_attempts: int = 3
     abort_height_m: float = 5.0

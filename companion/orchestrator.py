@@ -1,0 +1,364 @@
+"""The real-time daemon: asyncio orchestration around the synchronous core (DESIGN.md §1, §5-6).
+
+Threads and tasks:
+
+- MAVSDK's own threads deliver telemetry straight into latest-value mailboxes (:mod:`companion.adapters.autopilot`).
+- Capture and detection run in worker threads owned by the deck source (``companion.vision_worker``); every deck
+  pose lands in a bounded log (the forecaster must see each one) and a mailbox.
+- The asyncio event loop runs the 20 Hz control loop on *absolute* deadlines ``t_k = t_0 + k/rate``: a late tick
+  is counted as an overrun and the loop skips to the next future deadline (never a burst of catch-up ticks, never
+  drift).  Each tick hands the inputs to :meth:`companion.core.Core.step` on a single dedicated worker thread (the
+  MPC solve must not freeze the loop), sends the setpoint, performs actions as tasks, kicks the deadman, writes the
+  flight-record row and — only if the tick was healthy — pets the systemd watchdog.
+- The deadman thread (:class:`companion.safety.Deadman`) watches the setpoints the loop produces.
+- A 10 Hz task fsyncs the record so that even an idle loop loses at most 100 ms on kill -9.
+
+Signals: SIGTERM/SIGINT → graceful stop (if we were flying: zero velocity, offboard stop into Hold; flush and close
+the record; exit 0).  SIGUSR2 → operator ``start`` command (a new command; the only way out of STAND_DOWN).
+SIGHUP → operator ``abort``.  SIGUSR1 → with ``allow_fault_injection`` only: stall the control loop (the event
+loop thread itself, blocking) for ``fault_stall_s`` — the e2e test of the deadman.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import dataclasses
+import math
+import os
+import signal
+import sys
+import time
+from typing import Any, Callable, Protocol
+
+from companion.adapters.autopilot import AUDIT_PARAMS
+from companion.adapters.systemd_notify import Notifier
+from companion.core import Core, CoreInputs
+from companion.mailbox import BoundedLog, Mailbox
+from companion.messages import DeckPose, Setpoint
+from companion.mission import ENGAGED, TERMINAL, Phase
+from companion.recorder import Recorder
+from companion.safety import AuditResult, Deadman, audit_parameters
+
+ZERO = Setpoint(0.0, (0.0, 0.0, 0.0), 0.0)
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_REFUSED = 0, 1, 2, 3
+
+
+class DeckSource(Protocol):
+    """Produces deck poses from worker threads: ``start(sink)`` calls ``sink(pose)`` for every pose measured."""
+
+    def start(self, sink: Callable[[DeckPose], None]) -> None: ...
+    def stop(self) -> None: ...
+
+
+@dataclasses.dataclass
+class LoopStats:
+    ticks: int = 0
+    overruns: int = 0
+    late_max_ms: float = 0.0
+    step_ms_max: float = 0.0
+    watchdog_pets: int = 0
+    setpoints_sent: int = 0
+    send_errors: int = 0
+
+
+class Daemon:
+    """One run of the landing daemon.  ``run()`` returns the process exit code."""
+
+    def __init__(self, cfg, autopilot, deck_source: DeckSource | None, recorder: Recorder | None,
+                 notifier: Notifier | None = None, core: Core | None = None, clock: Callable[[], float] = time.monotonic,
+                 autostart: bool = False, allow_fault_injection: bool = False, fault_stall_s: float = 3.0,
+                 linger_s: float = 2.0, max_duration_s: float | None = None, log: Callable[[str], None] | None = None):
+        self.cfg = cfg
+        self.ap = autopilot
+        self.deck_source = deck_source
+        self.rec = recorder
+        self.notifier = notifier or Notifier({})
+        self.clock = clock
+        self.core = core or Core.from_config(cfg, autostart=autostart, clock_for_solve=time.perf_counter)
+        self.allow_fault_injection = allow_fault_injection
+        self.fault_stall_s = fault_stall_s
+        self.linger_s = linger_s
+        self.max_duration_s = max_duration_s
+        self._log = log or (lambda m: print(m, file=sys.stderr, flush=True))
+        self.deck_log: BoundedLog[DeckPose] = BoundedLog(512, "deck_poses")
+        self.deck_latest: Mailbox[DeckPose] = Mailbox("deck_pose")
+        self.stats = LoopStats()
+        self.audit: AuditResult | None = None
+        self._stop = asyncio.Event()
+        self._commands: list[str] = []
+        self._stall_pending = False
+        self._tasks: set[asyncio.Task] = set()
+        self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="core")
+        self._last_phase = ""
+        self.deadman = Deadman(cfg.safety, self._deadman_zero, self._deadman_hold, clock=clock,
+                               on_event=lambda m: self.event(m))
+        self.exit_reason = ""
+
+    # ------------------------------------------------------------------ events & commands
+    def event(self, text: str) -> None:
+        t = self.clock()
+        self._log(f"[{t:10.3f}] {text}")
+        if self.rec is not None:
+            self.rec.event(t, text)
+
+    def command(self, name: str) -> None:
+        """Queue an operator command (``start``/``abort``) for the next tick (thread-safe via the loop)."""
+        self._commands.append(name)
+
+    def request_stop(self, why: str = "stop requested") -> None:
+        if not self._stop.is_set():
+            self.exit_reason = why
+            self.event(why)
+            self._stop.set()
+
+    def _deadman_zero(self) -> None:
+        self.ap.send_setpoint_threadsafe(Setpoint(self.clock(), (0.0, 0.0, 0.0), 0.0))
+
+    def _deadman_hold(self) -> None:
+        self.ap.hold_threadsafe()
+
+    def _install_signals(self, loop: asyncio.AbstractEventLoop) -> None:
+        def on_usr1():
+            if self.allow_fault_injection:
+                self._stall_pending = True
+            else:
+                self.event("SIGUSR1 ignored (fault injection not allowed)")
+        handlers = {
+            signal.SIGTERM: lambda: self.request_stop("SIGTERM: stopping"),
+            signal.SIGINT: lambda: self.request_stop("SIGINT: stopping"),
+            signal.SIGUSR2: lambda: (self.event("SIGUSR2: operator start command"), self.command("start")),
+            signal.SIGHUP: lambda: (self.event("SIGHUP: operator abort command"), self.command("abort")),
+            signal.SIGUSR1: on_usr1,
+        }
+        for sig, fn in handlers.items():
+            try:
+                loop.add_signal_handler(sig, fn)
+            except (NotImplementedError, RuntimeError, ValueError):
+                pass
+
+    def _spawn(self, coro) -> None:
+        task = asyncio.ensure_future(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    # ------------------------------------------------------------------ preflight
+    async def preflight(self) -> bool:
+        self.notifier.status("connecting to the autopilot")
+        await self.ap.connect()
+        await self.ap.wait_healthy(self.cfg.autopilot.healthy_timeout_s)
+        await self.ap.request_rates()
+        rates = await self.ap.measure_rates(self.cfg.autopilot.rate_measure_s)
+        params = await self.ap.read_params(AUDIT_PARAMS)
+        self.audit = audit_parameters(params, rates, self.cfg.safety)
+        for f in self.audit.findings:
+            self.event(f"preflight audit: {f}")
+        if not self.audit.ok:
+            self.event("preflight audit REFUSED the mission: fix the parameters above (or set safety.param_audit: warn)")
+            return False
+        if self.audit.refusals:
+            self.event("preflight audit: refusals above only WARNED (safety.param_audit: warn)")
+        return True
+
+    # ------------------------------------------------------------------ main
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        self._install_signals(loop)
+        code = EXIT_OK
+        try:
+            try:
+                ok = await self.preflight()
+            except Exception as exc:
+                self.event(f"preflight failed: {exc}")
+                self.notifier.stopping(f"preflight failed: {exc}")
+                return EXIT_FAILED
+            if not ok:
+                self.notifier.stopping("preflight audit refused the mission")
+                return EXIT_REFUSED
+            if self.deck_source is not None:
+                self.deck_source.start(self._on_pose)
+            self.deadman.start()
+            self.notifier.ready("landing daemon running")
+            self._spawn(self._sync_record())
+            code = await self._control_loop()
+        finally:
+            await self._shutdown()
+        return code
+
+    def _on_pose(self, pose: DeckPose) -> None:
+        """Called from the vision worker thread for every deck pose."""
+        self.deck_log.push(pose)
+        self.deck_latest.put(pose, pose.t_s)
+
+    async def _sync_record(self) -> None:
+        while not self._stop.is_set():
+            await asyncio.sleep(0.05)
+            if self.rec is not None:
+                self.rec.sync()
+
+    async def _control_loop(self) -> int:
+        period = 1.0 / self.cfg.mission.control_rate_hz
+        t0 = self.clock()
+        k = 0
+        terminal_since: float | None = None
+        while not self._stop.is_set():
+            k += 1
+            deadline = t0 + k * period
+            now = self.clock()
+            if deadline > now:
+                try:
+                    await asyncio.wait_for(self._stop.wait(), deadline - now)
+                    break
+                except asyncio.TimeoutError:
+                    pass
+            now = self.clock()
+            late = now - deadline
+            if late > period:
+                skipped = int(late // period)
+                self.stats.overruns += skipped
+                k += skipped
+                deadline = t0 + k * period
+                late = now - deadline
+            self.stats.late_max_ms = max(self.stats.late_max_ms, late * 1e3)
+            if self._stall_pending:
+                self._stall_pending = False
+                self.event(f"FAULT INJECTION: control loop stalls for {self.fault_stall_s:g} s")
+                time.sleep(self.fault_stall_s)  # deliberately blocks the event loop: a hung loop
+            healthy = await self._tick(now, late)
+            if healthy:
+                self.notifier.watchdog()
+                self.stats.watchdog_pets += 1
+            phase = self.core.phase
+            if phase.value != self._last_phase:
+                self.notifier.status(f"phase {phase.value}")
+                self._last_phase = phase.value
+            if phase in TERMINAL or (phase == Phase.STAND_DOWN and self.deadman.state == "handed_back"):
+                terminal_since = terminal_since or now
+                if now - terminal_since >= self.linger_s:
+                    self.exit_reason = f"mission ended in {phase.value}"
+                    break
+            else:
+                terminal_since = None
+            if self.max_duration_s is not None and now - t0 > self.max_duration_s:
+                self.request_stop(f"max duration {self.max_duration_s:g} s reached")
+        phase = self.core.phase
+        return EXIT_OK if phase in (Phase.DONE, Phase.STAND_DOWN, Phase.HANDED_BACK, Phase.IDLE) or self._stop.is_set() \
+            else EXIT_FAILED
+
+    async def _tick(self, now: float, late_s: float) -> bool:
+        self.stats.ticks += 1
+        vehicle = self.ap.vehicle.get()
+        status = self.ap.status.get()
+        poses = tuple(self.deck_log.drain())
+        cmd = self._commands.pop(0) if self._commands else None
+        inputs = CoreInputs(vehicle.value if vehicle else None, status.value if status else None, poses, cmd,
+                            self.deadman.tripped, self.audit.ok if self.audit else False)
+        self.core.tick_late_ms = late_s * 1e3
+        self.core.tick_overruns = self.stats.overruns
+        t_step = time.perf_counter()
+        out = await asyncio.get_running_loop().run_in_executor(self._executor, self.core.step, inputs, now)
+        self.stats.step_ms_max = max(self.stats.step_ms_max, (time.perf_counter() - t_step) * 1e3)
+        for e in out.events:
+            self.event(e)
+        sent = False
+        if out.setpoint is not None and not self.deadman.tripped:
+            try:
+                await self.ap.send_setpoint(out.setpoint)
+                self.stats.setpoints_sent += 1
+                sent = True
+                self.deadman.kick()
+            except Exception as exc:
+                self.stats.send_errors += 1
+                self.event(f"setpoint send failed: {exc!r}")
+        elif out.setpoint is None:
+            self.deadman.disarm()
+        for a in out.actions:
+            self._spawn(self._action(a))
+        if self.rec is not None:
+            self.rec.row(out.record)
+        fresh = vehicle is not None and (now - vehicle.t_s) < 0.5
+        return bool(fresh and late_s < 1.0 / self.cfg.mission.control_rate_hz and not self.deadman.tripped
+                    and (sent or out.setpoint is None))
+
+    async def _action(self, action: str) -> None:
+        self.event(f"action: {action}")
+        try:
+            if action == "arm":
+                ok = await self.ap.arm()
+            elif action == "disarm":
+                ok = await self.ap.disarm(force=self.cfg.autopilot.force_disarm_on_touchdown)
+            elif action == "start_offboard":
+                ok = await self.ap.start_offboard()
+            elif action == "hand_back":
+                self.deadman.disarm()
+                try:
+                    await self.ap.send_setpoint(Setpoint(self.clock(), (0.0, 0.0, 0.0), 0.0))
+                except Exception:
+                    pass
+                ok = await self.ap.hold()
+            else:
+                self.event(f"unknown action {action!r}")
+                return
+        except Exception as exc:
+            ok = False
+            self.event(f"action {action} raised {exc!r}")
+        self.event(f"action {action}: {'accepted' if ok else 'NOT accepted'}")
+
+    async def _shutdown(self) -> None:
+        phase = self.core.phase
+        flying = phase in ENGAGED and phase != Phase.TOUCHDOWN and not self.deadman.tripped
+        if flying:
+            self.event(f"shutdown in {phase.value}: zero velocity, offboard stop into Hold")
+            self.deadman.disarm()
+            try:
+                await self.ap.send_setpoint(Setpoint(self.clock(), (0.0, 0.0, 0.0), 0.0))
+                await asyncio.wait_for(self.ap.hold(), self.cfg.autopilot.command_timeout_s + 1.0)
+            except Exception as exc:
+                self.event(f"hold on shutdown failed: {exc!r} (PX4 offboard-loss failsafe will act)")
+        self._stop.set()
+        for t in list(self._tasks):
+            if not t.done():
+                try:
+                    await asyncio.wait_for(asyncio.shield(t), 2.0)
+                except Exception:
+                    t.cancel()
+        self.deadman.stop()
+        if self.deck_source is not None:
+            try:
+                self.deck_source.stop()
+            except Exception as exc:
+                self.event(f"deck source stop failed: {exc!r}")
+        self._executor.shutdown(wait=False)
+        if self.rec is not None:
+            self.rec.write_summary(self.summary())
+            self.rec.close()
+        self.notifier.stopping(self.exit_reason or "stopped")
+        try:
+            await self.ap.close()
+        except Exception:
+            pass
+
+    def summary(self) -> dict[str, Any]:
+        phases: dict[str, float] = {}
+        log = self.core.mission.phase_log
+        for (t, p), nxt in zip(log, log[1:] + [(self.clock(), "")]):
+            phases[p] = phases.get(p, 0.0) + max(0.0, nxt[0] - t)
+        return {
+            "final_phase": self.core.phase.value,
+            "phase_log": [[round(t, 3), p] for t, p in log],
+            "phase_durations_s": {k: round(v, 3) for k, v in phases.items()},
+            "touchdown": self.core.touchdown_summary(),
+            "attempts": self.core.mission.attempt,
+            "ticks": self.stats.ticks, "overruns": self.stats.overruns,
+            "late_max_ms": round(self.stats.late_max_ms, 3), "step_ms_max": round(self.stats.step_ms_max, 3),
+            "setpoints_sent": self.stats.setpoints_sent, "watchdog_pets": self.stats.watchdog_pets,
+            "deadman_state": self.deadman.state, "deadman_trips": self.deadman.trips,
+            "deck_poses": self.core.observations, "deck_poses_dropped": self.deck_log.dropped,
+            "mpc_fallbacks": self.core.mpc_fallbacks,
+            "audit": [str(f) for f in self.audit.findings] if self.audit else [],
+            "exit_reason": self.exit_reason,
+        }
+
+
+def run_daemon(daemon: Daemon) -> int:
+    return asyncio.run(daemon.run())

@@ -1,0 +1,227 @@
+"""The flight record: one directory per run, crash-safe.
+
+Layout of ``<recorder.directory>/<UTC time>-<name>/``:
+
+- ``ticks.csv`` — one row per control tick (columns :data:`companion.core.RECORD_COLUMNS`): ``t_s`` (daemon monotonic
+  seconds, the PlotJuggler time axis) and the FC's ``time_boot_ms``, vehicle state, deck pose, forecast, MPC terms,
+  setpoint, phase (also as ``phase_code``), loop timing.  Plain CSV with a header: PlotJuggler's CSV loader opens it
+  and offers ``t_s`` as the time column.
+- ``events.log`` — one line per event: ``<t_s> <UTC wall time> <text>``.
+- ``config.yaml`` — the configuration the run used; ``meta.json`` — command line, versions, clock origin.
+- ``summary.json`` — written at the end (phases, touchdown, counters); absent after a crash.
+- optional camera recording: ``video.avi`` (MJPG) and ``frames.csv`` (``seq, t_capture_s, frame_index``) — what
+  ``companion dry-run`` replays.
+
+Crash safety: rows and events are written through line-buffered files, and a flush + ``os.fsync`` happens whenever
+``flush_interval_s`` (≤ 0.1 s) has passed since the last one, so a kill -9 or power cut loses at most the last
+``flush_interval_s`` of data (plus a partly written last line, which :func:`read_ticks` skips).  The video container
+of an interrupted run may lack its index; ``frames.csv`` is fsync'ed with the ticks.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import threading
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Iterable
+
+from companion.core import RECORD_COLUMNS
+
+
+def _utc_stamp() -> str:
+    return datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")[:-4] + "Z"
+
+
+class Recorder:
+    """Writes one run directory.  Thread-safe (the control loop writes rows, other threads write events/frames)."""
+
+    def __init__(self, root: str | Path, name: str = "run", flush_interval_s: float = 0.1,
+                 columns: Iterable[str] = RECORD_COLUMNS, clock=time.monotonic):
+        stamp = _utc_stamp()
+        self.dir = Path(root) / f"{stamp}-{name}"
+        suffix = 1
+        while self.dir.exists():
+            suffix += 1
+            self.dir = Path(root) / f"{stamp}-{name}-{suffix}"
+        self.dir.mkdir(parents=True)
+        self.flush_interval_s = flush_interval_s
+        self.columns = tuple(columns)
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._ticks = open(self.dir / "ticks.csv", "w", encoding="utf-8", newline="", buffering=1)
+        self._writer = csv.DictWriter(self._ticks, fieldnames=self.columns, extrasaction="ignore", lineterminator="\n")
+        self._writer.writeheader()
+        self._events = open(self.dir / "events.log", "w", encoding="utf-8", buffering=1)
+        self._frames = None
+        self._video = None
+        self._frame_index = 0
+        self._last_sync = self._clock()
+        self._closed = False
+        self.rows = 0
+        self._sync_locked()
+
+    # ------------------------------------------------------------------ writing
+    def write_meta(self, meta: dict[str, Any]) -> None:
+        _write_atomic(self.dir / "meta.json", json.dumps(meta, indent=2, default=str) + "\n")
+
+    def write_config(self, text: str) -> None:
+        _write_atomic(self.dir / "config.yaml", text)
+
+    def row(self, row: dict[str, Any]) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._writer.writerow(row)
+            self.rows += 1
+            self._maybe_sync_locked()
+
+    def event(self, t_s: float, text: str) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            stamp = datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+            self._events.write(f"{t_s:.3f} {stamp} {text}\n")
+            self._maybe_sync_locked()
+
+    def start_camera(self, width_px: int, height_px: int, fps: float) -> None:
+        import cv2
+
+        with self._lock:
+            self._video = cv2.VideoWriter(str(self.dir / "video.avi"), cv2.VideoWriter_fourcc(*"MJPG"), float(fps),
+                                          (int(width_px), int(height_px)), False)
+            if not self._video.isOpened():
+                self._video = None
+                raise OSError(f"cannot open a video writer in {self.dir}")
+            self._frames = open(self.dir / "frames.csv", "w", encoding="utf-8", buffering=1)
+            self._frames.write("seq,t_capture_s,frame_index\n")
+
+    def frame(self, seq: int, t_capture_s: float, image) -> None:
+        with self._lock:
+            if self._video is None or self._closed:
+                return
+            self._video.write(image)
+            self._frames.write(f"{seq},{t_capture_s:.6f},{self._frame_index}\n")
+            self._frame_index += 1
+            self._maybe_sync_locked()
+
+    def write_summary(self, summary: dict[str, Any]) -> None:
+        _write_atomic(self.dir / "summary.json", json.dumps(_jsonable(summary), indent=2) + "\n")
+
+    # ------------------------------------------------------------------ durability
+    def _maybe_sync_locked(self) -> None:
+        if self._clock() - self._last_sync >= self.flush_interval_s:
+            self._sync_locked()
+
+    def _sync_locked(self) -> None:
+        for fh in (self._ticks, self._events, self._frames):
+            if fh is not None:
+                fh.flush()
+                os.fsync(fh.fileno())
+        self._last_sync = self._clock()
+
+    def sync(self) -> None:
+        """Flush and fsync now (the orchestrator also calls this from a 10 Hz timer, so an idle loop is covered)."""
+        with self._lock:
+            if not self._closed:
+                self._sync_locked()
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._sync_locked()
+            self._closed = True
+            for fh in (self._ticks, self._events, self._frames):
+                if fh is not None:
+                    fh.close()
+            if self._video is not None:
+                self._video.release()
+                self._video = None
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if hasattr(x, "item") and callable(x.item):
+        try:
+            return _jsonable(x.item())
+        except (TypeError, ValueError):
+            return str(x)
+    return x
+
+
+# ---------------------------------------------------------------------- reading
+
+
+def read_ticks(run_dir: str | Path) -> dict[str, list]:
+    """Read ``ticks.csv`` into columns (floats where numeric, else strings; empty cells → NaN for numeric columns).
+
+    A torn last line (crash mid-write) is skipped: a row must have every column."""
+    path = Path(run_dir) / "ticks.csv"
+    text = path.read_text(encoding="utf-8")
+    lines = text.splitlines()
+    if not lines:
+        raise ValueError(f"{path}: empty (no header)")
+    header = next(csv.reader([lines[0]]))
+    cols: dict[str, list] = {h: [] for h in header}
+    complete = text.endswith("\n")
+    body = lines[1:]
+    for i, line in enumerate(body):
+        if i == len(body) - 1 and not complete:
+            break
+        fields = next(csv.reader(io.StringIO(line)), [])
+        if len(fields) != len(header):
+            continue
+        for h, v in zip(header, fields):
+            cols[h].append(v)
+    out: dict[str, list] = {}
+    for h, vals in cols.items():
+        nums = []
+        numeric = True
+        for v in vals:
+            if v == "":
+                nums.append(float("nan"))
+                continue
+            try:
+                nums.append(float(v))
+            except ValueError:
+                numeric = False
+                break
+        out[h] = nums if numeric else vals
+    return out
+
+
+def read_events(run_dir: str | Path) -> list[tuple[float, str]]:
+    out = []
+    for line in (Path(run_dir) / "events.log").read_text(encoding="utf-8").splitlines():
+        parts = line.split(" ", 2)
+        if len(parts) == 3:
+            try:
+                out.append((float(parts[0]), parts[2]))
+            except ValueError:
+                continue
+    return out
+
+
+def latest_run(root: str | Path) -> Path | None:
+    runs = sorted(p for p in Path(root).iterdir() if p.is_dir() and (p / "ticks.csv").exists()) if Path(root).exists() else []
+    return runs[-1] if runs else None

@@ -1,0 +1,147 @@
+"""The asyncio daemon against the fake autopilot in real time: a landing, graceful stop, the deadman on a stalled
+loop, absolute-deadline ticks, and the record it leaves."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import threading
+import time
+
+import numpy as np
+
+from companion.adapters.autopilot import FakeAutopilot
+from companion.config import CompanionConfig
+from companion.core import Core
+from companion.orchestrator import Daemon
+from companion.recorder import Recorder, read_events, read_ticks
+from test_mission_harness import OracleForecaster, PController
+from sitl.sea import paper_harsh
+
+
+def _cfg():
+    c = CompanionConfig()
+    return dataclasses.replace(
+        c, mission=dataclasses.replace(c.mission, search_height_m=2.0, align_height_m=2.0, abort_height_m=3.0,
+                                       align_settle_s=0.5),
+        autopilot=dataclasses.replace(c.autopilot, rate_measure_s=0.1))
+
+
+class SyntheticDeck:
+    """A 30 Hz worker thread producing perfect deck poses of the harsh sea (pad at (1, 0, 0))."""
+
+    def __init__(self, sea, clock=time.monotonic):
+        self.sea, self.clock = sea, clock
+        self._stop = threading.Event()
+        self.hidden = False
+
+    def start(self, sink):
+        from companion.messages import DeckPose
+
+        def run():
+            while not self._stop.wait(1 / 30):
+                if self.hidden:
+                    continue
+                t = self.clock()
+                m = self.sea.sample(np.array([t]))
+                r, p = float(m.roll_rad[0]), float(m.pitch_rad[0])
+                sink(DeckPose(t, (1.0, 0.0, 0.0), r, p, 0.0, float(np.arccos(np.cos(r) * np.cos(p)))))
+        self._t = threading.Thread(target=run, daemon=True)
+        self._t.start()
+
+    def stop(self):
+        self._stop.set()
+        self._t.join(1.0)
+
+
+def _daemon(tmp_path, **kw):
+    cfg = _cfg()
+    sea = paper_harsh(1)
+    fc = FakeAutopilot()
+    core = Core(cfg, OracleForecaster(sea, ready_after_n=30), PController(window_rad=0.2), autostart=True)
+    rec = Recorder(tmp_path, "orch")
+    d = Daemon(cfg, fc, SyntheticDeck(sea), rec, core=core, linger_s=0.3, log=lambda m: None, **kw)
+    return d, fc, rec
+
+
+async def _with_vehicle(d, fc, until=None, timeout_s=40.0):
+    sim = asyncio.ensure_future(fc.run_realtime())
+    task = asyncio.ensure_future(d.run())
+    t_end = time.monotonic() + timeout_s
+    while not task.done() and time.monotonic() < t_end:
+        await asyncio.sleep(0.02)
+        if until is not None and until(d):
+            break
+    return task, sim
+
+
+def test_daemon_lands_on_the_fake_vehicle_and_records_the_run(tmp_path):
+    d, fc, rec = _daemon(tmp_path)
+
+    async def main():
+        task, sim = await _with_vehicle(d, fc)
+        code = await asyncio.wait_for(task, 5.0)
+        sim.cancel()
+        return code
+
+    code = asyncio.run(main())
+    assert code == 0 and d.core.phase.value == "DONE", d.summary()
+    assert not fc.armed
+    cols = read_ticks(rec.dir)
+    t = np.array(cols["t_s"])
+    # Absolute deadlines: the mean period is the control period (no drift), whatever the jitter.
+    assert abs((t[-1] - t[0]) / (len(t) - 1) - 0.05) < 0.005
+    assert {"PRESTREAM", "ENGAGING", "ALIGN", "LAND", "TOUCHDOWN", "DONE"} <= set(cols["phase"])
+    summary = (rec.dir / "summary.json").read_text()
+    assert '"final_phase": "DONE"' in summary
+    assert any("touchdown" in e for _, e in read_events(rec.dir))
+
+
+def test_sigterm_style_stop_while_flying_goes_to_hold(tmp_path):
+    d, fc, rec = _daemon(tmp_path)
+
+    async def main():
+        task, sim = await _with_vehicle(d, fc, until=lambda d: d.core.phase.value == "ALIGN", timeout_s=20)
+        assert d.core.phase.value == "ALIGN"
+        d.request_stop("SIGTERM: stopping")
+        code = await asyncio.wait_for(task, 5.0)
+        sim.cancel()
+        return code
+
+    assert asyncio.run(main()) == 0
+    assert fc.mode == "HOLD"
+    assert fc.sent[-1].velocity_ned_m_s == (0.0, 0.0, 0.0)
+    assert any("offboard stop into Hold" in e for _, e in read_events(rec.dir))
+
+
+def test_stalled_loop_trips_the_deadman_which_zeroes_and_hands_back(tmp_path):
+    d, fc, rec = _daemon(tmp_path, allow_fault_injection=True, fault_stall_s=2.0)
+
+    async def main():
+        task, sim = await _with_vehicle(d, fc, until=lambda d: d.core.phase.value == "ALIGN", timeout_s=20)
+        d._stall_pending = True
+        code = await asyncio.wait_for(task, 15.0)
+        sim.cancel()
+        return code
+
+    asyncio.run(main())
+    assert d.deadman.state == "handed_back" and d.core.phase.value == "STAND_DOWN"
+    assert fc.mode == "HOLD"
+    ev = [e for _, e in read_events(rec.dir)]
+    i_stall = next(i for i, e in enumerate(ev) if "FAULT INJECTION" in e)
+    assert any("deadman: control loop stalled" in e for e in ev[i_stall:])
+    # Zero velocity was commanded by the deadman while the loop was stalled.
+    assert fc.sent[-1].velocity_ned_m_s == (0.0, 0.0, 0.0)
+    assert d.summary()["overruns"] >= 1
+
+
+def test_refused_audit_never_touches_the_vehicle(tmp_path):
+    d, fc, rec = _daemon(tmp_path)
+    fc.params.COM_OBL_RC_ACT = 3.0
+
+    async def main():
+        return await asyncio.wait_for(d.run(), 10.0)
+
+    assert asyncio.run(main()) == 3
+    assert fc.commands == [] and fc.sent == []
+    assert any("Return" in e and "REFUSE" in e for _, e in read_events(rec.dir))
