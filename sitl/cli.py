@@ -14,6 +14,7 @@ import sys
 COMMANDS: dict[str, str] = {
     "sea": "write a deck-motion log (camera-like observations) from the sea generator",
     "run": "run the simulated vehicle, sea and camera in real time",
+    "bench": "measure real-time CPU share (camera on) and lockstep speed-up (camera off)",
 }
 
 

@@ -242,3 +242,82 @@ def write_deck_csv(path: str, obs: CameraObservations, comment: str = "") -> Non
         fh.write("t_s,roll_rad,pitch_rad,true_roll_rad,true_pitch_rad\n")
         for row in zip(obs.t_s, obs.roll_rad, obs.pitch_rad, obs.true_roll_rad, obs.true_pitch_rad):
             fh.write(",".join("" if not np.isfinite(v) else f"{v:.6f}" for v in row) + "\n")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Added for the SITL world: a slowly drifting spectrum, fast scalar evaluation with rates, heave handling.
+
+
+class DriftingSea:
+    """A :class:`MultiSineSea` whose spectrum drifts slowly (non-stationary sea).
+
+    Mode i of every axis has amplitude and frequency modulated with period ``period_s`` (Ω = 2π/period_s):
+    a_i(t) = A_i (1 + d_a sin(Ωt + χ_i)),  f_i(t) = F_i (1 + d_f sin(Ωt + ψ_i)),
+    and phase θ_i(t) = φ_i + 2π F_i [t − (d_f/Ω)(cos(Ωt + ψ_i) − cos ψ_i)] (the integral of 2π f_i), so that
+    b(t) = b_off + Σ a_i(t) sin θ_i(t)  and  db/dt = Σ [a_i'(t) sin θ_i + a_i(t) 2π f_i(t) cos θ_i].
+    With ``period_s`` = 0 (or both fractions 0) this is exactly the base sea (paper eq. 1).  Heave is scaled by
+    ``heave_scale``.  χ_i, ψ_i are drawn from ``seed``.
+
+    Units: roll/pitch rad (pad relative to the world horizontal), heave m (NED z of the pad centre, down positive).
+    """
+
+    def __init__(self, base: MultiSineSea, period_s: float = 0.0, freq_fraction: float = 0.0,
+                 amp_fraction: float = 0.0, heave_scale: float = 1.0, seed: int = 0):
+        self.base = base
+        self.name = base.name
+        axes = (base.roll, base.pitch, base.heave.scaled(heave_scale))
+        self._counts = [len(a.freq_hz) for a in axes]
+        self._f = np.concatenate([np.asarray(a.freq_hz, float) for a in axes])
+        self._a = np.concatenate([np.asarray(a.amp, float) for a in axes])
+        self._p = np.concatenate([np.asarray(a.phase_rad, float) for a in axes])
+        self._off = np.array([a.offset for a in axes])
+        self._seg = np.repeat(np.arange(3), self._counts)
+        drift = period_s > 0 and (freq_fraction > 0 or amp_fraction > 0)
+        self._omega = 2.0 * math.pi / period_s if drift else 0.0
+        self._df = freq_fraction if drift else 0.0
+        self._da = amp_fraction if drift else 0.0
+        rng = np.random.default_rng(seed + 7919)
+        n = self._f.size
+        self._psi = rng.uniform(-math.pi, math.pi, n)
+        self._chi = rng.uniform(-math.pi, math.pi, n)
+
+    def state(self, t_s: float) -> tuple[float, float, float, float, float, float]:
+        """(roll_rad, pitch_rad, heave_m, roll_rate_rad_s, pitch_rate_rad_s, heave_rate_m_s) at time ``t_s``."""
+        t = float(t_s)
+        w2 = 2.0 * math.pi * self._f
+        if self._omega:
+            om = self._omega
+            s_psi = np.sin(om * t + self._psi)
+            theta = self._p + w2 * (t - (self._df / om) * (np.cos(om * t + self._psi) - np.cos(self._psi)))
+            a = self._a * (1.0 + self._da * np.sin(om * t + self._chi))
+            a_dot = self._a * self._da * om * np.cos(om * t + self._chi)
+            f_now = w2 * (1.0 + self._df * s_psi)
+        else:
+            theta = self._p + w2 * t
+            a = self._a
+            a_dot = 0.0
+            f_now = w2
+        s, c = np.sin(theta), np.cos(theta)
+        val = np.bincount(self._seg, a * s, minlength=3) + self._off
+        rate = np.bincount(self._seg, a_dot * s + a * f_now * c, minlength=3)
+        return (float(val[0]), float(val[1]), float(val[2]), float(rate[0]), float(rate[1]), float(rate[2]))
+
+    def sample(self, t_s: np.ndarray) -> DeckMotion:
+        """Vectorised over times (for plots and tests)."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        out = np.array([self.state(ti)[:3] for ti in t]).reshape(-1, 3)
+        return DeckMotion(t, out[:, 0], out[:, 1], out[:, 2])
+
+
+def scenario_sea(model: str, seed: int = 0, max_tilt_deg: float = 0.0, heave_scale: float = 1.0,
+                 drift_period_s: float = 0.0, drift_freq_fraction: float = 0.0,
+                 drift_amp_fraction: float = 0.0) -> DriftingSea:
+    """The sea of a SITL scenario: a named model (``max_tilt_deg`` > 0 rescales ``paper-harsh``/``calm``), heave
+    scaled by ``heave_scale``, wrapped in a :class:`DriftingSea`."""
+    if model in ("paper-harsh", "calm") and max_tilt_deg > 0:
+        base = paper_harsh(seed, max_tilt_rad=math.radians(max_tilt_deg))
+        if model == "calm":
+            base = MultiSineSea("calm", base.roll, base.pitch, base.heave.scaled(0.2))
+    else:
+        base = make_sea(model, seed)
+    return DriftingSea(base, drift_period_s, drift_freq_fraction, drift_amp_fraction, heave_scale, seed)

@@ -1,0 +1,399 @@
+"""The lockstep SITL world: vehicle (PX4-like autopilot + airframe), wind, sea/deck, gear contact and events.
+
+``World(scenario, seed)`` advances everything by ``step(dt_s)`` on the simulation clock (internal physics step
+``PHYSICS_DT_S`` = 4 ms), deterministically for a given seed.  The fast campaign drives it directly:
+
+    w = World(load_scenario("paper-harsh"), seed=3)
+    w.arm(); w.takeoff(5.0)
+    while w.t_s < 20: w.step(0.05)
+    for _ in range(40): w.send_velocity_ned((0, 0, 0), 0.0); w.step(0.05)   # stream ≥ 1 s
+    w.set_mode("OFFBOARD")
+    ...  w.vehicle_state, w.deck_state, w.touchdown, w.render_camera()
+
+The real-time server (:mod:`sitl.server`) steps the same World against the wall clock and feeds it from MAVLink.
+``World(..., external=True)`` is the external-autopilot mode: no vehicle physics, the pose comes from
+:meth:`World.set_external_pose` (e.g. PX4 SITL's own SIH over MAVLink), the deck surface is at the external
+autopilot's ground level (z = 0 of its local frame) and only touchdown is scored.
+
+Frames: world = PX4 local NED (m), body FRD, ZYX Euler (rad).  This module never imports ``companion``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from sitl.contact import Deck, DeckState, GearContact, TouchdownRecord
+from sitl.physics import (Airframe, AttitudeThrustCommand, Battery, VelocityController, Wind, euler_from_matrix,
+                          euler_to_quaternion, rotation_matrix)
+from sitl.scenario import EventConfig, Scenario, load_scenario
+from sitl.sea import scenario_sea
+from sitl.vehicle import DEFAULT_PARAMS, Autopilot, KinematicState
+
+PHYSICS_DT_S = 0.004
+
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_DO_SET_HOME = 179
+MAV_CMD_DO_FLIGHTTERMINATION = 185
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+FORCE_MAGIC = 21196
+
+
+@dataclass(frozen=True)
+class VehicleTruth:
+    """True vehicle state at ``t_s``: world NED position (m), velocity (m/s), acceleration (m/s²), ZYX Euler
+    angles (rad), body rates p, q, r (rad/s), quaternion (w, x, y, z), autopilot status."""
+
+    t_s: float
+    position_ned_m: tuple[float, float, float]
+    velocity_ned_m_s: tuple[float, float, float]
+    acceleration_ned_m_s2: tuple[float, float, float]
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    body_rates_rad_s: tuple[float, float, float]
+    quaternion: tuple[float, float, float, float]
+    armed: bool
+    mode: str
+    landed_state: int
+    on_deck: bool
+    battery_remaining: float
+    battery_voltage_v: float
+    battery_current_a: float
+    thrust_ratio: float
+
+
+class World:
+    """Vehicle + sea + deck + contact + events on one simulation clock (see the module docstring)."""
+
+    def __init__(self, scenario: Scenario | str, seed: int | None = None, external: bool = False):
+        if isinstance(scenario, str):
+            scenario = load_scenario(scenario)
+        if seed is not None:
+            scenario = scenario.with_seed(seed)
+        self.scenario = sc = scenario
+        self.seed = sc.seed
+        self.external = external
+        ss = np.random.SeedSequence(sc.seed)
+        wind_ss, self._link_ss, self._cam_ss = ss.spawn(3)
+        self.t_s = 0.0
+        s = sc.sea
+        self.sea = scenario_sea(s.model, sc.seed, s.max_tilt_deg, s.heave_scale, s.drift.period_s,
+                                s.drift.freq_fraction, s.drift.amp_fraction)
+        self.deck = Deck(sc.deck, self.sea)
+        self.wind = Wind(sc.wind, np.random.default_rng(wind_ss))
+        self.params = {k: v for k, (v, _) in DEFAULT_PARAMS.items()}
+        self.params["MPC_TILTMAX_AIR"] = sc.vehicle.tilt_max_deg
+        self.params.update(sc.params)
+        self.contact = GearContact(sc.vehicle, self.deck, gear_height_m=0.0 if external else None)
+        self.battery = Battery(sc.vehicle)
+        self.controller = VelocityController(sc.vehicle, math.radians(self.params["MPC_TILTMAX_AIR"]))
+        st = sc.start
+        d0 = self.deck.state(0.0)
+        self.airframe = Airframe(sc.vehicle, st.position_ned_m, math.radians(st.yaw_deg))
+        self.autopilot = Autopilot(params=self.params)
+        self.autopilot.battery_remaining = self.battery.remaining
+        self.crashed = False
+        self._deck_now = d0
+        if st.on_deck and not external:
+            self.contact.attach(d0, (st.position_ned_m[0], st.position_ned_m[1], float(d0.centre_ned_m[2])),
+                                math.radians(st.yaw_deg))
+            self._apply_attached(d0, 0.0)
+            self.autopilot.landed = True
+        elif not external:
+            self.autopilot.landed = False
+            self.autopilot.armed = True
+            self.autopilot._airborne_since_arm = True
+            self.airframe.thrust = 9.80665
+        home = self.airframe.pos if st.on_deck else (st.position_ned_m[0], st.position_ned_m[1], float(d0.centre_ned_m[2]))
+        self.autopilot.home_ned_m = tuple(home)
+        self._events = sorted(sc.events, key=lambda e: e.t_s)
+        self._next_event = 0
+        self._windows: list[tuple[float, float, EventConfig]] = []
+        self.event_log: list[tuple[float, str]] = []
+        self._last_guidance = None
+
+    # ------------------------------------------------------------------------------------------------ stepping
+    def step(self, dt_s: float) -> None:
+        """Advance the world by ``dt_s`` seconds of simulation time (substeps of at most PHYSICS_DT_S)."""
+        if not dt_s > 0:
+            return
+        n = max(1, int(math.ceil(dt_s / PHYSICS_DT_S - 1e-9)))
+        h = dt_s / n
+        for _ in range(n):
+            self._substep(h)
+
+    def run_until(self, t_s: float, dt_s: float = 0.05) -> None:
+        while self.t_s < t_s - 1e-9:
+            self.step(min(dt_s, t_s - self.t_s))
+
+    def _substep(self, h: float) -> None:
+        self._fire_events()
+        t = self.t_s
+        if self.external:
+            self.t_s = t + h
+            self._deck_now = self.deck.state(self.t_s)
+            return
+        af = self.airframe
+        ap = self.autopilot
+        rates = af.body_rates()
+        kin = KinematicState(t, tuple(af.pos), tuple(af.vel), af.yaw, math.sqrt(sum(r * r for r in rates)),
+                             self.contact.attached)
+        g = ap.update(h, kin)
+        self._last_guidance = g
+        wind = self.wind.step(h)
+        t1 = t + h
+        d1 = self.deck.state(t1)
+        if self.contact.attached and not (g.want_liftoff and g.motors_on):
+            self._apply_attached(d1, h)
+            self.controller.reset()
+            af.thrust = 0.0 if not g.motors_on else 0.3 * 9.80665
+        else:
+            if self.contact.attached:
+                self.contact.detach()
+                self.controller.reset()
+            if g.motors_on:
+                cmd = self.controller.update(h, g.velocity_ned_m_s, af.vel, af.acc, af.yaw, g.yaw_rate_rad_s,
+                                             g.accel_ff_m_s2)
+            else:
+                cmd = AttitudeThrustCommand(af.roll, af.pitch, 0.0, 0.0)
+            af.step(h, cmd, wind)
+            R = rotation_matrix(af.roll, af.pitch, af.yaw)
+            rec = self.contact.check(t1, d1, af.pos, af.vel, R)
+            if rec is not None:
+                self._on_touchdown(rec, d1)
+        self.battery.step(h, af.thrust / 9.80665, ap.armed)
+        ap.battery_remaining = self.battery.remaining
+        self.t_s = t1
+        self._deck_now = d1
+
+    def _apply_attached(self, d: DeckState, h: float) -> None:
+        af = self.airframe
+        pos, R = self.contact.attached_pose(d)
+        roll, pitch, yaw = euler_from_matrix(R)
+        if h > 0:
+            af.vel = [(pos[i] - af.pos[i]) / h for i in range(3)]
+            af.roll_rate = (roll - af.roll) / h
+            af.pitch_rate = (pitch - af.pitch) / h
+            af.yaw_rate = math.remainder(yaw - af.yaw, 2 * math.pi) / h
+        else:
+            af.vel = list(map(float, self.deck.point_velocity(d.t_s, pos)))
+        af.acc = [0.0, 0.0, 0.0]
+        af.pos = [float(v) for v in pos]
+        af.roll, af.pitch, af.yaw = roll, pitch, yaw
+
+    def _on_touchdown(self, rec: TouchdownRecord, d: DeckState) -> None:
+        self.event_log.append((rec.t_s, f"touchdown tilt {rec.deck_tilt_deg:.1f} deg sink {rec.sink_speed_m_s:.2f} m/s "
+                                        f"offset {rec.offset_m:.2f} m {'ok' if rec.success else 'FAILED'}"))
+        if self.external:
+            return
+        self.contact.attach(d, self.airframe.pos, self.airframe.yaw)
+        self._apply_attached(d, 0.0)
+        if not rec.success:
+            self.crashed = True
+            self.autopilot.say("Touchdown on a deck tilted %.1f deg: vehicle tipped over" % rec.deck_tilt_deg, 0)
+            self.autopilot.landed = True
+            self.autopilot.disarm(rec.t_s, force=True, reason="tipped over")
+
+    # ------------------------------------------------------------------------------------------------ events
+    def _fire_events(self) -> None:
+        while self._next_event < len(self._events) and self._events[self._next_event].t_s <= self.t_s + 1e-9:
+            self._apply_event(self._events[self._next_event])
+            self._next_event += 1
+
+    def inject(self, type: str, **kwargs) -> None:
+        """Inject an event now (same fields as a scenario event: mode, remaining, duration_s, fraction, latency_s)."""
+        ev = EventConfig(t_s=self.t_s, type=type, **kwargs)
+        from sitl.scenario import scenario_from_dict  # validate through the same checks as a file
+
+        scenario_from_dict({"name": "inject", "events": [dict(ev.__dict__)]}, "<inject>")
+        self._apply_event(ev)
+
+    def _apply_event(self, ev: EventConfig) -> None:
+        t = self.t_s
+        self.event_log.append((t, f"event {ev.type}"))
+        if ev.type == "pilot_takeover":
+            self.autopilot.request_mode(t, ev.mode, source="rc")
+            self.autopilot.say("Pilot took over (mode switch)", 4)
+        elif ev.type == "battery_low":
+            self.battery.set_remaining(ev.remaining)
+            self.autopilot.battery_remaining = self.battery.remaining
+        else:
+            self._windows.append((t, t + ev.duration_s, ev))
+
+    def _active(self, type: str) -> list[EventConfig]:
+        t = self.t_s
+        return [ev for a, b, ev in self._windows if ev.type == type and a <= t < b]
+
+    def link_impairment(self) -> tuple[bool, float, float]:
+        """(link down, packet-loss fraction, one-way latency s) for the MAVLink links right now."""
+        down = bool(self._active("link_loss"))
+        loss = max([self.scenario.link.packet_loss] + [e.fraction for e in self._active("packet_loss")])
+        lat = self.scenario.link.latency_s + sum(e.latency_s for e in self._active("latency"))
+        return down, loss, lat
+
+    def occlusion_fraction(self) -> float:
+        """Fraction of the pad covered in the camera image right now (tag_occlusion events)."""
+        return max([0.0] + [e.fraction for e in self._active("tag_occlusion")])
+
+    # ------------------------------------------------------------------------------------------------ inputs
+    def command(self, command: int, p1: float = 0.0, p2: float = 0.0, p3: float = 0.0, p4: float = 0.0,
+                p5: float = 0.0, p6: float = 0.0, p7: float = 0.0) -> int:
+        """A MAV_CMD as in COMMAND_LONG; returns the MAV_RESULT.  (Message-protocol commands such as
+        SET_MESSAGE_INTERVAL are the endpoint's business, not the vehicle's.)"""
+        ap, t = self.autopilot, self.t_s
+        p1, p2, p3, p4, p5, p6 = (v if math.isfinite(v) else 0.0 for v in (p1, p2, p3, p4, p5, p6))  # NaN = unused
+        if command == MAV_CMD_COMPONENT_ARM_DISARM:
+            force = int(round(p2)) == FORCE_MAGIC
+            return ap.arm(t, force) if p1 >= 0.5 else ap.disarm(t, force)
+        if command == MAV_CMD_NAV_TAKEOFF:
+            alt = p7 - self.home_alt_amsl_m if math.isfinite(p7) else None
+            return ap.takeoff(t, alt)
+        if command == MAV_CMD_NAV_LAND:
+            return ap.land(t)
+        if command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return ap.request_mode(t, "RTL")
+        if command == MAV_CMD_DO_SET_MODE:
+            return self.set_mode_custom(int(p1), int(p2), int(p3))
+        if command == MAV_CMD_DO_CHANGE_SPEED:
+            if p2 > 0:
+                ap.params["MPC_XY_CRUISE"] = min(p2, ap.params["MPC_XY_VEL_MAX"])
+            return 0
+        if command == MAV_CMD_DO_SET_HOME:
+            if p1 >= 0.5:
+                ap.home_ned_m = tuple(self.airframe.pos)
+                return 0
+            return 3
+        if command == MAV_CMD_DO_FLIGHTTERMINATION:
+            if p1 >= 0.5:
+                return ap.disarm(t, force=True, reason="flight termination")
+            return 0
+        return 3
+
+    def set_mode_custom(self, base_mode: int, main: int, sub: int) -> int:
+        """DO_SET_MODE / SET_MODE with PX4 custom main/sub mode."""
+        from sitl.vehicle import MODES
+
+        if not base_mode & 1:
+            return 3
+        if main == 4 and sub in (0, 1):
+            sub = 3
+        for name, (m, s_) in MODES.items():
+            if m == main and (s_ == sub or main != 4):
+                return self.autopilot.request_mode(self.t_s, name)
+        return 3
+
+    def set_mode(self, name: str) -> int:
+        return self.autopilot.request_mode(self.t_s, name)
+
+    def arm(self) -> int:
+        return self.command(MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+    def disarm(self, force: bool = False) -> int:
+        return self.command(MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_MAGIC if force else 0)
+
+    def takeoff(self, altitude_m: float | None = None) -> int:
+        return self.autopilot.takeoff(self.t_s, altitude_m)
+
+    def land(self) -> int:
+        return self.autopilot.land(self.t_s)
+
+    def hold(self) -> int:
+        return self.set_mode("HOLD")
+
+    def set_param(self, name: str, value: float) -> None:
+        if name not in DEFAULT_PARAMS:
+            raise KeyError(f"unknown parameter {name}")
+        self.autopilot.params[name] = value
+
+    def send_setpoint(self, frame: int, type_mask: int, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
+                      accel=(0.0, 0.0, 0.0), yaw: float = 0.0, yaw_rate: float = 0.0) -> bool:
+        """SET_POSITION_TARGET_LOCAL_NED, received now."""
+        return self.autopilot.on_setpoint(self.t_s, frame, type_mask, position, velocity, accel, yaw, yaw_rate)
+
+    def send_velocity_ned(self, velocity_ned_m_s, yaw_rate_rad_s: float) -> bool:
+        """Velocity (world NED) + yaw rate setpoint: frame LOCAL_NED, type_mask 0x05C7 (DESIGN.md §6)."""
+        return self.send_setpoint(1, 0x05C7, velocity=tuple(velocity_ned_m_s), yaw_rate=yaw_rate_rad_s)
+
+    def send_velocity_body(self, velocity_frd_m_s, yaw_rate_rad_s: float) -> bool:
+        """Velocity (body forward/right/down, yaw-rotated) + yaw rate: frame BODY_NED (8), type_mask 0x05C7."""
+        return self.send_setpoint(8, 0x05C7, velocity=tuple(velocity_frd_m_s), yaw_rate=yaw_rate_rad_s)
+
+    def set_external_pose(self, position_ned_m, velocity_ned_m_s, roll_rad: float, pitch_rad: float,
+                          yaw_rad: float, armed: bool = True, mode: str = "EXTERNAL") -> TouchdownRecord | None:
+        """External-autopilot mode: the vehicle pose reported by the external autopilot, now (its local NED,
+        deck at its ground level); checks touchdown and returns a new record if the gear just met the deck."""
+        af = self.airframe
+        af.pos = [float(v) for v in position_ned_m]
+        af.vel = [float(v) for v in velocity_ned_m_s]
+        af.roll, af.pitch, af.yaw = float(roll_rad), float(pitch_rad), float(yaw_rad)
+        self.autopilot.armed = armed
+        self._external_mode = mode
+        d = self.deck.state(self.t_s)
+        rec = self.contact.check(self.t_s, d, af.pos, af.vel, rotation_matrix(af.roll, af.pitch, af.yaw))
+        if rec is not None:
+            self._on_touchdown(rec, d)
+        return rec
+
+    # ------------------------------------------------------------------------------------------------ outputs
+    home_alt_amsl_m = 0.0
+    home_lat_deg = 47.397742
+    home_lon_deg = 8.545594
+
+    @property
+    def vehicle_state(self) -> VehicleTruth:
+        af, ap, b = self.airframe, self.autopilot, self.battery
+        return VehicleTruth(self.t_s, tuple(af.pos), tuple(af.vel), tuple(af.acc), af.roll, af.pitch, af.yaw,
+                            af.body_rates(), euler_to_quaternion(af.roll, af.pitch, af.yaw), ap.armed,
+                            getattr(self, "_external_mode", ap.mode) if self.external else ap.mode,
+                            ap.landed_state, self.contact.attached, b.remaining, b.voltage_v, b.current_a,
+                            af.thrust / (af.thrust_max or 1.0))
+
+    @property
+    def deck_state(self) -> DeckState:
+        return self._deck_now
+
+    @property
+    def touchdown(self) -> TouchdownRecord | None:
+        """The latest touchdown record (None before the first); all of them are in ``touchdowns``."""
+        return self.contact.touchdown
+
+    @property
+    def touchdowns(self) -> list[TouchdownRecord]:
+        return list(self.contact.touchdowns)
+
+    @property
+    def wind_ned_m_s(self) -> tuple[float, float, float]:
+        return self.wind.velocity_m_s
+
+    def ned_to_geodetic(self, pos) -> tuple[float, float, float]:
+        """Flat-earth conversion of local NED to (lat deg, lon deg, alt AMSL m) around the home reference."""
+        r = 6378137.0
+        lat = self.home_lat_deg + math.degrees(pos[0] / r)
+        lon = self.home_lon_deg + math.degrees(pos[1] / (r * math.cos(math.radians(self.home_lat_deg))))
+        return lat, lon, self.home_alt_amsl_m - pos[2]
+
+    def camera(self):
+        """The scenario's camera model (lazy: importing the renderer costs nothing until frames are wanted)."""
+        if getattr(self, "_camera", None) is None:
+            from sitl.camera_server import CameraModel
+
+            self._camera = CameraModel(self.scenario.camera, self.scenario.deck,
+                                       np.random.default_rng(self._cam_ss))
+        return self._camera
+
+    def render_camera(self) -> np.ndarray:
+        """Render the downward camera at the current pose (uint8 grey image)."""
+        return self.camera().render(self.vehicle_state, self.deck_state, self.occlusion_fraction())
+
+    def link_rng(self) -> np.random.Generator:
+        return np.random.default_rng(self._link_ss)
+
+    def with_scenario(self, **changes) -> Scenario:
+        return replace(self.scenario, **changes)
