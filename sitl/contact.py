@@ -168,7 +168,11 @@ class GearContact:
     def check(self, t_s: float, deck: DeckState, pos, vel, R_body: np.ndarray) -> TouchdownRecord | None:
         """Test the flying vehicle (position/velocity NED, R_world_body) against the deck at ``t_s``; returns a
         new touchdown record at first contact (and then attaches), else None."""
-        h = self.min_foot_height(deck, pos, R_body)
+        n = deck.normal_down
+        c = deck.centre_ned_m
+        h_com = -(n[0] * (pos[0] - c[0]) + n[1] * (pos[1] - c[1]) + n[2] * (pos[2] - c[2]))
+        reach = self.gear_height_m + 2.0 * float(np.abs(self.feet_body[0, :2]).sum()) + 0.5
+        h = h_com - reach if h_com > reach + ARM_HEIGHT_M else self.min_foot_height(deck, pos, R_body)
         if h > ARM_HEIGHT_M:
             self.armed_for_touchdown = True
         rec = None

@@ -284,6 +284,11 @@ class DriftingSea:
     def state(self, t_s: float) -> tuple[float, float, float, float, float, float]:
         """(roll_rad, pitch_rad, heave_m, roll_rate_rad_s, pitch_rate_rad_s, heave_rate_m_s) at time ``t_s``."""
         t = float(t_s)
+        if self._f.size <= 48:
+            return self._state_scalar(t)
+        return self._state_vector(t)
+
+    def _state_vector(self, t: float) -> tuple[float, float, float, float, float, float]:
         w2 = 2.0 * math.pi * self._f
         if self._omega:
             om = self._omega
@@ -301,6 +306,32 @@ class DriftingSea:
         val = np.bincount(self._seg, a * s, minlength=3) + self._off
         rate = np.bincount(self._seg, a_dot * s + a * f_now * c, minlength=3)
         return (float(val[0]), float(val[1]), float(val[2]), float(rate[0]), float(rate[1]), float(rate[2]))
+
+    def _state_scalar(self, t: float) -> tuple[float, float, float, float, float, float]:
+        """Same as the vectorised path, in plain floats (faster for a few modes: the lockstep world's hot loop)."""
+        if not hasattr(self, "_modes"):
+            self._modes = list(zip(self._seg.tolist(), (2.0 * math.pi * self._f).tolist(), self._a.tolist(),
+                                   self._p.tolist(), self._psi.tolist(), self._chi.tolist(),
+                                   np.cos(self._psi).tolist()))
+        val = [float(v) for v in self._off]
+        rate = [0.0, 0.0, 0.0]
+        om, df, da = self._omega, self._df, self._da
+        sin, cos = math.sin, math.cos
+        for seg, w2, a0, p0, psi, chi, cpsi in self._modes:
+            if om:
+                arg = om * t + psi
+                theta = p0 + w2 * (t - (df / om) * (cos(arg) - cpsi))
+                argc = om * t + chi
+                a = a0 * (1.0 + da * sin(argc))
+                a_dot = a0 * da * om * cos(argc)
+                f_now = w2 * (1.0 + df * sin(arg))
+            else:
+                theta = p0 + w2 * t
+                a, a_dot, f_now = a0, 0.0, w2
+            s_, c_ = sin(theta), cos(theta)
+            val[seg] += a * s_
+            rate[seg] += a_dot * s_ + a * f_now * c_
+        return (val[0], val[1], val[2], rate[0], rate[1], rate[2])
 
     def sample(self, t_s: np.ndarray) -> DeckMotion:
         """Vectorised over times (for plots and tests)."""
