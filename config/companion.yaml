@@ -130,7 +130,7 @@ vision:
   nthreads: 1
   min_decision_margin: 20.0
   aruco_corner_refinement: subpix
-  border_margin_px: 3.0
+  border_margin_px: 10.0
   tracking: true
   track_margin_frac: 0.3
   track_min_margin_px: 16.0
@@ -167,6 +167,7 @@ autopilot:
   connect_timeout_s: 30.0
   healthy_timeout_s: 30.0
   command_timeout_s: 3.0
+  heartbeat_rate_hz: 10.0
   position_rate_hz: 50.0
   attitude_rate_hz: 50.0
   landed_state_rate_hz: 10.0
@@ -175,6 +176,7 @@ autopilot:
   arm_in_daemon: true
   force_disarm_on_touchdown: true
 mission:
+  autostart: false
   control_rate_hz: 20.0
   offboard_prestream_s: 1.2
   search_height_m: 8.0

@@ -1,4 +1,10 @@
-"""MPC-NE settings (paper §III-B..D; DESIGN.md §4)."""
+"""MPC-NE settings (paper §III-B..D; DESIGN.md §4).
+
+Every number of the controller lives here: model step and horizons (Δ, Mp, Mc), the J1 weights (diagonal S
+per axis over [position, velocity, acceleration] and the input-rate weight T), the soft limits on velocity and
+acceleration with their penalty weights, the jerk bounds, J2 (α_L, h_d), the landing gate, the NLopt solver
+budget, which predicted instant becomes the setpoint, the output clip and the "standard MPC" baseline.
+"""
 
 from __future__ import annotations
 
@@ -16,8 +22,63 @@ class MpcConfig:
     control_steps: int = 40
     alpha_landing: float = 1200.0
     wait_height_m: float = 1.1
+
+    # J1 weights: S = diag(position, velocity, acceleration) per axis, T = input-rate (jerk change) weight.
+    xy_position_weight: float = 3.0
+    xy_velocity_weight: float = 1.0
+    xy_acceleration_weight: float = 0.1
+    xy_input_rate_weight: float = 1.0e-3
+    z_position_weight: float = 12.0
+    z_velocity_weight: float = 3.0
+    z_acceleration_weight: float = 0.1
+    z_input_rate_weight: float = 1.0e-3
+    heading_position_weight: float = 3.0
+    heading_velocity_weight: float = 1.0
+    heading_acceleration_weight: float = 0.1
+    heading_input_rate_weight: float = 1.0e-3
+
+    # Soft limits (quadratic penalty on the excess beyond the limit, paper §III-C) per predicted step.
     velocity_max_m_s: float = 2.0
     acceleration_max_m_s2: float = 3.0
+    vertical_velocity_max_m_s: float = 1.5
+    vertical_acceleration_max_m_s2: float = 4.0
+    heading_rate_max_rad_s: float = 1.0
+    heading_acceleration_max_rad_s2: float = 3.0
+    soft_velocity_weight: float = 1000.0
+    soft_acceleration_weight: float = 100.0
+
+    # Input (jerk) bounds, symmetric: |u| <= bound.
+    jerk_max_m_s3: float = 100.0
+    heading_jerk_max_rad_s3: float = 100.0
+
+    # Landing: J1 z reference while J2 is on (metres below the deck: a target inside the deck gives a finite
+    # sink speed at contact), the gate that switches J2 on (x/y error and horizontal speed, with hysteresis)
+    # and the minimum height held above the deck while landing is requested but the gate is closed.
+    landing_reference_below_deck_m: float = 0.3
+    landing_xy_error_max_m: float = 0.3
+    landing_horizontal_speed_max_m_s: float = 0.3
+    landing_gate_hysteresis: float = 2.0
+    hold_height_margin_m: float = 0.3
+
+    # NLopt solver of the z axis (J2 on): algorithm, relative f tolerance, evaluation caps per start.
+    solver_algorithm: Literal["LD_LBFGS", "LD_SLSQP", "LD_MMA", "LD_CCSAQ"] = "LD_LBFGS"
+    solver_ftol_rel: float = 1.0e-7
+    solver_max_evals: int = 40
+    solver_probe_evals: int = 12
+    newton_max_iterations: int = 30
+
+    # Output: predicted step whose velocity is the setpoint (1 = Δ ahead as in the paper, 5 = next 20 Hz tick),
+    # the control period (used to shift the warm start when solve() gets no time), and the output clip.
+    setpoint_lookahead_steps: int = 20
+    control_period_s: float = 0.05
+    setpoint_horizontal_speed_max_m_s: float = 2.0
+    setpoint_vertical_speed_max_m_s: float = 1.5
+    setpoint_yaw_rate_max_rad_s: float = 1.0
+
+    # "Standard MPC" baseline (paper §IV): J2 off, descends after a uniform random delay (seeded).
+    standard_delay_min_s: float = 0.0
+    standard_delay_max_s: float = 100.0
+    standard_seed: int = 0
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -27,4 +88,30 @@ class MpcConfig:
             problems.append(("prediction_steps", "must be >= 1"))
         if not 1 <= self.control_steps <= self.prediction_steps:
             problems.append(("control_steps", "must be in [1, prediction_steps]"))
+        positive = (
+            "wait_height_m", "velocity_max_m_s", "acceleration_max_m_s2", "vertical_velocity_max_m_s",
+            "vertical_acceleration_max_m_s2", "heading_rate_max_rad_s", "heading_acceleration_max_rad_s2",
+            "jerk_max_m_s3", "heading_jerk_max_rad_s3", "landing_xy_error_max_m",
+            "landing_horizontal_speed_max_m_s", "solver_ftol_rel", "control_period_s",
+            "setpoint_horizontal_speed_max_m_s", "setpoint_vertical_speed_max_m_s", "setpoint_yaw_rate_max_rad_s",
+            "xy_input_rate_weight", "z_input_rate_weight", "heading_input_rate_weight",
+        )
+        problems += [(k, "must be > 0") for k in positive if getattr(self, k) <= 0]
+        non_negative = (
+            "alpha_landing", "xy_position_weight", "xy_velocity_weight", "xy_acceleration_weight",
+            "z_position_weight", "z_velocity_weight", "z_acceleration_weight", "heading_position_weight",
+            "heading_velocity_weight", "heading_acceleration_weight", "soft_velocity_weight",
+            "soft_acceleration_weight", "landing_reference_below_deck_m", "hold_height_margin_m",
+            "standard_delay_min_s",
+        )
+        problems += [(k, "must be >= 0") for k in non_negative if getattr(self, k) < 0]
+        if self.landing_gate_hysteresis < 1:
+            problems.append(("landing_gate_hysteresis", "must be >= 1"))
+        for k in ("solver_max_evals", "solver_probe_evals", "newton_max_iterations"):
+            if getattr(self, k) < 1:
+                problems.append((k, "must be >= 1"))
+        if self.setpoint_lookahead_steps < 1:
+            problems.append(("setpoint_lookahead_steps", "must be >= 1 (values beyond prediction_steps are clamped)"))
+        if self.standard_delay_max_s < self.standard_delay_min_s:
+            problems.append(("standard_delay_max_s", "must be >= standard_delay_min_s"))
         return problems

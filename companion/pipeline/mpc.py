@@ -1,0 +1,856 @@
+"""MPC-NE, the landing controller of the paper (§III-B..D, eq. 13–18; DESIGN.md §4), and the "standard MPC"
+baseline of its comparison (§IV).
+
+Frames and units: world = PX4 local NED (x north, y east, z down), metres, seconds, radians.  State (12,)
+= [x, vx, ax, y, vy, ay, z, vz, az, ψ, ψ̇, ψ̈] (paper eq. 13), inputs = jerk per axis (eq. 13–15,
+:mod:`companion.pipeline.uav_model`).
+
+Objective (paper eq. 16), per axis i ∈ {x, y, z, ψ} (they are decoupled):
+
+    J1_i = Σ_{m=1..Mp} x̃_mᵀ S_i x̃_m + T_i h_m²  +  w_v Σ (|v_m| − v_max)₊² + w_a Σ (|a_m| − a_max)₊²
+    x̃_m = [p_m − p*, v_m, a_m],  h_m = u_m − u_{m−1} (u_0 = the input applied before the solve),
+    J2   = α_L Σ_{m=1..Mp} f(z̃_m)(b4,m² + b5,m²)    (z axis only, :mod:`companion.pipeline.landing_cost`)
+    subject to |u_m| ≤ u_max (jerk bounds), inputs held after Mc.
+
+The "soft constraints" of §III-C are the two quadratic hinge terms; the paper gives no form, this is the
+usual C¹ one.  Single-point references (p* constant over the horizon, v* = a* = 0).
+
+How it is solved
+----------------
+* x, y and ψ (and z while J2 is off) are convex piecewise-quadratic QPs in the Mc inputs.  Their
+  unconstrained optimum is linear in (x0, p*, u0): U* = Kx x0 + Kr p* + Ku u0 with gains from a Cholesky
+  factorisation of the Hessian H = GᵀWG + T DᵀD built once per configuration.  If U* leaves the jerk
+  bounds or its predicted v/a cross a soft limit, a primal–dual active-set loop (Hintermüller–Ito–Kunisch
+  for the bounds, Newton on the active hinge rows — exact for a piecewise quadratic) is run until the
+  active sets repeat, which is the exact KKT point; if it does not settle within
+  ``newton_max_iterations`` NLopt (LD_LBFGS with bounds) finishes the convex problem.
+* z with J2 on is non-convex.  NLopt (``solver_algorithm``, default LD_LBFGS) with the analytic gradient
+  works in whitened inputs y = Lᵀ U (H = L Lᵀ), in which J1's quadratic part is yᵀy + 2b̃ᵀy + c:
+  perfectly conditioned, so few evaluations are needed.  Starts: the previous solution shifted by the
+  elapsed ticks (full budget ``solver_max_evals``), "descend now" (the J1-only optimum towards the deck) and
+  "wait" (the J1-only optimum holding at least h_d + ``hold_height_margin_m``), each probed with
+  ``solver_probe_evals``; the best probe is continued if it beats the warm start.  The jerk bounds are
+  not passed to the whitened problem; if its solution leaves them, the problem is re-solved in U with
+  NLopt bounds from the clipped point.  Everything is deterministic: same inputs and history, same output.
+
+J2 is on only when ``landing`` is requested, a ready, finite deck-tilt forecast is given, and the x/y
+error and horizontal speed are below the gate thresholds (with hysteresis).  While J2 is on, J1's z
+reference is the deck (``reference.deck_z_ned_m``) plus ``landing_reference_below_deck_m`` (a target inside
+the deck, so contact happens at a finite sink speed).  While landing is requested but the gate is closed,
+the z reference is ``reference.position_ned_m[2]`` but never lower than h_d + ``hold_height_margin_m``
+above the deck.  With ``landing`` false the z reference is ``reference.position_ned_m[2]`` and J2 is off.
+
+Output: the velocity (NED) and heading rate of the predicted state ``setpoint_lookahead_steps`` steps
+ahead (1 = Δ = 0.01 s as in the paper, 5 = the next 20 Hz tick; chosen by the landing benchmark), clipped
+to the configured speed and yaw-rate limits (the horizontal velocity is scaled, keeping its direction).
+Non-finite inputs or a solver failure give the safe fallback: zero velocity and yaw rate (hold) with the
+reason; a NaN never leaves :meth:`MpcNe.solve`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import nlopt
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve, solve_triangular
+from scipy.special import expit
+
+from companion.pipeline import landing_cost
+from companion.pipeline.uav_model import LiftedAxis, lifted_axis
+from companion.schema.mpc import MpcConfig
+
+# NLopt signals roundoff limits, forced stops and generic failures (nlopt.runtime_error) as exceptions; the
+# objective closures track the best point seen, so a failure still leaves a usable iterate.
+_NLOPT_ERRORS = (nlopt.RoundoffLimited, nlopt.ForcedStop, nlopt.runtime_error, ValueError, RuntimeError)
+
+_ALGORITHMS = {
+    "LD_LBFGS": nlopt.LD_LBFGS,
+    "LD_SLSQP": nlopt.LD_SLSQP,
+    "LD_MMA": nlopt.LD_MMA,
+    "LD_CCSAQ": nlopt.LD_CCSAQ,
+}
+
+
+# --------------------------------------------------------------------------------------------- data types
+
+
+@dataclass(frozen=True)
+class MpcReference:
+    """Where to go: position (NED, m), heading ψ* (rad, the tag's yaw), deck height (NED z of the pad, m).
+
+    The height above the deck used by J2 is z̃ = ``deck_z_ned_m`` − z (≥ 0 above the deck)."""
+
+    position_ned_m: np.ndarray
+    heading_rad: float
+    deck_z_ned_m: float
+
+
+@dataclass(frozen=True)
+class DeckTilt:
+    """Deck roll b4 and pitch b5 (rad) on a uniform grid k·``step_s`` (s) starting at the solve time.
+
+    The MPC reads it at t + mΔ, m = 1..Mp, by linear interpolation; beyond the last sample the last value
+    is held (and before the first, the first).  ``ready`` carries the forecaster's readiness: J2 is never
+    switched on with a forecast that is not ready.
+    """
+
+    step_s: float
+    roll_rad: np.ndarray
+    pitch_rad: np.ndarray
+    ready: bool = True
+
+    @classmethod
+    def from_forecast(cls, forecast, t_s: float | None = None, step_s: float = 0.01, steps: int = 101) -> "DeckTilt":
+        """Resample a :class:`companion.messages.DeckForecast` onto the grid t_s + k·step_s, k = 0..steps−1.
+
+        ``t_s`` is the solve time (default: the forecast's ``t0_s``).  The forecast may start slightly before
+        ``t_s`` and have any step: values are interpolated linearly in time; outside the forecast the end value
+        is held (so a forecast shorter than the horizon holds its last value — the deck is assumed to stay as
+        last predicted, which keeps J2 conservative when the last predicted tilt is large).
+        """
+        roll = np.asarray(forecast.roll_rad, dtype=float)
+        pitch = np.asarray(forecast.pitch_rad, dtype=float)
+        ready = bool(forecast.ready)
+        if roll.size == 0 or roll.shape != pitch.shape:
+            return cls(step_s, np.full(steps, np.nan), np.full(steps, np.nan), False)
+        t0 = float(forecast.t0_s) if t_s is None else float(t_s)
+        src = float(forecast.t0_s) + float(forecast.step_s) * np.arange(roll.size)
+        grid = t0 + step_s * np.arange(steps)
+        return cls(step_s, np.interp(grid, src, roll), np.interp(grid, src, pitch), ready)
+
+    def sample(self, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Roll and pitch (rad) at times after the solve time (s), interpolated, end values held."""
+        roll = np.asarray(self.roll_rad, dtype=float)
+        pitch = np.asarray(self.pitch_rad, dtype=float)
+        src = self.step_s * np.arange(roll.size)
+        return np.interp(times_s, src, roll), np.interp(times_s, src, pitch)
+
+
+@dataclass(frozen=True)
+class MpcSolution:
+    """One solve: the setpoint (NED velocity m/s, yaw rate rad/s), the plan and how it was found.
+
+    ``predicted_states`` (Mp+1, 12) starts with the given state; ``inputs`` (Mc, 4) are the jerks.
+    ``j1`` includes the soft-limit penalties of all four axes, ``j2`` is the landing term (0 while off).
+    ``iterations`` counts objective evaluations (NLopt) plus active-set iterations.  ``ok`` is false on the
+    fallback, whose reason is ``fallback_reason``.  ``landing_active`` tells whether J2 was on.
+    """
+
+    velocity_ned_m_s: np.ndarray
+    yaw_rate_rad_s: float
+    predicted_states: np.ndarray
+    inputs: np.ndarray
+    j1: float
+    j2: float
+    iterations: int
+    status: str
+    fallback_reason: str | None = None
+    ok: bool = True
+    landing_active: bool = False
+
+
+@dataclass
+class LandingProblem:
+    """The z-axis problem of one solve with J2 on (kept for benchmarks and tests; see :func:`landing_objective`).
+
+    ``x0`` (3,) z-axis state [z, vz, az] (NED), ``z_ref_m`` J1's z reference, ``u0`` the previous jerk,
+    ``deck_z_m`` the deck height (NED), ``tilt_weight`` (Mp,) = α_L (b4² + b5²) at steps 1..Mp, and the
+    controller's solution ``inputs`` (Mc,) with its objective ``objective``.
+    """
+
+    x0: np.ndarray
+    z_ref_m: float
+    u0: float
+    deck_z_m: float
+    tilt_weight: np.ndarray
+    inputs: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    objective: float = float("nan")
+
+
+# ------------------------------------------------------------------------------------ quadratic axis data
+
+
+class _Axis:
+    """Quadratic data of one axis: lifted model, weights, gains of the unconstrained optimum, limits.
+
+    With X = F x0 + G U and e = X − r p*, J = eᵀWe + T‖D U − u0 e1‖² = UᵀHU + 2bᵀU + c,
+    H = GᵀWG + T DᵀD, b = GᵀW(F x0 − r p*) − T u0 e1.
+    """
+
+    def __init__(self, lifted: LiftedAxis, weights: tuple[float, float, float], rate_weight: float,
+                 v_max: float, a_max: float, w_v: float, w_a: float, u_max: float, max_iterations: int):
+        mp, mc = lifted.prediction_steps, lifted.control_steps
+        self.mp, self.mc = mp, mc
+        self.F, self.G = lifted.F, lifted.G
+        self.W = np.concatenate([np.full(mp, weights[0]), np.full(mp, weights[1]), np.full(mp, weights[2])])
+        self.r = np.concatenate([np.ones(mp), np.zeros(2 * mp)])
+        self.t = float(rate_weight)
+        d = np.eye(mc) - np.eye(mc, k=-1)
+        self.H = self.G.T @ (self.W[:, None] * self.G) + self.t * (d.T @ d)
+        self.chol = cho_factor(self.H, lower=True)
+        self.L = np.tril(self.chol[0])
+        self.GW = self.G.T * self.W  # (mc, 3mp)
+        self.GWF = self.GW @ self.F  # (mc, 3)
+        self.GWr = self.GW @ self.r  # (mc,)
+        self.Kx = -cho_solve(self.chol, self.GWF)
+        self.Kr = cho_solve(self.chol, self.GWr)
+        e1 = np.zeros(mc)
+        e1[0] = 1.0
+        self.Ku = self.t * cho_solve(self.chol, e1)
+        self.lim = np.concatenate([np.full(mp, v_max), np.full(mp, a_max)])
+        self.wl = np.concatenate([np.full(mp, w_v), np.full(mp, w_a)])
+        self.u_max = float(u_max)
+        self.max_iterations = int(max_iterations)
+        self.Gva = self.G[mp:]
+
+    # J1 of one axis (quadratic + soft limits) for inputs U; returns (X, j_quadratic, j_soft)
+    def cost(self, x0: np.ndarray, p_ref: float, u0: float, u: np.ndarray) -> tuple[np.ndarray, float, float]:
+        x = self.F @ x0 + self.G @ u
+        e = x - self.r * p_ref
+        h = np.diff(u, prepend=u0)
+        jq = float(e @ (self.W * e) + self.t * (h @ h))
+        ex = np.maximum(np.abs(x[self.mp:]) - self.lim, 0.0)
+        return x, jq, float(self.wl @ (ex * ex))
+
+    def linear_term(self, x0: np.ndarray, p_ref: float, u0: float) -> np.ndarray:
+        """b of J = UᵀHU + 2bᵀU + c."""
+        b = self.GWF @ x0 - self.GWr * p_ref
+        b[0] -= self.t * u0
+        return b
+
+    def unconstrained(self, x0: np.ndarray, p_ref: float, u0: float) -> np.ndarray:
+        """Minimiser of UᵀHU + 2bᵀU (bounds and soft limits ignored): U* = Kx x0 + Kr p* + Ku u0."""
+        return self.Kx @ x0 + self.Kr * p_ref + self.Ku * u0
+
+    def carrot(self, x0: np.ndarray, p_ref: float, u0: float) -> np.ndarray:
+        """A cheap start that (nearly) respects the limits: the unconstrained optimum towards the reference
+        moved from the current position p0 by the largest fraction λ ∈ [0, 1] of (p* − p0) for which no jerk
+        bound and no v/a soft limit is exceeded (limits already exceeded at λ = 0 are not made worse).
+        Everything is affine in λ, so λ is found in closed form."""
+        p0 = float(x0[0])
+        u_a = self.Kx @ x0 + self.Ku * u0 + self.Kr * p0
+        u_b = self.Kr * (p_ref - p0)
+        xva_a = self.F[self.mp:] @ x0 + self.Gva @ u_a
+        xva_b = self.Gva @ u_b
+        c0 = np.concatenate([u_a, xva_a])
+        c1 = np.concatenate([u_b, xva_b])
+        lim = np.maximum(np.concatenate([np.full(self.mc, self.u_max), self.lim]), np.abs(c0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = np.where(c1 > 0, (lim - c0) / c1, np.where(c1 < 0, (lim + c0) / -c1, np.inf))
+        lam = float(min(1.0, max(0.0, np.min(bound))))
+        return np.clip(u_a + lam * u_b, -self.u_max, self.u_max)
+
+    def solve(self, x0: np.ndarray, p_ref: float, u0: float) -> tuple[np.ndarray, int, str]:
+        """Exact minimiser of the convex piecewise-quadratic axis problem; returns (U, iterations, status).
+
+        Closed form when nothing binds; otherwise a projected Newton method (Bertsekas 1982) on the exact
+        piecewise-quadratic objective: Newton steps on the variables not held at a bound, with the Hessian
+        of the hinge pieces active at the iterate, and an Armijo search along the projection arc.  On a
+        piecewise quadratic it stops at the exact KKT point (a full step with unchanged active pieces)."""
+        u = self.Kx @ x0 + self.Kr * p_ref + self.Ku * u0
+        xva = self.F[self.mp:] @ x0 + self.Gva @ u
+        if np.all(np.abs(u) <= self.u_max) and np.all(np.abs(xva) <= self.lim):
+            return u, 0, "closed_form"
+        return self._projected_newton(x0, p_ref, u0, self.carrot(x0, p_ref, u0))
+
+    def _objective(self, b, x0va, u):
+        xva = x0va + self.Gva @ u
+        ex = np.abs(xva) - self.lim
+        act = ex > 0.0
+        exa = np.where(act, ex, 0.0)
+        hu = self.H @ u
+        return float(u @ hu + 2.0 * (b @ u) + self.wl @ (exa * exa)), hu, xva, act, exa
+
+    def _projected_newton(self, x0, p_ref, u0, u):
+        um = self.u_max
+        b = self.linear_term(x0, p_ref, u0)
+        x0va = self.F[self.mp:] @ x0
+        value, hu, xva, act, exa = self._objective(b, x0va, u)
+        scale = 1.0 + float(np.max(np.abs(b)))
+        for it in range(1, self.max_iterations + 1):
+            g = 2.0 * (hu + b)
+            if act.any():
+                g += self.Gva[act].T @ (2.0 * self.wl[act] * exa[act] * np.sign(xva[act]))
+            bind = ((u <= -um) & (g > 0.0)) | ((u >= um) & (g < 0.0))
+            free = ~bind
+            if not free.any() or float(np.max(np.abs(g[free]))) <= 1e-10 * scale:
+                return u, it, "projected_newton"
+            hk = self.H
+            if act.any():
+                ga = self.Gva[act]
+                hk = self.H + ga.T @ (self.wl[act][:, None] * ga)
+            d = np.zeros(self.mc)
+            d[free] = -0.5 * np.linalg.solve(hk[np.ix_(free, free)], g[free])
+            step = 1.0
+            while True:
+                un = np.clip(u + step * d, -um, um)
+                vn, hun, xvan, actn, exan = self._objective(b, x0va, un)
+                if vn <= value + 1e-4 * float(g @ (un - u)) or step < 1e-6:
+                    break
+                step *= 0.5
+            if vn > value:
+                return u, it, "projected_newton"
+            u, value, hu, xva, act, exa = un, vn, hun, xvan, actn, exan
+        return u, self.max_iterations, "projected_newton:max_iterations"
+
+
+# ------------------------------------------------------------------------------------ the landing z axis
+
+
+class _LandingSolver:
+    """The z axis with J2 (non-convex), solved with NLopt in whitened inputs y = Lᵀ U (see module docs)."""
+
+    def __init__(self, axis: _Axis, cfg: MpcConfig):
+        self.axis = axis
+        self.cfg = cfg
+        mp, mc = axis.mp, axis.mc
+        self.mp, self.mc = mp, mc
+        self.M = solve_triangular(axis.L.T, np.eye(mc), lower=False)  # U = M y, M = L⁻ᵀ
+        g3w = axis.G @ self.M
+        g3w[mp:] /= axis.lim[:, None]  # v/a rows in units of their soft limit
+        self.G3w = g3w
+        self.Gpw_T = np.ascontiguousarray(g3w[:mp].T)
+        self.Gvaw_T = np.ascontiguousarray(g3w[mp:].T)
+        self._wl_scaled = axis.wl * axis.lim**2
+        self._inv_lim = np.concatenate([np.ones(mp), 1.0 / axis.lim])
+        self.hd = float(cfg.wait_height_m)
+        self.lim = axis.lim
+        self.wl = axis.wl
+        self.algorithm = _ALGORITHMS[cfg.solver_algorithm]
+        self.opt = nlopt.opt(self.algorithm, mc)
+        self.opt.set_min_objective(self._objective)
+        self.opt.set_ftol_rel(cfg.solver_ftol_rel)
+        # Per-solve data (set in solve()).
+        self._x0 = np.zeros(3 * mp)
+        self._bw = np.zeros(mc)
+        self._c = 0.0
+        self._deck = 0.0
+        self._w = np.zeros(mp)
+        self._best_f = math.inf
+        self._best_y = np.zeros(mc)
+        self._evals = 0
+        # Constant pieces of the branch-wise sigmoid argument: s = a·h + c per branch (landing_cost eq. 18).
+        self._up_a = -1.0 / landing_cost.UPPER_SCALE_M
+        self._up_c = self.hd / landing_cost.UPPER_SCALE_M
+        self._lo_a = 1.0 / landing_cost.LOWER_SCALE_M
+        self._lo_c = -landing_cost.LOWER_CENTRE_M / landing_cost.LOWER_SCALE_M
+
+    # objective in whitened coordinates, analytic gradient (NLopt callback signature)
+    def _objective(self, y: np.ndarray, grad: np.ndarray) -> float:
+        """J1_z + soft limits + J2 at y, gradient into ``grad``.  Written for few numpy calls per evaluation:
+        J1's quadratic part is ‖y + b̃‖² − ‖b̃‖² + c; the v/a rows of G3w are pre-scaled by 1/limit so the
+        soft limits bind where |row| > 1; the common case "every predicted height on the upper branch of
+        eq. 18" uses scalar branch constants."""
+        self._evals += 1
+        x = self._x0 + self.G3w @ y
+        h = self._deck - x[: self.mp]
+        if h.min() >= landing_cost.SWITCH_HEIGHT_M:
+            f = expit(self._up_a * h + self._up_c)
+            a = self._up_a
+        else:
+            up = h >= landing_cost.SWITCH_HEIGHT_M
+            a = np.where(up, self._up_a, self._lo_a)
+            f = expit(a * h + np.where(up, self._up_c, self._lo_c))
+        wf = self._w * f
+        yb = y + self._bw
+        value = yb @ yb + self._c + wf.sum()
+        va = x[self.mp:]
+        hinge = va.max() > 1.0 or va.min() < -1.0
+        if hinge:
+            ex = np.maximum(np.abs(va) - 1.0, 0.0)
+            value += self._wl_scaled @ (ex * ex)
+        if grad.size:
+            # dJ2/dz = dJ2/dh · dh/dz = −α w f(1−f) a  (h = deck − z)
+            g = 2.0 * yb - self.Gpw_T @ ((wf - wf * f) * a)
+            if hinge:
+                g += self.Gvaw_T @ (2.0 * self._wl_scaled * ex * np.sign(va))
+            grad[:] = g
+        value = float(value)
+        if value < self._best_f:
+            self._best_f = value
+            self._best_y = y.copy()
+        return value
+
+    def setup(self, x0: np.ndarray, z_ref: float, u0: float, deck_z: float, tilt_weight: np.ndarray) -> None:
+        ax = self.axis
+        b = ax.linear_term(x0, z_ref, u0)
+        self._bw = solve_triangular(ax.L, b, lower=True)  # b̃ = L⁻¹ b
+        e0 = ax.F @ x0 - ax.r * z_ref
+        self._c = float(e0 @ (ax.W * e0) + ax.t * u0 * u0) - float(self._bw @ self._bw)
+        self._x0 = (ax.F @ x0) * self._inv_lim
+        self._deck = float(deck_z)
+        self._w = tilt_weight
+
+    def objective_u(self, u: np.ndarray) -> float:
+        """Objective J1_z + J2 at inputs U (after :meth:`setup`)."""
+        y = self.axis.L.T @ u
+        saved = (self._best_f, self._best_y, self._evals)
+        value = self._objective(y, np.zeros(0))
+        self._best_f, self._best_y, self._evals = saved
+        return value
+
+    def _run(self, y0: np.ndarray, max_evals: int) -> tuple[np.ndarray, float, int]:
+        """One NLopt local solve from y0; returns (best y, best f, NLopt result code)."""
+        self._best_f = math.inf
+        self._best_y = y0.copy()
+        self.opt.set_maxeval(int(max_evals))
+        code = 0
+        try:
+            self.opt.optimize(y0)
+            code = self.opt.last_optimize_result()
+        except nlopt.RoundoffLimited:
+            code = nlopt.ROUNDOFF_LIMITED
+        except _NLOPT_ERRORS:
+            code = nlopt.FAILURE
+        return self._best_y, self._best_f, code
+
+    def min_height(self, y: np.ndarray) -> float:
+        """Lowest predicted height above the deck (m) of the plan y (after :meth:`setup`)."""
+        return float(self._deck - np.max(self._x0[: self.mp] + self.G3w[: self.mp] @ y))
+
+    def solve(self, warm: np.ndarray | None, descend: np.ndarray, wait: np.ndarray) -> tuple[np.ndarray, float, int, str]:
+        """Basin-guarded solve; returns (U, objective, evaluations, status).
+
+        With a warm start: NLopt from it (``solver_max_evals``); then one probe (``solver_probe_evals``) from
+        the start of the other basin — "wait" if the warm plan dips below h_d − 0.3 m within the horizon
+        (it is descending), else "descend"; the probe is continued with the rest of the budget only if it is
+        already better.  Without a warm start (first tick) both "descend" and "wait" get the full budget.
+        """
+        cfg = self.cfg
+        self._evals = 0
+        lt = self.axis.L.T
+        if warm is None:
+            runs = [("descend", *self._run(lt @ descend, cfg.solver_max_evals)),
+                    ("wait", *self._run(lt @ wait, cfg.solver_max_evals))]
+        else:
+            name_w, (y_w, f_w, c_w) = "warm", self._run(lt @ warm, cfg.solver_max_evals)
+            descending = self.min_height(y_w) < self.hd - 0.3
+            name_p, start_p = ("wait", wait) if descending else ("descend", descend)
+            y_p, f_p, c_p = self._run(lt @ start_p, cfg.solver_probe_evals)
+            runs = [(name_w, y_w, f_w, c_w)]
+            if f_p < f_w and c_p == nlopt.MAXEVAL_REACHED:
+                y2, f2, c2 = self._run(y_p, max(cfg.solver_max_evals - cfg.solver_probe_evals, 1))
+                if f2 <= f_p:
+                    y_p, f_p, c_p = y2, f2, c2
+            runs.append((name_p, y_p, f_p, c_p))
+        name, y, f, code = min(runs, key=lambda r: r[2])
+        u = self.M @ y
+        status = f"nlopt:{name}:{_RESULT_NAMES.get(code, code)}"
+        um = self.axis.u_max
+        if np.any(np.abs(u) > um):
+            u, f = self._bounded(np.clip(u, -um, um))
+            status += "+bounded"
+        return u, f, self._evals, status
+
+    def _bounded(self, u_start: np.ndarray) -> tuple[np.ndarray, float]:
+        """Re-solve in U with NLopt bounds (used only when the whitened solution leaves the jerk bounds)."""
+        lt, l_ = self.axis.L.T, self.axis.L
+
+        def obj(u, grad):
+            gy = np.zeros(self.mc) if grad.size else np.zeros(0)
+            value = self._objective(lt @ u, gy)
+            if grad.size:
+                grad[:] = l_ @ gy  # dJ/dU = L dJ/dy
+            return value
+
+        opt = nlopt.opt(nlopt.LD_LBFGS, self.mc)
+        opt.set_min_objective(obj)
+        opt.set_lower_bounds(np.full(self.mc, -self.axis.u_max))
+        opt.set_upper_bounds(np.full(self.mc, self.axis.u_max))
+        opt.set_ftol_rel(self.cfg.solver_ftol_rel)
+        opt.set_maxeval(self.cfg.solver_max_evals * 2)
+        best = [self.objective_u(u_start), u_start.copy()]
+
+        def tracked(u, grad):
+            v = obj(u, grad)
+            if v < best[0]:
+                best[0], best[1] = v, u.copy()
+            return v
+
+        opt.set_min_objective(tracked)
+        try:
+            opt.optimize(u_start)
+        except _NLOPT_ERRORS:
+            pass
+        return np.clip(best[1], -self.axis.u_max, self.axis.u_max), float(best[0])
+
+
+_RESULT_NAMES = {
+    nlopt.SUCCESS: "success",
+    nlopt.STOPVAL_REACHED: "stopval",
+    nlopt.FTOL_REACHED: "ftol",
+    nlopt.XTOL_REACHED: "xtol",
+    nlopt.MAXEVAL_REACHED: "maxeval",
+    nlopt.MAXTIME_REACHED: "maxtime",
+    nlopt.ROUNDOFF_LIMITED: "roundoff",
+    nlopt.FAILURE: "failure",
+}
+
+
+def landing_objective(cfg: MpcConfig, problem: LandingProblem, u: np.ndarray) -> float:
+    """J1_z (quadratic + soft limits) + J2 of a :class:`LandingProblem` at inputs ``u`` (Mc,), computed
+    directly from the lifted model and :mod:`landing_cost` (independent of the solver's whitened form)."""
+    ax = _make_axes(cfg)[2]
+    _, jq, js = ax.cost(problem.x0, problem.z_ref_m, problem.u0, np.asarray(u, float))
+    x = ax.F @ problem.x0 + ax.G @ np.asarray(u, float)
+    f = landing_cost.landing_weight(problem.deck_z_m - x[: ax.mp], cfg.wait_height_m)
+    return jq + js + float(problem.tilt_weight @ f)
+
+
+def solve_landing_reference(cfg: MpcConfig, problem: LandingProblem, random_starts: int = 12, seed: int = 0,
+                            ) -> tuple[np.ndarray, float]:
+    """Tight-tolerance multi-start reference solve of a :class:`LandingProblem` (for the objective gap).
+
+    Starts: the controller's own solution, "descend now", "wait", J1-only optima towards 11 heights between
+    the deck and 2 m above h_d, and ``random_starts`` seeded random perturbations; NLopt LD_LBFGS in U with
+    the jerk bounds, ftol_rel 1e-13, up to 3000 evaluations each.  Returns (U, objective).
+    """
+    ax = _make_axes(cfg)[2]
+    rng = np.random.default_rng(seed)
+    x0, u0 = problem.x0, problem.u0
+    starts = []
+    if problem.inputs.size == ax.mc:
+        starts.append(np.asarray(problem.inputs, float))
+    for height in np.linspace(-cfg.landing_reference_below_deck_m, cfg.wait_height_m + 2.0, 11):
+        starts.append(ax.solve(x0, problem.deck_z_m - height, u0)[0])
+    starts.append(ax.solve(x0, problem.z_ref_m, u0)[0])
+    starts.append(ax.solve(x0, min(x0[0], problem.deck_z_m - cfg.wait_height_m - cfg.hold_height_margin_m), u0)[0])
+    for _ in range(random_starts):
+        base = starts[int(rng.integers(len(starts)))]
+        starts.append(np.clip(base + rng.normal(0.0, 0.3 * ax.u_max, ax.mc), -ax.u_max, ax.u_max))
+
+    def obj(u, grad):
+        x = ax.F @ x0 + ax.G @ u
+        h = problem.deck_z_m - x[: ax.mp]
+        f, slope = landing_cost.landing_weight_and_slope(h, cfg.wait_height_m)
+        e = x - ax.r * problem.z_ref_m
+        hu = np.diff(u, prepend=u0)
+        ex = np.maximum(np.abs(x[ax.mp:]) - ax.lim, 0.0)
+        value = e @ (ax.W * e) + ax.t * (hu @ hu) + ax.wl @ (ex * ex) + problem.tilt_weight @ f
+        if grad.size:
+            gx = 2.0 * ax.W * e
+            gx[ax.mp:] += 2.0 * ax.wl * ex * np.sign(x[ax.mp:])
+            gx[: ax.mp] -= problem.tilt_weight * slope
+            gh = 2.0 * ax.t * hu
+            grad[:] = ax.G.T @ gx + gh - np.append(gh[1:], 0.0)
+        return float(value)
+
+    best_u, best_f = None, math.inf
+    seen = [math.inf, None]
+
+    def tracked(u, grad):
+        value = obj(u, grad)
+        if value < seen[0]:
+            seen[0], seen[1] = value, u.copy()
+        return value
+
+    for u_start in starts:
+        seen[0], seen[1] = math.inf, None
+        opt = nlopt.opt(nlopt.LD_LBFGS, ax.mc)
+        opt.set_min_objective(tracked)
+        opt.set_lower_bounds(np.full(ax.mc, -ax.u_max))
+        opt.set_upper_bounds(np.full(ax.mc, ax.u_max))
+        opt.set_ftol_rel(1e-13)
+        opt.set_xtol_rel(1e-12)
+        opt.set_maxeval(3000)
+        try:
+            opt.optimize(np.clip(u_start, -ax.u_max, ax.u_max))
+        except _NLOPT_ERRORS:
+            pass
+        u = seen[1] if seen[1] is not None else np.clip(u_start, -ax.u_max, ax.u_max)
+        f = landing_objective(cfg, problem, u)
+        if f < best_f:
+            best_u, best_f = u, f
+    return best_u, best_f
+
+
+# ------------------------------------------------------------------------------------ controllers
+
+
+_AXES_CACHE: dict[MpcConfig, tuple[_Axis, _Axis, _Axis, _Axis]] = {}
+
+
+def _make_axes(cfg: MpcConfig) -> tuple[_Axis, _Axis, _Axis, _Axis]:
+    """The four axis problems (x, y, z, ψ) of a configuration, built once and cached."""
+    axes = _AXES_CACHE.get(cfg)
+    if axes is None:
+        lifted = lifted_axis(cfg.step_s, cfg.prediction_steps, cfg.control_steps)
+        n = cfg.newton_max_iterations
+        xy = _Axis(lifted, (cfg.xy_position_weight, cfg.xy_velocity_weight, cfg.xy_acceleration_weight),
+                   cfg.xy_input_rate_weight, cfg.velocity_max_m_s, cfg.acceleration_max_m_s2,
+                   cfg.soft_velocity_weight, cfg.soft_acceleration_weight, cfg.jerk_max_m_s3, n)
+        z = _Axis(lifted, (cfg.z_position_weight, cfg.z_velocity_weight, cfg.z_acceleration_weight),
+                  cfg.z_input_rate_weight, cfg.vertical_velocity_max_m_s, cfg.vertical_acceleration_max_m_s2,
+                  cfg.soft_velocity_weight, cfg.soft_acceleration_weight, cfg.jerk_max_m_s3, n)
+        psi = _Axis(lifted, (cfg.heading_position_weight, cfg.heading_velocity_weight, cfg.heading_acceleration_weight),
+                    cfg.heading_input_rate_weight, cfg.heading_rate_max_rad_s, cfg.heading_acceleration_max_rad_s2,
+                    cfg.soft_velocity_weight, cfg.soft_acceleration_weight, cfg.heading_jerk_max_rad_s3, n)
+        axes = (xy, xy, z, psi)
+        if len(_AXES_CACHE) > 8:
+            _AXES_CACHE.clear()
+        _AXES_CACHE[cfg] = axes
+    return axes
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class MpcNe:
+    """MPC-NE (paper §III-B..D).  See the module docstring for the objective, solver and output."""
+
+    name = "mpc_ne"
+
+    def __init__(self, cfg: MpcConfig):
+        problems = cfg.validate()
+        if problems:
+            raise ValueError("invalid MpcConfig: " + "; ".join(f"{k}: {m}" for k, m in problems))
+        self.cfg = cfg
+        self.axes = _make_axes(cfg)
+        self.landing_solver = _LandingSolver(self.axes[2], cfg)
+        self._times = cfg.step_s * np.arange(1, cfg.prediction_steps + 1)
+        self.last_landing_problem: LandingProblem | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the warm start, the previous input and the landing gate."""
+        self._prev_u: np.ndarray | None = None
+        self._prev_t: float | None = None
+        self._gate_open = False
+        self.last_landing_problem = None
+
+    # ---------------------------------------------------------------- public API
+
+    def solve(self, state: np.ndarray, reference: MpcReference, deck: DeckTilt | None, landing: bool,
+              t_s: float | None = None) -> MpcSolution:
+        """One MPC tick.  ``state`` (12,) NED (paper eq. 13), ``reference``, deck-tilt forecast from the solve
+        time (or None), ``landing`` requests the landing phase; ``t_s`` (optional, s) the solve time, used to
+        shift the warm start by the time elapsed (else one ``control_period_s``)."""
+        ok, reason, data = self._check_inputs(state, reference, deck, landing, t_s)
+        if not ok:
+            return self._fallback(data[0], reason)
+        x0, pos, heading_ref, deck_z = data
+        mode = self._landing_mode(x0, pos, deck, landing)
+        return self._solve_mode(x0, pos, heading_ref, deck_z, deck, mode, t_s)
+
+    # ---------------------------------------------------------------- internals
+
+    def _check_inputs(self, state, reference, deck, landing, t_s):
+        try:
+            x0 = np.asarray(state, dtype=float).reshape(-1)
+            pos = np.asarray(reference.position_ned_m, dtype=float).reshape(-1)
+            heading_ref = float(reference.heading_rad)
+            deck_z = float(reference.deck_z_ned_m)
+        except (TypeError, ValueError, AttributeError) as exc:
+            return False, f"bad input: {exc}", (np.zeros(12),)
+        if x0.shape != (12,):
+            return False, f"state must have shape (12,), got {x0.shape}", (np.zeros(12),)
+        if pos.shape != (3,):
+            return False, f"reference position must have shape (3,), got {pos.shape}", (np.nan_to_num(x0),)
+        if not np.all(np.isfinite(x0)):
+            return False, "non-finite state", (np.nan_to_num(x0),)
+        if not (np.all(np.isfinite(pos)) and math.isfinite(heading_ref)):
+            return False, "non-finite reference", (x0,)
+        if landing and not math.isfinite(deck_z):
+            return False, "non-finite deck height while landing", (x0,)
+        if t_s is not None and not math.isfinite(float(t_s)):
+            return False, "non-finite solve time", (x0,)
+        return True, None, (x0, pos, heading_ref, deck_z)
+
+    def _tilt_weight(self, deck: DeckTilt | None) -> np.ndarray | None:
+        """α_L (b4² + b5²) at t + mΔ, m = 1..Mp, or None when the forecast is unusable."""
+        if deck is None or not deck.ready:
+            return None
+        try:
+            roll, pitch = deck.sample(self._times)
+        except (TypeError, ValueError):
+            return None
+        w = self.cfg.alpha_landing * landing_cost.tilt_weight(roll, pitch)
+        if w.shape != self._times.shape or not np.all(np.isfinite(w)) or not (deck.step_s > 0):
+            return None
+        return w
+
+    def _landing_mode(self, x0, pos, deck, landing) -> str:
+        """"off" (no landing), "hold" (landing requested, J2 not yet allowed) or "j2"."""
+        if not landing:
+            self._gate_open = False
+            return "off"
+        cfg = self.cfg
+        err = math.hypot(x0[0] - pos[0], x0[3] - pos[1])
+        speed = math.hypot(x0[1], x0[4])
+        k = cfg.landing_gate_hysteresis if self._gate_open else 1.0
+        gate = err <= k * cfg.landing_xy_error_max_m and speed <= k * cfg.landing_horizontal_speed_max_m_s
+        usable = self._tilt_weight(deck) is not None
+        self._gate_open = gate
+        return "j2" if gate and usable else "hold"
+
+    def _warm(self, t_s):
+        """(shift in steps, previous inputs shifted (Mc, 4) or None, u0 (4,))."""
+        cfg = self.cfg
+        if self._prev_u is None:
+            return 0, None, np.zeros(4)
+        if t_s is not None and self._prev_t is not None:
+            shift = int(round((float(t_s) - self._prev_t) / cfg.step_s))
+        else:
+            shift = int(round(cfg.control_period_s / cfg.step_s))
+        shift = min(max(shift, 0), cfg.control_steps)
+        prev = self._prev_u
+        if shift == 0:
+            return 0, prev.copy(), self._prev_u0.copy()
+        u0 = prev[shift - 1].copy()
+        shifted = np.concatenate([prev[shift:], np.repeat(prev[-1:], shift, axis=0)], axis=0)
+        return shift, shifted, u0
+
+    def _solve_mode(self, x0, pos, heading_ref, deck_z, deck, mode, t_s, descend_blind: bool = False) -> MpcSolution:
+        cfg = self.cfg
+        ax_x, ax_y, ax_z, ax_h = self.axes
+        _, warm, u0 = self._warm(t_s)
+        xs, ys, zs, hs = x0[0:3], x0[3:6], x0[6:9], x0[9:12]
+        heading_target = hs[0] + _wrap(heading_ref - hs[0])
+        iterations = 0
+        statuses = []
+        u = np.empty((cfg.control_steps, 4))
+        for i, (ax, s, ref) in enumerate(((ax_x, xs, pos[0]), (ax_y, ys, pos[1]), (ax_h, hs, heading_target))):
+            col = 3 if i == 2 else i
+            ui, it, st = ax.solve(s, ref, u0[col])
+            u[:, col] = ui
+            iterations += it
+            if st != "closed_form":
+                statuses.append(f"{'xyh'[i]}:{st}")
+        j2 = 0.0
+        self.last_landing_problem = None
+        if mode == "j2":
+            w = self._tilt_weight(deck)
+            z_ref = deck_z + cfg.landing_reference_below_deck_m
+            hold_ref = min(zs[0], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
+            u_desc = ax_z.carrot(zs, z_ref, u0[2])
+            u_wait = ax_z.carrot(zs, hold_ref, u0[2])
+            solver = self.landing_solver
+            solver.setup(zs, z_ref, u0[2], deck_z, w)
+            uz, fz, evals, st = solver.solve(None if warm is None else warm[:, 2], u_desc, u_wait)
+            iterations += evals
+            statuses.append(st)
+            u[:, 2] = uz
+            self.last_landing_problem = LandingProblem(zs.copy(), z_ref, float(u0[2]), deck_z, w, uz.copy(), fz)
+        else:
+            if mode == "descend":
+                z_ref = deck_z + cfg.landing_reference_below_deck_m
+            elif mode == "hold":
+                z_ref = min(pos[2], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
+            else:
+                z_ref = pos[2]
+            uz, it, st = ax_z.solve(zs, z_ref, u0[2])
+            u[:, 2] = uz
+            iterations += it
+            if st != "closed_form":
+                statuses.append(f"z:{st}")
+        # Predicted states and costs.
+        states = np.empty((cfg.prediction_steps + 1, 12))
+        states[0] = x0
+        mp = cfg.prediction_steps
+        j1 = 0.0
+        refs = (pos[0], pos[1], z_ref, heading_target)
+        inits = (xs, ys, zs, hs)
+        for i, ax in enumerate(self.axes):
+            xi, jq, js = ax.cost(inits[i], refs[i], u0[i], u[:, i])
+            states[1:, 3 * i] = xi[:mp]
+            states[1:, 3 * i + 1] = xi[mp: 2 * mp]
+            states[1:, 3 * i + 2] = xi[2 * mp:]
+            j1 += jq + js
+        if mode == "j2":
+            j2 = float(self.last_landing_problem.tilt_weight @ landing_cost.landing_weight(deck_z - states[1:, 6], cfg.wait_height_m))
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(states)) and math.isfinite(j1) and math.isfinite(j2)):
+            return self._fallback(x0, "solver produced a non-finite plan")
+        k = min(cfg.setpoint_lookahead_steps, cfg.prediction_steps)
+        vel = np.array([states[k, 1], states[k, 4], states[k, 7]])
+        yaw_rate = float(states[k, 10])
+        vel, yaw_rate = self._clip(vel, yaw_rate)
+        self._prev_u = u.copy()
+        self._prev_u0 = u0.copy()
+        self._prev_t = None if t_s is None else float(t_s)
+        status = mode if not statuses else mode + " " + " ".join(statuses)
+        return MpcSolution(vel, yaw_rate, states, u, float(j1), j2, int(iterations), status, None, True, mode == "j2")
+
+    def _clip(self, vel: np.ndarray, yaw_rate: float) -> tuple[np.ndarray, float]:
+        cfg = self.cfg
+        hmax = cfg.setpoint_horizontal_speed_max_m_s
+        hs = math.hypot(vel[0], vel[1])
+        if hs > hmax:
+            vel[:2] *= hmax / hs
+        vel[2] = min(max(vel[2], -cfg.setpoint_vertical_speed_max_m_s), cfg.setpoint_vertical_speed_max_m_s)
+        ymax = cfg.setpoint_yaw_rate_max_rad_s
+        return vel, min(max(yaw_rate, -ymax), ymax)
+
+    def _fallback(self, x0: np.ndarray, reason: str) -> MpcSolution:
+        cfg = self.cfg
+        self._prev_u = None
+        self._prev_t = None
+        hold = np.nan_to_num(np.asarray(x0, float).reshape(-1)[:12], nan=0.0, posinf=0.0, neginf=0.0)
+        if hold.shape != (12,):
+            hold = np.zeros(12)
+        states = np.tile(hold, (cfg.prediction_steps + 1, 1))
+        return MpcSolution(np.zeros(3), 0.0, states, np.zeros((cfg.control_steps, 4)), 0.0, 0.0, 0,
+                           "fallback", reason, False, False)
+
+
+class StandardMpc:
+    """The paper's comparison baseline, "standard MPC" (§IV): the same J1 controller with J2 off, which waits
+    at the hold height and then descends onto the deck after a delay drawn uniformly from
+    [``standard_delay_min_s``, ``standard_delay_max_s``] (numpy ``default_rng(standard_seed)``; one draw per
+    landing attempt), ignoring the deck tilt.
+
+    The delay is counted from the first tick at which the landing gate (x/y error, horizontal speed) is
+    open, with the ``t_s`` given to :meth:`solve` (or ``control_period_s`` per call when none is given).
+    """
+
+    name = "standard"
+
+    def __init__(self, cfg: MpcConfig):
+        self.cfg = cfg
+        self.core = MpcNe(cfg)
+        self.rng = np.random.default_rng(cfg.standard_seed)
+        self.reset()
+
+    def reset(self) -> None:
+        self.core.reset()
+        self.delay_s: float | None = None
+        self._elapsed_s = 0.0
+        self._last_t: float | None = None
+        self._descending = False
+
+    def solve(self, state: np.ndarray, reference: MpcReference, deck: DeckTilt | None, landing: bool,
+              t_s: float | None = None) -> MpcSolution:
+        ok, reason, data = self.core._check_inputs(state, reference, None, landing, t_s)
+        if not ok:
+            return self.core._fallback(data[0], reason)
+        x0, pos, heading_ref, deck_z = data
+        cfg = self.cfg
+        if not landing:
+            self.delay_s, self._elapsed_s, self._last_t, self._descending = None, 0.0, None, False
+            return self.core._solve_mode(x0, pos, heading_ref, deck_z, None, "off", t_s)
+        dt = cfg.control_period_s
+        if t_s is not None:
+            dt = 0.0 if self._last_t is None else max(float(t_s) - self._last_t, 0.0)
+            self._last_t = float(t_s)
+        if not self._descending:
+            err = math.hypot(x0[0] - pos[0], x0[3] - pos[1])
+            speed = math.hypot(x0[1], x0[4])
+            gate = err <= cfg.landing_xy_error_max_m and speed <= cfg.landing_horizontal_speed_max_m_s
+            if self.delay_s is None and gate:
+                self.delay_s = float(self.rng.uniform(cfg.standard_delay_min_s, cfg.standard_delay_max_s))
+                self._elapsed_s = 0.0
+            elif self.delay_s is not None:
+                self._elapsed_s += dt
+            if self.delay_s is not None and self._elapsed_s >= self.delay_s:
+                self._descending = True
+        mode = "descend" if self._descending else "hold"
+        return self.core._solve_mode(x0, pos, heading_ref, deck_z, None, mode, t_s)
+
+
+def make_controller(cfg: MpcConfig) -> MpcNe | StandardMpc:
+    """The controller selected by ``cfg.controller``: MPC-NE or the "standard" baseline (same solve())."""
+    if cfg.controller == "standard":
+        return StandardMpc(cfg)
+    return MpcNe(cfg)
