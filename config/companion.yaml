@@ -25,6 +25,7 @@ forecast:
   mode_match_tol_hz: 0.01
   reid_state: fit
   ready_horizon_s: 1.0
+  ready_holdback_s: 1.0
   ready_nrmse: 0.15
   ready_window_s: 4.0
   ready_fast_window_s: 1.0
@@ -134,7 +135,7 @@ vision:
   tracking: true
   track_margin_frac: 0.3
   track_min_margin_px: 16.0
-  track_px_per_cell: 4.0
+  track_px_per_cell: 3.0
   track_min_tag_px: 14.0
   ambiguity_ratio: 2.0
   max_reprojection_error_px: 4.0

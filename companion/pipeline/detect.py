@@ -27,6 +27,7 @@ yield nothing.
 
 from __future__ import annotations
 
+import atexit
 import math
 from dataclasses import dataclass
 from typing import Iterable, Mapping, Protocol
@@ -55,7 +56,7 @@ class DetectorSettings:
     border_margin_px: float = 3.0
     track_margin_frac: float = 0.3
     track_min_margin_px: float = 16.0
-    track_px_per_cell: float = 4.0
+    track_px_per_cell: float = 3.0
     track_min_tag_px: float = 14.0
 
     @classmethod
@@ -121,7 +122,7 @@ class ArucoBackend:
         if decimate > 1.0:
             small = cv2.resize(gray, None, fx=1.0 / decimate, fy=1.0 / decimate, interpolation=cv2.INTER_AREA)
             corners, ids, _ = self._det.detectMarkers(small)
-            if ids is None:
+            if ids is None or len(ids) == 0:
                 return []
             s = float(decimate)
             corners = [((c.reshape(4, 2) + 0.5) * s - 0.5).astype(np.float32) for c in corners]
@@ -133,19 +134,49 @@ class ArucoBackend:
                 corners = list(pts.reshape(-1, 4, 2))
         else:
             corners, ids, _ = self._det.detectMarkers(gray)
-            if ids is None:
+            if ids is None or len(ids) == 0:
                 return []
         return [TagDetection(int(i), np.asarray(c, np.float64).reshape(4, 2), 0.0)
                 for c, i in zip(corners, np.asarray(ids).ravel())]
 
 
+# pupil-apriltags Detector objects are never destroyed: destroying them (``apriltag_detector_destroy`` from
+# ``__del__``) after others were created is what crashes the process.  Every one made here stays referenced.
+_KEEP_ALIVE: list = []
+_CACHE: dict = {}
+
+
+def _forget_detectors_at_exit() -> None:
+    """At interpreter exit, stop pupil-apriltags' ``__del__`` from freeing the C detectors (it segfaults while
+    the interpreter tears down); the process is ending, so nothing leaks."""
+    for b in _KEEP_ALIVE:
+        det = getattr(b, "_det", None)
+        if det is not None:
+            det.tag_detector_ptr = None
+
+
+atexit.register(_forget_detectors_at_exit)
+
+
 def make_backend(settings: DetectorSettings) -> Backend:
-    """A detector object for one thread (keep it for the thread's life)."""
+    """A new detector object for one thread (keep it for the thread's life; it is never freed)."""
     if settings.kind == "apriltag3":
-        return AprilTag3Backend(settings)
+        b = AprilTag3Backend(settings)
+        _KEEP_ALIVE.append(b)
+        return b
     if settings.kind == "aruco":
         return ArucoBackend(settings)
     raise ValueError(f"unknown detector {settings.kind!r} (apriltag3 or aruco)")
+
+
+def cached_backend(settings: DetectorSettings, owner: object = None) -> Backend:
+    """The detector object of ``owner`` (e.g. the thread's ident) for these settings, made on first use and
+    reused afterwards — for callers that would otherwise create one per call (benchmarks, dry-run, tests)."""
+    key = (owner, settings)
+    b = _CACHE.get(key)
+    if b is None:
+        b = _CACHE[key] = make_backend(settings)
+    return b
 
 
 def touches_border(corners_px: np.ndarray, width: int, height: int, margin_px: float) -> bool:

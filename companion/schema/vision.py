@@ -68,11 +68,11 @@ class VisionConfig:
     nthreads: int = 1
     min_decision_margin: float = 20.0
     aruco_corner_refinement: Literal["none", "subpix", "contour", "apriltag"] = "subpix"
-    border_margin_px: float = 3.0
+    border_margin_px: float = 10.0
     tracking: bool = True
     track_margin_frac: float = 0.3
     track_min_margin_px: float = 16.0
-    track_px_per_cell: float = 4.0
+    track_px_per_cell: float = 3.0
     track_min_tag_px: float = 14.0
     ambiguity_ratio: float = 2.0
     max_reprojection_error_px: float = 4.0
