@@ -155,7 +155,8 @@ class CameraModel:
 class CameraStreamServer:
     """Non-blocking TCP server of camera frames (drops frames for a client still busy with the previous one)."""
 
-    def __init__(self, port: int = 5600, host: str = "127.0.0.1"):
+    def __init__(self, port: int = 5600, host: str = "127.0.0.1", sndbuf_bytes: int = 1 << 20):
+        self.sndbuf_bytes = int(sndbuf_bytes)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind((host, port))
@@ -183,12 +184,15 @@ class CameraStreamServer:
                 return
             c.setblocking(False)
             c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            c.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.sndbuf_bytes)  # bound the kernel queue too
             self.clients[c] = [b"", 0]
 
     def publish(self, frame: bytes) -> None:
         for c, st in list(self.clients.items()):
             if st[1] < len(st[0]):
                 self.dropped_frames += 1
+                if st[1] == 0:          # not started yet: replace the stale frame by the newest one
+                    st[0] = frame
                 continue
             st[0], st[1] = frame, 0
             self.sent_frames += 1

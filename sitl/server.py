@@ -97,7 +97,9 @@ class SitlServer:
             self.endpoint = ExternalFollower(self.world, external_url)
         else:
             self.endpoint = Px4Endpoint(self.world, mavlink_url, gcs_url)
-        self.camera_server = CameraStreamServer(camera_port) if camera_port is not None else None
+        frame_bytes = scenario.camera.width_px * scenario.camera.height_px
+        self.camera_server = CameraStreamServer(camera_port, sndbuf_bytes=max(65536, frame_bytes)) \
+            if camera_port is not None else None
         self.control = None
         if control_port is not None:
             self.control = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
