@@ -73,6 +73,9 @@ def main(args: argparse.Namespace) -> int:
     finally:
         srv.close()
     done = {"t_s": srv.world.t_s, "frames_rendered": srv.frames_rendered,
+            "render_ms_mean": round(1e3 * srv.render_time_s / srv.frames_rendered, 3) if srv.frames_rendered else None,
+            "camera_frames_sent": srv.camera_server.sent_frames if srv.camera_server else 0,
+            "camera_frames_dropped": srv.camera_server.dropped_frames if srv.camera_server else 0,
             "touchdowns": [r.as_dict() for r in srv.world.touchdowns], "crashed": srv.world.crashed}
     print("companion-sitl done " + json.dumps(done), flush=True)
     return 0
