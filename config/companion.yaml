@@ -16,7 +16,7 @@ forecast:
   max_modes: 6
   min_freq_hz: 0.03
   max_freq_hz: 1.0
-  process_noise_lambda: 0.001
+  process_noise_lambda: 1.0e-05
   observation_noise_mode: measured
   observation_noise_rad2: 0.05
   observation_noise_floor_rad2: 1.0e-06
@@ -24,6 +24,7 @@ forecast:
   outlier_max_consecutive: 5
   mode_match_tol_hz: 0.01
   reid_state: fit
+  reid_frequencies: refit
   ready_horizon_s: 1.0
   ready_holdback_s: 1.0
   ready_nrmse: 0.15
@@ -204,7 +205,7 @@ mission:
   deck_pose_max_age_s: 0.4
   reference_filter_tau_s: 0.5
 safety:
-  deadman_s: 0.25
+  deadman_s: 0.5
   deadman_handback_s: 1.0
   horizontal_speed_max_m_s: 3.0
   vertical_speed_max_m_s: 1.5

@@ -76,14 +76,15 @@ class _ArAxis:
         """AR prediction of the value at ``t_s`` (for outlier gating)."""
         return float(self.predict(np.array([t_s]))[0][0])
 
-    def update(self, t_s: float, y: float) -> None:
+    def update(self, t_s: float, y: float) -> bool:
+        """Add one observation (NaN = missing); returns whether it was used (False: missing or outlier)."""
         if not math.isfinite(y):
-            return
+            return False
         if self.fitted and self.n >= self.p and t_s - self.last_t < GAP_RESTART_S:
             e = y - self.one_step(t_s)
             if e * e > AR_OUTLIER_SIGMA**2 * self.sigma2 and self.rejected < AR_MAX_REJECTIONS:
                 self.rejected += 1
-                return
+                return False
         self.rejected = 0
         if not math.isfinite(self.last_t) or t_s - self.last_t > GAP_RESTART_S:
             self.t0 = t_s
@@ -101,6 +102,7 @@ class _ArAxis:
         if t_s >= self.next_fit and self.n >= 3 * self.p + 10:
             self._fit()
             self.next_fit = t_s + self.refit_interval
+        return True
 
     def _fit(self) -> None:
         n = min(self.n, self.n_win)
@@ -170,9 +172,8 @@ class ArForecaster(_ForecasterBase):
     def _model_usable(self, axis: int) -> bool:
         return self.axes[axis].fitted
 
-    def _update_model(self, t_s: float, ys: tuple[float, float]) -> None:
-        for ax, y in zip(self.axes, ys):
-            ax.update(t_s, y)
+    def _update_model(self, t_s: float, ys: tuple[float, float]) -> list[bool]:
+        return [ax.update(t_s, y) for ax, y in zip(self.axes, ys)]
 
     def _predict_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.axes[axis].predict(t_s)
@@ -193,7 +194,7 @@ class PersistenceForecaster(_ForecasterBase):
     def _model_usable(self, axis: int) -> bool:
         return math.isfinite(self.last[axis])
 
-    def _update_model(self, t_s: float, ys: tuple[float, float]) -> None:
+    def _update_model(self, t_s: float, ys: tuple[float, float]) -> list[bool]:
         for i, y in enumerate(ys):
             if not math.isfinite(y):
                 continue
@@ -202,6 +203,7 @@ class PersistenceForecaster(_ForecasterBase):
                 self.n_rate[i] += 1
                 self.rate2[i] += (r2 - self.rate2[i]) / min(self.n_rate[i], 1000)
             self.last[i], self.last_t[i] = y, t_s
+        return [math.isfinite(y) for y in ys]
 
     def _predict_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t_s = np.asarray(t_s, dtype=float)

@@ -50,8 +50,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from companion.messages import DeckForecast, DeckObservation
-from companion.pipeline.modes import identify_modes
-from companion.pipeline.observer import AxisObserver
+from companion.pipeline.modes import identify_modes, refit_modes
+from companion.pipeline.observer import DeckObserver
 from companion.schema.forecast import ForecastConfig
 
 AXES = ("roll", "pitch")
@@ -215,8 +215,9 @@ class _ForecasterBase(ABC):
 
     # -- to be provided by the models ----------------------------------------------------------------------
     @abstractmethod
-    def _update_model(self, t_s: float, ys: tuple[float, float]) -> None:
-        """Feed one observation (time, (roll, pitch); NaN = missing) to the model."""
+    def _update_model(self, t_s: float, ys: tuple[float, float]) -> list[bool]:
+        """Feed one observation (time, (roll, pitch); NaN = missing) to the model; per axis, whether the value
+        was used (False for missing values and for outliers the model rejected: those are not scored)."""
 
     @abstractmethod
     def _predict_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -224,6 +225,14 @@ class _ForecasterBase(ABC):
 
     def _model_usable(self, axis: int) -> bool:
         return True
+
+    def _extra_ready(self, axis: int) -> bool:
+        """A model-specific extra readiness condition (FFT-Kalman: the held-back check)."""
+        return True
+
+    def _predict_point(self, axis: int, t_s: float) -> float:
+        """Forecast mean of one axis at one time (used for scoring; models may do it faster)."""
+        return float(self._predict_axis(axis, np.array([t_s]))[0][0])
 
     # -- interface --------------------------------------------------------------------------------------------
     @property
@@ -256,10 +265,10 @@ class _ForecasterBase(ABC):
         if not (math.isfinite(ys[0]) and math.isfinite(ys[1])):
             self.n_missing += 1
         self.buffer.append(t, ys[0], ys[1])
-        self._update_model(t, ys)
+        accepted = self._update_model(t, ys)
         self.t_last = t
         for i, y in enumerate(ys):
-            if math.isfinite(y):
+            if accepted[i]:
                 self.trackers[i].observe(t, y)
         if t >= self._next_std_t:
             self._refresh_std(t)
@@ -289,10 +298,9 @@ class _ForecasterBase(ABC):
 
     def _score_and_check(self, t: float) -> None:
         h = self.cfg.ready_horizon_s
-        target = np.array([t + h])
         for i in range(2):
             if self._model_usable(i):
-                self.trackers[i].push(t + h, float(self._predict_axis(i, target)[0][0]))
+                self.trackers[i].push(t + h, self._predict_point(i, t + h))
             self.trackers[i].trim(t)
             self._axis_ready[i] = self._check_axis(i)
         self._set_ready(all(self._axis_ready), t)
@@ -300,13 +308,17 @@ class _ForecasterBase(ABC):
     def _check_axis(self, i: int) -> bool:
         tr = self.trackers[i]
         std = self.signal_std[i]
-        if not self._model_usable(i) or not (std > 0):
+        if not self._model_usable(i) or not (std > 0) or not self._extra_ready(i):
             return False
         slow, fast = tr.windows[0], tr.windows[1]
-        if slow.count < self._min_scored or fast.count < 1:
-            return False
         lim = (self.cfg.ready_nrmse * std) ** 2
-        return slow.mean() <= lim and fast.mean() <= lim
+        if self._needs_online_evidence() and (slow.count < self._min_scored or fast.count < 1):
+            return False
+        return (fast.count == 0 or fast.mean() <= lim) and (slow.count < self._min_scored or slow.mean() <= lim)
+
+    def _needs_online_evidence(self) -> bool:
+        """Whether readiness needs scored online forecasts (models without a held-back check do)."""
+        return True
 
     def _set_ready(self, ready: bool, t: float) -> None:
         if ready and not self._ready:
@@ -327,12 +339,21 @@ class _ForecasterBase(ABC):
 
 
 class FftKalmanForecaster(_ForecasterBase):
-    """The paper's §III-A estimator: FFT/least-squares modes re-identified periodically, Kalman observer per axis.
+    """The paper's §III-A estimator: modes re-identified periodically, one Kalman observer per axis.
 
     Identification of axis j runs when ``t ≥ next_id[j]`` over the last ``min(window_s, t − t_first)`` seconds
     (once at least ``min_window_s`` of data exist), every ``warmup_interval_s`` while not ready and every
-    ``fft_interval_s`` afterwards.  Roll and pitch are identified on different updates so that one update never
+    ``fft_interval_s`` afterwards; roll and pitch are identified on different updates so that one update never
     pays for both.  R is the measured noise variance of the window (``observation_noise_mode: measured``).
+
+    Each identification is also the **held-back check** of the readiness criterion: the modes are identified
+    on the window *without* its last ``ready_holdback_s`` seconds; that model forecasts the held-back samples,
+    and its nRMSE on those between ``ready_horizon_s``/2 and ``ready_holdback_s`` ahead (robust: errors beyond
+    4 robust σ, i.e. outliers, are left out) must be ≤ ``ready_nrmse``.  The frequencies so validated are
+    then kept, and only amplitudes, phases and offset are refitted on the whole window (linear least
+    squares, :func:`companion.pipeline.modes.refit_modes`) before they go to the observer.  When the mode set
+    changes (count, or a frequency moving by more than ``mode_match_tol_hz``), the axis' online scores are
+    cleared: they were earned by another model.
     """
 
     name = "fft_kalman"
@@ -340,54 +361,96 @@ class FftKalmanForecaster(_ForecasterBase):
     def __init__(self, cfg: ForecastConfig):
         super().__init__(cfg)
         r0 = cfg.observation_noise_rad2 if cfg.observation_noise_mode == "fixed" else 1e-4
-        self.observers = [
-            AxisObserver(cfg.process_noise_lambda, r0, cfg.outlier_gate_sigma, cfg.outlier_max_consecutive,
-                         cfg.mode_match_tol_hz)
-            for _ in AXES
-        ]
+        self.observer = DeckObserver(2, cfg.process_noise_lambda, r0, cfg.outlier_gate_sigma,
+                                     cfg.outlier_max_consecutive, cfg.mode_match_tol_hz,
+                                     reid_state=cfg.reid_state)
         self.next_id = [math.inf, math.inf]
         self.identified = [False, False]
-        self.last_modes = [None, None]
+        self.holdback_nrmse = [math.inf, math.inf]
+        self.last_modes: list = [None, None]
         self.n_identifications = 0
+        self._tau1 = np.zeros(1)
 
     def _model_usable(self, axis: int) -> bool:
         return self.identified[axis]
 
-    def _update_model(self, t: float, ys: tuple[float, float]) -> None:
+    def _extra_ready(self, axis: int) -> bool:
+        return self.holdback_nrmse[axis] <= self.cfg.ready_nrmse
+
+    def _needs_online_evidence(self) -> bool:
+        return False
+
+    def _update_model(self, t: float, ys: tuple[float, float]) -> list[bool]:
         cfg = self.cfg
-        if self.t_first == t and self.n_updates == 1:
+        if self.n_updates == 1:
             self.next_id = [t + cfg.min_window_s, t + cfg.min_window_s + 1e-6]
-        for i in range(2):
-            self.observers[i].update(t, ys[i])
+        accepted = self.observer.update(t, ys)
         for i in range(2):
             if t >= self.next_id[i]:
                 self._identify(i, t)
                 break  # at most one identification per update
+        return accepted
 
     def _identify(self, i: int, t: float) -> None:
         cfg = self.cfg
+        self.next_id[i] = t + (cfg.fft_interval_s if self._ready else cfg.warmup_interval_s)
         tw, v = self.buffer.window(t - cfg.window_s)
-        prior = self.observers[i].freq_hz
-        modes = identify_modes(tw, v[i], fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
-                               max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
-                               prior_freq_hz=prior)
-        interval = cfg.fft_interval_s if self._ready else cfg.warmup_interval_s
-        self.next_id[i] = t + interval
+        y = v[i]
+        cut = int(np.searchsorted(tw, t - cfg.ready_holdback_s, side="right"))
+        if cut < 16:
+            return
+        old_f = self.observer.freq_hz[i]
+        hb = identify_modes(tw[:cut], y[:cut], fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
+                            max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
+                            prior_freq_hz=old_f, cold_start=not self._ready,
+                            split_candidates=0 if self._ready else 2, residual_candidates=1 if self._ready else 2)
+        if hb is None:
+            return
+        t_cut = t - cfg.ready_holdback_s
+        skip = int(np.searchsorted(tw, t_cut + 0.5 * cfg.ready_horizon_s, side="right"))
+        self.holdback_nrmse[i] = self._holdback_score(hb, tw[skip:], y[skip:], self.signal_std[i])
+        if cfg.reid_frequencies == "refit":
+            modes = identify_modes(tw, y, fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
+                                   max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz,
+                                   max_freq_hz=cfg.max_freq_hz, prior_freq_hz=hb.freq_hz, grow=False)
+        else:
+            modes = refit_modes(tw, y, hb.freq_hz, fit_rate_hz=cfg.resample_rate_hz)
         if modes is None:
             return
-        obs = self.observers[i]
         if cfg.observation_noise_mode == "measured":
-            obs.r = max(modes.noise_var, cfg.observation_noise_floor_rad2)
-        obs.set_modes(modes)
+            self.observer.r[i] = max(modes.noise_var, cfg.observation_noise_floor_rad2)
+        changed = len(old_f) != len(modes.freq_hz) or (
+            len(old_f) > 0 and float(np.max(np.abs(np.sort(old_f) - np.sort(modes.freq_hz)))) > cfg.mode_match_tol_hz)
+        self.observer.set_modes(i, modes)
+        if changed:
+            # forecasts made with the previous mode set say nothing about this one
+            self.trackers[i].reset()
         self.identified[i] = True
         self.last_modes[i] = modes
         self.n_identifications += 1
 
+    @staticmethod
+    def _holdback_score(hb, t_held: np.ndarray, y_held: np.ndarray, std: float) -> float:
+        """nRMSE of the held-back model's forecast of the held-back samples (outliers beyond 4 robust σ plus
+        3 noise σ left out); inf without enough samples."""
+        ok = np.isfinite(y_held)
+        if ok.sum() < 3 or not std > 0:
+            return math.inf
+        err = hb.sample(t_held[ok]) - y_held[ok]
+        med = float(np.median(err))
+        mad = float(np.median(np.abs(err - med)))
+        keep = np.abs(err - med) <= 4.0 * 1.4826 * mad + 3.0 * math.sqrt(hb.noise_var) + 1e-12
+        return float(np.sqrt(np.mean(err[keep] ** 2))) / std
+
     def _predict_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        obs = self.observers[axis]
+        obs = self.observer
         t0 = obs.t_s if obs.t_s is not None else float(t_s[0])
-        m, v = obs.forecast(np.asarray(t_s) - t0)
-        return m, v
+        return obs.forecast(axis, np.asarray(t_s) - t0)
+
+    def _predict_point(self, axis: int, t_s: float) -> float:
+        obs = self.observer
+        self._tau1[0] = t_s - (obs.t_s if obs.t_s is not None else t_s)
+        return float(obs.forecast(axis, self._tau1, with_var=False)[0][0])
 
 
 # ------------------------------------------------------------------------------------------------------------

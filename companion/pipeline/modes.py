@@ -13,18 +13,21 @@ Pipeline (:func:`identify_modes`), for camera samples that arrive at ~30 Hz with
 1. **Uniform grid** — the valid samples are averaged into bins of width 1/f_g, f_g = min(fit_rate_hz, the data's
    own rate); each bin keeps the mean time and mean value of its samples (this removes the timestamp jitter the
    paper blames for mis-identified modes and averages the noise).  Empty bins (dropped frames) are left out of
-   the least-squares fit and linearly interpolated for the FFT.
+   the least-squares fit and linearly interpolated for the FFT.  The averaging attenuates a mode by the
+   Dirichlet gain of the bin (:func:`bin_gain`, 1 % at 0.39 Hz for 5 Hz bins of 30 Hz data); the identified
+   amplitudes are divided by it.
 2. **FFT** — Hann-windowed, zero-padded FFT of the gridded window: amplitude spectrum in signal units (window
    gain corrected).  :func:`fft_peaks` lists its local maxima in the search band, gated at ``amp_gate × max``
    (paper eq. 2), with sidelobe twins (a weaker maximum within 1.5 bins of a stronger one) merged into the
    stronger one; phases are converted to the sine convention.
 3. **Joint refinement beyond the bin** — with a short window (the FFT bin is 1/T = 0.05 Hz at 20 s) close modes
    such as 0.083/0.119 Hz share one FFT peak, so peak-picking alone cannot separate them.  The modes are found
-   greedily and refined *jointly*: start from the strongest FFT peak (or from the previous identification's
-   frequencies), fit all frequencies by nonlinear least squares with the amplitudes and phases solved
-   linearly (variable projection, Golub & Pereyra 1973; Kaufman's Jacobian), look for the strongest peak of
-   the *residual* spectrum, add it, refit, and stop when the new mode is under the amplitude gate, does not
-   pay for its three parameters (Bayesian information criterion), or ``max_modes`` is reached.
+   greedily and refined *jointly*: start from the FFT peaks (and the previous identification's frequencies),
+   fit all frequencies by nonlinear least squares with the amplitudes and phases solved linearly (variable
+   projection, Golub & Pereyra 1973, Kaufman's Jacobian, Levenberg–Marquardt steps), then try to grow the
+   model — add the strongest peak of the *residual* spectrum, or split a strong mode into two close ones
+   (a pair the short window merged) — refit jointly, and keep the best trial only if it pays for its three
+   parameters (Bayesian information criterion); stop at ``max_modes``.
 4. **Robust pass** — bins whose residual exceeds 5 robust σ (outliers) are removed and the fit repeated once.
 
 Everything here is pure numpy/scipy: no clock, no I/O.
@@ -36,7 +39,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 TWO_PI = 2.0 * math.pi
 
@@ -211,88 +213,101 @@ def fft_peaks(spec: Spectrum, amp_gate: float, min_freq_hz: float, max_freq_hz: 
 class _VarPro:
     """Residual and Jacobian of y ≈ X(ω) c with c solved linearly (Golub–Pereyra; Kaufman's Jacobian).
 
-    The linear solve carries a small ridge ``ridge·‖c_osc‖²`` (offset not penalised): without it two modes
-    can collapse onto one frequency with huge opposite amplitudes (which imitates a beat) and trap the fit.
-    The ridge rows are part of the residual, so the Jacobian stays consistent.
+    X = [1, cos ω_1τ, sin ω_1τ, …]; c minimises ‖y − Xc‖² + ridge·‖c_osc‖² (offset not penalised), solved by
+    the normal equations.  Without the small ridge two modes can collapse onto one frequency with huge
+    opposite amplitudes (which imitates a beat) and trap the fit.
     """
 
     def __init__(self, tau: np.ndarray, y: np.ndarray, ridge: float = 0.0):
         self.tau = tau
-        self.n = len(tau)
         self.y = y
-        self.sqrt_ridge = math.sqrt(ridge)
-        self._key: bytes | None = None
+        self.ridge = ridge
 
-    def _solve(self, w: np.ndarray) -> None:
-        key = w.tobytes()
-        if key == self._key:
-            return
-        ph = np.outer(self.tau, w)
-        cos, sin = np.cos(ph), np.sin(ph)
+    def solve(self, w: np.ndarray) -> None:
+        ph = np.multiply.outer(self.tau, w)
+        z = np.exp(1j * ph)
+        cos, sin = z.real, z.imag
         k = len(w)
         m = 2 * k + 1
-        rows = self.n + (m - 1 if self.sqrt_ridge > 0 else 0)
-        x = np.zeros((rows, m))
-        x[: self.n, 0] = 1.0
-        x[: self.n, 1::2] = cos
-        x[: self.n, 2::2] = sin
-        yy = self.y
-        if self.sqrt_ridge > 0:
-            x[self.n + np.arange(m - 1), 1 + np.arange(m - 1)] = self.sqrt_ridge
-            yy = np.concatenate([self.y, np.zeros(m - 1)])
-        q, r = np.linalg.qr(x)
-        if _well_conditioned(r):
-            c = np.linalg.solve(r, q.T @ yy)
-        else:
-            c = np.linalg.lstsq(x, yy, rcond=None)[0]
-        self._key, self.cos, self.sin, self.q, self.c = key, cos, sin, q, c
-        self.res = yy - x @ c
+        x = np.empty((len(self.tau), m))
+        x[:, 0] = 1.0
+        x[:, 1::2] = cos
+        x[:, 2::2] = sin
+        g = x.T @ x
+        g.flat[m + 1::m + 1] += self.ridge
+        self.ginv = np.linalg.inv(g)
+        self.c = self.ginv @ (x.T @ self.y)
+        self.x, self.cos, self.sin = x, cos, sin
+        self.res = self.y - x @ self.c
+        self.cost = float(self.res @ self.res + self.ridge * (self.c[1:] @ self.c[1:]))
 
-    def residual(self, w: np.ndarray) -> np.ndarray:
-        self._solve(w)
-        return self.res
-
-    def jacobian(self, w: np.ndarray) -> np.ndarray:
-        self._solve(w)
+    def jacobian(self) -> np.ndarray:
+        """Kaufman's Jacobian of the residual w.r.t. ω at the last :meth:`solve`: −P⊥ ∂(Xc)/∂ω."""
         a = self.c[1::2]
         b = self.c[2::2]
-        # d(model)/dω_k = τ (−a_k sin ω_k τ + b_k cos ω_k τ); residual Jacobian is −P⊥ of that (Kaufman).
-        d = np.zeros((self.q.shape[0], len(w)))
-        d[: self.n] = self.tau[:, None] * (self.cos * b - self.sin * a)
-        d -= self.q @ (self.q.T @ d)
+        d = self.tau[:, None] * (self.cos * b - self.sin * a)
+        d -= self.x @ (self.ginv @ (self.x.T @ d))
         return -d
 
 
-def _well_conditioned(r: np.ndarray) -> bool:
-    diag = np.abs(np.diag(r))
-    return bool(diag.min() > 1e-9 * diag.max())
-
-
 def fit_frequencies(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, min_freq_hz: float,
-                    max_freq_hz: float, max_nfev: int = 60,
+                    max_freq_hz: float, max_iter: int = 25,
                     ridge_per_sample: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Joint NLS refinement of all frequencies (variable projection, ridge ``ridge_per_sample × n``).
+    """Joint nonlinear least-squares refinement of all frequencies (variable projection + Levenberg–Marquardt).
 
+    Amplitudes and phases are solved linearly for every trial set of frequencies (ridge
+    ``ridge_per_sample × n``); the frequencies move by damped Gauss–Newton steps on Kaufman's Jacobian.
     Returns ``(freq_hz, coef, residual)`` with ``coef = [offset, a_1, b_1, a_2, b_2, …]`` for the model
-    offset + Σ a_i cos(ω_i τ) + b_i sin(ω_i τ); the residual covers the samples only (no ridge rows).
+    offset + Σ a_i cos(ω_i τ) + b_i sin(ω_i τ).
     """
     vp = _VarPro(tau, y, ridge_per_sample * len(tau))
-    w0 = TWO_PI * np.clip(np.asarray(freq_hz, dtype=float), min_freq_hz, max_freq_hz)
-    sol = least_squares(vp.residual, w0, jac=vp.jacobian, method="lm", max_nfev=max_nfev, x_scale="jac",
-                        xtol=1e-10, ftol=1e-10)
-    w = sol.x
-    vp._solve(w)
-    return w / TWO_PI, vp.c.copy(), vp.res[: len(tau)].copy()
+    w = TWO_PI * np.clip(np.asarray(freq_hz, dtype=float), min_freq_hz, max_freq_hz)
+    vp.solve(w)
+    cost = vp.cost
+    best = (w, vp.c, vp.res)
+    mu = None
+    for _ in range(max_iter):
+        j = vp.jacobian()
+        a = j.T @ j
+        grad = j.T @ vp.res
+        dg = np.diag(a).copy()
+        if mu is None:
+            mu = 1e-3
+        improved = False
+        for _ in range(8):
+            try:
+                step = -np.linalg.solve(a + mu * np.diag(dg + 1e-12), grad)
+            except np.linalg.LinAlgError:
+                mu *= 10.0
+                continue
+            w_new = w + step
+            vp.solve(w_new)
+            if vp.cost < cost:
+                improved = True
+                break
+            mu *= 10.0
+        if not improved:
+            break
+        rel = (cost - vp.cost) / max(cost, 1e-300)
+        w, cost, best = w_new, vp.cost, (w_new, vp.c, vp.res)
+        mu = max(mu / 10.0, 1e-9)
+        if rel < 1e-9 or float(np.max(np.abs(step))) < 1e-7:
+            break
+    w, c, r = best
+    return w / TWO_PI, c.copy(), r.copy()
 
 
-def _linear_fit(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    vp = _VarPro(tau, y)
-    vp._solve(TWO_PI * np.asarray(freq_hz, dtype=float))
+def _linear_fit(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray,
+                ridge_per_sample: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    vp = _VarPro(tau, y, ridge_per_sample * len(tau))
+    vp.solve(TWO_PI * np.asarray(freq_hz, dtype=float))
     return vp.c.copy(), vp.res.copy()
 
 
-def _bic(rss: float, n: int, k_params: int) -> float:
-    return n * math.log(max(rss, 1e-300) / n) + k_params * math.log(n)
+def _bic(rss: float, n: int, k_params: int, weight: float = 1.0) -> float:
+    """Bayesian information criterion n·ln(RSS/n) + weight·k·ln(n) (weight > 1 penalises extra modes more:
+    the binned residual is not white, so the plain BIC tends to over-fit)."""
+    return n * math.log(max(rss, 1e-300) / n) + weight * k_params * math.log(n)
 
 
 def _prune(freq: np.ndarray, coef: np.ndarray, bin_hz: float, amp_gate: float, min_freq_hz: float,
@@ -316,17 +331,26 @@ def identify_modes(
     t_s: np.ndarray,
     y: np.ndarray,
     *,
-    fit_rate_hz: float = 10.0,
+    fit_rate_hz: float = 5.0,
     amp_gate: float = 0.05,
     max_modes: int = 6,
     min_freq_hz: float = 0.03,
     max_freq_hz: float = 1.0,
     prior_freq_hz: np.ndarray | tuple[float, ...] = (),
+    residual_candidates: int = 2,
+    split_candidates: int = 2,
+    bic_weight: float = 1.0,
+    cold_start: bool = False,
+    grow: bool = True,
 ) -> ModeSet | None:
     """Identify the sinusoidal modes of one axis from raw samples (NaN = missing); see the module docstring.
 
     ``t_s`` increasing times (s), ``y`` values (rad).  ``prior_freq_hz`` (the previous identification) seeds the
     joint fit so that persisting modes keep their identity.  The reference time is the last valid sample.
+    ``residual_candidates`` / ``split_candidates``: how many residual peaks / mode splits are tried per growth
+    step (more is more robust and slower).  ``cold_start``: also search from the FFT peaks alone and keep
+    whichever of the two fits has the lower BIC (the forecaster does this until it is ready).  ``grow=False``
+    only refines the seeds (prior and FFT peaks) without trying further modes.
     Returns ``None`` when there are too few samples (fewer than 16 filled bins).
     """
     t_s = np.asarray(t_s, dtype=float)
@@ -349,18 +373,10 @@ def identify_modes(
     spec = amplitude_spectrum(yg, rate)
     peaks = fft_peaks(spec, amp_gate, min_freq_hz, max_f, max_modes)
 
-    seeds = [f for f in np.asarray(prior_freq_hz, dtype=float) if min_freq_hz <= f <= max_f]
-    for f, _, _ in peaks:
-        if all(abs(f - g) > 0.5 * bin_hz for g in seeds):
-            seeds.append(f)
-    freq = np.array(seeds[:max_modes])
-    if len(freq) == 0:
-        coef = np.array([float(yy.mean())])
-        return _modeset(t_ref, np.zeros(0), coef, yy - coef[0], y, span)
     sig_amp = 3.0 * float(np.std(yy)) * math.sqrt(2.0) + 1e-12
 
-    def refine(fr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        fr, c, _ = fit_frequencies(tau, yy, fr, min_freq_hz, max_f)
+    def refine(fr: np.ndarray, iters: int = 25) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        fr, c, _ = fit_frequencies(tau, yy, fr, min_freq_hz, max_f, max_iter=iters)
         fr = _prune(fr, c, bin_hz, amp_gate, min_freq_hz, max_f, sig_amp)
         if len(fr) == 0:
             c = np.array([float(yy.mean())])
@@ -368,29 +384,65 @@ def identify_modes(
         c, r = _linear_fit(tau, yy, fr)
         return fr, c, r
 
-    freq, coef, res = refine(freq)
-    # greedy growth: add the strongest peaks of the residual spectrum, refit all frequencies jointly, keep the
-    # best trial if it lowers the BIC
-    for _ in range(max_modes):
-        if len(freq) >= max_modes:
-            break
-        k_now = 3 * len(freq) + 1
-        bic_now = _bic(float(res @ res), n, k_now)
-        full_res = np.interp(tau_all, tau, res)
-        rspec = amplitude_spectrum(full_res, rate)
-        top_amp = float(np.max(np.hypot(coef[1::2], coef[2::2]))) if len(freq) else 0.0
-        cands = [c for c in fft_peaks(rspec, 0.0, min_freq_hz, max_f, 3) if c[1] >= amp_gate * top_amp]
-        best = None
-        for f_c, _, _ in cands:
-            trial = refine(np.append(freq, f_c))
-            if len(trial[0]) <= len(freq):
-                continue
-            b_trial = _bic(float(trial[2] @ trial[2]), n, 3 * len(trial[0]) + 1)
-            if b_trial < bic_now and (best is None or b_trial < best[0]):
-                best = (b_trial, trial)
-        if best is None:
-            break
-        freq, coef, res = best[1]
+    def bic_of(fit: tuple[np.ndarray, np.ndarray, np.ndarray]) -> float:
+        return _bic(float(fit[2] @ fit[2]), n, 3 * len(fit[0]) + 1, bic_weight)
+
+    def search(seeds: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if grow or not seeds:
+            for f, _, _ in peaks:
+                if all(abs(f - g) > 0.5 * bin_hz for g in seeds):
+                    seeds.append(f)
+        freq = np.array(seeds[:max_modes])
+        if len(freq) == 0:
+            c = np.array([float(yy.mean())])
+            return freq, c, yy - c[0]
+        freq, coef, res = refine(freq)
+        if not grow:
+            return freq, coef, res
+        # greedy growth: candidates are the strongest peaks of the residual spectrum and (split) each of the
+        # strongest modes replaced by two at f ± 0.35/T (two close modes that the short window merged into
+        # one); all frequencies are refitted jointly and the best trial is kept if it lowers the BIC
+        for _ in range(max_modes):
+            if len(freq) >= max_modes:
+                break
+            bic_now = bic_of((freq, coef, res))
+            full_res = np.interp(tau_all, tau, res)
+            rspec = amplitude_spectrum(full_res, rate)
+            amps = np.hypot(coef[1::2], coef[2::2])
+            top_amp = float(np.max(amps)) if len(freq) else 0.0
+            trials = [np.append(freq, c[0]) for c in fft_peaks(rspec, 0.0, min_freq_hz, max_f, residual_candidates)
+                      if c[1] >= amp_gate * top_amp]
+            for i in np.argsort(-amps)[:split_candidates]:
+                d = 0.35 * bin_hz
+                if freq[i] - d >= min_freq_hz and freq[i] + d <= max_f:
+                    trials.append(np.concatenate([np.delete(freq, i), [freq[i] - d, freq[i] + d]]))
+            # screen the trials with a few iterations, then refine the most promising one fully
+            best = None
+            for fr in trials:
+                trial = refine(fr, 4)
+                if len(trial[0]) <= len(freq):
+                    continue
+                b_trial = bic_of(trial)
+                if best is None or b_trial < best[0]:
+                    best = (b_trial, trial)
+            if best is None:
+                break
+            trial = refine(best[1][0])
+            if len(trial[0]) <= len(freq) or bic_of(trial) >= bic_now:
+                break
+            freq, coef, res = trial
+        return freq, coef, res
+
+    prior = [f for f in np.asarray(prior_freq_hz, dtype=float) if min_freq_hz <= f <= max_f]
+    fit = search(list(prior))
+    if prior and cold_start:
+        # the previous frequencies can hold the fit in a local minimum while the window is short
+        cold = search([])
+        if bic_of(cold) < bic_of(fit):
+            fit = cold
+    freq, coef, res = fit
+    if len(freq) == 0:
+        return _modeset(t_ref, freq, coef, res, y, span)
 
     # robust pass: remove outlier bins (> 5 robust sigma) and refit once
     mad = float(np.median(np.abs(res - np.median(res))))
@@ -399,14 +451,53 @@ def identify_modes(
         tau, yy = tau[~bad], yy[~bad]
         freq, coef, res = refine(freq)
 
-    return _modeset(t_ref, freq, coef, res, y, span)
+    return _modeset(t_ref, freq, coef, res, y, span, bin_gain(freq, data_rate_hz(t_s[ok]), rate))
+
+
+def refit_modes(t_s: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, *, fit_rate_hz: float = 5.0) -> ModeSet | None:
+    """Amplitudes, phases and offset for *given* frequencies (linear least squares on the binned grid, with
+    the same robust pass and bin-gain correction as :func:`identify_modes`), referenced to the last valid
+    sample.  Used to bring a model identified on older data up to date without re-fitting its frequencies."""
+    t_s = np.asarray(t_s, dtype=float)
+    y = np.asarray(y, dtype=float)
+    ok = np.isfinite(y)
+    if ok.sum() < 16:
+        return None
+    data_rate = data_rate_hz(t_s[ok])
+    rate = min(fit_rate_hz, data_rate)
+    tg, yg, filled = grid_samples(t_s, y, rate)
+    t_ref = float(t_s[ok][-1])
+    span = float(tg[-1] - tg[0]) + 1.0 / rate
+    tau, yy = (tg - t_ref)[filled], yg[filled]
+    freq = np.asarray(freq_hz, dtype=float)
+    if len(yy) < 3 * len(freq) + 2:
+        return None
+    coef, res = _linear_fit(tau, yy, freq)
+    mad = float(np.median(np.abs(res - np.median(res))))
+    bad = np.abs(res) > 5.0 * 1.4826 * mad + 1e-12
+    if bad.any() and (~bad).sum() >= 3 * len(freq) + 2:
+        coef, res = _linear_fit(tau[~bad], yy[~bad], freq)
+    return _modeset(t_ref, freq, coef, res, y, span, bin_gain(freq, data_rate, rate))
+
+
+def bin_gain(freq_hz: np.ndarray, data_rate: float, grid_rate: float) -> np.ndarray:
+    """Amplitude gain of averaging a sinusoid over one grid bin (n = data_rate/grid_rate samples δ apart):
+    D(ω) = sin(nωδ/2) / (n sin(ωδ/2)); the phase is unchanged (symmetric average about the bin's mean time)."""
+    f = np.asarray(freq_hz, dtype=float)
+    nb = max(1, int(round(data_rate / grid_rate))) if math.isfinite(data_rate) else 1
+    if nb == 1 or len(f) == 0:
+        return np.ones(len(f))
+    x = math.pi * f / data_rate  # ωδ/2
+    return np.sin(nb * x) / (nb * np.sin(x))
 
 
 def _modeset(t_ref: float, freq: np.ndarray, coef: np.ndarray, res: np.ndarray, y_raw: np.ndarray,
-             span: float) -> ModeSet:
+             span: float, gain: np.ndarray | None = None) -> ModeSet:
     a = coef[1::2]
     b = coef[2::2]
     amp = np.hypot(a, b)
+    if gain is not None and len(amp):
+        amp = amp / gain
     # a cos ωτ + b sin ωτ = A sin(ωτ + φ) with A sin φ = a, A cos φ = b
     phase = np.arctan2(a, b)
     order = np.argsort(-amp)

@@ -61,184 +61,322 @@ def continuous_matrix(omega_rad_s: np.ndarray) -> np.ndarray:
     return b
 
 
-class AxisObserver:
-    """Linear Kalman observer of one axis over the identified modes (see the module docstring)."""
+def manage_modes(old_freq_hz: np.ndarray, x: np.ndarray, p: np.ndarray, modes: ModeSet, lead_s: float, r: float,
+                 match_tol_hz: float, reid_state: str = "fit", init_var_scale: float = 1.0
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, int], float]:
+    """Mode management of one axis on re-identification; returns (freq_hz, x, P, counts, jump).
 
-    def __init__(
-        self,
-        process_noise_lambda: float = 0.001,
-        observation_noise: float = 1e-4,
-        gate_sigma: float = 5.0,
-        max_rejections: int = 5,
-        match_tol_hz: float = 0.01,
-        offset_var: float = 1e-2,
-    ):
+    ``x``/``p`` are the axis' state [v1, v2, …, b_off] and covariance at the observer time, which is
+    ``lead_s`` ≥ 0 after ``modes.t_ref_s`` (the identified phases are advanced by ω·lead).  New modes are matched
+    to old ones by frequency (strongest first, within ``match_tol_hz``).  Matched modes keep their covariance
+    blocks (velocity rows rescaled to the new ω); new modes get diag(σ², ω²σ²), σ² = ``init_var_scale ×
+    max(residual_rms², R)``; dropped modes disappear with their rows and columns — no other block is reset.
+
+    State: ``reid_state="keep"`` (the paper) keeps the observer's amplitude and phase of matched modes and its
+    offset; the offset then absorbs the value of the added and dropped modes at this instant (the estimate
+    stays continuous) and its variance grows by the square of that change.  ``"fit"`` (default) takes every
+    mode's amplitude and phase and the offset from the identification — the batch least-squares estimate over
+    the whole window with the refined frequencies, which is better than a state filtered with the previous,
+    less accurate frequencies (in the first seconds a re-identification often splits one mode into two close
+    ones, and a kept amplitude would stay wrong by the split-off part for a long time); the change of the
+    estimated value at this instant is returned as ``jump`` (old − new) for the caller to fade out
+    (:class:`DeckObserver` keeps the published forecast continuous with it).
+    """
+    old_f = np.asarray(old_freq_hz, dtype=float)
+    old_m = len(old_f)
+    old_w = TWO_PI * old_f
+    h_old = np.ones(2 * old_m + 1)
+    h_old[1:-1:2] = 0.0
+    value_before = float(h_old @ x)
+    new_f = np.asarray(modes.freq_hz, dtype=float)
+    m = len(new_f)
+    match = -np.ones(m, dtype=int)
+    used = np.zeros(old_m, dtype=bool)
+    for i, f in enumerate(new_f):  # strongest new modes first (ModeSet is sorted by amplitude)
+        if old_m == 0:
+            break
+        d = np.abs(old_f - f)
+        d[used] = np.inf
+        j = int(np.argmin(d))
+        if d[j] <= match_tol_hz:
+            match[i] = j
+            used[j] = True
+    n = 2 * m + 1
+    xn = np.zeros(n)
+    pn = np.zeros((n, n))
+    omega = TWO_PI * new_f
+    sigma2 = init_var_scale * max(modes.residual_rms**2, r)
+    src = -np.ones(n, dtype=int)
+    scale = np.ones(n)
+    for i in range(m):
+        j = match[i]
+        if j >= 0:
+            src[2 * i] = 2 * j
+            src[2 * i + 1] = 2 * j + 1
+            scale[2 * i + 1] = omega[i] / old_w[j]
+    src[-1] = 2 * old_m
+    fit_state = reid_state == "fit"
+    ki = np.flatnonzero(src >= 0)
+    xn[ki] = x[src[ki]] * scale[ki]
+    pn[np.ix_(ki, ki)] = p[np.ix_(src[ki], src[ki])] * np.outer(scale[ki], scale[ki])
+    for i in range(m):
+        if match[i] >= 0 and reid_state == "keep":
+            continue
+        ph = modes.phase_rad[i] + omega[i] * lead_s
+        xn[2 * i] = modes.amp[i] * math.sin(ph)
+        xn[2 * i + 1] = omega[i] * modes.amp[i] * math.cos(ph)
+        if match[i] < 0:
+            pn[2 * i, 2 * i] = sigma2
+            pn[2 * i + 1, 2 * i + 1] = omega[i] ** 2 * sigma2
+    if fit_state:
+        xn[-1] = modes.offset
+    h = np.ones(n)
+    h[1:-1:2] = 0.0
+    jump = value_before - float(h @ xn)
+    if not fit_state:
+        xn[-1] += jump
+        pn[-1, -1] += jump * jump
+        jump = 0.0
+    added = int((match < 0).sum())
+    kept = m - added
+    return new_f, xn, pn, {"kept": kept, "added": added, "dropped": old_m - kept}, jump
+
+
+def forecast_axis(omega_rad_s: np.ndarray, x: np.ndarray, p: np.ndarray, lam: float, tau_s: np.ndarray,
+                  with_var: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """Forecast of one axis at τ seconds after the observer time (eq. 12).
+
+    Mean: b(t + τ) = Σ A sin(ωτ + Φ) + b_off with A = ‖(v1, v2/ω)‖, Φ = atan2(ω v1, v2) — evaluated as
+    g(τ)·x with g(τ) = hΨ(τ) = [cos ωτ, sin ωτ / ω, …, 1], which is the same number (A sin Φ cos ωτ +
+    A cos Φ sin ωτ) without the square root and the arctangent (:func:`state_amp_phase` gives A and Φ).
+    Variance: g(τ) P gᵀ(τ) plus the process noise accumulated over τ > 0,
+    λ ∫₀^τ ‖g(s)‖² ds = λ[τ + Σ (τ/2 + sin 2ωτ/4ω) + (τ/2 − sin 2ωτ/4ω)/ω²].
+    """
+    tau = np.asarray(tau_s, dtype=float)
+    w = omega_rad_s
+    m = len(w)
+    if m == 0:
+        mean = np.full(tau.shape, x[-1])
+        return mean, (np.full(tau.shape, p[-1, -1]) + lam * np.maximum(tau, 0.0)) if with_var else None
+    z = np.exp(1j * np.multiply.outer(tau, w))
+    cs, sn = z.real, z.imag
+    g = np.empty((len(tau), 2 * m + 1))
+    g[:, 0:-1:2] = cs
+    g[:, 1:-1:2] = sn / w
+    g[:, -1] = 1.0
+    mean = g @ x
+    if not with_var:
+        return mean, None
+    var = np.sum((g @ p) * g, axis=1)
+    tp = np.maximum(tau, 0.0)
+    s2 = (sn * cs) * (0.5 / w) * (tau > 0.0)[:, None]  # sin 2ωτ / 4ω; nothing accumulates for τ ≤ 0
+    half = 0.5 * tp[:, None]
+    acc = tp + np.sum((half + s2) + (half - s2) / (w * w), axis=1)
+    return mean, var + lam * acc
+
+
+class DeckObserver:
+    """Kalman observers of several axes (roll, pitch), run as one filter for speed.
+
+    The joint state stacks each axis' [v1, v2, …, b_off] (module docstring); Ψ, P and the measurement matrix
+    are block diagonal, R is diagonal, so the joint filter *is* the independent per-axis filters (the
+    cross-covariance blocks stay zero) at the cost of one set of small matrix products instead of one per
+    axis.  Per-axis missing observations (NaN) and innovation gating are honoured.
+
+    Innovation gate: an observation is rejected when ν² > gate² · max(S, ν̄²), with S = hPhᵀ + R the
+    predicted innovation variance and ν̄² an exponential average (≈ 30 samples) of recent squared innovations:
+    isolated outliers are rejected, but when the model itself is off (all innovations large), the gate opens
+    instead of starving the filter; after ``max_rejections`` consecutive rejections the next observation is
+    accepted regardless.
+
+    Continuity on re-identification with ``reid_state="fit"``: the change of the estimated value (old − new)
+    is faded out of the *published* forecast as jump · exp(−(t − t_reid)/``blend_tau_s``); the filter itself
+    runs on the new state.
+    """
+
+    def __init__(self, n_axes: int = 2, process_noise_lambda: float = 0.001, observation_noise: float = 1e-4,
+                 gate_sigma: float = 5.0, max_rejections: int = 5, match_tol_hz: float = 0.01,
+                 offset_var: float = 1e-2, reid_state: str = "fit", symmetrize_every: int = 8,
+                 blend_tau_s: float = 0.5):
+        self.n_axes = n_axes
         self.lam = float(process_noise_lambda)
-        self.r = float(observation_noise)
-        self.gate_sigma = float(gate_sigma)
+        self.r = np.full(n_axes, float(observation_noise))
+        self.gate2 = float(gate_sigma) ** 2
         self.max_rejections = int(max_rejections)
         self.match_tol_hz = float(match_tol_hz)
+        self.reid_state = reid_state
+        self.symmetrize_every = symmetrize_every
         self.t_s: float | None = None
-        self.freq_hz = np.zeros(0)
-        self.omega = np.zeros(0)
-        self.x = np.zeros(1)
-        self.p = np.array([[offset_var]])
-        self.h = np.ones(1)
-        self.rejected = 0
+        self.freq_hz = [np.zeros(0) for _ in range(n_axes)]
+        self.x = np.zeros(n_axes)
+        self.p = np.eye(n_axes) * offset_var
+        self.rejected = [0] * n_axes
         self.rejections_total = 0
-        self._dt_key: float | None = None
-        self._psi = np.eye(1)
-        self._q = np.zeros((1, 1))
-        self._eye = np.eye(1)
+        self.nu2 = [0.0] * n_axes
+        self.blend_tau_s = float(blend_tau_s)
+        self.jump = [0.0] * n_axes
+        self.jump_t = [0.0] * n_axes
+        self._count = 0
+        self._layout()
 
     # ---------------------------------------------------------------------------------------------------------
-    @property
-    def n_modes(self) -> int:
-        return len(self.freq_hz)
+    def _layout(self) -> None:
+        sizes = [2 * len(f) + 1 for f in self.freq_hz]
+        self.starts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        n = int(self.starts[-1])
+        self.slices = [slice(int(self.starts[a]), int(self.starts[a + 1])) for a in range(self.n_axes)]
+        self.omega_axis = [TWO_PI * f for f in self.freq_hz]
+        self.omega = np.concatenate(self.omega_axis) if n > self.n_axes else np.zeros(0)
+        self.h = np.zeros((self.n_axes, n))
+        osc = []
+        for a, sl in enumerate(self.slices):
+            self.h[a, sl.start:sl.stop - 1:2] = 1.0
+            self.h[a, sl.stop - 1] = 1.0
+            osc.append(sl.start + 2 * np.arange(len(self.freq_hz[a])))
+        i = np.concatenate(osc).astype(int) if osc else np.zeros(0, dtype=int)
+        self._blk = np.concatenate([i * n + i, i * n + i + 1, (i + 1) * n + i, (i + 1) * n + i + 1])
+        self._diag = np.arange(n) * (n + 1)
+        self._ht = np.ascontiguousarray(self.h.T)
+        self._iomega = 1j * self.omega
+        self._inv_omega = 1.0 / self.omega if len(self.omega) else self.omega
+        self._psi = np.eye(n)
+        self._dt_key: float | None = None
 
-    def value(self) -> float:
-        """Estimated deck value at the observer time (h x)."""
-        return float(self.h @ self.x)
+    def axis_state(self, a: int) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of axis ``a``'s state and covariance."""
+        sl = self.slices[a]
+        return self.x[sl].copy(), self.p[sl, sl].copy()
 
-    def _resize(self, m: int) -> None:
-        self.h = np.ones(2 * m + 1)
-        self.h[1:-1:2] = 0.0
-        self._eye = np.eye(2 * m + 1)
-        self._dt_key = None
+    def value(self, a: int) -> float:
+        """The estimated value of axis ``a`` at the observer time, as published (including the fade-out)."""
+        return float(self.forecast(a, np.zeros(1), with_var=False)[0][0])
 
-    def _matrices(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def amplitude_phase(self, a: int) -> tuple[np.ndarray, np.ndarray]:
+        """Amplitude and sine phase of every mode of axis ``a`` now: A = ‖(v1, v2/ω)‖, Φ = atan2(ω v1, v2)."""
+        x, _ = self.axis_state(a)
+        return state_amp_phase(x[0:-1:2], x[1:-1:2], self.omega_axis[a])
+
+    def transition(self, dt: float) -> np.ndarray:
+        """Joint Ψ = exp(B̄ Δt) (exact; cached while Δt repeats)."""
         if dt != self._dt_key:
-            self._psi = transition(self.omega, dt)
-            self._q = (0.5 * self.lam * dt) * (self._psi @ self._psi.T + self._eye)
+            if len(self.omega):
+                z = np.exp(self._iomega * dt)
+                c, s = z.real, z.imag
+                self._psi.flat[self._blk] = np.concatenate((c, s * self._inv_omega, -self.omega * s, c))
             self._dt_key = dt
-        return self._psi, self._q
+        return self._psi
 
     def predict_to(self, t_s: float) -> None:
-        """Propagate state and covariance to ``t_s`` (x ← Ψx, P ← ΨPΨᵀ + Q, eq. 9)."""
+        """x ← Ψx, P ← ΨPΨᵀ + Q, Q = ½(ΨQ_IΨᵀ + Q_I)Δt, Q_I = λI (eq. 9), computed as Ψ(P + ½λΔtI)Ψᵀ + ½λΔtI."""
         if self.t_s is None:
             self.t_s = t_s
             return
         dt = t_s - self.t_s
         if dt <= 0.0:
             return
-        psi, q = self._matrices(dt)
+        psi = self.transition(dt)
+        q = 0.5 * self.lam * dt
+        p = self.p
+        p.flat[self._diag] += q
+        p = psi @ p @ psi.T
+        p.flat[self._diag] += q
+        self._count += 1
+        if self._count % self.symmetrize_every == 0:
+            p = 0.5 * (p + p.T)
+        self.p = p
         self.x = psi @ self.x
-        self.p = psi @ self.p @ psi.T + q
         self.t_s = t_s
 
-    def update(self, t_s: float, y: float) -> bool:
-        """Predict to ``t_s`` and correct with observation ``y`` (NaN = missing).  Returns True if accepted."""
+    def update(self, t_s: float, y) -> list[bool]:
+        """Predict to ``t_s`` and correct with the observations ``y`` (one per axis, NaN = missing).
+
+        Returns per axis whether its observation was used (False = missing or rejected as an outlier).
+        """
         self.predict_to(t_s)
-        if not math.isfinite(y):
-            return False
-        ph = self.p @ self.h
-        s = float(self.h @ ph) + self.r
-        nu = y - float(self.h @ self.x)
-        if nu * nu > self.gate_sigma**2 * s and self.rejected < self.max_rejections:
-            self.rejected += 1
-            self.rejections_total += 1
-            return False
-        self.rejected = 0
-        k = ph / s
-        self.x = self.x + k * nu
-        p = self.p - np.outer(k, ph)
-        self.p = 0.5 * (p + p.T)
-        return True
+        ys = [float(v) for v in y]
+        accept = [v == v for v in ys]
+        if not any(accept):
+            return accept
+        ph = self.p @ self._ht  # n × axes
+        s = (np.einsum("ij,ij->j", self._ht, ph) + self.r).tolist()
+        hx = (self.h @ self.x).tolist()
+        w = [0.0] * self.n_axes
+        nu = [0.0] * self.n_axes
+        rej = self.rejected
+        for a in range(self.n_axes):
+            if not accept[a]:
+                continue
+            e = ys[a] - hx[a]
+            e2 = e * e
+            if e2 > self.gate2 * max(s[a], self.nu2[a]) and rej[a] < self.max_rejections:
+                accept[a] = False
+                rej[a] += 1
+                self.rejections_total += 1
+                continue
+            rej[a] = 0
+            self.nu2[a] += (e2 - self.nu2[a]) * (1.0 / 30.0)
+            w[a] = 1.0 / s[a]
+            nu[a] = e * w[a]
+        if not any(accept):
+            return accept
+        self.x = self.x + ph @ np.array(nu)
+        self.p = self.p - (ph * np.array(w)) @ ph.T
+        return accept
 
-    # ---------------------------------------------------------------------------------------------------------
-    def set_modes(self, modes: ModeSet, init_var_scale: float = 1.0) -> dict[str, int]:
-        """Mode management on re-identification (see the module docstring).
+    def set_modes(self, a: int, modes: ModeSet, init_var_scale: float = 1.0) -> dict[str, int]:
+        """Mode management of axis ``a`` on re-identification (:func:`manage_modes`).
 
-        ``modes`` is referenced to ``modes.t_ref_s``; the observer is first propagated there (if it lags).
-        New modes start from the identified amplitude and phase with covariance diag(σ², ω²σ²), σ² =
-        ``init_var_scale × max(residual_rms², R)``.  Returns counts ``{"kept", "added", "dropped"}``.
+        The observer is first propagated to ``modes.t_ref_s`` if it lags; if it is already later, the
+        identified phases are advanced to the observer time.
         """
         if self.t_s is None or self.t_s < modes.t_ref_s:
             self.predict_to(modes.t_ref_s)
-        # the identification is at t_ref; if the observer is already later, advance the new modes' phases
-        lead = (self.t_s - modes.t_ref_s) if self.t_s is not None else 0.0
-        old_f = self.freq_hz
-        old_m = len(old_f)
-        value_before = self.value()
-        new_f = np.asarray(modes.freq_hz, dtype=float)
-        m = len(new_f)
-        # greedy matching by frequency, strongest new modes first (ModeSet is sorted by amplitude)
-        match = -np.ones(m, dtype=int)
-        used = np.zeros(old_m, dtype=bool)
-        for i, f in enumerate(new_f):
-            if old_m == 0:
-                break
-            d = np.abs(old_f - f)
-            d[used] = np.inf
-            j = int(np.argmin(d))
-            if d[j] <= self.match_tol_hz:
-                match[i] = j
-                used[j] = True
-        n = 2 * m + 1
-        x = np.zeros(n)
-        p = np.zeros((n, n))
-        omega = TWO_PI * new_f
-        sigma2 = init_var_scale * max(modes.residual_rms**2, self.r)
-        # index map new -> old state components (−1 = new mode)
-        src = -np.ones(n, dtype=int)
-        scale = np.ones(n)
-        for i in range(m):
-            j = match[i]
-            if j >= 0:
-                src[2 * i] = 2 * j
-                src[2 * i + 1] = 2 * j + 1
-                scale[2 * i + 1] = omega[i] / self.omega[j]
-        src[-1] = 2 * old_m
-        kept = src >= 0
-        ki = np.flatnonzero(kept)
-        x[ki] = self.x[src[ki]] * scale[ki]
-        p[np.ix_(ki, ki)] = self.p[np.ix_(src[ki], src[ki])] * np.outer(scale[ki], scale[ki])
-        for i in range(m):
-            if match[i] >= 0:
-                continue
-            ph = modes.phase_rad[i] + omega[i] * lead
-            x[2 * i] = modes.amp[i] * math.sin(ph)
-            x[2 * i + 1] = omega[i] * modes.amp[i] * math.cos(ph)
-            p[2 * i, 2 * i] = sigma2
-            p[2 * i + 1, 2 * i + 1] = omega[i] ** 2 * sigma2
-        self.freq_hz = new_f.copy()
-        self.omega = omega
-        self.x = x
-        self.p = p
-        self._resize(m)
-        # keep the estimated deck value continuous: the offset absorbs added/dropped modes
-        self.x[-1] += value_before - self.value()
-        self.rejected = 0
-        added = int((match < 0).sum())
-        kept_n = m - added
-        return {"kept": kept_n, "added": added, "dropped": old_m - kept_n}
+        lead = self.t_s - modes.t_ref_s
+        xs = [self.axis_state(b) for b in range(self.n_axes)]
+        before = self.value(a)
+        f, xa, pa, counts, _ = manage_modes(self.freq_hz[a], xs[a][0], xs[a][1], modes, lead, float(self.r[a]),
+                                            self.match_tol_hz, self.reid_state, init_var_scale)
+        xs[a] = (xa, pa)
+        self.freq_hz[a] = f
+        self._layout()
+        n = int(self.starts[-1])
+        self.x = np.concatenate([x for x, _ in xs])
+        self.p = np.zeros((n, n))
+        for b, sl in enumerate(self.slices):
+            self.p[sl, sl] = xs[b][1]
+        self.rejected[a] = 0
+        self.jump[a] = before - float(self.h[a] @ self.x)
+        self.jump_t[a] = self.t_s
+        return counts
 
-    # ---------------------------------------------------------------------------------------------------------
-    def forecast(self, tau_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Deck value and its variance at ``t_s + tau_s`` (τ ≥ 0 s after the observer time), eq. 12.
+    def forecast(self, a: int, tau_s: np.ndarray, with_var: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Forecast of axis ``a`` at ``t_s + tau_s`` (:func:`forecast_axis`)."""
+        sl = self.slices[a]
+        mean, var = forecast_axis(self.omega_axis[a], self.x[sl], self.p[sl, sl], self.lam, tau_s, with_var)
+        if self.jump[a] != 0.0:
+            age = (self.t_s - self.jump_t[a]) + np.asarray(tau_s, dtype=float)
+            mean = mean + self.jump[a] * np.exp(-np.maximum(age, 0.0) / self.blend_tau_s)
+            if age.min() > 20.0 * self.blend_tau_s:
+                self.jump[a] = 0.0
+        return mean, var
 
-        Mean: Σ A sin(ωτ + Φ) + b_off with A, Φ from the state via atan2.  Variance: g(τ) P g(τ)ᵀ with
-        g(τ) = h Ψ(τ) = [cos ωτ, sin ωτ / ω, …, 1], plus λ ∫₀^τ ‖g(s)‖² ds (closed form).
-        """
-        tau = np.asarray(tau_s, dtype=float)
-        m = self.n_modes
-        off = self.x[-1]
-        if m == 0:
-            var = np.full(tau.shape, self.p[0, 0]) + self.lam * tau
-            return np.full(tau.shape, off), var
-        w = self.omega
-        amp, phi = state_amp_phase(self.x[0:-1:2], self.x[1:-1:2], w)
-        ph = np.outer(tau, w)
-        sn = np.sin(ph)
-        cs = np.cos(ph)
-        # sin(ωτ + Φ) = sin ωτ cos Φ + cos ωτ sin Φ
-        mean = off + cs @ (amp * np.sin(phi)) + sn @ (amp * np.cos(phi))
-        g = np.empty((len(tau), 2 * m + 1))
-        g[:, 0:-1:2] = cs
-        g[:, 1:-1:2] = sn / w
-        g[:, -1] = 1.0
-        var = np.einsum("ij,jk,ik->i", g, self.p, g)
-        s2 = np.sin(2.0 * ph) / (4.0 * w)
-        half = 0.5 * tau[:, None]
-        acc = tau + np.sum((half + s2) + (half - s2) / w**2, axis=1)
-        return mean, var + self.lam * acc
+
+class AxisObserver(DeckObserver):
+    """The observer of a single axis (a :class:`DeckObserver` with one axis and scalar convenience calls)."""
+
+    def __init__(self, process_noise_lambda: float = 0.001, observation_noise: float = 1e-4, **kw):
+        super().__init__(1, process_noise_lambda, observation_noise, **kw)
+
+    @property
+    def n_modes(self) -> int:
+        return len(self.freq_hz[0])
+
+    def update_scalar(self, t_s: float, y: float) -> bool:
+        return self.update(t_s, (y,))[0]
+
+    def set_axis_modes(self, modes: ModeSet, init_var_scale: float = 1.0) -> dict[str, int]:
+        return self.set_modes(0, modes, init_var_scale)
+
+    def forecast_scalar(self, tau_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m, v = self.forecast(0, tau_s)
+        return m, v

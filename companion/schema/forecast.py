@@ -34,7 +34,7 @@ class ForecastConfig:
     min_freq_hz: float = 0.03
     max_freq_hz: float = 1.0
     # --- Kalman observer (observer.py)
-    process_noise_lambda: float = 0.001
+    process_noise_lambda: float = 1e-5
     # "measured": R = noise variance estimated from the data at each identification (floored at
     # observation_noise_floor_rad2); "fixed": R = observation_noise_rad2 (the authors' 0.05)
     observation_noise_mode: Literal["measured", "fixed"] = "measured"
@@ -43,8 +43,17 @@ class ForecastConfig:
     outlier_gate_sigma: float = 5.0
     outlier_max_consecutive: int = 5
     mode_match_tol_hz: float = 0.01
+    # on re-identification, matched modes take the identified amplitude/phase ("fit") or keep the observer's
+    # ("keep", the paper); see observer.manage_modes
+    reid_state: Literal["fit", "keep"] = "fit"
+    # frequencies handed to the observer: re-fitted on the whole window starting from the held-back model's
+    # ("refit"), or the held-back model's own ("holdback": cheaper, exactly the validated set)
+    reid_frequencies: Literal["refit", "holdback"] = "refit"
     # --- readiness (forecaster.py): measured error of forecasts made ready_horizon_s earlier
     ready_horizon_s: float = 1.0
+    # FFT-Kalman: the modes are identified on the window without its last ready_holdback_s, which are then
+    # forecast and scored (the held-back check)
+    ready_holdback_s: float = 1.0
     ready_nrmse: float = 0.15
     ready_window_s: float = 4.0
     ready_fast_window_s: float = 1.0
@@ -64,7 +73,7 @@ class ForecastConfig:
         for key in ("horizon_s", "step_s", "window_s", "min_window_s", "fft_interval_s", "warmup_interval_s",
                     "resample_rate_hz", "max_freq_hz", "process_noise_lambda", "observation_noise_rad2",
                     "observation_noise_floor_rad2", "outlier_gate_sigma", "mode_match_tol_hz", "ready_horizon_s",
-                    "ready_nrmse", "ready_window_s", "ready_fast_window_s", "score_interval_s", "ar_rate_hz",
+                    "ready_holdback_s", "ready_nrmse", "ready_window_s", "ready_fast_window_s", "score_interval_s", "ar_rate_hz",
                     "ar_window_s", "ar_refit_interval_s", "auto_window_s"):
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
