@@ -34,6 +34,9 @@ from companion.safety import box_filter, limit_setpoint
 
 #: Vehicle state older than this (s) is not used: the mission holds / sends nothing, the deadman and PX4 act.
 VEHICLE_MAX_AGE_S = 0.5
+#: A forecast whose grid starts more than this before the tick (s) is treated as not ready (the real-time daemon's
+#: forecaster thread computes it from the newest observation, normally ≤ 0.1 s old).
+FORECAST_MAX_AGE_S = 0.5
 
 RECORD_COLUMNS: tuple[str, ...] = (
     "t_s", "fc_time_boot_ms", "phase", "phase_code", "attempt",
@@ -105,7 +108,8 @@ class Core:
         self.cfg = cfg
         self.forecaster = forecaster
         self.controller = controller
-        self.mission = Mission(cfg.mission, cfg.safety, autostart=autostart)
+        self.mission = Mission(cfg.mission, cfg.safety, autostart=autostart or cfg.mission.autostart,
+                               arm_allowed=cfg.autopilot.arm_in_daemon)
         self._ref_cls = mpc_reference_cls
         self._tilt_cls = deck_tilt_cls
         self._solve_clock = clock_for_solve
@@ -119,6 +123,12 @@ class Core:
         self.tick_late_ms = 0.0
         self.tick_overruns = 0
         self.forecast_ready_since_s: float | None = None
+        try:
+            import inspect
+
+            self._solve_takes_t = "t_s" in inspect.signature(controller.solve).parameters
+        except (TypeError, ValueError):
+            self._solve_takes_t = False
 
     @classmethod
     def from_config(cls, cfg, autostart: bool = False, clock_for_solve=None) -> "Core":
@@ -165,9 +175,13 @@ class Core:
         if self.observations > 0:
             try:
                 forecast = self.forecaster.forecast(t_s)
+            except LookupError:
+                forecast = None  # a threaded forecaster has not produced its first forecast yet
             except Exception as exc:  # a forecaster bug must not stop the loop
                 events.append(f"forecaster error: {exc!r}")
         ready = bool(forecast is not None and forecast.ready and self.forecaster.ready)
+        if ready and t_s - forecast.t0_s > FORECAST_MAX_AGE_S:
+            ready = False  # a forecast computed too long ago (threaded forecaster busy or starved): not usable
         if ready and self.forecast_ready_since_s is None:
             self.forecast_ready_since_s = t_s
             events.append("forecast ready")
@@ -229,10 +243,14 @@ class Core:
         reference = self._ref_cls(*ref_args) if self._ref_cls is not None else ref_args
         deck = None
         if decision.landing and forecast is not None:
-            deck = self._tilt_cls.from_forecast(forecast) if self._tilt_cls is not None else forecast
+            deck = self._tilt_cls.from_forecast(forecast, t_s) if self._tilt_cls is not None else forecast
         t0 = self._solve_clock() if self._solve_clock else None
         try:
-            sol = self.controller.solve(state, reference, deck, bool(decision.landing and deck is not None))
+            landing = bool(decision.landing and deck is not None)
+            if self._solve_takes_t:
+                sol = self.controller.solve(state, reference, deck, landing, t_s=t_s)
+            else:
+                sol = self.controller.solve(state, reference, deck, landing)
             v = np.asarray(sol.velocity_ned_m_s, dtype=float)
             r = float(sol.yaw_rate_rad_s)
             if not (np.all(np.isfinite(v)) and math.isfinite(r)):
@@ -273,9 +291,11 @@ class Core:
         row["forecast_ready"] = int(ready)
         if forecast is not None and len(forecast.roll_rad) > 0:
             tilt = forecast.tilt_rad
-            k1 = min(len(tilt) - 1, int(round(1.0 / forecast.step_s))) if forecast.step_s > 0 else len(tilt) - 1
+            lag = max(0.0, t_s - forecast.t0_s)
+            k0 = min(len(tilt) - 1, int(round(lag / forecast.step_s))) if forecast.step_s > 0 else 0
+            k1 = min(len(tilt) - 1, int(round((1.0 + lag) / forecast.step_s))) if forecast.step_s > 0 else len(tilt) - 1
             row.update(forecast_model=forecast.model or getattr(self.forecaster, "model_name", ""),
-                       forecast_tilt_now_rad=_num(tilt[0]), forecast_tilt_min_rad=_num(float(np.min(tilt))),
+                       forecast_tilt_now_rad=_num(tilt[k0]), forecast_tilt_min_rad=_num(float(np.min(tilt[k0:]))),
                        forecast_tilt_1s_rad=_num(tilt[k1]))
         if decision.reference_ned_m is not None:
             row.update(ref_x_m=_num(decision.reference_ned_m[0]), ref_y_m=_num(decision.reference_ned_m[1]),

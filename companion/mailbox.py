@@ -100,37 +100,3 @@ class BoundedLog(Generic[T]):
         with self._lock:
             return len(self._items)
 
-
-class History(Generic[T]):
-    """Thread-safe ring of the last ``capacity`` (t_s, value) pairs in time order (e.g. vehicle states, so that the
-    vision worker can interpolate the attitude at a frame's capture time).  Out-of-order appends are dropped."""
-
-    def __init__(self, capacity: int, name: str = ""):
-        if capacity < 2:
-            raise ValueError("capacity must be >= 2")
-        self.name = name
-        self._lock = threading.Lock()
-        self._items: collections.deque[tuple[float, T]] = collections.deque(maxlen=capacity)
-
-    def append(self, t_s: float, value: T) -> None:
-        with self._lock:
-            if self._items and t_s <= self._items[-1][0]:
-                return
-            self._items.append((float(t_s), value))
-
-    def snapshot(self) -> list[T]:
-        with self._lock:
-            return [v for _, v in self._items]
-
-    def around(self, t_s: float, n: int = 4) -> list[T]:
-        """Up to ``n`` values on each side of ``t_s`` (time order)."""
-        with self._lock:
-            items = list(self._items)
-        i = 0
-        while i < len(items) and items[i][0] <= t_s:
-            i += 1
-        return [v for _, v in items[max(0, i - n): i + n]]
-
-    def __len__(self) -> int:
-        with self._lock:
-            return len(self._items)

@@ -126,6 +126,7 @@ class Mission:
     cfg: MissionConfig
     safety: SafetyConfig
     autostart: bool = False
+    arm_allowed: bool = True
     phase: Phase = Phase.IDLE
     phase_since_s: float = 0.0
     attempt: int = 1
@@ -234,6 +235,9 @@ class Mission:
             else:
                 if fc.landed_state == 2 and not fc.armed:
                     self._goto(Phase.FAILED, t_s, events, "in air but disarmed")
+                    return self._decision(events=tuple(events))
+                if not self.arm_allowed:
+                    # autopilot.arm_in_daemon false: the pilot arms; wait for it without a timeout.
                     return self._decision(events=tuple(events))
                 if t_s - self._last_action_s > 1.0:
                     actions.append("arm")

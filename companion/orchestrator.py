@@ -44,6 +44,77 @@ ZERO = Setpoint(0.0, (0.0, 0.0, 0.0), 0.0)
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_REFUSED = 0, 1, 2, 3
 
 
+class ThreadedForecaster:
+    """Runs a :class:`DeckForecaster` on its own worker thread so that mode re-identification (tens of ms, more on a
+    loaded CPU) never delays a control tick.
+
+    Same protocol as the forecaster: :meth:`update` only queues the observation (bounded: oldest dropped and
+    counted); the thread feeds every observation to the wrapped forecaster and after each batch computes a forecast
+    from the newest observation time with ``extra_horizon_s`` more horizon than configured, so that the core, which
+    resamples it at its own tick time (``DeckTilt.from_forecast(f, t_s)``), still has the full configured horizon.
+    :meth:`forecast` returns that latest forecast (its ``t0_s`` tells its age; the core rejects stale ones)."""
+
+    def __init__(self, make, forecast_cfg, extra_horizon_s: float = 0.5, capacity: int = 1024):
+        import threading
+
+        self.inner = make(dataclasses.replace(forecast_cfg, horizon_s=forecast_cfg.horizon_s + extra_horizon_s))
+        self._queue: BoundedLog = BoundedLog(capacity, "forecaster_in")
+        self._latest: Mailbox = Mailbox("forecast")
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="forecaster", daemon=True)
+        self._ready = False
+        self._model = getattr(self.inner, "model_name", "")
+        self.errors = 0
+        self.last_error = ""
+        self._thread.start()
+
+    @property
+    def dropped(self) -> int:
+        return self._queue.dropped
+
+    def update(self, obs) -> None:
+        self._queue.push(obs)
+        self._wake.set()
+
+    def forecast(self, t_s: float):
+        letter = self._latest.get()
+        if letter is None:
+            raise LookupError("no forecast computed yet")
+        return letter.value
+
+    @property
+    def ready(self) -> bool:
+        return self._ready
+
+    @property
+    def model_name(self) -> str:
+        return self._model
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(0.2)
+            self._wake.clear()
+            batch = self._queue.drain()
+            if not batch:
+                continue
+            try:
+                for obs in batch:
+                    self.inner.update(obs)
+                f = self.inner.forecast(batch[-1].t_s)
+                self._ready = bool(self.inner.ready)
+                self._model = getattr(self.inner, "model_name", self._model)
+                self._latest.put(f, batch[-1].t_s)
+            except Exception as exc:  # a forecaster bug must not kill the thread; counted and recorded
+                self.errors += 1
+                self.last_error = repr(exc)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        self._thread.join(2.0)
+
+
 class DeckSource(Protocol):
     """Produces deck poses from worker threads: ``start(sink)`` calls ``sink(pose)`` for every pose measured."""
 
@@ -75,7 +146,16 @@ class Daemon:
         self.rec = recorder
         self.notifier = notifier or Notifier({})
         self.clock = clock
-        self.core = core or Core.from_config(cfg, autostart=autostart, clock_for_solve=time.perf_counter)
+        if core is None:
+            from companion.pipeline.forecaster import make_forecaster
+            from companion.pipeline.mpc import DeckTilt, MpcReference, make_controller
+
+            self.threaded_forecaster = ThreadedForecaster(make_forecaster, cfg.forecast)
+            core = Core(cfg, self.threaded_forecaster, make_controller(cfg.mpc), autostart=autostart,
+                        mpc_reference_cls=MpcReference, deck_tilt_cls=DeckTilt, clock_for_solve=time.perf_counter)
+        else:
+            self.threaded_forecaster = None
+        self.core = core
         self.allow_fault_injection = allow_fault_injection
         self.fault_stall_s = fault_stall_s
         self.linger_s = linger_s
@@ -329,6 +409,8 @@ class Daemon:
             except Exception as exc:
                 self.event(f"deck source stop failed: {exc!r}")
         self._executor.shutdown(wait=False)
+        if self.threaded_forecaster is not None:
+            self.threaded_forecaster.stop()
         if self.rec is not None:
             self.rec.write_summary(self.summary())
             self.rec.close()
@@ -355,9 +437,83 @@ class Daemon:
             "deadman_state": self.deadman.state, "deadman_trips": self.deadman.trips,
             "deck_poses": self.core.observations, "deck_poses_dropped": self.deck_log.dropped,
             "mpc_fallbacks": self.core.mpc_fallbacks,
+            "forecaster_errors": self.threaded_forecaster.errors if self.threaded_forecaster else 0,
+            "forecaster_dropped": self.threaded_forecaster.dropped if self.threaded_forecaster else 0,
             "audit": [str(f) for f in self.audit.findings] if self.audit else [],
             "exit_reason": self.exit_reason,
         }
+
+
+class RecordingSource:
+    """Camera source proxy that writes every ``every_n``-th frame to the flight record (video + frame times)."""
+
+    def __init__(self, source, recorder: Recorder, every_n: int = 1):
+        self.source, self.recorder, self.every_n = source, recorder, max(1, int(every_n))
+        self._n = 0
+        self._started = False
+
+    def __getattr__(self, name):
+        return getattr(self.source, name)
+
+    def read(self):
+        frame = self.source.read()
+        if frame is not None:
+            if self._n % self.every_n == 0:
+                img = frame.image
+                if not self._started:
+                    self.recorder.start_camera(img.shape[1], img.shape[0], 30.0 / self.every_n)
+                    self._started = True
+                self.recorder.frame(frame.seq, frame.t_capture_s, img)
+            self._n += 1
+        return frame
+
+    def close(self) -> None:
+        self.source.close()
+
+
+class VisionDeckSource:
+    """The deck source of the real daemon: :class:`companion.vision_worker.VisionWorker` threads (capture → detect →
+    pose → NED at the capture time, vehicle pose interpolated from telemetry)."""
+
+    def __init__(self, cfg, autopilot, recorder: Recorder | None = None, camera=None, log=None):
+        from companion.adapters.calibration import default_calibration, load_calibration
+        from companion.adapters.camera import make_camera
+        from companion.vision_worker import VehicleHistory
+
+        self.cfg = cfg
+        cam = cfg.camera
+        self.calibration = load_calibration(cam.calibration_file) if cam.calibration_file else \
+            default_calibration(cam.width_px, cam.height_px)
+        self.source = camera if camera is not None else make_camera(cam)
+        if recorder is not None and cfg.recorder.record_camera:
+            self.source = RecordingSource(self.source, recorder, cfg.recorder.camera_record_every_n)
+        self.history = VehicleHistory()
+        autopilot.vehicle_listeners.append(self.history.append)
+        self.worker = None
+        self._log = log or (lambda m: None)
+
+    def start(self, sink: Callable[[DeckPose], None]) -> None:
+        from companion.vision_worker import VisionWorker
+
+        def on_result(res):
+            if res.deck is not None:
+                sink(res.deck)
+
+        self.worker = VisionWorker(self.source, self.cfg.vision, self.cfg.camera, self.calibration, self.history,
+                                   on_result)
+        self.worker.start()
+
+    def stop(self) -> None:
+        if self.worker is not None:
+            st = self.worker.stats
+            self._log(f"vision: {st.frames_in} frames in, {st.frames_processed} processed, {st.detections} poses, "
+                      f"{st.dropped_frames} dropped, {st.errors} errors; median "
+                      f"{self.worker.median_processing_ms():.1f} ms/frame")
+            self.worker.stop()
+        try:
+            self.source.close()
+        except Exception:
+            pass
 
 
 def run_daemon(daemon: Daemon) -> int:

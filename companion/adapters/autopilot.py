@@ -36,7 +36,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from companion.mailbox import History, Mailbox
+from companion.mailbox import Mailbox
 from companion.messages import FlightControllerStatus, Setpoint, VehicleState
 
 TYPE_MASK_VELOCITY_YAW_RATE = 0x05C7
@@ -144,7 +144,7 @@ class Autopilot(Protocol):
 
     vehicle: Mailbox[VehicleState]
     status: Mailbox[FlightControllerStatus]
-    history: History[VehicleState]
+    vehicle_listeners: list  # callables fed every VehicleState (e.g. the vision worker's VehicleHistory.append)
 
     async def connect(self) -> None: ...
     async def wait_healthy(self, timeout_s: float) -> None: ...
@@ -176,7 +176,7 @@ class MavsdkAutopilot:
         self.clock = clock
         self.vehicle: Mailbox[VehicleState] = Mailbox("vehicle")
         self.status: Mailbox[FlightControllerStatus] = Mailbox("fc_status")
-        self.history: History[VehicleState] = History(256, "vehicle")
+        self.vehicle_listeners: list[Callable[[VehicleState], None]] = []
         self.rates = RateMeter()
         self.fc_clock = FcClock()
         self._on_event = on_event or (lambda _m: None)
@@ -238,7 +238,8 @@ class MavsdkAutopilot:
         raise AutopilotError(f"vehicle not healthy within {timeout_s:g} s: no {', '.join(missing)}")
 
     async def request_rates(self) -> None:
-        for name, rate in (("LOCAL_POSITION_NED", self.cfg.position_rate_hz),
+        for name, rate in (("HEARTBEAT", self.cfg.heartbeat_rate_hz),
+                           ("LOCAL_POSITION_NED", self.cfg.position_rate_hz),
                            ("ATTITUDE_QUATERNION", self.cfg.attitude_rate_hz),
                            ("EXTENDED_SYS_STATE", self.cfg.landed_state_rate_hz),
                            ("SYS_STATUS", self.cfg.battery_rate_hz)):
@@ -312,7 +313,9 @@ class MavsdkAutopilot:
                                      tuple(float(c) for c in vel), tuple(float(c) for c in self._acc),
                                      self._att_q, self._yaw_rate, self._boot_ms)
                 self.vehicle.put(state, t_meas)
-                self.history.append(t_meas, state)
+            if name == "LOCAL_POSITION_NED":
+                for listener in self.vehicle_listeners:
+                    listener(state)
             if name in ("HEARTBEAT", "EXTENDED_SYS_STATE", "SYS_STATUS", "BATTERY_STATUS"):
                 self.status.put(FlightControllerStatus(now, self._armed, self._mode, self._landed_state, self._battery,
                                                        True, float("nan"), self._boot_ms), now)
@@ -461,7 +464,7 @@ class FakeAutopilot:
     def __post_init__(self) -> None:
         self.vehicle: Mailbox[VehicleState] = Mailbox("vehicle")
         self.status: Mailbox[FlightControllerStatus] = Mailbox("fc_status")
-        self.history: History[VehicleState] = History(256, "vehicle")
+        self.vehicle_listeners: list[Callable[[VehicleState], None]] = []
         self._sp: Setpoint | None = None
         self._sp_times: list[float] = []
         self._lock = threading.Lock()
@@ -508,7 +511,8 @@ class FakeAutopilot:
                              tuple(float(c) for c in self.velocity_ned_m_s), (0.0, 0.0, 0.0), q,
                              self.yaw_rate_rad_s, boot)
         self.vehicle.put(state, self.t_s)
-        self.history.append(self.t_s, state)
+        for listener in self.vehicle_listeners:
+            listener(state)
         self.status.put(FlightControllerStatus(self.t_s, self.armed, self.mode, self.landed_state,
                                                self.battery_fraction, True, float("nan"), boot), self.t_s)
 

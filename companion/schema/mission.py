@@ -9,11 +9,13 @@ from dataclasses import dataclass
 class MissionConfig:
     """Heights, tolerances and timeouts of climb & search, align, wait (collect deck motion), land, touchdown.
 
-    Heights named ``*_height_m`` are above the pad (metres, up positive) except ``search_height_m``, which is
+    ``autostart``: start the mission as soon as the preflight audit passes (otherwise wait for the operator's start
+    command, SIGUSR2).  Heights named ``*_height_m`` are above the pad (metres, up positive) except ``search_height_m``, which is
     above the point where the mission started.  ``gear_height_m``: the landing gear's depth below the point whose
     position the FC reports (body origin); heights above the deck are of the gear.  Speeds in m/s, durations in s.
     """
 
+    autostart: bool = False
     control_rate_hz: float = 20.0
     offboard_prestream_s: float = 1.2
     search_height_m: float = 8.0

@@ -21,7 +21,7 @@ class SafetyConfig:
     - Parameter audit (``param_audit``: ``refuse`` stops the mission on a dangerous parameter, ``warn`` logs it).
     """
 
-    deadman_s: float = 0.25
+    deadman_s: float = 0.5
     deadman_handback_s: float = 1.0
     horizontal_speed_max_m_s: float = 3.0
     vertical_speed_max_m_s: float = 1.5

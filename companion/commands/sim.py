@@ -1,0 +1,260 @@
+"""`companion sim [--scenario NAME] [--json]`: start the SITL stub and the daemon together, report the landing.
+
+Two real processes on loopback: ``companion-sitl run`` (PX4-like MAVLink vehicle, sea, deck and camera stream; it
+listens on OS-chosen ports and prints them) and ``companion run`` (the daemon, exactly what systemd starts, with a
+config derived from ``--config`` pointing at those ports, the SITL's camera calibration and pad layout).  When the
+daemon ends its mission the SITL's own touchdown record (ground truth: deck tilt, sink speed relative to the deck,
+offset from the pad centre) is fetched over its control channel and combined with the daemon's flight record
+(phases, time since the forecast was ready) into the landing report; plots go into the run directory
+(``companion report RUN_DIR`` regenerates them).
+
+JSON (``--json``): ``{"landed": bool, "touchdown": {"tilt_deg", "sink_m_s", "offset_m", "time_since_ready_s"},
+"phases": {phase: seconds}, "run_dir": ..., ...}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from companion.config import ConfigError, default_config_path, load_config, to_plain
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", default="paper-harsh", help="SITL scenario (default paper-harsh)")
+    parser.add_argument("--config", default=None, help="base daemon config (default: the shipped defaults)")
+    parser.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    parser.add_argument("--json", action="store_true", help="print the landing report as JSON")
+    parser.add_argument("--record-dir", default=None, help="where run directories go (default recorder.directory)")
+    parser.add_argument("--timeout-s", type=float, default=420.0, help="give up after this long (default 420)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the report plots")
+
+
+# ---------------------------------------------------------------------------------------------------- SITL process
+
+
+class SitlProcess:
+    """``companion-sitl run`` as a child process on OS-chosen loopback ports (``info`` = its ready line)."""
+
+    def __init__(self, scenario: str, workdir: Path, seed: int | None = None, ready_timeout_s: float = 30.0,
+                 extra: list[str] | None = None):
+        self.calibration_file = str(workdir / "sitl-camera.yaml")
+        cmd = [sys.executable, "-m", "sitl.cli", "run", "--scenario", scenario, "--mavlink", "udpin://127.0.0.1:0",
+               "--gcs", "none", "--camera-port", "0", "--control-port", "0", "--calib-out", self.calibration_file]
+        if seed is not None:
+            cmd += ["--seed", str(seed)]
+        cmd += extra or []
+        self.log_path = workdir / "sitl.log"
+        self._log = open(self.log_path, "w", encoding="utf-8")
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._log, text=True,
+                                     cwd=str(Path(__file__).resolve().parents[2]))
+        self.info: dict = {}
+        self.done: dict | None = None
+        t_end = time.monotonic() + ready_timeout_s
+        line = ""
+        while time.monotonic() < t_end:
+            line = self.proc.stdout.readline()
+            if not line:
+                break
+            if line.startswith("companion-sitl ready "):
+                self.info = json.loads(line.split(" ", 2)[2])
+                break
+        if not self.info:
+            self.stop()
+            raise RuntimeError(f"SITL did not start (see {self.log_path}): {line.strip()}")
+        self._reader = threading.Thread(target=self._read_rest, daemon=True)
+        self._reader.start()
+
+    def _read_rest(self) -> None:
+        for line in self.proc.stdout:
+            if line.startswith("companion-sitl done "):
+                self.done = json.loads(line.split(" ", 2)[2])
+
+    @property
+    def mavlink_port(self) -> int:
+        return int(self.info["mavlink_local_ports"][0])
+
+    def control(self, request: dict, timeout_s: float = 2.0) -> dict:
+        """One request on the SITL's JSON control channel (event injection, params, state query)."""
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(timeout_s)
+            s.sendto(json.dumps(request).encode(), ("127.0.0.1", int(self.info["control_port"])))
+            return json.loads(s.recv(1 << 20).decode())
+
+    def state(self) -> dict:
+        return self.control({"query": "state"})["state"]
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if hasattr(self, "_reader"):
+            self._reader.join(2.0)
+        self._log.close()
+
+
+def daemon_config_for(base, sitl: SitlProcess, record_dir: str):
+    """The daemon config for a SITL run: its MAVLink port, camera stream, calibration and pad layout."""
+    from companion.schema.vision import TagSpec
+
+    cam = sitl.info["camera"]
+    tags = tuple(TagSpec(id=int(t[0]), size_m=float(t[1]), x_m=float(t[2]), y_m=float(t[3])) for t in cam["tags"])
+    return dataclasses.replace(
+        base,
+        autopilot=dataclasses.replace(base.autopilot, connection_url=f"udpout://127.0.0.1:{sitl.mavlink_port}"),
+        camera=dataclasses.replace(base.camera, source="sitl", sitl_host="127.0.0.1", sitl_port=int(sitl.info["camera_port"]),
+                                   calibration_file=sitl.calibration_file, width_px=int(cam["width_px"]),
+                                   height_px=int(cam["height_px"]), fps=float(cam["fps"]),
+                                   extrinsic_translation_m=tuple(cam["extrinsic_translation_m"]),
+                                   extrinsic_rpy_deg=tuple(cam["extrinsic_rpy_deg"])),
+        vision=dataclasses.replace(base.vision, pad_tags=tags),
+        recorder=dataclasses.replace(base.recorder, directory=record_dir),
+        mission=dataclasses.replace(base.mission, autostart=True),
+    )
+
+
+def write_config(cfg, path: Path) -> None:
+    import yaml
+
+    path.write_text("# generated by companion sim\n" + yaml.safe_dump(to_plain(cfg), sort_keys=False), encoding="utf-8")
+
+
+def start_daemon(config_path: Path, workdir: Path, name: str, extra: list[str] | None = None) -> subprocess.Popen:
+    """``companion run`` as a child process (the real daemon); stderr → ``daemon.log`` in ``workdir``."""
+    log = open(workdir / f"daemon-{name}.log", "w", encoding="utf-8")
+    cmd = [sys.executable, "-m", "companion", "run", "--config", str(config_path), "--name", name] + (extra or [])
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, cwd=str(Path(__file__).resolve().parents[2]))
+    p._companion_log = log  # closed by finish_daemon
+    return p
+
+
+def finish_daemon(p: subprocess.Popen, timeout_s: float) -> tuple[int, dict]:
+    try:
+        out, _ = p.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        p.send_signal(signal.SIGTERM)
+        try:
+            out, _ = p.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            out, _ = p.communicate()
+    p._companion_log.close()
+    result: dict = {}
+    for line in (out or "").splitlines():
+        if line.startswith("companion run: {"):
+            result = json.loads(line.split(": ", 1)[1])
+    return p.returncode, result
+
+
+# ---------------------------------------------------------------------------------------------------- the report
+
+
+def landing_report(run_dir: Path, touchdowns: list[dict], scenario: str) -> dict:
+    """Combine the SITL's touchdown record (ground truth) with the daemon's summary into the landing report."""
+    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
+    td_daemon = summary.get("touchdown") or {}
+    landed = summary.get("final_phase") == "DONE" and bool(touchdowns)
+    report: dict = {"scenario": scenario, "landed": landed, "run_dir": str(run_dir),
+                    "final_phase": summary.get("final_phase"), "phases": summary.get("phase_durations_s", {}),
+                    "attempts": summary.get("attempts"), "touchdown": None,
+                    "loop": {k: summary.get(k) for k in ("ticks", "overruns", "late_max_ms", "step_ms_max",
+                                                         "deadman_trips", "mpc_fallbacks")}}
+    if touchdowns:
+        td = touchdowns[0]
+        since = td_daemon.get("time_since_ready_s")
+        report["touchdown"] = {
+            "tilt_deg": td["deck_tilt_deg"], "sink_m_s": td["sink_speed_m_s"], "offset_m": td["offset_m"],
+            "time_since_ready_s": since if since is None or math.isfinite(since) else None,
+            "success": td["success"], "vehicle_deck_angle_deg": td.get("vehicle_deck_angle_deg"),
+            "detected_by_daemon": td_daemon.get("reason"),
+        }
+    return report
+
+
+def format_report(r: dict) -> str:
+    lines = [f"landing report — scenario {r['scenario']}: {'LANDED' if r['landed'] else 'NOT LANDED'} "
+             f"(final phase {r['final_phase']}, attempts {r['attempts']})"]
+    td = r.get("touchdown")
+    if td:
+        since = td["time_since_ready_s"]
+        lines.append(f"  touchdown: deck tilt {td['tilt_deg']:.2f} deg ({'< 20 deg: success' if td['success'] else '>= 20 deg'}), "
+                     f"sink {td['sink_m_s']:.2f} m/s, offset {td['offset_m']:.3f} m, "
+                     f"{'%.1f s' % since if since is not None else 'n/a'} after the forecast was ready")
+    phases = r.get("phases") or {}
+    if phases:
+        lines.append("  phases: " + ", ".join(f"{k} {v:.1f} s" for k, v in phases.items()))
+    loop = r.get("loop") or {}
+    lines.append(f"  control loop: {loop.get('ticks')} ticks, {loop.get('overruns')} overruns, "
+                 f"max late {loop.get('late_max_ms')} ms, deadman trips {loop.get('deadman_trips')}")
+    lines.append(f"  record: {r['run_dir']}")
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    path = args.config or str(default_config_path())
+    try:
+        base = load_config(path)
+    except ConfigError as exc:
+        print(f"{path}: {len(exc.problems)} problem(s):", file=sys.stderr)
+        for p in exc.problems:
+            print(f"  {p}", file=sys.stderr)
+        return 2
+    from sitl.scenario import ScenarioError, load_scenario
+
+    try:
+        load_scenario(args.scenario)
+    except ScenarioError as exc:
+        print(f"companion sim: {exc}", file=sys.stderr)
+        return 2
+    record_dir = args.record_dir or base.recorder.directory
+    Path(record_dir).mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="sim-", dir=record_dir))
+    sitl = SitlProcess(args.scenario, work, seed=args.seed)
+    try:
+        cfg = daemon_config_for(base, sitl, record_dir)
+        cfg_path = work / "daemon.yaml"
+        write_config(cfg, cfg_path)
+        name = f"sim-{args.scenario}"
+        daemon = start_daemon(cfg_path, work, name)
+        print(f"companion sim: SITL {args.scenario} on 127.0.0.1:{sitl.mavlink_port}, daemon pid {daemon.pid}; "
+              f"logs in {work}", file=sys.stderr, flush=True)
+        code, result = finish_daemon(daemon, args.timeout_s)
+        try:
+            touchdowns = sitl.state().get("touchdowns", [])
+        except (OSError, ValueError, KeyError):
+            touchdowns = []
+    finally:
+        sitl.stop()
+    if sitl.done and not touchdowns:
+        touchdowns = sitl.done.get("touchdowns", [])
+    if not result.get("run_dir"):
+        print(f"companion sim: the daemon exited with code {code} without a run record (see {work})", file=sys.stderr)
+        return 1
+    run_dir = Path(result["run_dir"])
+    report = landing_report(run_dir, touchdowns, args.scenario)
+    report["daemon_exit_code"] = code
+    (run_dir / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
+    if not args.no_plots:
+        try:
+            from companion.commands.report import make_plots
+
+            report["plots"] = [str(p) for p in make_plots(run_dir)]
+        except Exception as exc:
+            print(f"companion sim: plots failed: {exc!r}", file=sys.stderr)
+    print(json.dumps(report, indent=2) if args.json else format_report(report))
+    return 0 if report["landed"] else 1
