@@ -138,6 +138,8 @@ vision:
   track_min_margin_px: 16.0
   track_px_per_cell: 3.0
   track_min_tag_px: 14.0
+  track_skip_small_ratio: 0.4
+  track_min_big_tags: 2
   ambiguity_ratio: 2.0
   max_reprojection_error_px: 4.0
   corner_sigma_px: 0.1

@@ -91,9 +91,9 @@ def run(n_scenes: int, n_empty: int, seed: int, detectors, log=None, vision_over
                        if np.all((c[:, 0] > 2) & (c[:, 0] < WIDTH - 3) & (c[:, 1] > 2) & (c[:, 1] < HEIGHT - 3))}
             frames.append((img, R_wp, R_wb, p_wb, visible))
         scenes.append((h, frames))
-        t0 = time.perf_counter()
+        c0 = time.thread_time()
         render_pad(K, None, (WIDTH, HEIGHT), tags, poses[0][3], poses[0][4], quality="fast")
-        render_ms.append((time.perf_counter() - t0) * 1e3)
+        render_ms.append((time.thread_time() - c0) * 1e3)
         if log:
             log(f"\rrendering {i + 1}/{n_scenes}")
     empty = []
@@ -110,7 +110,7 @@ def run(n_scenes: int, n_empty: int, seed: int, detectors, log=None, vision_over
         settings = DetectorSettings.from_config(vcfg)
         backend = cached_backend(settings, "bench")  # one detector per settings for the process's life
         tracker = PadTracker.from_config(vcfg, K, DIST)
-        tilt_err, roll_err, pitch_err, full_ms, track_ms = [], [], [], [], []
+        tilt_err, roll_err, pitch_err, full_ms, track_ms, full_wall, track_wall = [], [], [], [], [], [], []
         found = 0
         fp = 0
         track_used = 0
@@ -119,10 +119,11 @@ def run(n_scenes: int, n_empty: int, seed: int, detectors, log=None, vision_over
             tracker.reset()
             for j, (img, R_wp, R_wb, p_wb, visible) in enumerate(frames):
                 prior = level_pad_normal_cam(extr, R_wb)
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 res = tracker.process(backend, img, prior_normal_cam=prior, force_full=(j == 0))
-                dt_ms = (time.perf_counter() - t0) * 1e3
-                (full_ms if j == 0 else track_ms).append(dt_ms)
+                c_ms, dt_ms = (time.thread_time() - c0) * 1e3, (time.perf_counter() - t0) * 1e3
+                (full_ms if j == 0 else track_ms).append(c_ms)
+                (full_wall if j == 0 else track_wall).append(dt_ms)
                 if j == 1 and res.mode == "track":
                     track_used += 1
                 for d in res.detections:
@@ -159,6 +160,8 @@ def run(n_scenes: int, n_empty: int, seed: int, detectors, log=None, vision_over
             "false_positives_tag_free": empty_fp,
             "full_frame_ms": {"median": _pct(full_ms, 50), "p95": _pct(full_ms, 95)},
             "tracking_ms": {"median": _pct(track_ms, 50), "p95": _pct(track_ms, 95)},
+            "full_frame_wall_ms": {"median": _pct(full_wall, 50), "p95": _pct(full_wall, 95)},
+            "tracking_wall_ms": {"median": _pct(track_wall, 50), "p95": _pct(track_wall, 95)},
             "tracking_share": track_used / max(len(scenes), 1),
             "detection_rate_by_height": {b: v[0] / v[1] for b, v in sorted(by_height.items(), key=lambda kv: int(kv[0].split("-")[0]))},
         }
@@ -177,8 +180,8 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(res, indent=2))
         return 0
     print(f"vision bench: {res['frames']} rendered 1920x1080 frames (heights 1-10 m, tilt <= 0.5 rad, degradations), "
-          f"{res['empty_frames']} tag-free frames; one core")
-    print(f"render_pad fast path (no degradations, no distortion): median {res['render_fast_ms']['median']:.2f} ms, "
+          f"{res['empty_frames']} tag-free frames; one core, CPU time per frame")
+    print(f"render_pad fast path (no degradations, no distortion, CPU time): median {res['render_fast_ms']['median']:.2f} ms, "
           f"p95 {res['render_fast_ms']['p95']:.2f} ms")
     for name, d in res["detectors"].items():
         print(f"\n{name}:")
@@ -191,4 +194,6 @@ def main(args: argparse.Namespace) -> int:
         print(f"  full frame          median {d['full_frame_ms']['median']:.1f} ms, p95 {d['full_frame_ms']['p95']:.1f} ms")
         print(f"  tracking            median {d['tracking_ms']['median']:.1f} ms, p95 {d['tracking_ms']['p95']:.1f} ms "
               f"(crops used in {100 * d['tracking_share']:.0f}% of frames)")
+        print(f"  wall clock          full frame median {d['full_frame_wall_ms']['median']:.1f} ms, tracking median "
+              f"{d['tracking_wall_ms']['median']:.1f} ms")
     return 0

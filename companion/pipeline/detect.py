@@ -58,6 +58,8 @@ class DetectorSettings:
     track_min_margin_px: float = 16.0
     track_px_per_cell: float = 3.0
     track_min_tag_px: float = 14.0
+    track_skip_small_ratio: float = 0.4
+    track_min_big_tags: int = 2
 
     @classmethod
     def from_config(cls, cfg) -> "DetectorSettings":
@@ -66,7 +68,8 @@ class DetectorSettings:
                    min_decision_margin=cfg.min_decision_margin,
                    aruco_corner_refinement=cfg.aruco_corner_refinement, border_margin_px=cfg.border_margin_px,
                    track_margin_frac=cfg.track_margin_frac, track_min_margin_px=cfg.track_min_margin_px,
-                   track_px_per_cell=cfg.track_px_per_cell, track_min_tag_px=cfg.track_min_tag_px)
+                   track_px_per_cell=cfg.track_px_per_cell, track_min_tag_px=cfg.track_min_tag_px,
+                   track_skip_small_ratio=cfg.track_skip_small_ratio, track_min_big_tags=cfg.track_min_big_tags)
 
 
 class Backend(Protocol):
@@ -234,9 +237,10 @@ def tracking_crops(predicted_corners: Mapping[int, np.ndarray], width: int, heig
 
     Margin: max(track_margin_frac · tag side, track_min_margin_px).  Decimation keeps ≥ track_px_per_cell
     pixels per tag cell (a tag36h11 black square is 8 cells) and is at most 4.  Tags smaller than
-    track_min_tag_px or not wholly inside the image are skipped.
+    track_min_tag_px or not wholly inside the image are skipped, and so are tags smaller than
+    track_skip_small_ratio × the side of the track_min_big_tags-th largest candidate.
     """
-    crops = []
+    cand = []
     for tid, c in sorted(predicted_corners.items()):
         c = np.asarray(c, float)
         if not np.all(np.isfinite(c)):
@@ -247,6 +251,15 @@ def tracking_crops(predicted_corners: Mapping[int, np.ndarray], width: int, heig
         # A tag predicted to cross the image edge would be rejected by the border rule: do not search it.
         if touches_border(c, width, height, settings.border_margin_px):
             continue
+        cand.append((side, int(tid), c))
+    # Small tags add little to the joint fit while big ones are well resolved: skip them then (their crops at
+    # full resolution are what costs most).  They come back when the big tags leave the image.
+    sides = sorted((k[0] for k in cand), reverse=True)
+    if settings.track_skip_small_ratio > 0 and len(sides) >= settings.track_min_big_tags >= 1:
+        floor = settings.track_skip_small_ratio * sides[settings.track_min_big_tags - 1]
+        cand = [k for k in cand if k[0] >= floor]
+    crops = []
+    for side, tid, c in cand:
         m = max(settings.track_margin_frac * side, settings.track_min_margin_px)
         x0 = int(math.floor(c[:, 0].min() - m))
         y0 = int(math.floor(c[:, 1].min() - m))
@@ -256,7 +269,7 @@ def tracking_crops(predicted_corners: Mapping[int, np.ndarray], width: int, heig
         if x1 - x0 < 8 or y1 - y0 < 8:
             continue
         dec = float(min(4, max(1, math.floor(side / 8.0 / settings.track_px_per_cell))))
-        crops.append((x0, y0, x1, y1, dec, int(tid)))
+        crops.append((x0, y0, x1, y1, dec, tid))
     crops.sort(key=lambda k: -(k[2] - k[0]) * (k[3] - k[1]))
     return crops
 

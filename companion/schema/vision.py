@@ -53,6 +53,8 @@ class VisionConfig:
     Tracking: after a pose, each pad tag's predicted quad plus ``track_margin_frac`` of its size (at least
     ``track_min_margin_px``) is searched at full resolution (decimated only for big tags, so that a tag keeps
     ≥ ``track_px_per_cell`` pixels per cell); the full frame is searched when no tag is found in the crops.
+    While at least ``track_min_big_tags`` tags are in view, tags smaller than ``track_skip_small_ratio`` × the
+    side of those are not searched (0 = search all).
     Pose: the IPPE two-fold ambiguity is resolved by reprojection error when the worse solution's RMS error is
     more than ``ambiguity_ratio`` times the better one's, else by continuity with the previous normal.
     ``corner_sigma_px`` is the floor on the corner noise used for the pose covariance.
@@ -74,6 +76,8 @@ class VisionConfig:
     track_min_margin_px: float = 16.0
     track_px_per_cell: float = 3.0
     track_min_tag_px: float = 14.0
+    track_skip_small_ratio: float = 0.4
+    track_min_big_tags: int = 2
     ambiguity_ratio: float = 2.0
     max_reprojection_error_px: float = 4.0
     corner_sigma_px: float = 0.1
@@ -103,6 +107,10 @@ class VisionConfig:
                     "min_decision_margin", "quad_sigma"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
+        if self.track_skip_small_ratio < 0 or self.track_skip_small_ratio >= 1:
+            problems.append(("track_skip_small_ratio", "must be in [0, 1)"))
+        if self.track_min_big_tags < 1:
+            problems.append(("track_min_big_tags", "must be >= 1"))
         for key in ("track_px_per_cell", "track_min_tag_px", "max_reprojection_error_px"):
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
