@@ -3,7 +3,8 @@
 Serves a :class:`sitl.world.World` to a companion computer (MAVSDK 4) and a ground station (MAVProxy/QGC)
 the way PX4 SITL does: system 1, component 1 (MAV_COMP_ID_AUTOPILOT1), HEARTBEAT type QUADROTOR / autopilot
 PX4 with PX4 custom modes, AUTOPILOT_VERSION (MAVLINK2, COMMAND_INT, PARAM_ENCODE_BYTEWISE,
-SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET, MISSION_INT capabilities), COMMAND_LONG / COMMAND_INT →
+SET_POSITION_TARGET_LOCAL_NED, MISSION_INT, FLIGHT_TERMINATION capabilities; attitude setpoints are not
+simulated and not advertised), COMMAND_LONG / COMMAND_INT →
 COMMAND_ACK, SET_MESSAGE_INTERVAL (511), REQUEST_MESSAGE (512), SET_POSITION_TARGET_LOCAL_NED, SET_MODE,
 the parameter protocol (bytewise INT32 encoding like PX4), TIMESYNC, an empty mission, STATUSTEXT, and
 telemetry streams at PX4-like rates (``ONBOARD_RATES_HZ`` on the companion link, ``NORMAL_RATES_HZ`` on the
@@ -53,7 +54,6 @@ ID_TO_NAME = {v: k for k, v in MSG_IDS.items()}
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION)
 
@@ -394,10 +394,24 @@ class Px4Endpoint:
         elif kind == "MISSION_REQUEST_LIST":
             link.send(link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
                                                     getattr(msg, "mission_type", 0)), t)
-        elif kind in ("SYSTEM_TIME", "REQUEST_DATA_STREAM", "MANUAL_CONTROL", "PING"):
+        elif kind == "MANUAL_CONTROL":
+            self._manual_control(msg)
+        elif kind in ("SYSTEM_TIME", "REQUEST_DATA_STREAM", "PING"):
             return
         else:
             self.unhandled_messages[kind] = self.unhandled_messages.get(kind, 0) + 1
+
+    def _manual_control(self, msg) -> None:
+        """MANUAL_CONTROL (joystick over the GCS link): RC becomes available; a stick moved by more than 30 %
+        overrides OFFBOARD (COM_RC_OVERRIDE bit 1) or an auto mode (bit 0) into POSCTL, as PX4's RC override."""
+        ap = self.world.autopilot
+        ap.rc_available = True
+        moved = max(abs(msg.x), abs(msg.y), abs(msg.r), abs(msg.z - 500) * 2) > 300
+        bits = int(ap.p("COM_RC_OVERRIDE"))
+        auto = ap.mode in ("TAKEOFF", "HOLD", "MISSION", "RTL", "LAND", "PRECLAND")
+        if moved and ap.armed and ((ap.mode == "OFFBOARD" and bits & 2) or (auto and bits & 1)):
+            ap.request_mode(self.world.t_s, "POSCTL", source="rc")
+            ap.say("RC override: Position mode", 4)
 
     def _send_param(self, link: UdpLink, name: str, index: int | None = None) -> None:
         value = self.world.autopilot.params[name]

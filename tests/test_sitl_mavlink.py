@@ -314,3 +314,31 @@ def test_gcs_link_heartbeat_params_timesync_autopilot_version():
         gcs.close()
     assert srv.error is None
     assert math.isfinite(srv.world.t_s)
+
+
+def test_manual_control_stick_overrides_offboard_per_com_rc_override():
+    from sitl.mavlink_px4 import Px4Endpoint
+    from sitl.world import World
+
+    for bits, expected in ((2, "POSCTL"), (0, "OFFBOARD")):
+        w = World(SCENARIO, seed=0)
+        ep = Px4Endpoint(w, "udpin://127.0.0.1:0", None)
+        try:
+            w.set_param("COM_RC_OVERRIDE", bits)
+            w.arm()
+            w.takeoff(3.0)
+            w.run_until(5.0)
+            for _ in range(25):
+                w.send_velocity_ned((0, 0, 0), 0)
+                w.step(0.05)
+            assert w.set_mode("OFFBOARD") == 0
+            m = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+            centred = m.manual_control_encode(1, 0, 0, 500, 0, 0)
+            moved = m.manual_control_encode(1, 600, 0, 500, 0, 0)
+            for msg in (centred, moved):
+                ep.handle(ep.companion, mavlink.MAVLink(None).decode(bytearray(msg.pack(m))))
+                if msg is centred:
+                    assert w.vehicle_state.mode == "OFFBOARD" and w.autopilot.rc_available
+            assert w.vehicle_state.mode == expected
+        finally:
+            ep.close()

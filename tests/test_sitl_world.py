@@ -334,13 +334,20 @@ def test_events_pilot_takeover_and_battery_low():
 
 
 def test_event_windows_from_scenario():
-    w = World(load_scenario("link-loss"))
-    w.run_until(59.9, dt_s=0.5)
-    assert w.link_impairment() == (False, 0.0, 0.0)
-    w.run_until(61.0, dt_s=0.5)
-    assert w.link_impairment()[0] is True
-    w.run_until(95.0, dt_s=0.5)
-    assert w.link_impairment() == (False, 0.3, 0.0)
-    w2 = World(load_scenario("tag-occlusion"))
-    w2.run_until(41.0, dt_s=0.5)
-    assert w2.occlusion_fraction() == 1.0
+    sc = scenario_from_dict({"name": "ev", "sea": {"model": "calm"}, "link": {"latency_s": 0.02}, "events": [
+        {"t_s": 1.0, "type": "link_loss", "duration_s": 1.0},
+        {"t_s": 3.0, "type": "packet_loss", "duration_s": 1.0, "fraction": 0.3},
+        {"t_s": 3.5, "type": "latency", "duration_s": 1.0, "latency_s": 0.2},
+        {"t_s": 1.5, "type": "tag_occlusion", "duration_s": 1.0, "fraction": 0.6}]}, "inline")
+    w = World(sc)
+    w.run_until(0.9)
+    assert w.link_impairment() == (False, 0.0, 0.02) and w.occlusion_fraction() == 0.0
+    w.run_until(1.6)
+    assert w.link_impairment()[0] is True and w.occlusion_fraction() == 0.6
+    w.run_until(3.2)
+    assert w.link_impairment() == (False, 0.3, 0.02)
+    w.run_until(3.7)
+    assert w.link_impairment() == (False, 0.3, pytest.approx(0.22))
+    w.run_until(5.0)
+    assert w.link_impairment() == (False, 0.0, 0.02) and w.occlusion_fraction() == 0.0
+    assert load_scenario("link-loss").events[0].type == "link_loss"
