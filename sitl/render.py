@@ -36,9 +36,11 @@ seed=0, pad_size_m=None, pad_gray=235, deck_gray=90) -> np.ndarray``
   random parts draw from ``numpy.random.default_rng(seed)``.  :func:`random_degradations` draws a set.
 - Returns a (height, width) uint8 grayscale image.
 
-Cost (measured by ``python -m sitl.render`` on the development machine): see that command's output; the
-fast path without degradations stays a few milliseconds per 1920×1080 frame because the background is a
-cached copy and only the tags' bounding boxes are warped.
+Cost: ``python -m sitl.render`` prints the CPU time of the fast path at 1920×1080 over heights 1–10 m.  On the
+(shared, loaded) development machine: no distortion 1.6 ms median / 5.6 ms p95; with distortion 2.3 / 7.2 ms
+(only the pad's bounding box is remapped; the deck texture around it is left undistorted); with noise
+2.5 / 5.0 ms (a cached noise field at a random offset).  The background is a cached copy and only the tags'
+bounding boxes are warped, so far-away pads cost least.  ``quality="accurate"`` costs ~4× more.
 """
 
 from __future__ import annotations
@@ -258,10 +260,7 @@ def _render_scene(K: np.ndarray, size: tuple[int, int], tags: list[Tag], R: np.n
     # Pad board (white square) under the tags.
     if not tags and pad_size_m is None:
         return img
-    if pad_size_m is None:
-        ext = max(max(abs(tg.x_m), abs(tg.y_m)) + tg.size_m * TAG_FULL_CELLS / TAG_CELLS / 2 for tg in tags)
-        pad_size_m = 2.0 * ext + 0.05
-    hp = pad_size_m / 2.0
+    hp = _pad_half_size(tags, pad_size_m)
     board = _plane_to_px(H, np.array([[hp, -hp], [hp, hp], [-hp, hp], [-hp, -hp]]))
     if board is None:  # part of the pad behind the camera: clip by polygon in plane space is overkill here
         return img
@@ -354,13 +353,10 @@ def _apply_sensor(img: np.ndarray, d: Degradations, rng: np.random.Generator) ->
         k /= max(float(k.sum()), 1e-6)
         out = cv2.filter2D(out, -1, k, borderType=cv2.BORDER_REPLICATE)
     if d.noise_sigma > 0:
-        noise = _noise_tile(float(d.noise_sigma))
-        th, tw = noise.shape
-        oy, ox = int(rng.integers(0, th)), int(rng.integers(0, tw))
-        reps = ((h + oy) // th + 1, (w + ox) // tw + 1)
-        field = np.tile(noise, reps)[oy:oy + h, ox:ox + w]
-        out = cv2.add(out.astype(np.int16), field, dtype=cv2.CV_16S)
-        out = np.clip(out, 0, 255).astype(np.uint8)
+        pos, neg = _noise_field(max(round(float(d.noise_sigma) * 4) / 4, 0.25), h, w)  # σ in 0.25 steps
+        oy, ox = int(rng.integers(0, NOISE_PAD)), int(rng.integers(0, NOISE_PAD))
+        # Saturating uint8 add of the positive part and subtract of the negative part = clip(img + n, 0, 255).
+        out = cv2.subtract(cv2.add(out, pos[oy:oy + h, ox:ox + w]), neg[oy:oy + h, ox:ox + w])
     if d.jpeg_quality > 0:
         ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(d.jpeg_quality)])
         if ok:
@@ -368,11 +364,40 @@ def _apply_sensor(img: np.ndarray, d: Degradations, rng: np.random.Generator) ->
     return out
 
 
-@functools.lru_cache(maxsize=16)
-def _noise_tile(sigma: float) -> np.ndarray:
-    """A seeded 509×509 (prime, so tiles do not align with image structure) Gaussian noise tile, int16."""
+NOISE_PAD = 256
+
+
+@functools.lru_cache(maxsize=4)
+def _noise_field(sigma: float, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Seeded Gaussian noise of σ grey levels, (h + NOISE_PAD) × (w + NOISE_PAD), split into its positive and
+    negative parts (uint8).  A frame uses a window at a random offset drawn from the frame's rng."""
     rng = np.random.default_rng(int(sigma * 1000) + 7)
-    return np.round(rng.normal(0.0, sigma, (509, 509))).astype(np.int16)
+    n = np.round(rng.normal(0.0, sigma, (h + NOISE_PAD, w + NOISE_PAD))).astype(np.int16)
+    return np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8)
+
+
+def _pad_half_size(tags: list[Tag], pad_size_m: float | None) -> float:
+    if pad_size_m is not None:
+        return pad_size_m / 2.0
+    ext = max(max(abs(tg.x_m), abs(tg.y_m)) + tg.size_m * TAG_FULL_CELLS / TAG_CELLS / 2 for tg in tags)
+    return ext + 0.025
+
+
+def _distorted_pad_bbox(K, dist, R, t, tags, pad_size_m, w, h) -> tuple[int, int, int, int] | None:
+    """Bounding box (x0, y0, x1, y1) of the distorted image of the pad board, None if it is not all in front."""
+    hp = _pad_half_size(tags, pad_size_m)
+    s = np.linspace(-hp, hp, 9)
+    edge = np.concatenate([np.column_stack([s, np.full(9, v)]) for v in (-hp, hp)]
+                          + [np.column_stack([np.full(9, v), s]) for v in (-hp, hp)])
+    obj = np.column_stack([edge, np.zeros(len(edge))])
+    if np.any((obj @ R.T + t)[:, 2] <= 1e-3):
+        return None
+    rvec, _ = cv2.Rodrigues(R)
+    px, _ = cv2.projectPoints(obj, rvec, t.reshape(3, 1), K, dist)
+    px = px.reshape(-1, 2)
+    if not np.all(np.isfinite(px)):
+        return None
+    return _clip_quad_bbox(px, w, h, pad=4) or (0, 0, 1, 1)
 
 
 def render_pad(K: np.ndarray, dist: Sequence[float] | np.ndarray | None, image_size: tuple[int, int],
@@ -399,9 +424,19 @@ def render_pad(K: np.ndarray, dist: Sequence[float] | np.ndarray | None, image_s
     else:
         img = _render_scene(K, (w, h), tag_list, R, t, pad_size_m, pad_gray, deck_gray)
     d = np.zeros(5) if dist is None else np.asarray(dist, dtype=np.float64).ravel()
-    if np.any(d != 0):
+    if np.any(d != 0) and tag_list:
         m1, m2 = _distortion_map(tuple(K.ravel()), tuple(d), (w, h))
-        img = cv2.remap(img, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        # Only the pad needs the lens model (the deck texture around it is featureless noise): remap the
+        # distorted bounding box of the pad board, the whole frame when the board reaches behind the camera.
+        roi = _distorted_pad_bbox(K, d, R, t, tag_list, pad_size_m, w, h)
+        if roi is None:
+            img = cv2.remap(img, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        else:
+            x0, y0, x1, y1 = roi
+            out = img.copy()
+            out[y0:y1, x0:x1] = cv2.remap(img, m1[y0:y1, x0:x1], m2[y0:y1, x0:x1], cv2.INTER_LINEAR,
+                                          borderMode=cv2.BORDER_REPLICATE)
+            img = out
     if degradations is not None:
         rng = np.random.default_rng(seed)
         img = _apply_lighting(img, degradations)
@@ -426,7 +461,7 @@ def project_tag_corners(K: np.ndarray, dist, tags: Iterable, R_cam_pad: np.ndarr
 
 
 def _timing_main() -> None:
-    """``python -m sitl.render``: time the fast path at 1080p over heights 1–10 m (prints ms median/p95)."""
+    """``python -m sitl.render``: CPU time of the fast path at 1080p over heights 1–10 m (ms median/p95)."""
     import time
 
     K = np.array([[1100.0, 0, 959.5], [0, 1100.0, 539.5], [0, 0, 1]])
@@ -439,10 +474,10 @@ def _timing_main() -> None:
         times = []
         for i in range(60):
             R, t = look_down_pose(rng.uniform(1, 10), rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3))
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             render_pad(K, dist, (1920, 1080), tags, R, t, degradations=degr, seed=i)
             if i >= 5:
-                times.append((time.perf_counter() - t0) * 1e3)
+                times.append((time.thread_time() - t0) * 1e3)
         print(f"render_pad 1920x1080 {label}: median {np.median(times):.2f} ms, p95 {np.percentile(times, 95):.2f} ms")
 
 

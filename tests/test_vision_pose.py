@@ -122,3 +122,24 @@ def test_distortion_is_handled(backend):
     pose = estimate_pad_pose(dets, LAYOUT, K, dist)
     assert np.degrees(np.arccos(np.clip(pose.normal_cam @ R[:, 2], -1, 1))) < 0.2
     assert rpy_matrix(0, 0, 0).shape == (3, 3)
+
+
+def test_default_pad_keeps_a_pose_from_10_m_to_half_a_metre(backend):
+    # 1920x1080, fx = 1100 px: the big tags carry the pose high up, the centre and small tags at the end.
+    K1 = np.array([[1100.0, 0, 959.5], [0, 1100.0, 539.5], [0, 0, 1]])
+    cfg = VisionConfig()
+    tracker = PadTracker.from_config(cfg, K1, None)
+    from companion.pipeline.detect import DetectorSettings as DS, cached_backend
+
+    be = cached_backend(DS.from_config(cfg), "test-descent")
+    used = {}
+    for k, h in enumerate((10.0, 7.0, 4.0, 2.0, 1.2, 0.8, 0.6, 0.5)):
+        R, t = look_down_pose(h, 0.15, -0.1, 0.7)
+        img = render_pad(K1, None, (1920, 1080), TAGS, R, t, degradations=Degradations(noise_sigma=1.5), seed=k)
+        res = tracker.process(be, img)
+        assert res.pose is not None, h
+        err = np.degrees(np.arccos(np.clip(res.pose.normal_cam @ R[:, 2], -1, 1)))
+        assert err < 0.5, (h, err)
+        used[h] = res.pose.tag_ids
+    assert set(used[10.0]) >= {1, 2, 3, 4}
+    assert 0 in used[0.5] and not set(used[0.5]) & {1, 2, 3, 4}  # only the centre/small tags are left
