@@ -142,6 +142,8 @@ class Mission:
     _not_ready_since_s: float | None = None
     _lost_since_s: float | None = None
     _reacquire_z_m: float | None = None
+    _resume_phase: Phase = Phase.ALIGN
+    _hold_xy: tuple[float, float] | None = None
     _last_action_s: float = -1e9
     _land_started_s: float | None = None
     _stand_down_reason: str = ""
@@ -277,6 +279,8 @@ class Mission:
                 if self._lost_since_s is None:
                     self._lost_since_s = t_s
                 if t_s - self._lost_since_s > self.cfg.deck_pose_max_age_s:
+                    self._resume_phase = Phase.ALIGN if self.phase == Phase.ABORT else self.phase
+                    self._hold_xy = (pos[0], pos[1])
                     self._goto(Phase.REACQUIRE, t_s, events, "tag lost")
             elif inp.pad_fresh:
                 self._lost_since_s = None
@@ -296,16 +300,29 @@ class Mission:
         if self.phase == Phase.REACQUIRE:
             if self._lost_since_s is None:
                 self._lost_since_s = t_s
+            if self._reacquire_z_m is None:
+                self._reacquire_z_m = pos[2]
             if inp.pad_fresh and pad is not None:
                 self._lost_since_s = None
-                self._goto(Phase.ALIGN, t_s, events, "tag re-acquired")
+                resume = self._resume_phase
+                if resume in (Phase.LAND, Phase.WAIT) and not self._settled(
+                        v, (pad.position_ned_m[0], pad.position_ned_m[1], 0.0), self.cfg.landing_xy_tolerance_m,
+                        self.cfg.landing_speed_tolerance_m_s):
+                    resume = Phase.ALIGN
+                if resume == Phase.LAND and not inp.forecast_ready:
+                    resume = Phase.WAIT
+                self._goto(resume, t_s, events, f"tag re-acquired; resuming {resume.value}")
             elif t_s - self._lost_since_s > self.safety.tag_loss_timeout_s:
                 self._goto(Phase.HANDBACK, t_s, events, f"tag not re-acquired within {self.safety.tag_loss_timeout_s:g} s")
             else:
+                # Hold the position where the tag was lost (MPC J1 fights the wind) and climb to widen the view.
                 ceiling = (pad.position_ned_m[2] if pad else pos[2]) - self.safety.tag_loss_max_height_m
-                vz = -self.safety.tag_loss_climb_rate_m_s if pos[2] > ceiling else 0.0
-                return self._decision("velocity", velocity_ned_m_s=(0.0, 0.0, vz), events=tuple(events),
-                                      height_above_deck_m=height)
+                z_ref = max(ceiling, self._reacquire_z_m - self.safety.tag_loss_climb_rate_m_s * self._in_phase_s(t_s))
+                hx, hy = self._hold_xy if self._hold_xy is not None else (pos[0], pos[1])
+                if deck_z is None:
+                    return self._decision("velocity", velocity_ned_m_s=(0.0, 0.0, -self.safety.tag_loss_climb_rate_m_s),
+                                          events=tuple(events), height_above_deck_m=height)
+                return self._mpc((hx, hy, z_ref), deck_z, False, events, actions, height)
 
         if self.phase == Phase.ALIGN:
             if self._in_phase_s(t_s) > self.cfg.align_timeout_s:

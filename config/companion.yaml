@@ -32,8 +32,8 @@ forecast:
   ready_fast_window_s: 1.0
   ready_min_scored_s: 2.0
   score_interval_s: 0.1
-  ar_order: 20
-  ar_rate_hz: 10.0
+  ar_order: 40
+  ar_rate_hz: 5.0
   ar_window_s: 60.0
   ar_refit_interval_s: 1.0
   ar_ridge: 0.0001
@@ -187,13 +187,13 @@ mission:
   search_climb_rate_m_s: 1.0
   search_timeout_s: 60.0
   align_height_m: 3.0
-  align_tolerance_m: 0.3
-  align_speed_tolerance_m_s: 0.3
-  align_settle_s: 2.0
+  align_tolerance_m: 0.5
+  align_speed_tolerance_m_s: 0.5
+  align_settle_s: 1.0
   align_timeout_s: 60.0
   forecast_timeout_s: 240.0
-  landing_xy_tolerance_m: 0.3
-  landing_speed_tolerance_m_s: 0.4
+  landing_xy_tolerance_m: 0.5
+  landing_speed_tolerance_m_s: 0.5
   landing_window_timeout_s: 90.0
   forecast_loss_grace_s: 2.0
   touchdown_height_m: 0.12

@@ -89,9 +89,11 @@ def test_tag_hidden_during_descent_climbs_and_reacquires():
     assert "REACQUIRE" in phases
     i = len(phases) - 1 - phases[::-1].index("REACQUIRE")
     assert h.fc.position_ned_m[2] < z_before - 0.5, "did not climb while the tag was lost"
+    # Re-acquired: the landing resumes where it was (LAND, the forecast is still ready) and completes.
     out = h.run(200.0, until_phase="DONE")
+    assert any("tag re-acquired; resuming LAND" in e for _, e in h.events)
     assert out.phase == "DONE"
-    assert "ALIGN" in h.phases()[i:]
+    assert h.phases()[i + 1] == "LAND"
 
 
 def test_tag_lost_for_longer_than_the_timeout_hands_back():

@@ -48,3 +48,22 @@ def test_watchdog_for_another_pid_is_ignored():
     n = Notifier({"NOTIFY_SOCKET": "/nonexistent", "WATCHDOG_USEC": "1000000", "WATCHDOG_PID": "1"})
     assert n.watchdog_interval_s() is None
     assert not n.watchdog() and n.errors == 1
+
+
+def test_systemd_unit_has_the_required_settings():
+    import configparser
+    from pathlib import Path
+
+    unit = Path(__file__).resolve().parent.parent / "systemd" / "companion.service"
+    cp = configparser.ConfigParser(strict=False, interpolation=None)
+    cp.optionxform = str
+    cp.read_string(unit.read_text())
+    s = cp["Service"]
+    assert s["Type"] == "notify" and s["Restart"] == "on-failure"
+    assert s["WatchdogSec"].rstrip("s").replace(".", "").isdigit()
+    assert s["User"] not in ("", "root") and "video" in s["SupplementaryGroups"].split()
+    for key, value in (("ProtectSystem", "strict"), ("NoNewPrivileges", "yes"), ("PrivateTmp", "yes")):
+        assert s[key] == value, key
+    assert s["ReadWritePaths"].startswith("/var/lib/companion")
+    assert "companion run --config" in s["ExecStart"]
+    assert set(s["RestartPreventExitStatus"].split()) == {"2", "3"}

@@ -225,6 +225,7 @@ def main(args: argparse.Namespace) -> int:
     Path(record_dir).mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="sim-", dir=record_dir))
     sitl = SitlProcess(args.scenario, work, seed=args.seed)
+    daemon = None
     try:
         cfg = daemon_config_for(base, sitl, record_dir)
         cfg_path = work / "daemon.yaml"
@@ -239,6 +240,12 @@ def main(args: argparse.Namespace) -> int:
         except (OSError, ValueError, KeyError):
             touchdowns = []
     finally:
+        if daemon is not None and daemon.poll() is None:  # interrupted: stop the daemon gracefully first
+            daemon.send_signal(signal.SIGTERM)
+            try:
+                daemon.wait(15)
+            except subprocess.TimeoutExpired:
+                daemon.kill()
         sitl.stop()
     if sitl.done and not touchdowns:
         touchdowns = sitl.done.get("touchdowns", [])

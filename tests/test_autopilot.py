@@ -1,0 +1,102 @@
+"""The MAVSDK 4 adapter against the PX4-like SITL stub over loopback UDP (OS-chosen ports), and small pure helpers.
+
+Checks what the daemon relies on: connect and health, requested stream rates, the parameter audit values, arming,
+OFFBOARD entry after the setpoint pre-stream, NED velocity + yaw-rate tracking through SET_POSITION_TARGET_LOCAL_NED
+(type_mask 0x05C7) and through the body-frame alternative, mode decoding (a pilot takeover is seen), Hold."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import math
+
+import pytest
+
+from companion.adapters.autopilot import (
+    FcClock, MavsdkAutopilot, ned_to_body_yaw, px4_custom_mode, px4_mode_name, TYPE_MASK_VELOCITY_YAW_RATE,
+)
+from companion.config import CompanionConfig
+from companion.messages import Setpoint
+
+
+def test_type_mask_is_velocity_and_yaw_rate_only():
+    assert TYPE_MASK_VELOCITY_YAW_RATE == 1479
+    ignored = {i for i in range(12) if TYPE_MASK_VELOCITY_YAW_RATE >> i & 1}
+    # bits 0-2 position, 6-8 acceleration, 10 yaw ignored; 3-5 velocity and 11 yaw rate used.
+    assert ignored == {0, 1, 2, 6, 7, 8, 10}
+
+
+def test_px4_mode_round_trip():
+    for name in ("OFFBOARD", "POSCTL", "ALTCTL", "HOLD", "LAND", "RTL", "MANUAL"):
+        main, sub = px4_custom_mode(name)
+        assert px4_mode_name((main << 16) | (sub << 24)) == name
+    assert px4_mode_name(6 << 16) == "OFFBOARD"
+
+
+def test_ned_to_body_rotation():
+    f, r, d = ned_to_body_yaw((1.0, 0.0, 0.2), math.pi / 2)  # facing east, moving north = to the left
+    assert math.isclose(f, 0.0, abs_tol=1e-12) and math.isclose(r, -1.0) and d == 0.2
+
+
+def test_fc_clock_uses_the_least_delayed_message():
+    c = FcClock()
+    assert c.update(1000, 50.020) == pytest.approx(50.020)
+    assert c.update(1100, 50.105) == pytest.approx(50.105)  # offset 49.005 < 49.020: new minimum
+    assert c.update(1200, 50.300) == pytest.approx(50.205)  # a late message is placed at its FC time
+
+
+@pytest.fixture()
+def sitl():
+    from sitl.scenario import load_scenario
+    from sitl.server import SitlServer
+
+    srv = SitlServer(load_scenario("calm"), mavlink_url="udpin://127.0.0.1:0", gcs_url=None, camera_port=None)
+    srv.start()
+    yield srv
+    srv.stop()
+
+
+@pytest.mark.parametrize("method", ["local_ned", "body_ned"])
+def test_mavsdk_adapter_flies_the_sitl(sitl, method):
+    cfg = dataclasses.replace(CompanionConfig().autopilot, connection_url=f"udpout://127.0.0.1:{sitl.mavlink_port}",
+                              setpoint_method=method, rate_measure_s=1.0)
+
+    async def main():
+        ap = MavsdkAutopilot(cfg)
+        await ap.connect()
+        await ap.wait_healthy(10.0)
+        await ap.request_rates()
+        rates = await ap.measure_rates(1.0)
+        params = await ap.read_params()
+        assert await ap.arm()
+        for _ in range(25):
+            await ap.send_setpoint(Setpoint(0.0, (0.0, 0.0, -1.0), 0.0))
+            await asyncio.sleep(0.05)
+        assert await ap.start_offboard()
+        start = ap.vehicle.get().value
+        for _ in range(60):
+            await ap.send_setpoint(Setpoint(0.0, (0.0, 1.0, -0.5), 0.5))
+            await asyncio.sleep(0.05)
+        end = ap.vehicle.get().value
+        mode_offboard = ap.status.get().value.flight_mode
+        sitl.inject("pilot_takeover", mode="POSCTL")
+        for _ in range(40):
+            await asyncio.sleep(0.05)
+            if ap.status.get().value.flight_mode == "POSCTL":
+                break
+        mode_pilot = ap.status.get().value.flight_mode
+        assert await ap.hold()
+        await ap.close()
+        return rates, params, start, end, mode_offboard, mode_pilot
+
+    rates, params, start, end, mode_offboard, mode_pilot = asyncio.run(main())
+    assert rates["position"] >= 30 and rates["attitude"] >= 30 and rates["landed_state"] >= 5  # asked: 50, 50, 10
+    assert rates["heartbeat"] >= 5, "HEARTBEAT rate request (fast mode-change detection) not honoured"
+    assert set(params) == {"COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RC_OVERRIDE"} and params["COM_OF_LOSS_T"] == 1.0
+    assert mode_offboard == "OFFBOARD" and mode_pilot == "POSCTL"
+    # Tracked ~1 m/s east, climbing, turning at 0.5 rad/s, for 3 s.
+    assert end.position_ned_m[1] - start.position_ned_m[1] > 2.0
+    assert abs(end.position_ned_m[0] - start.position_ned_m[0]) < 0.6
+    assert end.position_ned_m[2] < start.position_ned_m[2] - 0.8
+    assert 1.0 < math.remainder(end.yaw_rad - start.yaw_rad, 2 * math.pi) < 1.8
+    assert end.fc_time_boot_ms is not None and end.fc_time_boot_ms > 0
