@@ -6,7 +6,8 @@ R_deck(t) = Rz(heading) · Ry(b5(t)) · Rx(b4(t)) (roll b4, pitch b5 from the se
 Pad centre c(t) = p_pivot(t) + R_deck(t) · (0, 0, −d).  Tilt = arccos(cos b4 · cos b5) (angle between the pad
 normal and the vertical).
 
-Landing gear: four feet at body FRD (±s, ±s, h).  A foot's height above the deck plane is
+Landing gear: four feet at body FRD (±s, ±s, h); only feet over the deck surface (a ``deck_size_m`` square
+around the pad centre, in the pad frame) can touch it.  A foot's height above the deck plane is
 h_i = −n · (p_i − c), n = R_deck e_z (deck normal, pointing down).  Touchdown = the first instant (linearly
 interpolated within the physics step) at which min_i h_i ≤ 0 after the vehicle has been airborne (all feet
 higher than ``ARM_HEIGHT_M``).  The record holds the deck tilt at that instant, the sink speed of the vehicle
@@ -128,6 +129,7 @@ class GearContact:
         self.gear_height_m = h
         self.feet_body = np.array([[s, s, h], [s, -s, h], [-s, s, h], [-s, -s, h]])
         self.deck = deck
+        self.deck_half_m = deck.cfg.deck_size_m / 2.0
         self.attached = False
         self.armed_for_touchdown = False
         self.touchdowns: list[TouchdownRecord] = []
@@ -141,8 +143,14 @@ class GearContact:
         return self.touchdowns[-1] if self.touchdowns else None
 
     def min_foot_height(self, deck: DeckState, pos, R_body: np.ndarray) -> float:
+        """Lowest foot height above the deck plane (m); feet outside the deck surface (a square of
+        ``deck_size_m`` around the pad centre, in the pad frame) do not count (+inf: over the water)."""
         feet = np.asarray(pos, float) + self.feet_body @ R_body.T
-        return float(np.min(-(feet - deck.centre_ned_m) @ deck.normal_down))
+        q = (feet - deck.centre_ned_m) @ deck.rotation          # feet in the pad frame
+        inside = np.all(np.abs(q[:, :2]) <= self.deck_half_m, axis=1)
+        if not inside.any():
+            return math.inf
+        return float(np.min(-q[inside, 2]))
 
     def attach(self, deck: DeckState, pos, yaw_rad: float) -> None:
         """Rest the vehicle on the deck: CoM at the deck point beneath ``pos``, gear height above the plane."""
@@ -173,12 +181,13 @@ class GearContact:
         h_com = -(n[0] * (pos[0] - c[0]) + n[1] * (pos[1] - c[1]) + n[2] * (pos[2] - c[2]))
         reach = self.gear_height_m + 2.0 * float(np.abs(self.feet_body[0, :2]).sum()) + 0.5
         h = h_com - reach if h_com > reach + ARM_HEIGHT_M else self.min_foot_height(deck, pos, R_body)
-        if h > ARM_HEIGHT_M:
+        if h > ARM_HEIGHT_M and math.isfinite(h):
             self.armed_for_touchdown = True
         rec = None
         if h <= 0.0 and self.armed_for_touchdown:
             t_td = t_s
-            if self._prev_min_h is not None and self._prev_min_h > 0.0 and self._prev_t is not None:
+            if self._prev_min_h is not None and math.isfinite(self._prev_min_h) and self._prev_min_h > 0.0 \
+                    and self._prev_t is not None:
                 t_td = self._prev_t + (t_s - self._prev_t) * self._prev_min_h / (self._prev_min_h - h)
             rec = self._record(t_td, pos, vel, R_body)
             self.touchdowns.append(rec)

@@ -9,6 +9,7 @@
     for _ in range(40): w.send_velocity_ned((0, 0, 0), 0.0); w.step(0.05)   # stream ≥ 1 s
     w.set_mode("OFFBOARD")
     ...  w.vehicle_state, w.deck_state, w.touchdown, w.render_camera()
+    w.enable_camera(); w.step(0.05); w.camera_frames()   # [(capture_time_s, seq, image)] at fps, jitter, latency
 
 The real-time server (:mod:`sitl.server`) steps the same World against the wall clock and feeds it from MAVLink.
 ``World(..., external=True)`` is the external-autopilot mode: no vehicle physics, the pose comes from
@@ -101,6 +102,7 @@ class World:
         self.autopilot.battery_remaining = self.battery.remaining
         self.crashed = False
         self._deck_now = d0
+        self._deck_bound = None
         if st.on_deck and not external:
             self.contact.attach(d0, (st.position_ned_m[0], st.position_ned_m[1], float(d0.centre_ned_m[2])),
                                 math.radians(st.yaw_deg))
@@ -113,6 +115,11 @@ class World:
             self.airframe.thrust = 9.80665
         home = self.airframe.pos if st.on_deck else (st.position_ned_m[0], st.position_ned_m[1], float(d0.centre_ned_m[2]))
         self.autopilot.home_ned_m = tuple(home)
+        self._cam_on = False
+        self._cam_rng = np.random.default_rng(np.random.SeedSequence(sc.seed).spawn(4)[3])
+        self._cam_next = 0.0
+        self._cam_seq = 0
+        self._cam_queue: list[tuple[float, float, int, np.ndarray]] = []
         self._events = sorted(sc.events, key=lambda e: e.t_s)
         self._next_event = 0
         self._windows: list[tuple[float, float, EventConfig]] = []
@@ -135,6 +142,8 @@ class World:
 
     def _substep(self, h: float) -> None:
         self._fire_events()
+        if self._cam_on and self.t_s >= self._cam_next:
+            self._capture()
         t = self.t_s
         if self.external:
             self.t_s = t + h
@@ -149,7 +158,8 @@ class World:
         self._last_guidance = g
         wind = self.wind.step(h)
         t1 = t + h
-        d1 = self.deck.state(t1)
+        far = not self.contact.attached and self._far_from_deck()
+        d1 = None if far else self.deck.state(t1)
         if self.contact.attached and not (g.want_liftoff and g.motors_on):
             self._apply_attached(d1, h)
             self.controller.reset()
@@ -164,14 +174,44 @@ class World:
             else:
                 cmd = AttitudeThrustCommand(af.roll, af.pitch, 0.0, 0.0)
             af.step(h, cmd, wind)
-            R = rotation_matrix(af.roll, af.pitch, af.yaw)
-            rec = self.contact.check(t1, d1, af.pos, af.vel, R)
-            if rec is not None:
-                self._on_touchdown(rec, d1)
+            if far:
+                self.contact.armed_for_touchdown = True
+            else:
+                R = rotation_matrix(af.roll, af.pitch, af.yaw)
+                rec = self.contact.check(t1, d1, af.pos, af.vel, R)
+                if rec is not None:
+                    self._on_touchdown(rec, d1)
         self.battery.step(h, af.thrust / 9.80665, ap.armed)
         ap.battery_remaining = self.battery.remaining
         self.t_s = t1
         self._deck_now = d1
+
+    def _far_from_deck(self) -> bool:
+        """True when no part of the vehicle can reach the deck in this step, whatever the sea does: the vehicle
+        is not above the deck surface, or the highest possible deck surface under it (mean − max heave −
+        horizontal distance (≤ the deck's half diagonal) · tan(max tilt)) is more than a margin below the
+        lowest possible point of the gear.  Saves the sea evaluation in
+        flight; the contact check then runs at every substep near the deck."""
+        b = self._deck_bound
+        if b is None:
+            sea = self.sea
+            n0, n1 = sea._counts[0], sea._counts[0] + sea._counts[1]
+            grow = 1.0 + sea._da
+            tilt = min(1.2, float(np.abs(sea._a[:n1]).sum()) * grow + abs(sea._off[0]) + abs(sea._off[1]))
+            heave = float(np.abs(sea._a[n1:]).sum()) * grow + abs(sea._off[2])
+            reach = self.contact.gear_height_m + 2.0 * float(np.abs(self.contact.feet_body[0, :2]).sum())
+            d = self.scenario.deck.pivot_depth_m
+            b = self._deck_bound = (math.tan(tilt), heave + d * (1.0 - math.cos(tilt)), reach, d * math.sin(tilt))
+        tan_t, heave, reach, pivot_shift = b
+        m = self.deck.mean_ned_m
+        p = self.airframe.pos
+        half_diag = self.scenario.deck.deck_size_m / math.sqrt(2.0)
+        horiz = math.hypot(p[0] - m[0], p[1] - m[1])
+        if horiz > half_diag + reach + pivot_shift + 0.5:
+            return True                                   # not above the deck at all
+        horiz = min(horiz + reach + pivot_shift, half_diag + pivot_shift)
+        z_deck_top = m[2] - heave - horiz * tan_t
+        return z_deck_top - (p[2] + reach) > 1.0
 
     def _apply_attached(self, d: DeckState, h: float) -> None:
         af = self.airframe
@@ -357,6 +397,8 @@ class World:
 
     @property
     def deck_state(self) -> DeckState:
+        if self._deck_now is None or self._deck_now.t_s != self.t_s:
+            self._deck_now = self.deck.state(self.t_s)
         return self._deck_now
 
     @property
@@ -391,6 +433,29 @@ class World:
     def render_camera(self) -> np.ndarray:
         """Render the downward camera at the current pose (uint8 grey image)."""
         return self.camera().render(self.vehicle_state, self.deck_state, self.occlusion_fraction())
+
+    def enable_camera(self, on: bool = True) -> None:
+        """Lockstep camera: while on, frames are rendered at the scenario's capture instants (fps with Gaussian
+        period jitter, at the physics substep where each capture falls) and become available ``latency_s``
+        later through :meth:`camera_frames`."""
+        self._cam_on = bool(on)
+        self._cam_next = max(self._cam_next, self.t_s)
+
+    def _capture(self) -> None:
+        cam = self.scenario.camera
+        t_cap = self.t_s
+        period = 1.0 / cam.fps
+        jitter = float(self._cam_rng.normal(0.0, cam.jitter_s)) if cam.jitter_s > 0 else 0.0
+        self._cam_next = t_cap + max(0.25 * period, period + jitter)
+        self._cam_seq += 1
+        self._cam_queue.append((t_cap + cam.latency_s, t_cap, self._cam_seq, self.render_camera()))
+
+    def camera_frames(self) -> list[tuple[float, int, np.ndarray]]:
+        """Frames delivered since the last call (capture + latency ≤ now): (capture_time_s, seq, image), with the
+        capture time on the simulation clock."""
+        out = [(t_cap, seq, img) for due, t_cap, seq, img in self._cam_queue if due <= self.t_s + 1e-9]
+        self._cam_queue = [f for f in self._cam_queue if f[0] > self.t_s + 1e-9]
+        return out
 
     def link_rng(self) -> np.random.Generator:
         return np.random.default_rng(self._link_ss)

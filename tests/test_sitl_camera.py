@@ -123,3 +123,29 @@ def test_tcp_stream_capture_times_and_slow_reader_drops():
     finally:
         srv.stop()
     assert srv.error is None
+
+
+def test_lockstep_camera_schedule_fps_jitter_latency_and_determinism():
+    sc = dataclasses.replace(load_scenario("calm"), wind=WindConfig(),
+                             camera=CameraConfig(width_px=160, height_px=120, fx_px=120, fy_px=120, cx_px=79.5,
+                                                 cy_px=59.5, fps=20.0, jitter_s=0.003, latency_s=0.06),
+                             start=StartConfig(on_deck=False, position_ned_m=(0.0, 0.0, -2.0)))
+
+    def run():
+        w = World(sc, seed=3)
+        w.enable_camera()
+        got = []
+        for _ in range(40):
+            w.step(0.05)
+            for t_cap, seq, img in w.camera_frames():
+                assert w.t_s - t_cap >= 0.06 - 1e-9              # delivered after the latency, not before
+                got.append((t_cap, seq, img))
+        return got
+
+    a, b = run(), run()
+    caps = np.array([f[0] for f in a])
+    assert len(a) == pytest.approx(2.0 * 20, abs=3)
+    assert np.median(np.diff(caps)) == pytest.approx(0.05, abs=0.006)
+    assert np.std(np.diff(caps)) > 0.0005                             # jittered
+    assert [f[1] for f in a] == list(range(1, len(a) + 1))
+    assert all(np.array_equal(x[2], y[2]) and x[0] == y[0] for x, y in zip(a, b))

@@ -44,7 +44,7 @@ def lockstep(scenario: str, sim_s: float) -> dict:
     k = 0
     while w.t_s < sim_s:
         t = w.t_s
-        w.send_velocity_ned((0.8 * math.cos(0.2 * t), 0.8 * math.sin(0.2 * t), 0.2 * math.sin(0.05 * t)), 0.1)
+        w.send_velocity_ned((0.8 * math.cos(0.2 * t), 0.8 * math.sin(0.2 * t), 0.15 * math.sin(0.1 * t)), 0.1)
         if k == 25:
             w.set_mode("OFFBOARD")
         w.step(0.05)
