@@ -123,6 +123,8 @@ class Core:
         self.tick_late_ms = 0.0
         self.tick_overruns = 0
         self.forecast_ready_since_s: float | None = None
+        self.forecast_first_ready_s: float | None = None
+        self._ready_prev = False
         try:
             import inspect
 
@@ -182,12 +184,14 @@ class Core:
         ready = bool(forecast is not None and forecast.ready and self.forecaster.ready)
         if ready and t_s - forecast.t0_s > FORECAST_MAX_AGE_S:
             ready = False  # a forecast computed too long ago (threaded forecaster busy or starved): not usable
-        if ready and self.forecast_ready_since_s is None:
-            self.forecast_ready_since_s = t_s
+        if ready and not self._ready_prev:
+            self.forecast_ready_since_s = t_s  # start of the current (or, once lapsed, the last) ready streak
+            if self.forecast_first_ready_s is None:
+                self.forecast_first_ready_s = t_s
             events.append("forecast ready")
-        elif not ready and self.forecast_ready_since_s is not None:
+        elif not ready and self._ready_prev:
             events.append("forecast no longer ready")
-            self.forecast_ready_since_s = None
+        self._ready_prev = ready
 
         vehicle = inputs.vehicle
         if vehicle is not None and t_s - vehicle.t_s > VEHICLE_MAX_AGE_S:
@@ -320,8 +324,10 @@ class Core:
         if td is None:
             return None
         since = (td.t_s - self.forecast_ready_since_s) if self.forecast_ready_since_s is not None else float("nan")
+        first = (td.t_s - self.forecast_first_ready_s) if self.forecast_first_ready_s is not None else float("nan")
         return {"t_s": td.t_s, "reason": td.reason, "height_above_deck_m": td.height_above_deck_m,
                 "sink_m_s": td.sink_m_s, "offset_m": td.offset_m, "time_since_ready_s": since,
+                "time_since_first_ready_s": first,
                 "deck_tilt_rad": self.last_pose.tilt_rad if self.last_pose is not None else float("nan")}
 
     @property

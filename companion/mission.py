@@ -59,7 +59,8 @@ PHASE_CODES = {p.value: i for i, p in enumerate(Phase)}
 #: Phases in which we stream setpoints while PX4 is (or is about to be) in OFFBOARD.
 ENGAGED = {Phase.SEARCH, Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.TOUCHDOWN, Phase.ABORT, Phase.REACQUIRE}
 TERMINAL = {Phase.DONE, Phase.HANDED_BACK, Phase.FAILED}
-#: Below this height above the pad during LAND the camera may lose the tag (too close): keep landing on the last pose.
+#: Below this gear height above the deck during LAND the descent is committed: the camera may lose the tag (too close)
+#: and the forecast may lapse — keep landing on the last pad pose instead of climbing back out.
 BLIND_HEIGHT_M = 0.8
 ENGAGE_TIMEOUT_S = 5.0
 ARM_TIMEOUT_S = 10.0
@@ -358,6 +359,10 @@ class Mission:
                 self._goto(Phase.TOUCHDOWN, t_s, events,
                            f"touchdown ({td.reason}): height {td.height_above_deck_m:.3f} m, sink {td.sink_m_s:.2f} m/s, "
                            f"offset {td.offset_m:.2f} m")
+            elif math.isfinite(height) and height < BLIND_HEIGHT_M:
+                # Committed: this close the descent is finished whatever the forecast or the camera says now.
+                ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z + LAND_AIM_BELOW_M)
+                return self._mpc(ref, deck_z, inp.forecast_ready, events, actions, height)
             else:
                 if not inp.forecast_ready:
                     if self._not_ready_since_s is None:

@@ -54,8 +54,12 @@ class ThreadedForecaster:
     resamples it at its own tick time (``DeckTilt.from_forecast(f, t_s)``), still has the full configured horizon.
     :meth:`forecast` returns that latest forecast (its ``t0_s`` tells its age; the core rejects stale ones)."""
 
-    def __init__(self, make, forecast_cfg, extra_horizon_s: float = 0.5, capacity: int = 1024):
+    def __init__(self, make, forecast_cfg, extra_horizon_s: float = 0.5, capacity: int = 1024,
+                 clock: Callable[[], float] = time.monotonic, refresh_s: float = 0.1):
         import threading
+
+        self._clock = clock
+        self._refresh_s = refresh_s
 
         self.inner = make(dataclasses.replace(forecast_cfg, horizon_s=forecast_cfg.horizon_s + extra_horizon_s))
         self._queue: BoundedLog = BoundedLog(capacity, "forecaster_in")
@@ -93,18 +97,23 @@ class ThreadedForecaster:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self._wake.wait(0.2)
+            self._wake.wait(self._refresh_s)
             self._wake.clear()
             batch = self._queue.drain()
+            last = self._latest.get()
             if not batch:
-                continue
+                # No new observation (tag hidden, camera gap): keep extrapolating from the model (the forecaster's
+                # forecast(t) may be asked past its last observation), so that short gaps do not starve J2.
+                if last is None or self._clock() - last.t_s < self._refresh_s:
+                    continue
             try:
                 for obs in batch:
                     self.inner.update(obs)
-                f = self.inner.forecast(batch[-1].t_s)
+                t0 = batch[-1].t_s if batch else self._clock()
+                f = self.inner.forecast(t0)
                 self._ready = bool(self.inner.ready)
                 self._model = getattr(self.inner, "model_name", self._model)
-                self._latest.put(f, batch[-1].t_s)
+                self._latest.put(f, t0)
             except Exception as exc:  # a forecaster bug must not kill the thread; counted and recorded
                 self.errors += 1
                 self.last_error = repr(exc)

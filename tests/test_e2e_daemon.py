@@ -1,0 +1,212 @@
+"""End to end: the real daemon process (`companion run`) against the real-time SITL stub (`companion-sitl run`)
+over loopback UDP on OS-chosen ports, with the camera over loopback TCP.
+
+- a complete landing in the paper-harsh scenario through `companion sim`, with its report;
+- the pilot takes over mid-descent: the daemon stands down within one tick and never re-engages;
+- the control loop stalls (injected): our deadman commands zero velocity and hands back into Hold;
+- the tag is hidden for 5 s during the descent: the daemon climbs and re-acquires;
+- kill -9 mid-descent: PX4's offboard-loss failsafe takes over and the flight record is intact.
+
+The fault tests watch the daemon's own flight record (fsync'ed every 100 ms) to act at the right moment and use the
+SITL's control channel to inject events and to read the vehicle's true state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from companion.commands.sim import SitlProcess, daemon_config_for, finish_daemon, start_daemon, write_config
+from companion.config import CompanionConfig
+from companion.recorder import read_events, read_ticks
+
+pytestmark = pytest.mark.e2e
+ROOT = Path(__file__).resolve().parent.parent
+
+
+class Flight:
+    """SITL + daemon processes for one test."""
+
+    def __init__(self, tmp: Path, scenario: str, daemon_args: list[str] | None = None, **safety):
+        self.tmp = tmp
+        self.sitl = SitlProcess(scenario, tmp)
+        base = CompanionConfig()
+        if safety:
+            base = dataclasses.replace(base, safety=dataclasses.replace(base.safety, **safety))
+        self.record_dir = tmp / "runs"
+        cfg = daemon_config_for(base, self.sitl, str(self.record_dir))
+        self.cfg_path = tmp / "daemon.yaml"
+        write_config(cfg, self.cfg_path)
+        self.daemon = start_daemon(self.cfg_path, tmp, "e2e", daemon_args)
+
+    @property
+    def run_dir(self) -> Path:
+        t_end = time.monotonic() + 30
+        while time.monotonic() < t_end:
+            runs = sorted(p for p in self.record_dir.glob("*") if (p / "ticks.csv").exists()) if self.record_dir.exists() else []
+            if runs:
+                return runs[0]
+            time.sleep(0.2)
+        raise AssertionError(f"the daemon created no run directory (log: {self.log()})")
+
+    def ticks(self) -> dict:
+        return read_ticks(self.run_dir)
+
+    def log(self) -> str:
+        p = self.tmp / "daemon-e2e.log"
+        return p.read_text()[-3000:] if p.exists() else ""
+
+    def wait_for(self, pred, timeout_s: float, what: str) -> dict:
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            if self.daemon.poll() is not None:
+                raise AssertionError(f"daemon exited ({self.daemon.returncode}) while waiting for {what}:\n{self.log()}")
+            try:
+                cols = self.ticks()
+            except (OSError, ValueError):
+                cols = None
+            if cols and cols["t_s"] and pred(cols):
+                return cols
+            time.sleep(0.1)
+        raise AssertionError(f"timed out waiting for {what}:\n{self.log()}")
+
+    def wait_descending(self, timeout_s: float = 150.0) -> dict:
+        """Until the daemon is in LAND (J2 on, descending from the waiting region)."""
+        return self.wait_for(lambda c: c["phase"][-1] == "LAND", timeout_s, "LAND")
+
+    def close(self) -> None:
+        if self.daemon.poll() is None:
+            self.daemon.send_signal(signal.SIGTERM)
+            try:
+                self.daemon.wait(15)
+            except subprocess.TimeoutExpired:
+                self.daemon.kill()
+                self.daemon.wait()
+        self.sitl.stop()
+
+
+@pytest.fixture()
+def flights(tmp_path):
+    made: list[Flight] = []
+
+    def make(scenario: str = "paper-harsh", daemon_args: list[str] | None = None, **safety) -> Flight:
+        f = Flight(tmp_path, scenario, daemon_args, **safety)
+        made.append(f)
+        return f
+
+    yield make
+    for f in made:
+        f.close()
+
+
+def test_complete_landing_in_paper_harsh_with_report(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "companion", "sim", "--scenario", "paper-harsh", "--json",
+                        "--record-dir", str(tmp_path / "runs"), "--timeout-s", "240"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert p.stdout.strip(), p.stderr[-3000:]
+    report = json.loads(p.stdout)
+    assert report["landed"] is True, json.dumps(report, indent=1)
+    td = report["touchdown"]
+    for key in ("tilt_deg", "sink_m_s", "offset_m", "time_since_ready_s"):
+        assert isinstance(td[key], float), key
+    assert td["tilt_deg"] < 20.0 and td["offset_m"] < 0.6 and td["time_since_ready_s"] >= 0.0
+    assert {"ALIGN", "LAND", "TOUCHDOWN"} <= set(report["phases"])
+    run_dir = Path(report["run_dir"])
+    r = subprocess.run([sys.executable, "-m", "companion", "report", str(run_dir), "--json"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+    fig = json.loads(r.stdout)
+    assert fig["landed"] and fig["final_phase"] == "DONE"
+    for name in ("height.png", "tilt.png", "phases.png", "setpoints.png"):
+        assert (run_dir / "plots" / name).stat().st_size > 10_000
+    assert p.returncode == 0
+
+
+def test_pilot_takeover_mid_descent_stands_down_within_one_tick(flights):
+    f = flights()
+    f.wait_descending()
+    assert f.sitl.control({"event": "pilot_takeover", "mode": "POSCTL"})["ok"]
+    cols = f.wait_for(lambda c: "POSCTL" in c["fc_mode"], 10.0, "the daemon to see POSCTL")
+    time.sleep(3.0)
+    cols = f.ticks()
+    first = cols["fc_mode"].index("POSCTL")
+    # The very tick that saw the pilot's mode is STAND_DOWN and sent nothing; nothing is sent afterwards.
+    assert cols["phase"][first] == "STAND_DOWN", cols["phase"][first - 2: first + 2]
+    assert all(s == 0 for s in cols["sp_sent"][first:])
+    assert all(p == "STAND_DOWN" for p in cols["phase"][first:])
+    assert "start_offboard" not in "".join(str(a) for a in cols["actions"][first:])
+    assert f.sitl.state()["mode"] == "POSCTL"
+    assert any("OFFBOARD left by pilot/PX4" in e for _, e in read_events(f.run_dir))
+
+
+def test_stalled_loop_deadman_zeroes_and_hands_back(flights):
+    f = flights(daemon_args=["--allow-fault-injection", "--fault-stall-s", "4"])
+    f.wait_descending()
+    t_stall = time.monotonic()
+    os.kill(f.daemon.pid, signal.SIGUSR1)
+    # While the loop is still stalled (4 s), the deadman has zeroed the velocity and handed back into Hold.
+    mode = None
+    while time.monotonic() - t_stall < 3.5:
+        mode = f.sitl.state()["mode"]
+        if mode == "HOLD":
+            break
+        time.sleep(0.1)
+    assert mode == "HOLD", mode
+    held_at = time.monotonic() - t_stall
+    f.daemon.wait(30)  # the mission then stands down and the daemon exits
+    ev = [e for _, e in read_events(f.run_dir)]
+    i = next(k for k, e in enumerate(ev) if "FAULT INJECTION" in e)
+    assert any("deadman: control loop stalled" in e for e in ev[i:])
+    assert any("deadman: handing back" in e for e in ev[i:])
+    assert held_at < 3.5
+    summary = json.loads((f.run_dir / "summary.json").read_text())
+    assert summary["deadman_state"] == "handed_back" and summary["final_phase"] == "STAND_DOWN"
+
+
+def test_tag_hidden_5_s_during_descent_climbs_and_reacquires(flights):
+    f = flights()
+    cols = f.wait_descending()
+    n0 = len(cols["t_s"])
+    assert f.sitl.control({"event": "tag_occlusion", "duration_s": 5.0, "fraction": 1.0})["ok"]
+    cols = f.wait_for(lambda c: "REACQUIRE" in c["phase"][n0:], 5.0, "REACQUIRE")
+    cols = f.wait_for(lambda c: "REACQUIRE" in c["phase"][n0:] and c["phase"][-1] != "REACQUIRE", 20.0,
+                      "re-acquisition")
+    phases = cols["phase"][n0:]
+    z = cols["z_m"][n0:]
+    i0 = phases.index("REACQUIRE")
+    i1 = max(k for k, p in enumerate(phases) if p == "REACQUIRE")
+    assert min(z[i0: i1 + 1]) < z[i0] - 0.5, "did not climb while the tag was hidden"
+    assert phases[i1 + 1] in ("LAND", "WAIT", "ALIGN")
+    assert any("tag re-acquired" in e for _, e in read_events(f.run_dir))
+    assert f.sitl.state()["mode"] == "OFFBOARD"
+
+
+def test_kill_9_mid_descent_failsafe_takes_over_and_record_is_intact(flights):
+    f = flights()
+    f.wait_descending()
+    time.sleep(0.5)
+    t_kill = time.monotonic()
+    os.kill(f.daemon.pid, signal.SIGKILL)
+    f.daemon.wait(5)
+    # PX4's offboard loss: COM_OF_LOSS_T (1 s), then the COM_OBL_RC_ACT mode after COM_FAIL_ACT_T.
+    mode = "OFFBOARD"
+    while time.monotonic() - t_kill < 8.0 and mode == "OFFBOARD":
+        mode = f.sitl.state()["mode"]
+        time.sleep(0.1)
+    assert mode != "OFFBOARD", "PX4 failsafe did not take over"
+    cols = f.ticks()
+    assert cols["t_s"] and cols["phase"][-1] == "LAND"
+    # At most the last 100 ms (+ one 50 ms tick) lost.
+    assert t_kill - cols["t_s"][-1] < 0.25, t_kill - cols["t_s"][-1]
+    t = cols["t_s"]
+    assert all(b > a for a, b in zip(t, t[1:]))
+    assert read_events(f.run_dir)
+    assert not (f.run_dir / "summary.json").exists()
