@@ -11,6 +11,7 @@ forecast:
   min_window_s: 6.0
   fft_interval_s: 5.0
   warmup_interval_s: 2.0
+  warmup_s: 30.0
   resample_rate_hz: 10.0
   amp_gate: 0.05
   max_modes: 6
@@ -73,9 +74,9 @@ mpc:
   landing_gate_hysteresis: 2.0
   hold_height_margin_m: 0.3
   solver_algorithm: LD_LBFGS
-  solver_ftol_rel: 1.0e-07
+  solver_ftol_rel: 1.0e-05
   solver_max_evals: 40
-  solver_probe_evals: 12
+  solver_probe_evals: 8
   newton_max_iterations: 30
   setpoint_lookahead_steps: 20
   control_period_s: 0.05
@@ -142,6 +143,7 @@ vision:
   track_min_big_tags: 2
   ambiguity_ratio: 2.0
   max_reprojection_error_px: 4.0
+  tag_outlier_px: 1.5
   corner_sigma_px: 0.1
   worker_threads: 1
 camera:

@@ -11,8 +11,9 @@ falls back to the full frame when the crops find nothing).  Times cover detectio
 (``cv2.setNumThreads(1)``, pupil-apriltags ``nthreads`` 1).  Accuracy: ``tilt_err_deg`` is the angle between the
 estimated and the true pad normal in NED (what roll/pitch errors do to the landing), over every frame with a
 pose; roll/pitch errors are printed too.  ``detection_rate`` = frames with a pose / frames.
-``false_positives`` = detections of pad ids on tag-free frames plus detections in pad frames whose id is not in
-view or whose corners are more than 3 px from the truth.
+``false_positives`` = detections of pad ids on tag-free frames plus, in pad frames, tags used in the pose whose
+id is not in view or whose corners are more than 3 px from the truth (tags the joint fit dropped as outliers are
+not passed on and not counted).
 """
 
 from __future__ import annotations
@@ -126,7 +127,10 @@ def run(n_scenes: int, n_empty: int, seed: int, detectors, log=None, vision_over
                 (full_wall if j == 0 else track_wall).append(dt_ms)
                 if j == 1 and res.mode == "track":
                     track_used += 1
+                used = set(res.pose.tag_ids) if res.pose is not None else set()
                 for d in res.detections:
+                    if d.tag_id not in used:
+                        continue  # not passed on: no pose, or dropped from the fit as an outlier
                     if d.tag_id not in visible or np.max(np.linalg.norm(d.corners_px - visible[d.tag_id], axis=1)) > 3.0:
                         fp += 1
                 band = f"{int(min(h, 9.999))}-{int(min(h, 9.999)) + 1}m"

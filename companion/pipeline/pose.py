@@ -17,8 +17,9 @@ Method
   wins; otherwise the candidate whose pad normal is closest to ``prior_normal_cam`` (the previous pose's
   normal — continuity — or the level-deck normal predicted from the vehicle attitude) is taken, and the pose
   is flagged ``ambiguous``.
-- Outliers: in a bundle, a tag whose RMS error exceeds ``max_reprojection_error_px`` and 3× the median is
-  dropped and the fit repeated.
+- Outliers: in a bundle, a tag whose RMS error exceeds ``tag_outlier_px`` and 3× the median of the tags is
+  dropped (``rejected_ids``) and the fit repeated — e.g. a tag half hidden whose quad snapped to the occluder.
+  A pose whose RMS error exceeds ``max_reprojection_error_px`` is refused.
 - Uncertainty: Σ = σ² (JᵀJ)⁻¹ over (rvec, tvec) with J the projection Jacobian (``cv2.projectPoints``) and
   σ² = max(RSS / (2N − 6), corner_sigma_px²).  The rotation covariance is mapped to a small-angle rotation
   vector in the camera frame; ``sigma_tilt_rad`` is the RMS 1-σ of the two rotation components perpendicular to
@@ -153,7 +154,7 @@ def _covariance(obj, img, rvec, tvec, K, dist, corner_sigma_px: float):
 def estimate_pad_pose(detections: Sequence[TagDetection], layout: PadLayout, K: np.ndarray,
                       dist: np.ndarray | None, prior_normal_cam: np.ndarray | None = None, *,
                       ambiguity_ratio: float = 1.5, max_reprojection_error_px: float = 4.0,
-                      corner_sigma_px: float = 0.1) -> PadPose | None:
+                      corner_sigma_px: float = 0.1, tag_outlier_px: float = 1.5) -> PadPose | None:
     """Pose of the pad from the detected tags of ``layout`` (None if no known tag, or the fit fails).
 
     ``K`` 3×3 and ``dist`` (OpenCV model) describe the camera that produced the corners; corners are in the
@@ -173,6 +174,8 @@ def estimate_pad_pose(detections: Sequence[TagDetection], layout: PadLayout, K: 
             return None
         if not cands:
             return None
+        if len(cands) == 2 and float(np.dot(cands[0][0][:, 2], cands[1][0][:, 2])) > np.cos(np.radians(0.5)):
+            cands = cands[:1]  # both IPPE candidates refined into the same minimum: no ambiguity left
         errs = [_rms(obj, img, rv, t, K, dist) for _, t, rv in cands]
         order = np.argsort(errs)
         best = int(order[0])
@@ -187,7 +190,7 @@ def estimate_pad_pose(detections: Sequence[TagDetection], layout: PadLayout, K: 
         if len(dets) > 1:
             per_tag = _per_tag_rms(obj, img, rv, t, K, dist)
             worst = int(np.argmax(per_tag))
-            if per_tag[worst] > max_reprojection_error_px and per_tag[worst] > 3.0 * float(np.median(per_tag)):
+            if per_tag[worst] > tag_outlier_px and per_tag[worst] > 3.0 * float(np.median(per_tag)):
                 rejected.append(dets[worst].tag_id)
                 dets = dets[:worst] + dets[worst + 1:]
                 continue
@@ -244,7 +247,7 @@ class PadTracker:
 
     def __init__(self, layout: PadLayout, K: np.ndarray, dist: np.ndarray | None, settings, *,
                  tracking: bool = True, ambiguity_ratio: float = 1.5, max_reprojection_error_px: float = 4.0,
-                 corner_sigma_px: float = 0.1, max_track_misses: int = 3):
+                 corner_sigma_px: float = 0.1, tag_outlier_px: float = 1.5, max_track_misses: int = 3):
         from companion.pipeline import detect as _detect
 
         self._detect = _detect
@@ -256,6 +259,7 @@ class PadTracker:
         self.ambiguity_ratio = ambiguity_ratio
         self.max_reprojection_error_px = max_reprojection_error_px
         self.corner_sigma_px = corner_sigma_px
+        self.tag_outlier_px = tag_outlier_px
         self.max_track_misses = max_track_misses
         self.last_pose: PadPose | None = None
         self.misses = 0
@@ -267,7 +271,7 @@ class PadTracker:
         return cls(PadLayout.from_specs(vision_cfg.pad_tags), K, dist, DetectorSettings.from_config(vision_cfg),
                    tracking=vision_cfg.tracking, ambiguity_ratio=vision_cfg.ambiguity_ratio,
                    max_reprojection_error_px=vision_cfg.max_reprojection_error_px,
-                   corner_sigma_px=vision_cfg.corner_sigma_px)
+                   corner_sigma_px=vision_cfg.corner_sigma_px, tag_outlier_px=vision_cfg.tag_outlier_px)
 
     def reset(self) -> None:
         self.last_pose = None
@@ -276,7 +280,7 @@ class PadTracker:
     def _pose(self, dets, prior) -> PadPose | None:
         return estimate_pad_pose(dets, self.layout, self.K, self.dist, prior, ambiguity_ratio=self.ambiguity_ratio,
                                  max_reprojection_error_px=self.max_reprojection_error_px,
-                                 corner_sigma_px=self.corner_sigma_px)
+                                 corner_sigma_px=self.corner_sigma_px, tag_outlier_px=self.tag_outlier_px)
 
     def process(self, backend, gray: np.ndarray, prior_normal_cam: np.ndarray | None = None,
                 force_full: bool = False) -> TrackResult:

@@ -57,7 +57,9 @@ class VisionConfig:
     side of those are not searched (0 = search all).
     Pose: the IPPE two-fold ambiguity is resolved by reprojection error when the worse solution's RMS error is
     more than ``ambiguity_ratio`` times the better one's, else by continuity with the previous normal.
-    ``corner_sigma_px`` is the floor on the corner noise used for the pose covariance.
+    ``corner_sigma_px`` is the floor on the corner noise used for the pose covariance.  In a bundle, a tag whose
+    RMS reprojection error exceeds ``tag_outlier_px`` and 3× the tags' median is dropped from the fit; a pose
+    whose RMS error exceeds ``max_reprojection_error_px`` is refused.
     """
 
     detector: Literal["apriltag3", "aruco"] = "apriltag3"
@@ -80,6 +82,7 @@ class VisionConfig:
     track_min_big_tags: int = 2
     ambiguity_ratio: float = 2.0
     max_reprojection_error_px: float = 4.0
+    tag_outlier_px: float = 1.5
     corner_sigma_px: float = 0.1
     worker_threads: int = 1
 
@@ -111,7 +114,7 @@ class VisionConfig:
             problems.append(("track_skip_small_ratio", "must be in [0, 1)"))
         if self.track_min_big_tags < 1:
             problems.append(("track_min_big_tags", "must be >= 1"))
-        for key in ("track_px_per_cell", "track_min_tag_px", "max_reprojection_error_px"):
+        for key in ("track_px_per_cell", "track_min_tag_px", "max_reprojection_error_px", "tag_outlier_px"):
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
         if self.ambiguity_ratio < 1.0:
