@@ -39,6 +39,132 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record-dir", default=None, help="where run directories go (default recorder.directory)")
     parser.add_argument("--timeout-s", type=float, default=420.0, help="give up after this long (default 420)")
     parser.add_argument("--no-plots", action="store_true", help="skip the report plots")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="no processes: run the same per-tick core against sitl.world.World in lockstep, faster "
+                             "than real time (camera rendered and analysed by the same vision code)")
+    parser.add_argument("--truth-deck", action="store_true",
+                        help="with --lockstep: feed the true deck pose (+ noise) instead of rendering the camera")
+    parser.add_argument("--duration-s", type=float, default=300.0, help="with --lockstep: simulated time limit")
+
+
+# ---------------------------------------------------------------------------------------------------- lockstep
+
+
+def run_lockstep(base_cfg, scenario: str, seed: int | None = None, duration_s: float = 300.0,
+                 camera: bool = True, record_dir: str | None = None, noise_rad: float = 0.005) -> dict:
+    """The per-tick :class:`companion.core.Core` (real forecaster and MPC) against :class:`sitl.world.World` on the
+    simulation clock: telemetry from the world's true state, setpoints and actions straight into the world, deck poses
+    from the rendered camera through the vision pipeline (``camera``) or from the true deck plus Gaussian noise.
+    Returns the landing report (same shape as the real-time one)."""
+    import numpy as np
+
+    from companion.core import Core, CoreInputs
+    from companion.messages import DeckPose, FlightControllerStatus, VehicleState
+    from sitl.world import World
+
+    world = World(scenario, seed=seed)
+    sc = world.scenario
+    tags = tuple((t[0], t[1], t[2], t[3]) for t in sc.deck.tags)
+    from companion.schema.vision import TagSpec
+
+    cfg = dataclasses.replace(
+        base_cfg, vision=dataclasses.replace(base_cfg.vision, pad_tags=tuple(TagSpec(int(i), float(sz), float(x), float(y))
+                                                                           for i, sz, x, y in tags)),
+        camera=dataclasses.replace(base_cfg.camera, width_px=sc.camera.width_px, height_px=sc.camera.height_px,
+                                   fps=sc.camera.fps, extrinsic_translation_m=tuple(sc.camera.extrinsic_translation_m),
+                                   extrinsic_rpy_deg=tuple(sc.camera.extrinsic_rpy_deg)))
+    core = Core.from_config(cfg, autostart=True)
+    rng = np.random.default_rng(0 if seed is None else seed)
+    vision = None
+    if camera:
+        from companion.adapters.camera import Frame
+        from companion.pipeline.detect import DetectorSettings, make_backend
+        from companion.pipeline.geometry import Extrinsics
+        from companion.pipeline.pose import PadTracker
+        from companion.vision_worker import VehicleHistory, analyse_frame
+
+        c = sc.camera
+        K = np.array([[c.fx_px, 0.0, c.cx_px], [0.0, c.fy_px, c.cy_px], [0.0, 0.0, 1.0]])
+        history = VehicleHistory()
+        vision = (make_backend(DetectorSettings.from_config(cfg.vision)),
+                  PadTracker.from_config(cfg.vision, K, np.zeros(5)),
+                  Extrinsics.from_config(cfg.camera.extrinsic_translation_m, cfg.camera.extrinsic_rpy_deg), history,
+                  Frame, analyse_frame)
+        world.enable_camera(True)
+    rec = None
+    if record_dir:
+        from companion.recorder import Recorder
+
+        rec = Recorder(record_dir, f"lockstep-{scenario}")
+    period = 1.0 / cfg.mission.control_rate_hz
+    next_frame = 0.0
+    pending: list = []
+    phase_t: dict[str, float] = {}
+    last_phase, last_t = None, 0.0
+    while world.t_s < duration_s:
+        world.step(period)
+        t = world.t_s
+        v = world.vehicle_state
+        vs = VehicleState(t, v.position_ned_m, v.velocity_ned_m_s, v.acceleration_ned_m_s2, v.quaternion,
+                          v.body_rates_rad_s[2], int(t * 1000))
+        fc = FlightControllerStatus(t, v.armed, v.mode, v.landed_state, v.battery_remaining, True,
+                                    float(v.thrust_ratio), int(t * 1000))
+        if vision is not None:
+            backend, tracker, extr, history, Frame, analyse = vision
+            history.append(vs)
+            for t_cap, seq, img in world.camera_frames():
+                _, deck, _ = analyse(tracker, backend, Frame(t_capture_s=t_cap, seq=seq, image=img), extr,
+                                     history.at(t_cap))
+                if deck is not None:
+                    pending.append(deck)
+        else:
+            while next_frame <= t:
+                d = world.deck_state
+                r = d.roll_rad + rng.normal(0.0, noise_rad)
+                p = d.pitch_rad + rng.normal(0.0, noise_rad)
+                pending.append(DeckPose(t, tuple(float(x) for x in d.centre_ned_m), r, p, 0.0,
+                                        math.acos(max(-1.0, min(1.0, math.cos(r) * math.cos(p))))))
+                next_frame += 1.0 / sc.camera.fps
+        out = core.step(CoreInputs(vs, fc, tuple(pending)), t)
+        pending = []
+        if out.setpoint is not None:
+            world.send_velocity_ned(out.setpoint.velocity_ned_m_s, out.setpoint.yaw_rate_rad_s)
+        for a in out.actions:
+            if a == "arm":
+                world.arm()
+            elif a == "start_offboard":
+                world.set_mode("OFFBOARD")
+            elif a == "disarm":
+                world.disarm(force=cfg.autopilot.force_disarm_on_touchdown)
+            elif a == "hand_back":
+                world.hold()
+        if rec is not None:
+            rec.row(out.record)
+            for e in out.events:
+                rec.event(t, e)
+        if last_phase is not None:
+            phase_t[last_phase] = phase_t.get(last_phase, 0.0) + (t - last_t)
+        last_phase, last_t = out.phase, t
+        if core.phase.value in ("DONE", "HANDED_BACK", "FAILED", "STAND_DOWN"):
+            break
+    tds = [r.as_dict() for r in world.touchdowns]
+    td_core = core.touchdown_summary() or {}
+    report = {"scenario": scenario, "mode": "lockstep", "camera": camera, "landed": core.phase.value == "DONE" and bool(tds),
+              "final_phase": core.phase.value, "attempts": core.mission.attempt, "sim_time_s": round(world.t_s, 2),
+              "phases": {k: round(x, 2) for k, x in phase_t.items()}, "touchdown": None,
+              "run_dir": str(rec.dir) if rec is not None else None,
+              "loop": {"ticks": core.ticks, "overruns": 0, "late_max_ms": 0.0, "deadman_trips": 0,
+                       "mpc_fallbacks": core.mpc_fallbacks}}
+    if tds:
+        td = tds[0]
+        since = td_core.get("time_since_ready_s")
+        report["touchdown"] = {"tilt_deg": td["deck_tilt_deg"], "sink_m_s": td["sink_speed_m_s"], "offset_m": td["offset_m"],
+                               "time_since_ready_s": since if since is not None and math.isfinite(since) else None,
+                               "success": td["success"]}
+    if rec is not None:
+        rec.write_summary(report)
+        rec.close()
+    return report
 
 
 # ---------------------------------------------------------------------------------------------------- SITL process
@@ -223,6 +349,11 @@ def main(args: argparse.Namespace) -> int:
         return 2
     record_dir = args.record_dir or base.recorder.directory
     Path(record_dir).mkdir(parents=True, exist_ok=True)
+    if args.lockstep:
+        report = run_lockstep(base, args.scenario, args.seed, args.duration_s, camera=not args.truth_deck,
+                              record_dir=record_dir)
+        print(json.dumps(report, indent=2) if args.json else format_report(report))
+        return 0 if report["landed"] else 1
     work = Path(tempfile.mkdtemp(prefix="sim-", dir=record_dir))
     sitl = SitlProcess(args.scenario, work, seed=args.seed)
     daemon = None

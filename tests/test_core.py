@@ -1,0 +1,81 @@
+"""The per-tick core: state vector, inputs hygiene (stale, out-of-order, non-finite), the record row, forecast
+staleness, and the same core landing in lockstep against the SITL world (real forecaster and MPC-NE)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.config import CompanionConfig
+from companion.core import FORECAST_MAX_AGE_S, RECORD_COLUMNS, Core, CoreInputs, vehicle_state_vector
+from companion.messages import DeckForecast, DeckPose, FlightControllerStatus, VehicleState
+from test_mission_harness import OracleForecaster, PController
+from sitl.sea import paper_harsh
+
+
+def test_state_vector_layout_matches_paper_eq_13():
+    yaw = 0.3
+    v = VehicleState(0.0, (1.0, 2.0, -3.0), (0.1, 0.2, 0.3), (0.01, 0.02, 0.03),
+                     (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)), 0.05)
+    x = vehicle_state_vector(v)
+    assert x.shape == (12,)
+    assert np.allclose(x, [1.0, 0.1, 0.01, 2.0, 0.2, 0.02, -3.0, 0.3, 0.03, yaw, 0.05, 0.0])
+
+
+def _core(**kw):
+    return Core(CompanionConfig(), OracleForecaster(paper_harsh(0), ready_after_n=5), PController(), autostart=True, **kw)
+
+
+def _pose(t, roll=0.05, pitch=0.02, pos=(0.0, 0.0, 0.0)):
+    return DeckPose(t, pos, roll, pitch, 0.0, math.acos(math.cos(roll) * math.cos(pitch)))
+
+
+def test_deck_poses_out_of_order_or_non_finite_are_not_fed_to_the_forecaster():
+    core = _core()
+    poses = (_pose(1.0), _pose(0.9), _pose(1.1, roll=float("nan")), _pose(1.2, pos=(float("inf"), 0.0, 0.0)), _pose(1.3))
+    core.step(CoreInputs(None, None, poses), 1.35)
+    assert core.forecaster.count == 2 and core.last_pose.t_s == 1.3
+
+
+def test_record_row_has_every_column_and_no_nan_text():
+    core = _core()
+    v = VehicleState(1.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), fc_time_boot_ms=4242)
+    fc = FlightControllerStatus(1.0, False, "POSCTL", 1, float("nan"))
+    out = core.step(CoreInputs(v, fc, (_pose(0.98),)), 1.0)
+    assert tuple(out.record) == RECORD_COLUMNS
+    assert out.record["fc_time_boot_ms"] == 4242 and out.record["battery_fraction"] == ""
+    assert not any(str(x) == "nan" for x in out.record.values())
+
+
+def test_stale_vehicle_state_sends_no_mpc_setpoint():
+    core = _core()
+    core.mission.phase = core.mission.phase.__class__.ALIGN
+    v = VehicleState(0.0, (0.0, 0.0, -3.0), (0.0, 0.0, 0.0))
+    fc = FlightControllerStatus(2.0, True, "OFFBOARD", 2)
+    out = core.step(CoreInputs(v, fc, (_pose(1.99),)), 2.0)
+    assert any("stale" in e for e in out.events)
+    assert out.setpoint is not None and out.setpoint.velocity_ned_m_s == (0.0, 0.0, 0.0)
+    assert core.controller.calls == 0
+
+
+class _StaleForecaster(OracleForecaster):
+    def forecast(self, t_s):
+        return super().forecast(t_s - FORECAST_MAX_AGE_S - 0.1)
+
+
+def test_a_stale_forecast_is_not_ready():
+    core = Core(CompanionConfig(), _StaleForecaster(paper_harsh(0), ready_after_n=1), PController())
+    out = core.step(CoreInputs(None, None, (_pose(1.0), _pose(1.03))), 1.05)
+    assert core.forecaster.ready and out.record["forecast_ready"] == 0
+
+
+def test_core_lands_in_lockstep_against_the_sitl_world(tmp_path):
+    from companion.commands.sim import run_lockstep
+
+    report = run_lockstep(CompanionConfig(), "paper-harsh", seed=0, duration_s=200.0, camera=False,
+                          record_dir=str(tmp_path))
+    assert report["landed"], report
+    td = report["touchdown"]
+    assert td["tilt_deg"] < 20.0 and td["offset_m"] < 0.6
+    assert report["loop"]["mpc_fallbacks"] == 0
