@@ -12,7 +12,8 @@ compared with what actually happened: the later observations of the log linearly
 the end).  nRMSE = RMSE / standard deviation of that axis' valid observations over the whole log.  By default
 (``--score ready``) only forecasts made while the forecaster reported ready are scored; ``--score all`` scores
 every forecast made after the first 1 s.  ``ready_s`` = time from the first observation to the first moment the
-axis was ready (null if never).  Cost: wall time per ``update`` (mean, and the maximum = a re-identification).
+axis was ready (null if never).  Cost: wall time per ``update`` — the mean over all updates, the mean over
+those that ran no re-identification, and the extra cost of one re-identification (one axis).
 
 Input CSV: a header with ``t_s`` and either ``roll_rad``, ``pitch_rad`` or ``roll_deg``, ``pitch_deg``; other
 columns ignored; lines starting with ``#`` and blank lines ignored.  A missing column, a non-numeric cell or time
@@ -128,6 +129,8 @@ class ReplayResult:
     ready_s: dict[str, float | None]
     update_us_mean: float
     update_us_max: float
+    update_us_plain: float  # mean over the updates that ran no identification
+    identifications: int
     forecast_us_mean: float
     identify_us_mean: float | None
     observations: int
@@ -174,6 +177,9 @@ def replay(log: DeckLog, cfg: ForecastConfig, horizons_s: tuple[float, ...], mod
     axis_ready_t: list[float | None] = [None, None]
     upd = np.empty(n)
     fct = np.empty(n)
+    reid = np.zeros(n, dtype=bool)
+    id_model = getattr(f, "models", [f])[0]
+    n_id = getattr(id_model, "n_identifications", 0)
     t0_log = float(log.t_s[0])
     clock = time.perf_counter
     for k in range(n):
@@ -185,6 +191,9 @@ def replay(log: DeckLog, cfg: ForecastConfig, horizons_s: tuple[float, ...], mod
         c = clock()
         upd[k] = b - a
         fct[k] = c - b
+        if getattr(id_model, "n_identifications", 0) != n_id:
+            n_id = id_model.n_identifications
+            reid[k] = True
         preds[k, 0] = fc.roll_rad[idx]
         preds[k, 1] = fc.pitch_rad[idx]
         ready[k] = f.ready
@@ -211,18 +220,16 @@ def replay(log: DeckLog, cfg: ForecastConfig, horizons_s: tuple[float, ...], mod
             e = preds[:, i, j] - target
             m = use & np.isfinite(e)
             nrmse[name][h] = float(np.sqrt(np.mean(e[m] ** 2)) / std) if m.any() and std > 0 else None
-    id_us = None
-    model_obj = getattr(f, "models", [f])[0]
-    if hasattr(model_obj, "n_identifications") and model_obj.n_identifications:
-        # updates that ran an identification are the slow ones; their excess over the median is its cost
-        k_id = max(1, model_obj.n_identifications)
-        slow = np.sort(upd)[-k_id:]
-        id_us = float((slow.mean() - np.median(upd)) * 1e6)
+    plain = upd[~reid]
+    # cost of one re-identification: mean of the updates that ran one, less a plain update
+    id_us = float((upd[reid].mean() - plain.mean()) * 1e6) if reid.any() else None
     name = f.model_name
     return ReplayResult(
         model=name, horizons_s=tuple(horizons_s), nrmse=nrmse,
         ready_s={a: axis_ready_t[i] for i, a in enumerate(AXES)},
         update_us_mean=float(upd.mean() * 1e6), update_us_max=float(upd.max() * 1e6),
+        update_us_plain=float(plain.mean() * 1e6) if len(plain) else float("nan"),
+        identifications=int(reid.sum()),
         forecast_us_mean=float(fct.mean() * 1e6), identify_us_mean=id_us,
         observations=n, missing=log.missing, predictions=preds, ready_flags=ready,
     )
@@ -302,9 +309,10 @@ def main(args: argparse.Namespace) -> int:
             rs = res.ready_s[a]
             figs = "  ".join(f"{h:g} s: {_fmt(res.nrmse[a][h])}" for h in horizons)
             print(f"  {a:5s} nRMSE  {figs}   ready after {'never' if rs is None else f'{rs:.1f} s'}")
-        id_txt = f", re-identification ≈ {res.identify_us_mean / 1e3:.1f} ms each" if res.identify_us_mean else ""
-        print(f"  cost: update {res.update_us_mean:.0f} µs mean (max {res.update_us_max / 1e3:.1f} ms){id_txt}; "
-              f"forecast {res.forecast_us_mean:.0f} µs mean")
+        id_txt = (f"; {res.identifications} re-identifications ≈ {res.identify_us_mean / 1e3:.1f} ms each"
+                  if res.identify_us_mean is not None else "")
+        print(f"  cost: update {res.update_us_mean:.0f} µs mean incl. re-identification ({res.update_us_plain:.0f} µs "
+              f"without; max {res.update_us_max / 1e3:.1f} ms){id_txt}; forecast {res.forecast_us_mean:.0f} µs mean")
     return 0
 
 

@@ -43,6 +43,7 @@ class _ArAxis:
         self.n_win = int(round(cfg.ar_window_s * cfg.ar_rate_hz))
         self.ridge = cfg.ar_ridge
         self.refit_interval = cfg.ar_refit_interval_s
+        self.k_max = int(math.ceil(max(cfg.horizon_s, cfg.ready_horizon_s) * cfg.ar_rate_hz)) + 2
         cap = 4 * self.n_win + 16
         self.z = np.empty(cap)
         self.n = 0  # grid points stored
@@ -73,7 +74,14 @@ class _ArAxis:
         self.n += len(v)
 
     def one_step(self, t_s: float) -> float:
-        """AR prediction of the value at ``t_s`` (for outlier gating)."""
+        """AR prediction of the value at ``t_s`` (for outlier gating): cheap when ``t_s`` lies within one grid step
+        of the last grid point (the usual case at camera rates), else the full recursion."""
+        k_last = self.n - 1
+        u = (t_s - self._grid_t(k_last)) / self.dt
+        if 0.0 <= u <= 1.0:
+            z = self.z[self.n - self.p:self.n]
+            nxt = float(self._coef_rev @ (z - self.mean)) + self.mean
+            return float(z[-1]) + (nxt - float(z[-1])) * u
         return float(self.predict(np.array([t_s]))[0][0])
 
     def update(self, t_s: float, y: float) -> bool:
@@ -118,6 +126,17 @@ class _ArAxis:
         coef = np.linalg.solve(g + lam * np.eye(p), x.T @ target)
         res = target - x @ coef
         self.coef = coef
+        self._coef_rev = coef[::-1].copy()
+        # k-step predictors: row k−1 (k = 0..K) maps [z_n, z_{n−1}, …] (most recent first) to ẑ_{n+k}
+        c = np.zeros((p, p))
+        c[0] = coef
+        c[1:, :-1] = np.eye(p - 1)
+        rows = [np.eye(p)[0]]
+        m = np.eye(p)
+        for _ in range(self.k_max):
+            m = c @ m
+            rows.append(m[0].copy())
+        self.k_rows = np.array(rows)
         self.mean = mean
         self.sigma2 = max(float(res @ res) / max(len(res) - p, 1), 1e-12)
         self.psi2_cum = None
@@ -134,6 +153,22 @@ class _ArAxis:
                 psi[j] = a[:m] @ psi[j - m:j][::-1]
             self.psi2_cum = np.concatenate([[0.0], np.cumsum(psi**2)])
         return self.psi2_cum
+
+    def predict_point(self, t_s: float) -> float:
+        """Mean forecast at one time (no variance; used for scoring): two rows of the precomputed k-step
+        predictor (first rows of the companion matrix powers) applied to the latest p grid values."""
+        if not self.fitted or self.n < self.p:
+            return self.last_y if math.isfinite(self.last_y) else 0.0
+        u = max((t_s - self._grid_t(self.n - 1)) / self.dt, 0.0)
+        steps = int(math.ceil(u))
+        if steps == 0:
+            return float(self.z[self.n - 1])
+        if steps >= len(self.k_rows):
+            return float(self.predict(np.array([t_s]))[0][0])
+        recent = self.z[self.n - 1:self.n - 1 - self.p:-1] if self.n > self.p else self.z[self.n - 1::-1]
+        v = self.k_rows[steps - 1:steps + 1] @ (recent - self.mean)
+        frac = u - (steps - 1)
+        return float(v[0] + (v[1] - v[0]) * frac) + self.mean
 
     def predict(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t_s = np.asarray(t_s, dtype=float)
@@ -177,6 +212,9 @@ class ArForecaster(_ForecasterBase):
 
     def _predict_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.axes[axis].predict(t_s)
+
+    def _predict_point(self, axis: int, t_s: float) -> float:
+        return self.axes[axis].predict_point(t_s)
 
 
 class PersistenceForecaster(_ForecasterBase):

@@ -209,6 +209,7 @@ class _ForecasterBase(ABC):
         self._axis_ready = [False, False]
         self._ready = False
         self._ready_since: float | None = None
+        self._unready_since: float | None = None
         self._min_scored = max(1, int(math.ceil(0.8 * cfg.ready_min_scored_s / cfg.score_interval_s)))
         self.n_updates = 0
         self.n_missing = 0
@@ -324,6 +325,8 @@ class _ForecasterBase(ABC):
         if ready and not self._ready:
             self._ready_since = t
         if not ready:
+            if self._ready:
+                self._unready_since = t
             self._ready_since = None
         self._ready = ready
 
@@ -342,9 +345,15 @@ class FftKalmanForecaster(_ForecasterBase):
     """The paper's §III-A estimator: modes re-identified periodically, one Kalman observer per axis.
 
     Identification of axis j runs when ``t ≥ next_id[j]`` over the last ``min(window_s, t − t_first)`` seconds
-    (once at least ``min_window_s`` of data exist), every ``warmup_interval_s`` while not ready and every
-    ``fft_interval_s`` afterwards; roll and pitch are identified on different updates so that one update never
-    pays for both.  R is the measured noise variance of the window (``observation_noise_mode: measured``).
+    (once at least ``min_window_s`` of data exist); roll and pitch are identified on different updates so that
+    one update never pays for both.  R is the measured noise variance of the window
+    (``observation_noise_mode: measured``).
+
+    Warm-up (not ready, and within ``warmup_s`` of the first observation or of losing readiness): every
+    ``warmup_interval_s``, with the thorough search (cold start besides the previous frequencies, mode splits,
+    two residual candidates, frequencies re-fitted on the whole window).  Otherwise every ``fft_interval_s``
+    with the cheap search (previous frequencies, one residual candidate, frequencies of the held-back fit):
+    the cost stays bounded on a sea where the model never gets ready (broadband).
 
     Each identification is also the **held-back check** of the readiness criterion: the modes are identified
     on the window *without* its last ``ready_holdback_s`` seconds; that model forecasts the held-back samples,
@@ -393,7 +402,8 @@ class FftKalmanForecaster(_ForecasterBase):
 
     def _identify(self, i: int, t: float) -> None:
         cfg = self.cfg
-        self.next_id[i] = t + (cfg.fft_interval_s if self._ready else cfg.warmup_interval_s)
+        warm = self._warming_up(t)
+        self.next_id[i] = t + (cfg.warmup_interval_s if warm else cfg.fft_interval_s)
         tw, v = self.buffer.window(t - cfg.window_s)
         y = v[i]
         cut = int(np.searchsorted(tw, t - cfg.ready_holdback_s, side="right"))
@@ -402,14 +412,14 @@ class FftKalmanForecaster(_ForecasterBase):
         old_f = self.observer.freq_hz[i]
         hb = identify_modes(tw[:cut], y[:cut], fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
                             max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
-                            prior_freq_hz=old_f, cold_start=not self._ready,
-                            split_candidates=0 if self._ready else 2, residual_candidates=1 if self._ready else 2)
+                            prior_freq_hz=old_f, cold_start=warm,
+                            split_candidates=2 if warm else 0, residual_candidates=2 if warm else 1)
         if hb is None:
             return
         t_cut = t - cfg.ready_holdback_s
         skip = int(np.searchsorted(tw, t_cut + 0.5 * cfg.ready_horizon_s, side="right"))
         self.holdback_nrmse[i] = self._holdback_score(hb, tw[skip:], y[skip:], self.signal_std[i])
-        if cfg.reid_frequencies == "refit":
+        if cfg.reid_frequencies == "refit" and warm:
             modes = identify_modes(tw, y, fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
                                    max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz,
                                    max_freq_hz=cfg.max_freq_hz, prior_freq_hz=hb.freq_hz, grow=False)
@@ -428,6 +438,13 @@ class FftKalmanForecaster(_ForecasterBase):
         self.identified[i] = True
         self.last_modes[i] = modes
         self.n_identifications += 1
+
+    def _warming_up(self, t: float) -> bool:
+        """Warm-up: not ready, and within ``warmup_s`` of the first observation or of losing readiness."""
+        if self._ready:
+            return False
+        since = self._unready_since if self._unready_since is not None else self.t_first
+        return t - since < self.cfg.warmup_s
 
     @staticmethod
     def _holdback_score(hb, t_held: np.ndarray, y_held: np.ndarray, std: float) -> float:

@@ -18,8 +18,8 @@ Pipeline (:func:`identify_modes`), for camera samples that arrive at ~30 Hz with
    amplitudes are divided by it.
 2. **FFT** — Hann-windowed, zero-padded FFT of the gridded window: amplitude spectrum in signal units (window
    gain corrected).  :func:`fft_peaks` lists its local maxima in the search band, gated at ``amp_gate × max``
-   (paper eq. 2), with sidelobe twins (a weaker maximum within 1.5 bins of a stronger one) merged into the
-   stronger one; phases are converted to the sine convention.
+   (paper eq. 2), with sidelobe twins (a weaker maximum in the main lobe or at sidelobe level next to a
+   stronger one) merged into the stronger one; phases are converted to the sine convention.
 3. **Joint refinement beyond the bin** — with a short window (the FFT bin is 1/T = 0.05 Hz at 20 s) close modes
    such as 0.083/0.119 Hz share one FFT peak, so peak-picking alone cannot separate them.  The modes are found
    greedily and refined *jointly*: start from the FFT peaks (and the previous identification's frequencies),
@@ -127,17 +127,17 @@ def data_rate_hz(t_s: np.ndarray) -> float:
 
 
 def noise_variance(y: np.ndarray) -> float:
-    """White-noise variance of raw samples from successive differences: (1.4826 · MAD(Δy))² / 2.
+    """White-noise variance of raw samples from second differences: (1.4826 · MAD(Δ²y))² / 6.
 
-    Robust to outliers and dropped samples (NaN pairs are skipped); the smooth signal contributes little at
-    camera rates.
+    Robust to outliers and dropped samples (triples with a NaN are skipped); the smooth signal contributes
+    only ω²AΔt² per step, far below the camera noise at camera rates.
     """
-    d = np.diff(y)
+    d = y[2:] - 2.0 * y[1:-1] + y[:-2]
     d = d[np.isfinite(d)]
     if len(d) < 3:
         return 0.0
     mad = float(np.median(np.abs(d - np.median(d))))
-    return (1.4826 * mad) ** 2 / 2.0
+    return (1.4826 * mad) ** 2 / 6.0
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -150,16 +150,18 @@ class Spectrum:
 
     freq_hz: np.ndarray
     amp: np.ndarray
-    phase_rad: np.ndarray  # sine convention, at the window's last sample
+    phase_rad: np.ndarray  # sine convention, at the window's centre sample
     bin_hz: float  # true resolution 1/T (not the zero-padded spacing)
+    half_span_s: float  # from the centre sample to the last one, (n − 1) / (2 f_s)
 
 
 def amplitude_spectrum(y: np.ndarray, rate_hz: float, pad: int = 8) -> Spectrum:
     """Hann-windowed, zero-padded FFT of uniform samples ``y`` (the last sample at τ = 0).
 
-    Amplitude = 2|Y|/Σw (exact for a sinusoid on a bin).  Phase is converted to the sine convention at the last
-    sample: numpy's FFT phase θ refers to a cosine at sample 0, so the sine phase there is θ + π/2, and at the
-    last sample (τ = (n−1)/f_s later) it is θ + π/2 + 2π f (n−1)/f_s.
+    Amplitude = 2|Y|/Σw (exact for a sinusoid on a bin).  Phase is converted to the sine convention at the
+    centre sample (where the symmetric window leaves it unbiased even off the bin): numpy's FFT phase θ refers
+    to a cosine at sample 0, so the sine phase there is θ + π/2, and at the centre, (n−1)/(2f_s) later,
+    θ + π/2 + 2π f (n−1)/(2 f_s).  :func:`fft_peaks` advances it to the last sample with the refined frequency.
     """
     n = len(y)
     w = np.hanning(n)
@@ -167,17 +169,20 @@ def amplitude_spectrum(y: np.ndarray, rate_hz: float, pad: int = 8) -> Spectrum:
     spec = np.fft.rfft((y - y.mean()) * w, nfft)
     f = np.fft.rfftfreq(nfft, 1.0 / rate_hz)
     amp = 2.0 * np.abs(spec) / w.sum()
-    phase = np.angle(spec) + 0.5 * math.pi + TWO_PI * f * (n - 1) / rate_hz
+    half = (n - 1) / (2.0 * rate_hz)
+    phase = np.angle(spec) + 0.5 * math.pi + TWO_PI * f * half
     phase = (phase + math.pi) % TWO_PI - math.pi
-    return Spectrum(f, amp, phase, rate_hz / n)
+    return Spectrum(f, amp, phase, rate_hz / n, half)
 
 
 def fft_peaks(spec: Spectrum, amp_gate: float, min_freq_hz: float, max_freq_hz: float,
               max_peaks: int) -> list[tuple[float, float, float]]:
-    """Local maxima of the spectrum in [min_freq_hz, max_freq_hz] as (freq_hz, amp, phase_rad), strongest first.
+    """Local maxima of the spectrum in [min_freq_hz, max_freq_hz] as (freq_hz, amp, phase_rad), strongest first;
+    the phase is the sine phase at the window's last sample.
 
-    Gated at ``amp_gate × max`` (paper eq. 2); a maximum within 1.5 bins (1/T) of a stronger one is a
-    sidelobe twin of it and is merged (dropped).  The frequency of each peak is refined by a parabola through
+    Gated at ``amp_gate × max`` (paper eq. 2); a maximum within 1.5 bins (1/T) of a stronger one, or within
+    3.5 bins and below the Hann window's sidelobe level (4 % of it), is a sidelobe twin of it and is merged
+    (dropped).  The frequency of each peak is refined by a parabola through
     the log amplitudes of the three highest zero-padded samples.
     """
     a = spec.amp
@@ -198,9 +203,13 @@ def fft_peaks(spec: Spectrum, amp_gate: float, min_freq_hz: float, max_freq_hz: 
         den = la - 2 * lb + lc
         off = 0.5 * (la - lc) / den if den < 0 else 0.0
         f = spec.freq_hz[k] + off * df
-        if any(abs(f - p[0]) < 1.5 * spec.bin_hz for p in peaks):
+        # sidelobe twin of a stronger peak: within 1.5 bins (main lobe), or within 3.5 bins and under the Hann
+        # sidelobe level (−31 dB ≈ 0.03 of it)
+        if any(abs(f - p[0]) < 1.5 * spec.bin_hz or (abs(f - p[0]) < 3.5 * spec.bin_hz and a[k] < 0.04 * p[1])
+               for p in peaks):
             continue
-        peaks.append((float(f), float(a[k]), float(spec.phase_rad[k])))
+        ph = spec.phase_rad[k] + TWO_PI * f * spec.half_span_s
+        peaks.append((float(f), float(a[k]), float((ph + math.pi) % TWO_PI - math.pi)))
         if len(peaks) >= max_peaks:
             break
     return peaks
@@ -291,7 +300,7 @@ def fit_frequencies(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, min_fre
         rel = (cost - vp.cost) / max(cost, 1e-300)
         w, cost, best = w_new, vp.cost, (w_new, vp.c, vp.res)
         mu = max(mu / 10.0, 1e-9)
-        if rel < 1e-9 or float(np.max(np.abs(step))) < 1e-7:
+        if rel < 1e-7 or float(np.max(np.abs(step))) < 1e-5:
             break
     w, c, r = best
     return w / TWO_PI, c.copy(), r.copy()

@@ -191,7 +191,8 @@ class DeckObserver:
 
     Continuity on re-identification with ``reid_state="fit"``: the change of the estimated value (old − new)
     is faded out of the *published* forecast as jump · exp(−(t − t_reid)/``blend_tau_s``); the filter itself
-    runs on the new state.
+    runs on the new state.  (Not on the first identification of an axis, which replaces the offset-only
+    estimate.)
     """
 
     def __init__(self, n_axes: int = 2, process_noise_lambda: float = 0.001, observation_noise: float = 1e-4,
@@ -345,7 +346,8 @@ class DeckObserver:
         for b, sl in enumerate(self.slices):
             self.p[sl, sl] = xs[b][1]
         self.rejected[a] = 0
-        self.jump[a] = before - float(self.h[a] @ self.x)
+        # the first identification replaces an offset-only estimate: nothing to be continuous with
+        self.jump[a] = before - float(self.h[a] @ self.x) if counts["kept"] + counts["dropped"] > 0 else 0.0
         self.jump_t[a] = self.t_s
         return counts
 

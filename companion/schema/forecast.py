@@ -24,8 +24,10 @@ class ForecastConfig:
     window_s: float = 60.0
     min_window_s: float = 6.0
     fft_interval_s: float = 5.0
-    # re-identification interval while the forecast is not ready yet (faster convergence)
+    # warm-up (not ready, within warmup_s of the start or of losing readiness): faster and more thorough
+    # re-identification
     warmup_interval_s: float = 2.0
+    warmup_s: float = 30.0
     # rate of the uniform grid the samples are binned onto before FFT and least squares (capped by the data's
     # own rate)
     resample_rate_hz: float = 10.0
@@ -60,8 +62,8 @@ class ForecastConfig:
     ready_min_scored_s: float = 2.0
     score_interval_s: float = 0.1
     # --- AR(p) baseline (ar_forecast.py)
-    ar_order: int = 20
-    ar_rate_hz: float = 10.0
+    ar_order: int = 40
+    ar_rate_hz: float = 5.0
     ar_window_s: float = 60.0
     ar_refit_interval_s: float = 1.0
     ar_ridge: float = 1e-4
@@ -70,7 +72,7 @@ class ForecastConfig:
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
-        for key in ("horizon_s", "step_s", "window_s", "min_window_s", "fft_interval_s", "warmup_interval_s",
+        for key in ("horizon_s", "step_s", "window_s", "min_window_s", "fft_interval_s", "warmup_interval_s", "warmup_s",
                     "resample_rate_hz", "max_freq_hz", "process_noise_lambda", "observation_noise_rad2",
                     "observation_noise_floor_rad2", "outlier_gate_sigma", "mode_match_tol_hz", "ready_horizon_s",
                     "ready_holdback_s", "ready_nrmse", "ready_window_s", "ready_fast_window_s", "score_interval_s", "ar_rate_hz",
