@@ -26,10 +26,12 @@ seed=0, pad_size_m=None, pad_gray=235, deck_gray=90) -> np.ndarray``
 
 - ``K``: 3×3 intrinsics; ``dist``: OpenCV distortion coefficients (k1, k2, p1, p2[, k3]) or None;
   ``image_size``: (width_px, height_px).
-- ``tags``: sequence of :class:`Tag` (id, size_m, x_m, y_m) or of 4-tuples in that order.
-- ``quality="fast"``: one perspective warp per tag into its bounding box (texture level chosen to match the
-  on-screen cell size, so edges are area-sampled and corner positions unbiased) and, when ``dist`` is
-  non-zero, one cached ``cv2.remap`` for the lens distortion.  ``quality="accurate"`` renders at 2×
+- ``tags``: sequence of :class:`Tag` (id, size_m, x_m, y_m), of objects with those attributes (e.g. the
+  config's ``TagSpec``) or of 4-tuples in that order.
+- ``quality="fast"``: one perspective warp of a cached pad atlas (white board + tags, area-averaged, at the
+  power-of-two texels per metre matching the on-screen scale, so edges are area-sampled and corner positions
+  unbiased) into the pad's bounding box and, when ``dist`` is non-zero, one ``cv2.remap`` (cached maps) of that
+  box for the lens distortion.  ``quality="accurate"`` renders at 2×
   supersampling then area-downsamples (slower; sharper anti-aliasing).
 - ``degradations``: a :class:`Degradations` (motion blur, Gaussian noise, JPEG, glare, shadow, partial
   occlusion) applied in that physical order (shadow/glare on the scene, occlusion, blur, noise, JPEG); its
@@ -37,10 +39,11 @@ seed=0, pad_size_m=None, pad_gray=235, deck_gray=90) -> np.ndarray``
 - Returns a (height, width) uint8 grayscale image.
 
 Cost: ``python -m sitl.render`` prints the CPU time of the fast path at 1920×1080 over heights 1–10 m.  On the
-(shared, loaded) development machine: no distortion 1.6 ms median / 5.6 ms p95; with distortion 2.3 / 7.2 ms
+(shared, loaded) development machine: no distortion 0.8 ms median / 3.7 ms p95; with distortion 1.5 / 5.6 ms
 (only the pad's bounding box is remapped; the deck texture around it is left undistorted); with noise
-2.5 / 5.0 ms (a cached noise field at a random offset).  The background is a cached copy and only the tags'
-bounding boxes are warped, so far-away pads cost least.  ``quality="accurate"`` costs ~4× more.
+1.7 / 3.0 ms (a cached noise field at a random offset).  The background is a cached copy and only the pad's
+bounding box is warped, so far-away pads cost least; the first frame at a new atlas level builds it (≤ ~50 ms).
+``quality="accurate"`` (2× supersampling) costs ~4× more.
 """
 
 from __future__ import annotations
@@ -191,19 +194,6 @@ def tag_bitmap(tag_id: int) -> np.ndarray:
     return cv2.copyMakeBorder(cells, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=255)
 
 
-@functools.lru_cache(maxsize=4096)
-def _tag_texture(tag_id: int, px_per_cell: int, white: int) -> np.ndarray:
-    """Tag texture at ``px_per_cell`` texels per cell, area-averaged from a 64-texel-per-cell master."""
-    cells = tag_bitmap(tag_id).astype(np.float32) * (white / 255.0)
-    if px_per_cell >= 64:
-        tex = cv2.resize(cells, None, fx=px_per_cell, fy=px_per_cell, interpolation=cv2.INTER_NEAREST)
-    else:
-        master = cv2.resize(cells, None, fx=64, fy=64, interpolation=cv2.INTER_NEAREST)
-        n = TAG_FULL_CELLS * px_per_cell
-        tex = cv2.resize(master, (n, n), interpolation=cv2.INTER_AREA)
-    return np.clip(tex + 0.5, 0, 255).astype(np.uint8)
-
-
 def _project_plane_homography(K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Homography from pad-plane (x, y, 1) metres to undistorted pixels: H = K [r1 r2 t]."""
     return K @ np.column_stack([R[:, 0], R[:, 1], t])
@@ -251,49 +241,71 @@ def _plane_to_px(H: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
     return p[:, :2] / p[:, 2:3]
 
 
+ATLAS_MAX_LEVEL = 11  # at most 2048 texels per metre (a 1.3 m pad: 2.7k × 2.7k texels)
+
+
+@functools.lru_cache(maxsize=24)
+def _pad_atlas(tags_key: tuple, level: int, hp: float, pad_gray: int) -> np.ndarray:
+    """The whole pad (white board + tags) as one texture at 2**level texels per metre.
+
+    Atlas texel (u, v) centre ↔ pad point x = hp − (v + ½)/τ, y = −hp + (u + ½)/τ (τ texels per metre: rows run
+    aft, columns to the right, as a tag's bitmap does).  Each tag is area-averaged from a 64-texel-per-cell master
+    and placed with its exact sub-texel offset and scale (``cv2.warpAffine``), so its edges stay unbiased.
+    """
+    tpm = float(2 ** level)
+    n = int(math.ceil(2 * hp * tpm))
+    atlas = np.full((n, n), int(pad_gray), np.uint8)
+    for tid, size_m, x_m, y_m in tags_key:
+        full = size_m * TAG_FULL_CELLS / TAG_CELLS
+        hf = full / 2.0
+        n_tex = max(int(math.ceil(full * tpm)), TAG_FULL_CELLS)
+        cells = tag_bitmap(int(tid)).astype(np.float32) * (pad_gray / 255.0)
+        master = cv2.resize(cells, None, fx=64, fy=64, interpolation=cv2.INTER_NEAREST)
+        interp = cv2.INTER_AREA if n_tex < master.shape[0] else cv2.INTER_NEAREST
+        tex = np.clip(cv2.resize(master, (n_tex, n_tex), interpolation=interp) + 0.5, 0, 255).astype(np.uint8)
+        s = full / n_tex * tpm  # atlas texels per tag texel (≤ 1: never magnified by more than a rounding)
+        u0 = (y_m - hf + hp) * tpm + 0.5 * s - 0.5
+        v0 = (hp - x_m - hf) * tpm + 0.5 * s - 0.5
+        a0, b0 = max(int(math.floor(u0)) - 1, 0), max(int(math.floor(v0)) - 1, 0)
+        a1, b1 = min(int(math.ceil(u0 + n_tex * s)) + 2, n), min(int(math.ceil(v0 + n_tex * s)) + 2, n)
+        M = np.array([[s, 0.0, u0 - a0], [0.0, s, v0 - b0]])
+        roi = np.ascontiguousarray(atlas[b0:b1, a0:a1])
+        cv2.warpAffine(tex, M, (a1 - a0, b1 - b0), dst=roi, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
+        atlas[b0:b1, a0:a1] = roi
+    return atlas
+
+
 def _render_scene(K: np.ndarray, size: tuple[int, int], tags: list[Tag], R: np.ndarray, t: np.ndarray,
                   pad_size_m: float | None, pad_gray: int, deck_gray: int) -> np.ndarray:
-    """Undistorted pinhole rendering: background, the white pad board, then each tag warped into its bbox."""
+    """Undistorted pinhole rendering: the cached deck background, then the pad atlas warped once into the pad's
+    bounding box (each pixel computed once, however many tags)."""
     w, h = size
     img = _background(size, deck_gray).copy()
-    H = _project_plane_homography(K, R, t)
-    # Pad board (white square) under the tags.
     if not tags and pad_size_m is None:
         return img
+    H = _project_plane_homography(K, R, t)
     hp = _pad_half_size(tags, pad_size_m)
     board = _plane_to_px(H, np.array([[hp, -hp], [hp, hp], [-hp, hp], [-hp, -hp]]))
-    if board is None:  # part of the pad behind the camera: clip by polygon in plane space is overkill here
+    if board is None:  # part of the pad behind the camera: not a view the camera can have of a deck below it
         return img
-    shift = 4
-    cv2.fillConvexPoly(img, np.round(board * (1 << shift)).astype(np.int32), int(pad_gray), cv2.LINE_AA, shift)
-    for tg in tags:
-        full = tg.size_m * TAG_FULL_CELLS / TAG_CELLS
-        hf = full / 2.0
-        # Full tag square (with quiet zone) corners, TL TR BR BL in pad coordinates.
-        quad_pad = np.array([[tg.x_m + hf, tg.y_m - hf], [tg.x_m + hf, tg.y_m + hf],
-                             [tg.x_m - hf, tg.y_m + hf], [tg.x_m - hf, tg.y_m - hf]])
-        quad_px = _plane_to_px(H, quad_pad)
-        if quad_px is None:
-            continue
-        bbox = _clip_quad_bbox(quad_px, w, h)
-        if bbox is None:
-            continue
-        # On-screen cell size (shortest projected edge / 10 cells) picks the texture level: ≈ 1–2 texels/pixel.
-        edges = np.linalg.norm(np.roll(quad_px, -1, axis=0) - quad_px, axis=1)
-        cell_px = max(float(edges.min()) / TAG_FULL_CELLS, 1e-3)
-        ppc = int(min(128, max(1, 2 ** math.ceil(math.log2(max(cell_px, 1.0))))))
-        tex = _tag_texture(tg.id, ppc, int(pad_gray))
-        n = tex.shape[0]
-        # Texel centre i covers texture coords [i-0.5, i+0.5]; tag edge at -0.5 and n-0.5.
-        src = np.array([[-0.5, -0.5], [n - 0.5, -0.5], [n - 0.5, n - 0.5], [-0.5, n - 0.5]], np.float32)
-        x0, y0, x1, y1 = bbox
-        dst = (quad_px - np.array([x0, y0])).astype(np.float32)
-        M = cv2.getPerspectiveTransform(src, dst)
-        # BORDER_TRANSPARENT leaves pixels that map outside the texture untouched (the board shows there).
-        roi = np.ascontiguousarray(img[y0:y1, x0:x1])
-        cv2.warpPerspective(tex, M, (x1 - x0, y1 - y0), dst=roi, flags=cv2.INTER_LINEAR,
-                            borderMode=cv2.BORDER_TRANSPARENT)
-        img[y0:y1, x0:x1] = roi
+    bbox = _clip_quad_bbox(board, w, h)
+    if bbox is None:
+        return img
+    # Atlas level: texel no larger than the smallest on-screen pixel footprint along the board's edges.
+    edges = np.linalg.norm(np.roll(board, -1, axis=0) - board, axis=1)
+    px_per_m = max(float(edges.min()) / (2 * hp), 1e-3)
+    level = int(min(ATLAS_MAX_LEVEL, max(3, math.ceil(math.log2(px_per_m)))))
+    key = tuple((tg.id, tg.size_m, tg.x_m, tg.y_m) for tg in tags)
+    atlas = _pad_atlas(key, level, round(hp, 9), int(pad_gray))
+    tau = float(2 ** level)
+    T = np.array([[0.0, -1.0 / tau, hp - 0.5 / tau], [1.0 / tau, 0.0, -hp + 0.5 / tau], [0.0, 0.0, 1.0]])
+    x0, y0, x1, y1 = bbox
+    M = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]]) @ H @ T
+    # BORDER_TRANSPARENT leaves pixels that map outside the atlas (the deck around the board) untouched.
+    roi = np.ascontiguousarray(img[y0:y1, x0:x1])
+    cv2.warpPerspective(atlas, M, (x1 - x0, y1 - y0), dst=roi, flags=cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_TRANSPARENT)
+    img[y0:y1, x0:x1] = roi
     return img
 
 

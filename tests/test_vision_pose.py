@@ -59,8 +59,8 @@ def test_bundle_beats_a_single_small_tag_and_uses_every_visible_tag(backend):
 
 
 def test_ambiguity_near_zero_tilt_is_resolved_by_continuity(backend):
-    # A tag far away and nearly face-on: IPPE's two solutions fit the corners about equally well (here the
-    # wrong one even fits a little better) and mirror the small tilt.  The continuity prior must decide.
+    # A tag far away and nearly face-on: IPPE's two solutions both fit the corners to a fraction of a pixel
+    # and mirror the small tilt.  With the error test disabled (ratio huge), the continuity prior decides.
     layout = PadLayout({0: (0.3, 0.0, 0.0)})
     roll = 0.03
     R, t = look_down_pose(5.0, roll, 0.0, 0.6, cam_offset_ne_m=(0.3, 0.2))
@@ -68,15 +68,18 @@ def test_ambiguity_near_zero_tilt_is_resolved_by_continuity(backend):
     dets = detect_full(backend, img, DetectorSettings(quad_decimate=1.0), [0])
     assert len(dets) == 1
     true_n = R[:, 2]
-    good = estimate_pad_pose(dets, layout, K, None, prior_normal_cam=true_n, ambiguity_ratio=3.0)
+    good = estimate_pad_pose(dets, layout, K, None, prior_normal_cam=true_n, ambiguity_ratio=1e6)
     assert good.ambiguous
+    assert good.reprojection_error_px < 0.3 and good.alternative_error_px < 0.3  # both candidates fit
     r_good, p_good = _deck_rp(good)
-    assert abs(r_good - roll) < np.radians(2.5) and abs(p_good) < np.radians(2.5)
+    assert abs(r_good - roll) < np.radians(2.0) and abs(p_good) < np.radians(2.0)
     # The mirrored prior selects the other candidate: the flip is real and it is the prior that decides.
     ray = t / np.linalg.norm(t)
     flipped = 2 * (true_n @ ray) * ray - true_n
-    bad = estimate_pad_pose(dets, layout, K, None, prior_normal_cam=flipped, ambiguity_ratio=3.0)
+    bad = estimate_pad_pose(dets, layout, K, None, prior_normal_cam=flipped, ambiguity_ratio=1e6)
     assert np.degrees(np.arccos(np.clip(bad.normal_cam @ good.normal_cam, -1, 1))) > 5.0
+    r_bad, p_bad = _deck_rp(bad)
+    assert abs(r_bad - roll) > np.radians(1.0) or abs(p_bad) > np.radians(3.0)  # the wrong sign/tilt
 
 
 def test_tracker_keeps_the_sign_of_a_small_tilt_through_a_sequence(backend):
