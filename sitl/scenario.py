@@ -52,18 +52,21 @@ class SeaConfig:
 @dataclass(frozen=True)
 class DeckConfig:
     """The pad on the deck.  ``position_ned_m``: mean pad centre (world NED); ``heading_deg``: boat heading (the
-    deck's x axis, roll b4 is about it); ``pad_size_m``: side of the tag pad; ``deck_size_m``: side of the deck
-    surface drawn around it; ``pivot_depth_m``: depth of the roll/pitch pivot below the pad centre; ``tags``: the
+    deck's x axis, roll b4 is about it); ``pad_size_m``: side of the (white) tag pad; ``deck_size_m``: side of the deck
+    surface drawn around it; ``pivot_depth_m``: depth of the roll/pitch pivot below the pad centre; ``freeboard_m``: height of the
+    deck above the water (a vehicle that comes down off the deck ditches there); ``tags``: the
     pad's tag36h11 tags as (id, black-border size_m, x_m, y_m) in the pad frame (x forward, y right, z down)."""
 
     position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     heading_deg: float = 0.0
-    pad_size_m: float = 1.0
+    pad_size_m: float = 1.4
     deck_size_m: float = 6.0
     pivot_depth_m: float = 0.0
-    tags: tuple[tuple[int, float, float, float], ...] = (
-        (0, 0.15, 0.0, 0.0), (1, 0.45, 0.33, 0.33), (2, 0.45, 0.33, -0.33), (3, 0.45, -0.33, 0.33),
-        (4, 0.45, -0.33, -0.33))
+    freeboard_m: float = 2.0
+    tags: tuple[tuple[int, float, float, float], ...] = (   # the daemon's default pad (vision schema)
+        (0, 0.15, 0.0, 0.0), (1, 0.45, 0.36, 0.36), (2, 0.45, 0.36, -0.36), (3, 0.45, -0.36, 0.36),
+        (4, 0.45, -0.36, -0.36), (5, 0.12, 0.27, 0.0), (6, 0.12, -0.27, 0.0), (7, 0.12, 0.0, 0.27),
+        (8, 0.12, 0.0, -0.27))
 
 
 @dataclass(frozen=True)
@@ -196,7 +199,7 @@ class Scenario:
 _RANGES: dict[str, tuple[float, float]] = {
     "sea.max_tilt_deg": (0.0, 60.0), "sea.heave_scale": (0.0, 10.0),
     "sea.drift.period_s": (0.0, 1e6), "sea.drift.freq_fraction": (0.0, 0.5), "sea.drift.amp_fraction": (0.0, 0.9),
-    "deck.pad_size_m": (0.05, 20.0), "deck.deck_size_m": (0.1, 200.0), "deck.pivot_depth_m": (0.0, 50.0),
+    "deck.pad_size_m": (0.05, 20.0), "deck.deck_size_m": (0.1, 200.0), "deck.pivot_depth_m": (0.0, 50.0), "deck.freeboard_m": (0.1, 50.0),
     "wind.mean_m_s": (0.0, 12.0), "wind.gust_std_m_s": (0.0, 12.0), "wind.gust_tau_s": (0.05, 100.0),
     "wind.max_m_s": (0.0, 12.0),
     "vehicle.mass_kg": (0.05, 100.0), "vehicle.thrust_to_weight": (1.05, 10.0), "vehicle.tilt_max_deg": (5.0, 80.0),

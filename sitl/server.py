@@ -223,7 +223,7 @@ class SitlServer:
                 "armed": v.armed, "landed_state": v.landed_state, "battery": v.battery_remaining,
                 "deck": {"roll_rad": d.roll_rad, "pitch_rad": d.pitch_rad, "heave_m": d.heave_m,
                          "centre_ned_m": list(map(float, d.centre_ned_m)), "tilt_rad": d.tilt_rad},
-                "touchdowns": [r.as_dict() for r in w.touchdowns], "crashed": w.crashed}
+                "touchdowns": [r.as_dict() for r in w.touchdowns], "crashed": w.crashed, "ditched": w.ditched}
 
     # ------------------------------------------------------------------------------------------------ loop
     def sim_to_mono(self, t_sim_s: float) -> float:

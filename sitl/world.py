@@ -101,6 +101,7 @@ class World:
         self.autopilot = Autopilot(params=self.params)
         self.autopilot.battery_remaining = self.battery.remaining
         self.crashed = False
+        self.ditched = False
         self._deck_now = d0
         self._deck_bound = None
         if st.on_deck and not external:
@@ -174,6 +175,11 @@ class World:
             else:
                 cmd = AttitudeThrustCommand(af.roll, af.pitch, 0.0, 0.0)
             af.step(h, cmd, wind)
+            if not self.ditched and af.pos[2] > self.deck.mean_ned_m[2] + self.scenario.deck.freeboard_m:
+                self._ditch(t1)
+            if self.ditched:
+                af.pos[2] = self.deck.mean_ned_m[2] + self.scenario.deck.freeboard_m
+                af.vel = [0.0, 0.0, 0.0]
             if far:
                 self.contact.armed_for_touchdown = True
             else:
@@ -185,6 +191,15 @@ class World:
         ap.battery_remaining = self.battery.remaining
         self.t_s = t1
         self._deck_now = d1
+
+    def _ditch(self, t: float) -> None:
+        """The vehicle came down beside the deck, into the water: a crash (disarmed, floating)."""
+        self.ditched = True
+        self.crashed = True
+        self.event_log.append((t, "ditched in the water beside the deck"))
+        self.autopilot.say("Vehicle ditched in the water", 0)
+        self.autopilot.landed = True
+        self.autopilot.disarm(t, force=True, reason="ditched")
 
     def _far_from_deck(self) -> bool:
         """True when no part of the vehicle can reach the deck in this step, whatever the sea does: the vehicle

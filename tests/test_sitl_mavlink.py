@@ -115,12 +115,17 @@ def test_mavsdk_connects_arms_takes_off_offboard_step_loss_and_lands():
             # A 1 m/s east step: first-order-like rise, no wild overshoot, settles.
             t_step = time.monotonic()
             await off.set_velocity_ned(VelocityNedYaw(0.0, 1.0, 0.0, 0.0))
-            samples = await sample(tel.subscribe_velocity_ned, 4.0)
+            samples = await sample(tel.subscribe_velocity_ned, 3.5)
             ve = [(t - t_step, v.east_m_s) for t, v in samples]
             t63 = next(t for t, v in ve if v >= 0.63)
             assert 0.2 <= t63 <= 1.6, t63
             assert max(v for _, v in ve) < 1.3
             assert abs(ve[-1][1] - 1.0) < 0.1
+            await off.set_velocity_ned(VelocityNedYaw(0.0, -1.0, 0.0, 0.0))   # back over the deck
+            await asyncio.sleep(3.3)
+            await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+            await asyncio.sleep(0.5)
+            assert abs(srv.world.vehicle_state.position_ned_m[1]) < 1.0
 
             # The link drops for 2.5 s: COM_OF_LOSS_T (1 s) later the vehicle holds (COM_OBL_RC_ACT 5).
             srv.inject("link_loss", duration_s=2.5)
@@ -342,3 +347,28 @@ def test_manual_control_stick_overrides_offboard_per_com_rc_override():
             assert w.vehicle_state.mode == expected
         finally:
             ep.close()
+
+
+def test_px4_direction_stub_sends_to_a_listening_mavsdk():
+    """PX4 SITL's default direction: the vehicle sends to the port MAVSDK listens on (udpin://)."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    srv = server(mavlink_url=f"udpout://127.0.0.1:{port}")
+
+    async def scenario():
+        mav = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
+        await mav.add_any_connection(f"udpin://127.0.0.1:{port}")
+        try:
+            system = await mav.first_autopilot(timeout_s=10.0)
+            assert system is not None
+            assert await ParamAsync(system).get_param_int("COM_OBL_RC_ACT") == 0
+        finally:
+            mav.destroy()
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        srv.stop()
+    assert srv.error is None

@@ -351,3 +351,14 @@ def test_event_windows_from_scenario():
     w.run_until(5.0)
     assert w.link_impairment() == (False, 0.0, 0.02) and w.occlusion_fraction() == 0.0
     assert load_scenario("link-loss").events[0].type == "link_loss"
+
+
+def test_coming_down_beside_the_deck_ditches():
+    w = flying(CALM, alt_m=3.0)
+    stream(w, 1.2, vel=(0.0, 2.0, 0.0))
+    w.set_mode("OFFBOARD")
+    stream(w, 4.0, vel=(0.0, 2.0, 0.0))                  # 8+ m east: beside the 6 m deck
+    stream(w, 8.0, vel=(0.0, 0.0, 1.0))
+    assert w.touchdown is None
+    assert w.ditched and w.crashed and not w.vehicle_state.armed
+    assert w.vehicle_state.position_ned_m[2] == pytest.approx(w.scenario.deck.freeboard_m)
