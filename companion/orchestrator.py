@@ -264,6 +264,8 @@ class Daemon:
             if not ok:
                 self.notifier.stopping("preflight audit refused the mission")
                 return EXIT_REFUSED
+            if self.rec is not None and hasattr(self.ap, "vehicle_listeners"):
+                self.ap.vehicle_listeners.append(self.rec.telemetry)
             if self.deck_source is not None:
                 self.deck_source.start(self._on_pose)
             self.deadman.start()
@@ -454,12 +456,13 @@ class Daemon:
 
 
 class RecordingSource:
-    """Camera source proxy that writes every ``every_n``-th frame to the flight record (video + frame times)."""
+    """Camera source proxy that hands every ``every_n``-th frame to the flight record (JPEG per frame, named by its
+    capture time; encoded on the recorder's writer thread, never delaying capture)."""
 
     def __init__(self, source, recorder: Recorder, every_n: int = 1):
         self.source, self.recorder, self.every_n = source, recorder, max(1, int(every_n))
         self._n = 0
-        self._started = False
+        recorder.start_camera()
 
     def __getattr__(self, name):
         return getattr(self.source, name)
@@ -468,11 +471,7 @@ class RecordingSource:
         frame = self.source.read()
         if frame is not None:
             if self._n % self.every_n == 0:
-                img = frame.image
-                if not self._started:
-                    self.recorder.start_camera(img.shape[1], img.shape[0], 30.0 / self.every_n)
-                    self._started = True
-                self.recorder.frame(frame.seq, frame.t_capture_s, img)
+                self.recorder.frame(frame.seq, frame.t_capture_s, frame.image)
             self._n += 1
         return frame
 

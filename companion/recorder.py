@@ -9,13 +9,19 @@ Layout of ``<recorder.directory>/<UTC time>-<name>/``:
 - ``events.log`` — one line per event: ``<t_s> <UTC wall time> <text>``.
 - ``config.yaml`` — the configuration the run used; ``meta.json`` — command line, versions, clock origin.
 - ``summary.json`` — written at the end (phases, touchdown, counters); absent after a crash.
-- optional camera recording: ``video.avi`` (MJPG) and ``frames.csv`` (``seq, t_capture_s, frame_index``) — what
-  ``companion dry-run`` replays.
+- ``telemetry.csv`` — every vehicle state the FC sent (``t_s, fc_time_boot_ms, x_m, y_m, z_m, vx_m_s, vy_m_s,
+  vz_m_s, qw, qx, qy, qz``, NED, body FRD → NED quaternion): the telemetry file ``companion dry-run`` reads.
+- optional camera recording (``recorder.record_camera``): ``camera/<t_capture_s>.jpg`` — one JPEG per recorded frame
+  named by its capture time (daemon monotonic seconds), which ``companion dry-run``'s image-directory source uses as
+  the frame time — and ``camera/frames.csv`` (``seq, t_capture_s, file``).  Replay a flight with
+  ``companion dry-run --video RUN/camera --telemetry RUN/telemetry.csv --telemetry-offset-s 0``.  Frames are
+  encoded on a writer thread behind a bounded queue: when the disk cannot keep up frames are dropped (counted in
+  ``camera_dropped``), the capture thread is never delayed.
 
 Crash safety: rows and events are written through line-buffered files, and a flush + ``os.fsync`` happens whenever
 ``flush_interval_s`` (≤ 0.1 s) has passed since the last one, so a kill -9 or power cut loses at most the last
-``flush_interval_s`` of data (plus a partly written last line, which :func:`read_ticks` skips).  The video container
-of an interrupted run may lack its index; ``frames.csv`` is fsync'ed with the ticks.
+``flush_interval_s`` of data (plus a partly written last line, which :func:`read_ticks` skips).  Each JPEG is
+written to a temporary name and renamed, so a crash never leaves a torn image.
 """
 
 from __future__ import annotations
@@ -58,9 +64,14 @@ class Recorder:
         self._writer = csv.DictWriter(self._ticks, fieldnames=self.columns, extrasaction="ignore", lineterminator="\n")
         self._writer.writeheader()
         self._events = open(self.dir / "events.log", "w", encoding="utf-8", buffering=1)
+        self._telemetry = open(self.dir / "telemetry.csv", "w", encoding="utf-8", buffering=1)
+        self._telemetry.write("t_s,fc_time_boot_ms,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,qw,qx,qy,qz\n")
         self._frames = None
-        self._video = None
-        self._frame_index = 0
+        self._cam_dir: Path | None = None
+        self._cam_queue = None
+        self._cam_thread = None
+        self.camera_frames = 0
+        self.camera_dropped = 0
         self._last_sync = self._clock()
         self._closed = False
         self.rows = 0
@@ -89,26 +100,66 @@ class Recorder:
             self._events.write(f"{t_s:.3f} {stamp} {text}\n")
             self._maybe_sync_locked()
 
-    def start_camera(self, width_px: int, height_px: int, fps: float) -> None:
-        import cv2
+    def telemetry(self, state) -> None:
+        """One vehicle state (companion.messages.VehicleState) into ``telemetry.csv``."""
+        with self._lock:
+            if self._closed:
+                return
+            p, v, q = state.position_ned_m, state.velocity_ned_m_s, state.attitude_q
+            boot = "" if state.fc_time_boot_ms is None else state.fc_time_boot_ms
+            self._telemetry.write(f"{state.t_s:.6f},{boot},{p[0]:.5f},{p[1]:.5f},{p[2]:.5f},{v[0]:.5f},{v[1]:.5f},"
+                                  f"{v[2]:.5f},{q[0]:.7f},{q[1]:.7f},{q[2]:.7f},{q[3]:.7f}\n")
+            self._maybe_sync_locked()
+
+    def start_camera(self, queue_frames: int = 8, jpeg_quality: int = 90) -> None:
+        """Start recording camera frames (see the module docstring)."""
+        import queue
 
         with self._lock:
-            self._video = cv2.VideoWriter(str(self.dir / "video.avi"), cv2.VideoWriter_fourcc(*"MJPG"), float(fps),
-                                          (int(width_px), int(height_px)), False)
-            if not self._video.isOpened():
-                self._video = None
-                raise OSError(f"cannot open a video writer in {self.dir}")
-            self._frames = open(self.dir / "frames.csv", "w", encoding="utf-8", buffering=1)
-            self._frames.write("seq,t_capture_s,frame_index\n")
+            if self._cam_dir is not None:
+                return
+            self._cam_dir = self.dir / "camera"
+            self._cam_dir.mkdir()
+            self._frames = open(self._cam_dir / "frames.csv", "w", encoding="utf-8", buffering=1)
+            self._frames.write("seq,t_capture_s,file\n")
+            self._cam_queue = queue.Queue(maxsize=queue_frames)
+            self._jpeg_quality = int(jpeg_quality)
+            self._cam_thread = threading.Thread(target=self._camera_writer, name="recorder-camera", daemon=True)
+            self._cam_thread.start()
 
     def frame(self, seq: int, t_capture_s: float, image) -> None:
-        with self._lock:
-            if self._video is None or self._closed:
+        """Queue one frame for recording (never blocks; dropped and counted when the writer is behind)."""
+        import queue
+
+        if self._cam_queue is None or self._closed:
+            return
+        try:
+            self._cam_queue.put_nowait((seq, t_capture_s, image))
+        except queue.Full:
+            self.camera_dropped += 1
+
+    def _camera_writer(self) -> None:
+        import cv2
+
+        while True:
+            item = self._cam_queue.get()
+            if item is None:
                 return
-            self._video.write(image)
-            self._frames.write(f"{seq},{t_capture_s:.6f},{self._frame_index}\n")
-            self._frame_index += 1
-            self._maybe_sync_locked()
+            seq, t_cap, image = item
+            name = f"{t_cap:.6f}.jpg"
+            ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self._jpeg_quality])
+            if not ok:
+                self.camera_dropped += 1
+                continue
+            tmp = self._cam_dir / (name + ".tmp")
+            tmp.write_bytes(buf.tobytes())
+            os.replace(tmp, self._cam_dir / name)
+            with self._lock:
+                if self._closed:
+                    return
+                self._frames.write(f"{seq},{t_cap:.6f},{name}\n")
+                self.camera_frames += 1
+                self._maybe_sync_locked()
 
     def write_summary(self, summary: dict[str, Any]) -> None:
         _write_atomic(self.dir / "summary.json", json.dumps(_jsonable(summary), indent=2) + "\n")
@@ -119,7 +170,7 @@ class Recorder:
             self._sync_locked()
 
     def _sync_locked(self) -> None:
-        for fh in (self._ticks, self._events, self._frames):
+        for fh in (self._ticks, self._events, self._telemetry, self._frames):
             if fh is not None:
                 fh.flush()
                 os.fsync(fh.fileno())
@@ -132,17 +183,18 @@ class Recorder:
                 self._sync_locked()
 
     def close(self) -> None:
+        if self._cam_thread is not None:
+            self._cam_queue.put(None)  # after the frames already queued
+            self._cam_thread.join(5.0)
+            self._cam_thread = None
         with self._lock:
             if self._closed:
                 return
             self._sync_locked()
             self._closed = True
-            for fh in (self._ticks, self._events, self._frames):
+            for fh in (self._ticks, self._events, self._telemetry, self._frames):
                 if fh is not None:
                     fh.close()
-            if self._video is not None:
-                self._video.release()
-                self._video = None
 
 
 def _write_atomic(path: Path, text: str) -> None:

@@ -69,14 +69,36 @@ def test_kill_9_loses_at_most_the_flush_interval(tmp_path):
     assert written - (len(on_disk) - 1) <= 10 + 5, (written, len(on_disk))
 
 
-def test_camera_recording_writes_video_and_frame_times(tmp_path):
+def test_camera_and_telemetry_recording_replays_in_dry_run(tmp_path):
+    """Record frames of the rendered pad and the vehicle telemetry, then `companion dry-run` replays them: every
+    recorded frame is processed and the pad is found in it."""
+    import json
+    import math
+
     import numpy as np
 
+    from companion.adapters.calibration import write_opencv_calibration
+    from companion.messages import VehicleState
+    from sitl.render import Tag, look_down_pose, render_pad
+
+    K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
     r = Recorder(tmp_path, "cam")
-    r.start_camera(64, 48, 30.0)
-    for i in range(3):
-        r.frame(i, 10.0 + i / 30, np.full((48, 64), 40 * i, np.uint8))
+    r.start_camera()
+    for i in range(6):
+        t = 100.0 + i / 30
+        R, tv = look_down_pose(2.0, 0.05 * math.sin(i), 0.0)
+        r.telemetry(VehicleState(t - 0.01, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0), fc_time_boot_ms=1000 + i))
+        r.frame(i, t, render_pad(K, None, (640, 480), [Tag(0, 0.5)], R, tv, seed=i))
+    r.telemetry(VehicleState(101.0, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0)))
     r.close()
-    lines = (r.dir / "frames.csv").read_text().splitlines()
-    assert lines[0] == "seq,t_capture_s,frame_index" and len(lines) == 4
-    assert (r.dir / "video.avi").stat().st_size > 0
+    lines = (r.dir / "camera" / "frames.csv").read_text().splitlines()
+    assert lines[0] == "seq,t_capture_s,file" and len(lines) == 7 and r.camera_dropped == 0
+    assert sorted(p.name for p in (r.dir / "camera").glob("*.jpg"))[0] == "100.000000.jpg"
+    calib = tmp_path / "cam.yaml"
+    write_opencv_calibration(calib, K, np.zeros(5), 640, 480)
+    out = subprocess.run([sys.executable, "-m", "companion", "dry-run", "--video", str(r.dir / "camera"), "--calib",
+                          str(calib), "--telemetry", str(r.dir / "telemetry.csv"), "--telemetry-offset-s", "0",
+                          "--output", str(tmp_path / "dry"), "--json"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    summary = json.loads(out.stdout)
+    assert summary["frames"] == 6 and summary["detected"] == 6, summary

@@ -9,10 +9,10 @@ from dataclasses import dataclass
 class RecorderConfig:
     """Where and how each run is recorded (one directory per run under ``directory``).
 
-    ``flush_interval_s``: the per-tick CSV and the events log are flushed and fsync'ed at least this often, so a
-    kill -9 loses at most this much.  ``record_camera``: also write the camera frames (``video.avi``, MJPG) and
-    their capture times (``frames.csv``), which ``companion dry-run`` replays; ``camera_record_every_n``
-    keeps every n-th frame.
+    ``flush_interval_s``: the per-tick CSV, events and telemetry are flushed and fsync'ed at least this often, so a
+    kill -9 loses at most this much.  ``record_camera``: also write the camera frames (``camera/<t_capture_s>.jpg``
+    plus ``camera/frames.csv``), which ``companion dry-run --video RUN/camera --telemetry RUN/telemetry.csv
+    --telemetry-offset-s 0`` replays; ``camera_record_every_n`` keeps every n-th frame.
     """
 
     directory: str = "runs"
