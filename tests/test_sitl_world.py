@@ -362,3 +362,22 @@ def test_coming_down_beside_the_deck_ditches():
     assert w.touchdown is None
     assert w.ditched and w.crashed and not w.vehicle_state.armed
     assert w.vehicle_state.position_ned_m[2] == pytest.approx(w.scenario.deck.freeboard_m)
+
+
+def _land_detect_delay(name: str, seed: int) -> float:
+    sc = dataclasses.replace(load_scenario(name), wind=WindConfig())
+    w = World(sc, seed=seed)
+    w.arm()
+    w.takeoff(3.0)
+    w.run_until(6 + seed * 3.3)
+    w.land()
+    for _ in range(3000):
+        w.step(0.02)
+        if w.touchdown and w.vehicle_state.landed_state == ON_GROUND:
+            return w.t_s - w.touchdown.t_s
+    raise AssertionError("never detected as landed")
+
+
+def test_land_detector_needs_a_quiet_second_and_a_rough_deck_delays_it():
+    assert _land_detect_delay("calm", 0) == pytest.approx(1.0, abs=0.05)    # LNDMC_TRIG_TIME
+    assert _land_detect_delay("extreme", 3) > 2.0                           # deck motion above LNDMC_* limits
