@@ -92,8 +92,10 @@ def run(n_scenes: int, n_empty: int, seed: int, detectors, log=None, vision_over
                        if np.all((c[:, 0] > 2) & (c[:, 0] < WIDTH - 3) & (c[:, 1] > 2) & (c[:, 1] < HEIGHT - 3))}
             frames.append((img, R_wp, R_wb, p_wb, visible))
         scenes.append((h, frames))
-        c0 = time.thread_time()
+        # SITL-camera fast path, warm (its pad atlas for this scale already built, as in a running stream).
         render_pad(K, None, (WIDTH, HEIGHT), tags, poses[0][3], poses[0][4], quality="fast")
+        c0 = time.thread_time()
+        render_pad(K, None, (WIDTH, HEIGHT), tags, poses[1][3], poses[1][4], quality="fast")
         render_ms.append((time.thread_time() - c0) * 1e3)
         if log:
             log(f"\rrendering {i + 1}/{n_scenes}")
@@ -185,7 +187,7 @@ def main(args: argparse.Namespace) -> int:
         return 0
     print(f"vision bench: {res['frames']} rendered 1920x1080 frames (heights 1-10 m, tilt <= 0.5 rad, degradations), "
           f"{res['empty_frames']} tag-free frames; one core, CPU time per frame")
-    print(f"render_pad fast path (no degradations, no distortion, CPU time): median {res['render_fast_ms']['median']:.2f} ms, "
+    print(f"render_pad fast path (warm, no degradations, no distortion, CPU time): median {res['render_fast_ms']['median']:.2f} ms, "
           f"p95 {res['render_fast_ms']['p95']:.2f} ms")
     for name, d in res["detectors"].items():
         print(f"\n{name}:")
