@@ -193,9 +193,15 @@ class Mission:
                 self._started = True
                 self.attempt = 1
                 self._goto(Phase.ARMING, t_s, events, "start command")
-        if self.phase == Phase.IDLE and self.autostart and not self._started:
+        if self.phase == Phase.IDLE and self.autostart and not self._started and fc is not None:
             self._started = True
-            self._goto(Phase.ARMING, t_s, events, "autostart")
+            if fc.armed and fc.landed_state != 1:
+                # Already flying (e.g. systemd restarted us after a crash and PX4's failsafe holds the vehicle, or
+                # the pilot is flying): autostart must not grab it.  Only an operator start command engages.
+                events.append("autostart suppressed: the vehicle is already armed in the air; "
+                              "waiting for an operator start command")
+            else:
+                self._goto(Phase.ARMING, t_s, events, "autostart")
 
         # The pilot or PX4 leaving OFFBOARD: stand down at once, this very tick, no setpoint.
         if fc is not None and self.offboard.update(fc.flight_mode, fc.armed) and self.phase in ENGAGED | {Phase.ENGAGING}:

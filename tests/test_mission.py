@@ -192,3 +192,16 @@ def test_landed_state_confirms_touchdown():
     m.offboard.expect_offboard()
     d = m.update(MissionInputs(v, fc, pad, True, True), 1.0)
     assert d.phase == Phase.TOUCHDOWN and "landed_state" in m.touchdown.reason
+
+
+def test_autostart_never_grabs_a_vehicle_already_flying():
+    cfg = CompanionConfig()
+    m = Mission(cfg.mission, cfg.safety, autostart=True)
+    v = VehicleState(0.0, (0.0, 0.0, -5.0), (0.0, 0.0, 0.0))
+    flying = FlightControllerStatus(0.0, True, "HOLD", landed_state=2)
+    for i in range(40):
+        d = m.update(MissionInputs(v, flying, None, False, False), i * 0.05)
+        assert d.mode == "none" and d.actions == ()
+    assert m.phase == Phase.IDLE
+    d = m.update(MissionInputs(v, flying, None, False, False, command="start"), 2.0)
+    assert m.phase == Phase.PRESTREAM or d.phase in (Phase.ARMING, Phase.PRESTREAM)

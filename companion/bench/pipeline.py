@@ -108,8 +108,6 @@ def main(args: argparse.Namespace) -> int:
         mission=dataclasses.replace(cfg.mission, autostart=True),
         autopilot=dataclasses.replace(cfg.autopilot, rate_measure_s=0.1))
     fc = FakeAutopilot()
-    fc.position_ned_m = np.array([0.0, 0.0, -3.0])
-    fc.armed = True
     camera = MemoryCamera(images, args.fps)
     rec = Recorder(tmp, "bench")
 
