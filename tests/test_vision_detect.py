@@ -88,3 +88,19 @@ def test_tracking_searches_crops_around_the_prediction(backends):
     # A prediction far from the tags finds nothing (the caller then searches the full frame).
     wrong = {k: v + np.array([300.0, 0.0]) for k, v in truth.items() if k == 0}
     assert detect_tracked(backends["apriltag3"], img, wrong, settings, [0, 1]) == []
+
+
+def test_decode_sharpening_survives_the_binding(backends):
+    # pupil-apriltags 1.0.4 stores int(decode_sharpening) = 0; the backend writes the real value back.
+    assert backends["apriltag3"]._det.tag_detector_ptr.contents.decode_sharpening == pytest.approx(0.25)
+
+
+def test_vision_config_rules():
+    from companion.config import ConfigError, loads_config
+
+    with pytest.raises(ConfigError) as e:
+        loads_config("version: 1\nvision:\n  pad_tags:\n    - {id: 1, size_m: 0.2}\n    - {id: 1, size_m: -0.1}\n"
+                     "  track_skip_small_ratio: 1.5\n  family: tag25h9\n")
+    msg = str(e.value)
+    for key in ("pad_tags", "pad_tags[1].size_m", "track_skip_small_ratio", "family"):
+        assert key in msg
