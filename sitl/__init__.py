@@ -1,4 +1,15 @@
 """SITL stub: a PX4-like MAVLink vehicle, airframe physics, sea and camera.
 
 It must never import ``companion.pipeline``: sharing the controller's model would hide its errors.
+
+Modules:
+- ``scenario``: YAML scenarios (``scenarios/*.yaml``) as validated frozen dataclasses.
+- ``sea``: deck roll/pitch/heave generators (multi-sine, JONSWAP, a slowly drifting spectrum).
+- ``physics``: airframe (thrust/attitude lags, drag, tilt and thrust limits), wind, battery, PX4-like velocity loop.
+- ``contact``: the rolling deck, landing-gear contact, touchdown records (DESIGN.md §7).
+- ``vehicle``: PX4-like flight logic (modes, arming, OFFBOARD rules, failsafes, parameters, land detector).
+- ``world``: the lockstep ``World(scenario, seed).step(dt_s)`` (and the external-autopilot mode).
+- ``mavlink_px4``: the MAVLink endpoint (pymavlink, UDP) that MAVSDK 4 flies unchanged.
+- ``camera_server``: camera model over ``render`` and the TCP frame stream.
+- ``server``: the real-time loop (``companion-sitl run``), control channel, external follower.
 """

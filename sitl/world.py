@@ -306,7 +306,13 @@ class World:
         p1, p2, p3, p4, p5, p6 = (v if math.isfinite(v) else 0.0 for v in (p1, p2, p3, p4, p5, p6))  # NaN = unused
         if command == MAV_CMD_COMPONENT_ARM_DISARM:
             force = int(round(p2)) == FORCE_MAGIC
-            return ap.arm(t, force) if p1 >= 0.5 else ap.disarm(t, force)
+            if p1 < 0.5:
+                return ap.disarm(t, force)
+            was_armed = ap.armed
+            result = ap.arm(t, force)
+            if result == 0 and not was_armed and ap.landed:
+                ap.home_ned_m = tuple(self.airframe.pos)      # PX4 sets home where it arms
+            return result
         if command == MAV_CMD_NAV_TAKEOFF:
             alt = p7 - self.home_alt_amsl_m if math.isfinite(p7) else None
             return ap.takeoff(t, alt)
