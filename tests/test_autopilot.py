@@ -100,3 +100,46 @@ def test_mavsdk_adapter_flies_the_sitl(sitl, method):
     assert end.position_ned_m[2] < start.position_ned_m[2] - 0.8
     assert 1.0 < math.remainder(end.yaw_rad - start.yaw_rad, 2 * math.pi) < 1.8
     assert end.fc_time_boot_ms is not None and end.fc_time_boot_ms > 0
+
+
+def test_adapter_sends_our_own_heartbeat_as_an_onboard_controller():
+    """A bare pymavlink 'autopilot' on loopback: the adapter connects and heartbeats as MAV_TYPE_ONBOARD_CONTROLLER."""
+    import socket
+    import threading
+    import time
+
+    from pymavlink import mavutil
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    seen: list[tuple[int, int, int]] = []
+    stop = threading.Event()
+
+    def vehicle():
+        m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+        while not stop.is_set():
+            m.mav.heartbeat_send(2, 12, 0, 3 << 16, 3)
+            m.mav.local_position_ned_send(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            msg = m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+            if msg is not None:
+                seen.append((msg.get_srcSystem(), msg.get_srcComponent(), msg.type))
+    th = threading.Thread(target=vehicle, daemon=True)
+    th.start()
+    cfg = dataclasses.replace(CompanionConfig().autopilot, connection_url=f"udpin://127.0.0.1:{port}", connect_timeout_s=10)
+
+    async def main():
+        ap = MavsdkAutopilot(cfg)
+        await ap.connect()
+        await ap.wait_healthy(5.0)
+        await asyncio.sleep(2.5)
+        mode = ap.status.get().value.flight_mode
+        await ap.close()
+        return mode
+
+    mode = asyncio.run(main())
+    stop.set()
+    th.join(2)
+    assert mode == "POSCTL"
+    assert any(t == 18 for _, _, t in seen), seen  # MAV_TYPE_ONBOARD_CONTROLLER

@@ -210,3 +210,15 @@ def test_kill_9_mid_descent_failsafe_takes_over_and_record_is_intact(flights):
     assert all(b > a for a, b in zip(t, t[1:]))
     assert read_events(f.run_dir)
     assert not (f.run_dir / "summary.json").exists()
+
+
+def test_sigterm_while_flying_stops_offboard_into_hold_and_flushes_the_record(flights):
+    f = flights()
+    f.wait_for(lambda c: c["phase"][-1] == "ALIGN", 60.0, "ALIGN")
+    f.daemon.send_signal(signal.SIGTERM)
+    code, result = finish_daemon(f.daemon, 20.0)
+    assert code == 0 and result["final_phase"] == "ALIGN"
+    assert f.sitl.state()["mode"] == "HOLD"
+    summary = json.loads((f.run_dir / "summary.json").read_text())
+    assert summary["exit_reason"].startswith("SIGTERM")
+    assert any("offboard stop into Hold" in e for _, e in read_events(f.run_dir))

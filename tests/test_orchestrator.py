@@ -54,14 +54,41 @@ class SyntheticDeck:
         self._t.join(1.0)
 
 
-def _daemon(tmp_path, **kw):
+def _daemon(tmp_path, notifier=None, **kw):
     cfg = _cfg()
     sea = paper_harsh(1)
     fc = FakeAutopilot()
     core = Core(cfg, OracleForecaster(sea, ready_after_n=30), PController(window_rad=0.2), autostart=True)
     rec = Recorder(tmp_path, "orch")
-    d = Daemon(cfg, fc, SyntheticDeck(sea), rec, core=core, linger_s=0.3, log=lambda m: None, **kw)
+    d = Daemon(cfg, fc, SyntheticDeck(sea), rec, notifier=notifier, core=core, linger_s=0.3, log=lambda m: None, **kw)
     return d, fc, rec
+
+
+class NotifyListener:
+    """An sd_notify socket that timestamps every datagram (a thread)."""
+
+    def __init__(self, path):
+        import socket
+
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(str(path))
+        self.sock.settimeout(0.2)
+        self.got: list[tuple[float, bytes]] = []
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            try:
+                self.got.append((time.monotonic(), self.sock.recv(4096)))
+            except OSError:
+                continue
+
+    def close(self):
+        self._stop.set()
+        self._t.join(1.0)
+        self.sock.close()
 
 
 async def _with_vehicle(d, fc, until=None, timeout_s=40.0):
@@ -115,16 +142,29 @@ def test_sigterm_style_stop_while_flying_goes_to_hold(tmp_path):
 
 
 def test_stalled_loop_trips_the_deadman_which_zeroes_and_hands_back(tmp_path):
-    d, fc, rec = _daemon(tmp_path, allow_fault_injection=True, fault_stall_s=2.0)
+    from companion.adapters.systemd_notify import Notifier
+
+    listener = NotifyListener(tmp_path / "notify.sock")
+    d, fc, rec = _daemon(tmp_path, notifier=Notifier({"NOTIFY_SOCKET": str(tmp_path / "notify.sock")}),
+                         allow_fault_injection=True, fault_stall_s=2.0)
+    stall = {}
 
     async def main():
         task, sim = await _with_vehicle(d, fc, until=lambda d: d.core.phase.value == "ALIGN", timeout_s=20)
+        stall["t0"] = time.monotonic()
         d._stall_pending = True
         code = await asyncio.wait_for(task, 15.0)
         sim.cancel()
         return code
 
     asyncio.run(main())
+    listener.close()
+    # READY once; WATCHDOG from the healthy loop before the stall, none while stalled or after the deadman acted.
+    msgs = [(t, m) for t, m in listener.got]
+    assert sum(m.startswith(b"READY=1") for _, m in msgs) == 1
+    pets = [t for t, m in msgs if m == b"WATCHDOG=1"]
+    assert pets and min(pets) < stall["t0"]
+    assert not [t for t in pets if t > stall["t0"] + 0.1], "watchdog petted by an unhealthy loop"
     assert d.deadman.state == "handed_back" and d.core.phase.value == "STAND_DOWN"
     assert fc.mode == "HOLD"
     ev = [e for _, e in read_events(rec.dir)]
