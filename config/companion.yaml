@@ -127,6 +127,7 @@ vision:
     x_m: 0.0
     y_m: -0.27
   quad_decimate: 2.0
+  coarse_decimate: 4.0
   quad_sigma: 0.0
   refine_edges: true
   decode_sharpening: 0.25

@@ -60,6 +60,7 @@ class DetectorSettings:
     track_min_tag_px: float = 14.0
     track_skip_small_ratio: float = 0.4
     track_min_big_tags: int = 2
+    coarse_decimate: float = 4.0
 
     @classmethod
     def from_config(cls, cfg) -> "DetectorSettings":
@@ -69,7 +70,8 @@ class DetectorSettings:
                    aruco_corner_refinement=cfg.aruco_corner_refinement, border_margin_px=cfg.border_margin_px,
                    track_margin_frac=cfg.track_margin_frac, track_min_margin_px=cfg.track_min_margin_px,
                    track_px_per_cell=cfg.track_px_per_cell, track_min_tag_px=cfg.track_min_tag_px,
-                   track_skip_small_ratio=cfg.track_skip_small_ratio, track_min_big_tags=cfg.track_min_big_tags)
+                   track_skip_small_ratio=cfg.track_skip_small_ratio, track_min_big_tags=cfg.track_min_big_tags,
+                   coarse_decimate=cfg.coarse_decimate)
 
 
 class Backend(Protocol):
@@ -224,11 +226,12 @@ def _area(c: np.ndarray) -> float:
 
 
 def detect_full(backend: Backend, gray: np.ndarray, settings: DetectorSettings,
-                known_ids: Iterable[int] | None = None) -> list[TagDetection]:
-    """Full-frame search with the configured decimation (edges refined at full resolution)."""
+                known_ids: Iterable[int] | None = None, decimate: float | None = None) -> list[TagDetection]:
+    """Full-frame search with the configured decimation, or ``decimate`` (edges refined at full resolution)."""
     h, w = gray.shape[:2]
     ids = None if known_ids is None else set(known_ids)
-    return _dedupe(_accept(backend.detect(gray, float(settings.quad_decimate)), ids, settings, w, h))
+    dec = float(settings.quad_decimate if decimate is None else decimate)
+    return _dedupe(_accept(backend.detect(gray, dec), ids, settings, w, h))
 
 
 def tracking_crops(predicted_corners: Mapping[int, np.ndarray], width: int, height: int,

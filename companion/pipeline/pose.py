@@ -282,6 +282,24 @@ class PadTracker:
                                  max_reprojection_error_px=self.max_reprojection_error_px,
                                  corner_sigma_px=self.corner_sigma_px, tag_outlier_px=self.tag_outlier_px)
 
+    def _search_full(self, backend, gray, ids, prior):
+        """Full-frame search.  Coarse to fine when ``coarse_decimate`` > ``quad_decimate``: a cheap, heavily
+        decimated pass first; if it yields a pose, crops around every predicted tag at full resolution complete
+        it in the same frame (the small tags the coarse pass cannot see); else the configured decimation."""
+        st = self.settings
+        if self.tracking and st.coarse_decimate > st.quad_decimate:
+            coarse = self._detect.detect_full(backend, gray, st, ids, decimate=st.coarse_decimate)
+            pose = self._pose(coarse, prior) if coarse else None
+            if pose is not None:
+                pred = predict_corners(self.layout, self.K, self.dist, pose.R_cam_pad, pose.t_cam_pad)
+                fine = self._detect.detect_tracked(backend, gray, pred, st, ids)
+                fine_pose = self._pose(fine, pose.normal_cam) if fine else None
+                if fine_pose is not None:
+                    return fine, fine_pose
+                return coarse, pose
+        dets = self._detect.detect_full(backend, gray, st, ids)
+        return dets, (self._pose(dets, prior) if dets else None)
+
     def process(self, backend, gray: np.ndarray, prior_normal_cam: np.ndarray | None = None,
                 force_full: bool = False) -> TrackResult:
         ids = self.layout.ids
@@ -294,8 +312,7 @@ class PadTracker:
                 if pose is not None:
                     self.last_pose, self.misses = pose, 0
                     return TrackResult(tuple(dets), pose, "track")
-        dets = self._detect.detect_full(backend, gray, self.settings, ids)
-        pose = self._pose(dets, prior) if dets else None
+        dets, pose = self._search_full(backend, gray, ids, prior)
         if pose is not None:
             self.last_pose, self.misses = pose, 0
         else:

@@ -49,6 +49,9 @@ class VisionConfig:
     resolution when ``refine_edges``), ``decode_sharpening`` (re-applied after construction: the 1.0.4 binding
     truncates it to an int), ``nthreads`` per detector.  aruco: OpenCV's ``DICT_APRILTAG_36h11`` with
     ``aruco_corner_refinement``.
+    Full-frame search (no track): when ``coarse_decimate`` > ``quad_decimate`` (and tracking is on), a pass at
+    ``coarse_decimate`` first; if it gives a pose, crops around every predicted tag complete it in the same
+    frame; if it finds nothing, the pass at ``quad_decimate`` (what far-away pads need).
     Border rule: a tag with a corner closer than ``border_margin_px`` to the image (or crop) edge is rejected.
     Tracking: after a pose, each pad tag's predicted quad plus ``track_margin_frac`` of its size (at least
     ``track_min_margin_px``) is searched at full resolution (decimated only for big tags, so that a tag keeps
@@ -66,6 +69,7 @@ class VisionConfig:
     family: str = "tag36h11"
     pad_tags: tuple[TagSpec, ...] = DEFAULT_PAD
     quad_decimate: float = 2.0
+    coarse_decimate: float = 4.0
     quad_sigma: float = 0.0
     refine_edges: bool = True
     decode_sharpening: float = 0.25
@@ -102,6 +106,8 @@ class VisionConfig:
             problems.append(("family", "only tag36h11 is supported (both detectors and the renderer)"))
         if self.quad_decimate < 1.0:
             problems.append(("quad_decimate", "must be >= 1"))
+        if self.coarse_decimate != 0 and self.coarse_decimate < 1.0:
+            problems.append(("coarse_decimate", "must be 0 (off) or >= 1"))
         if self.nthreads < 1:
             problems.append(("nthreads", "must be >= 1"))
         if self.worker_threads < 1:
