@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import socket
+import threading
 import time
 
 import cv2
@@ -149,3 +150,29 @@ def test_lockstep_camera_schedule_fps_jitter_latency_and_determinism():
     assert np.std(np.diff(caps)) > 0.0005                             # jittered
     assert [f[1] for f in a] == list(range(1, len(a) + 1))
     assert all(np.array_equal(x[2], y[2]) and x[0] == y[0] for x, y in zip(a, b))
+
+
+def test_jpeg_frames_round_trip_and_extreme_camera_still_sees_the_pad():
+    from sitl.camera_server import FORMAT_JPEG, HEADER, pack_frame
+
+    sc = dataclasses.replace(load_scenario("extreme"), wind=WindConfig(),
+                             start=StartConfig(on_deck=False, position_ned_m=(0.0, 0.0, -4.0)))
+    w = World(sc, seed=0)
+    w.run_until(1.0)
+    img = w.render_camera()                                   # noise 4, blur 2 px
+    assert len(detect(img)) >= 2
+    buf = pack_frame(7, 12.5, img, FORMAT_JPEG, 80)
+    magic, ver, fmt, seq, t, width, height, n = HEADER.unpack(buf[:HEADER.size])
+    assert (magic, ver, fmt, seq, t, width, height) == (b"DKCF", 1, FORMAT_JPEG, 7, 12.5, 1280, 720)
+    assert n == len(buf) - HEADER.size and n < img.size / 3
+    a, b = socket.socketpair()
+    sender = threading.Thread(target=a.sendall, args=(buf,), daemon=True)   # the payload may exceed the buffer
+    sender.start()
+    try:
+        seq2, t2, img2 = read_frame(b)
+        sender.join(5.0)
+    finally:
+        a.close()
+        b.close()
+    assert (seq2, t2) == (7, 12.5) and img2.shape == img.shape
+    assert np.mean(np.abs(img2.astype(int) - img.astype(int))) < 6.0
