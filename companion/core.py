@@ -119,7 +119,6 @@ class Core:
         self.mpc_fallbacks = 0
         self._pad_filt: np.ndarray | None = None
         self._pad_filt_t: float | None = None
-        self._landing_prev = False
         self.tick_late_ms = 0.0
         self.tick_overruns = 0
         self.forecast_ready_since_s: float | None = None
@@ -218,8 +217,6 @@ class Core:
                                    "mpc_solve_ms": "", "mpc_fallback": ""}
         flags: tuple[str, ...] = ()
         if decision.mode == "mpc" and vehicle is not None:
-            if decision.landing != self._landing_prev:
-                self._landing_prev = decision.landing
             sp, mpc_row, ev = self._solve(vehicle, decision, forecast if ready else None, t_s)
             events.extend(ev)
         elif decision.mode == "velocity":

@@ -186,7 +186,12 @@ class Mission:
 
         # Operator commands first: a new command is the only way out of STAND_DOWN.
         if inp.command == "abort" and self.phase in ENGAGED - {Phase.TOUCHDOWN}:
-            self._goto(Phase.HANDBACK, t_s, events, "operator abort")
+            if self.phase in (Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.REACQUIRE) and self._last_pad is not None:
+                # Climb to the safe height above the pad first, then hand back (no further attempt).
+                self.attempt = self.cfg.max_attempts
+                self._goto(Phase.ABORT, t_s, events, "operator abort: climbing to the safe height, then hand back")
+            else:
+                self._goto(Phase.HANDBACK, t_s, events, "operator abort")
         elif inp.command == "start":
             if self.phase in (Phase.IDLE, Phase.STAND_DOWN, Phase.HANDED_BACK, Phase.FAILED):
                 self.offboard.new_command()
@@ -357,8 +362,6 @@ class Mission:
                 return self._mpc(ref, deck_z, False, events, actions, height)
 
         if self.phase == Phase.LAND:
-            if inp.command == "abort":
-                self._goto(Phase.ABORT, t_s, events, "operator abort")
             td = self._touchdown(v, fc, height, pad, t_s)
             if td is not None:
                 self.touchdown = td

@@ -205,3 +205,16 @@ def test_autostart_never_grabs_a_vehicle_already_flying():
     assert m.phase == Phase.IDLE
     d = m.update(MissionInputs(v, flying, None, False, False, command="start"), 2.0)
     assert m.phase == Phase.PRESTREAM or d.phase in (Phase.ARMING, Phase.PRESTREAM)
+
+
+def test_operator_abort_during_landing_climbs_to_safe_height_then_hands_back():
+    cfg = _cfg(search_height_m=4.0)
+    h = Harness(cfg=cfg, controller=PController(window_rad=-1.0))
+    h.run(200.0, until_phase="LAND")
+    h.commands[h.t_s + 0.01] = "abort"
+    h.run(30.0, until_phase="HANDED_BACK")
+    p = h.phases()
+    assert p[-3:] == ["LAND", "ABORT", "HANDED_BACK"], p
+    heights = [o.record["height_above_deck_m"] for _, o in h.outputs if o.phase == "ABORT"]
+    assert max(heights) >= cfg.mission.abort_height_m - 0.35
+    assert h.fc.mode == "HOLD"
