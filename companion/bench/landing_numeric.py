@@ -15,7 +15,8 @@ Set-up (one run per seed s = seed + i):
   (the model state one tick ahead), i.e. no model mismatch.
 * Controller at 20 Hz, landing requested from t = 0, with TRUE knowledge of the future deck motion: the
   deck tilt over the horizon is sampled from the sea itself (no forecaster), the deck height is the true
-  current one.  The standard baseline gets a seeded delay uniform in [0, 100] s.
+  current one.  The standard baseline (which ignores the tilt; it is given no forecast) gets a seeded
+  delay uniform in [0, 100] s.
 * Touchdown = first contact of the point with the deck plane (crossing time interpolated inside the 0.01 s
   step); its tilt arccos(cos b4 cos b5) is recorded.  A run that has not touched down after
   ``--time-cap-s`` (150 s) is a timeout: it counts in the denominator of every share and is reported.
@@ -94,9 +95,13 @@ def simulate_landing(cfg: MpcConfig, seed: int, heave: bool = False, vehicle: st
     decay = math.exp(-SUBSTEP_S / tau_s) if vehicle == "first-order" else 0.0
     vel_idx, pos_idx, acc_idx = (1, 4, 7, 10), (0, 3, 6, 9), (2, 5, 8, 11)
     prev_gap = None
+    sub_t = SUBSTEP_S * np.arange(1, n_sub + 1)
+    need_deck = cfg.controller == "mpc_ne"
     while t < time_cap_s:
-        m = sea.sample(t + horizon)
-        deck = DeckTilt(cfg.step_s, m.roll_rad, m.pitch_rad, True)
+        # One vectorised sea sample per tick: the horizon (for J2) and the substep instants (for contact).
+        m = sea.sample(t + (horizon if need_deck else np.zeros(1)))
+        ms = sea.sample(t + sub_t)
+        deck = DeckTilt(cfg.step_s, m.roll_rad, m.pitch_rad, True) if need_deck else None
         deck_z = float(m.heave_m[0]) if heave else 0.0
         ref = MpcReference(np.array([0.0, 0.0, deck_z - START_HEIGHT_M]), 0.0, deck_z)
         sol = ctrl.solve(state, ref, deck, True, t_s=t)
@@ -115,7 +120,9 @@ def simulate_landing(cfg: MpcConfig, seed: int, heave: bool = False, vehicle: st
                     new[pos_idx[i]] = state[pos_idx[i]] + v_sp[i] * SUBSTEP_S + (v - v_sp[i]) * tau_s * (1.0 - decay)
                     new[acc_idx[i]] = (v_sp[i] - new[vel_idx[i]]) / tau_s
             t_new = t + SUBSTEP_S
-            zp, roll, pitch, _ = _deck_plane_z(sea, t_new, new[0], new[3], heave)
+            roll, pitch = float(ms.roll_rad[k]), float(ms.pitch_rad[k])
+            zc = float(ms.heave_m[k]) if heave else 0.0
+            zp = zc - math.tan(pitch) * new[0] + math.tan(roll) * new[3] / math.cos(pitch)
             gap = zp - new[6]  # height of the point above the deck plane (m)
             if prev_gap is None:
                 zp0, _, _, _ = _deck_plane_z(sea, t, state[0], state[3], heave)

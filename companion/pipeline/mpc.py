@@ -202,8 +202,17 @@ class _Axis:
         self.lim = np.concatenate([np.full(mp, v_max), np.full(mp, a_max)])
         self.wl = np.concatenate([np.full(mp, w_v), np.full(mp, w_a)])
         self.u_max = float(u_max)
+        self.step_s = float(lifted.step_s)
         self.max_iterations = int(max_iterations)
         self.Gva = self.G[mp:]
+        self.K_aug = np.hstack([self.Kx, self.Kr[:, None], self.Ku[:, None]])  # U* = K_aug [x0, p*, u0]
+        # Carrot start: [U; v/a rows] = C_aug [x0, p, u0]; its p-column c_p gives the direction.
+        self.C_aug = np.vstack([self.K_aug, self.F[mp:] @ np.hstack([np.eye(3), np.zeros((3, 2))]) + self.Gva @ self.K_aug])
+        c_p = self.C_aug[:, 3]
+        self.C_p_sign = np.sign(c_p)
+        with np.errstate(divide="ignore"):
+            self.C_p_inv_abs = np.where(c_p != 0.0, 1.0 / np.abs(c_p), np.inf)
+        self.C_lim = np.concatenate([np.full(mc, self.u_max), self.lim])
 
     # J1 of one axis (quadratic + soft limits) for inputs U; returns (X, j_quadratic, j_soft)
     def cost(self, x0: np.ndarray, p_ref: float, u0: float, u: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -222,25 +231,49 @@ class _Axis:
 
     def unconstrained(self, x0: np.ndarray, p_ref: float, u0: float) -> np.ndarray:
         """Minimiser of UᵀHU + 2bᵀU (bounds and soft limits ignored): U* = Kx x0 + Kr p* + Ku u0."""
-        return self.Kx @ x0 + self.Kr * p_ref + self.Ku * u0
+        return self.K_aug @ np.array([x0[0], x0[1], x0[2], p_ref, u0])
 
     def carrot(self, x0: np.ndarray, p_ref: float, u0: float) -> np.ndarray:
         """A cheap start that (nearly) respects the limits: the unconstrained optimum towards the reference
         moved from the current position p0 by the largest fraction λ ∈ [0, 1] of (p* − p0) for which no jerk
         bound and no v/a soft limit is exceeded (limits already exceeded at λ = 0 are not made worse).
-        Everything is affine in λ, so λ is found in closed form."""
+        Inputs and predicted v/a are affine in λ, c0 + λ c1 with c1 = c_p (p* − p0), so λ is closed-form."""
         p0 = float(x0[0])
-        u_a = self.Kx @ x0 + self.Ku * u0 + self.Kr * p0
-        u_b = self.Kr * (p_ref - p0)
-        xva_a = self.F[self.mp:] @ x0 + self.Gva @ u_a
-        xva_b = self.Gva @ u_b
-        c0 = np.concatenate([u_a, xva_a])
-        c1 = np.concatenate([u_b, xva_b])
-        lim = np.maximum(np.concatenate([np.full(self.mc, self.u_max), self.lim]), np.abs(c0))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            bound = np.where(c1 > 0, (lim - c0) / c1, np.where(c1 < 0, (lim + c0) / -c1, np.inf))
-        lam = float(min(1.0, max(0.0, np.min(bound))))
-        return np.clip(u_a + lam * u_b, -self.u_max, self.u_max)
+        dp = float(p_ref) - p0
+        c0 = self.C_aug @ np.array([x0[0], x0[1], x0[2], p0, u0])
+        if dp == 0.0:
+            return np.clip(c0[: self.mc], -self.u_max, self.u_max)
+        # |c0 + λ c1| ≤ L with L = max(limit, |c0|): λ ≤ (L − sgn(c1)·c0) / |c1|.
+        sgn = self.C_p_sign if dp > 0 else -self.C_p_sign
+        room = np.maximum(self.C_lim, np.abs(c0)) - sgn * c0
+        lam = min(1.0, max(0.0, float(np.min(room * self.C_p_inv_abs)) / abs(dp)))
+        return np.clip(c0[: self.mc] + (lam * dp) * self.Kr, -self.u_max, self.u_max)
+
+    def rollout(self, x0: np.ndarray, p_target: float, position_gain: float) -> np.ndarray:
+        """A cheap start that respects the limits: a cascaded tracking law rolled out on the model in blocks
+        of 5 steps (jerk constant per block, propagated exactly): v* = clip(k_p (p_target − p), ±v_max),
+        a* = clip(8 (v* − v), ±a_max) (a* = 0 in the last two blocks), u = clip(0.8 (a* − a)/T_block, ±u_max);
+        the last (held) input is 0.
+        Used as the "descend" (a dive at the velocity limit: large k_p, target beneath the deck) and "wait"
+        starts of the non-convex z problem."""
+        p, v, a = float(x0[0]), float(x0[1]), float(x0[2])
+        block = 5
+        t = block * self.step_s
+        t2, t3 = t * t / 2.0, t * t * t / 6.0
+        vm, am, um = self.lim[0], self.lim[self.mp], self.u_max
+        ka = 0.8 / t
+        out = np.zeros(self.mc)
+        settle = self.mc - 2 * block  # the last two blocks bring the acceleration to 0 (held jerk is 0)
+        for k in range(0, self.mc - 1, block):
+            vt = min(max(position_gain * (p_target - p), -vm), vm)
+            at = min(max(8.0 * (vt - v), -am), am) if k < settle else 0.0
+            j = min(max(ka * (at - a), -um), um)
+            out[k: k + block] = j
+            p += v * t + a * t2 + j * t3
+            v += a * t + j * t2
+            a += j * t
+        out[-1] = 0.0
+        return out
 
     def solve(self, x0: np.ndarray, p_ref: float, u0: float) -> tuple[np.ndarray, int, str]:
         """Exact minimiser of the convex piecewise-quadratic axis problem; returns (U, iterations, status).
@@ -308,21 +341,38 @@ class _LandingSolver:
         mp, mc = axis.mp, axis.mc
         self.mp, self.mc = mp, mc
         self.M = solve_triangular(axis.L.T, np.eye(mc), lower=False)  # U = M y, M = L⁻ᵀ
-        g3w = axis.G @ self.M
-        g3w[mp:] /= axis.lim[:, None]  # v/a rows in units of their soft limit
-        self.G3w = g3w
-        self.Gpw_T = np.ascontiguousarray(g3w[:mp].T)
-        self.Gvaw_T = np.ascontiguousarray(g3w[mp:].T)
-        self._wl_scaled = axis.wl * axis.lim**2
-        self._inv_lim = np.concatenate([np.ones(mp), 1.0 / axis.lim])
         self.hd = float(cfg.wait_height_m)
-        self.lim = axis.lim
-        self.wl = axis.wl
+        # Branch constants of eq. 18 as s = a·h + c (σ(s) = f): upper a = −1/0.15, c = h_d/0.15; lower
+        # a = 1/0.01, c = −0.1/0.01.
+        self._up_a = -1.0 / landing_cost.UPPER_SCALE_M
+        self._up_c = self.hd / landing_cost.UPPER_SCALE_M
+        self._lo_a = 1.0 / landing_cost.LOWER_SCALE_M
+        self._lo_c = -landing_cost.LOWER_CENTRE_M / landing_cost.LOWER_SCALE_M
+        self._s_switch = self._up_a * landing_cost.SWITCH_HEIGHT_M + self._up_c
+        # Rows of the lifted map in whitened inputs, rescaled so that the objective needs few operations:
+        # position rows give the upper-branch sigmoid argument s = a_up (deck − z) + c_up directly, v/a rows
+        # are in units of their soft limit.
+        self._row_scale = np.concatenate([np.full(mp, -self._up_a), 1.0 / axis.lim])
+        g3w = (axis.G @ self.M) * self._row_scale[:, None]
+        self.G3w = g3w
+        self.Gp_T = np.ascontiguousarray(g3w[:mp].T)
+        self.Gva_T = np.ascontiguousarray(g3w[mp:].T)
+        self._wl_scaled = axis.wl * axis.lim**2
+        self._F_scaled = axis.F * self._row_scale[:, None]
+        # b̃ = L⁻¹ b is affine in v = [x0 (3), z_ref, u0]; c = e0ᵀWe0 + T u0² − ‖b̃‖² is quadratic in v.
+        linv = solve_triangular(axis.L, np.eye(mc), lower=True)
+        b_map = np.hstack([axis.GWF, -axis.GWr[:, None], np.zeros((mc, 1))])
+        b_map[0, 4] = -axis.t
+        self._bw_map = linv @ b_map
+        e_map = np.hstack([axis.F, -axis.r[:, None], np.zeros((3 * mp, 1))])
+        q = e_map.T @ (axis.W[:, None] * e_map)
+        q[4, 4] += axis.t
+        self._c_map = q
         self.algorithm = _ALGORITHMS[cfg.solver_algorithm]
         self.opt = nlopt.opt(self.algorithm, mc)
         self.opt.set_min_objective(self._objective)
         self.opt.set_ftol_rel(cfg.solver_ftol_rel)
-        # Per-solve data (set in solve()).
+        # Per-solve data (set in setup()).
         self._x0 = np.zeros(3 * mp)
         self._bw = np.zeros(mc)
         self._c = 0.0
@@ -331,41 +381,43 @@ class _LandingSolver:
         self._best_f = math.inf
         self._best_y = np.zeros(mc)
         self._evals = 0
-        # Constant pieces of the branch-wise sigmoid argument: s = a·h + c per branch (landing_cost eq. 18).
-        self._up_a = -1.0 / landing_cost.UPPER_SCALE_M
-        self._up_c = self.hd / landing_cost.UPPER_SCALE_M
-        self._lo_a = 1.0 / landing_cost.LOWER_SCALE_M
-        self._lo_c = -landing_cost.LOWER_CENTRE_M / landing_cost.LOWER_SCALE_M
 
     # objective in whitened coordinates, analytic gradient (NLopt callback signature)
     def _objective(self, y: np.ndarray, grad: np.ndarray) -> float:
-        """J1_z + soft limits + J2 at y, gradient into ``grad``.  Written for few numpy calls per evaluation:
-        J1's quadratic part is ‖y + b̃‖² − ‖b̃‖² + c; the v/a rows of G3w are pre-scaled by 1/limit so the
-        soft limits bind where |row| > 1; the common case "every predicted height on the upper branch of
-        eq. 18" uses scalar branch constants."""
+        """J1_z + soft limits + J2 at y, gradient into ``grad``.
+
+        Written for few numpy calls per evaluation: J1's quadratic part is ‖y + b̃‖² − ‖b̃‖² + c; the
+        position rows of the lifted map give the upper-branch sigmoid argument s directly and the v/a rows
+        are in units of their limit (soft limits bind where |row| > 1).  Heights on the lower branch of
+        eq. 18 (z̃ < 0.16 m) are converted back (h = (s − c_up)/a_up) and re-evaluated on that branch."""
         self._evals += 1
+        mp = self.mp
         x = self._x0 + self.G3w @ y
-        h = self._deck - x[: self.mp]
-        if h.min() >= landing_cost.SWITCH_HEIGHT_M:
-            f = expit(self._up_a * h + self._up_c)
-            a = self._up_a
+        s = x[:mp]
+        if s.max() <= self._s_switch:
+            f = expit(s)
+            fac = None
         else:
-            up = h >= landing_cost.SWITCH_HEIGHT_M
-            a = np.where(up, self._up_a, self._lo_a)
-            f = expit(a * h + np.where(up, self._up_c, self._lo_c))
+            h = (s - self._up_c) / self._up_a
+            low = h < landing_cost.SWITCH_HEIGHT_M
+            f = expit(np.where(low, self._lo_a * h + self._lo_c, s))
+            fac = np.where(low, self._lo_a / self._up_a, 1.0)
         wf = self._w * f
         yb = y + self._bw
         value = yb @ yb + self._c + wf.sum()
-        va = x[self.mp:]
+        va = x[mp:]
         hinge = va.max() > 1.0 or va.min() < -1.0
         if hinge:
             ex = np.maximum(np.abs(va) - 1.0, 0.0)
             value += self._wl_scaled @ (ex * ex)
         if grad.size:
-            # dJ2/dz = dJ2/dh · dh/dz = −α w f(1−f) a  (h = deck − z)
-            g = 2.0 * yb - self.Gpw_T @ ((wf - wf * f) * a)
+            q = wf - wf * f  # α w f(1 − f) = dJ2/ds
+            if fac is not None:
+                q *= fac
+            g = self.Gp_T @ q
+            g += 2.0 * yb
             if hinge:
-                g += self.Gvaw_T @ (2.0 * self._wl_scaled * ex * np.sign(va))
+                g += self.Gva_T @ (2.0 * self._wl_scaled * ex * np.sign(va))
             grad[:] = g
         value = float(value)
         if value < self._best_f:
@@ -374,12 +426,14 @@ class _LandingSolver:
         return value
 
     def setup(self, x0: np.ndarray, z_ref: float, u0: float, deck_z: float, tilt_weight: np.ndarray) -> None:
-        ax = self.axis
-        b = ax.linear_term(x0, z_ref, u0)
-        self._bw = solve_triangular(ax.L, b, lower=True)  # b̃ = L⁻¹ b
-        e0 = ax.F @ x0 - ax.r * z_ref
-        self._c = float(e0 @ (ax.W * e0) + ax.t * u0 * u0) - float(self._bw @ self._bw)
-        self._x0 = (ax.F @ x0) * self._inv_lim
+        """Load one problem: z-axis state x0 [z, vz, az] (NED), J1 reference, previous jerk, deck height,
+        α_L(b4² + b5²) at steps 1..Mp."""
+        v = np.array([x0[0], x0[1], x0[2], z_ref, u0])
+        self._bw = self._bw_map @ v
+        self._c = float(v @ self._c_map @ v) - float(self._bw @ self._bw)
+        x = self._F_scaled @ x0
+        x[: self.mp] += self._up_a * deck_z + self._up_c  # s = a_up·deck + c_up − a_up·z
+        self._x0 = x
         self._deck = float(deck_z)
         self._w = tilt_weight
 
@@ -408,29 +462,35 @@ class _LandingSolver:
 
     def min_height(self, y: np.ndarray) -> float:
         """Lowest predicted height above the deck (m) of the plan y (after :meth:`setup`)."""
-        return float(self._deck - np.max(self._x0[: self.mp] + self.G3w[: self.mp] @ y))
+        s_max = float(np.max(self._x0[: self.mp] + self.G3w[: self.mp] @ y))
+        return (s_max - self._up_c) / self._up_a
 
-    def solve(self, warm: np.ndarray | None, descend: np.ndarray, wait: np.ndarray) -> tuple[np.ndarray, float, int, str]:
+    def solve(self, warm: np.ndarray | None, descend, wait) -> tuple[np.ndarray, float, int, str]:
         """Basin-guarded solve; returns (U, objective, evaluations, status).
 
-        With a warm start: NLopt from it (``solver_max_evals``); then one probe (``solver_probe_evals``) from
-        the start of the other basin — "wait" if the warm plan dips below h_d − 0.3 m within the horizon
-        (it is descending), else "descend"; the probe is continued with the rest of the budget only if it is
-        already better.  Without a warm start (first tick) both "descend" and "wait" get the full budget.
+        NLopt from the warm start (``solver_max_evals``); then probes (``solver_probe_evals`` each) from the
+        starts of the other basins: "descend" unless the warm plan already reaches the deck (z̃ < 0.1 m) within
+        the horizon, "wait" if it dips below h_d − 0.3 m (both while it is part-way down).  A probe is
+        continued with the rest of the budget only if it is already better than the warm start.  Without a warm start (first tick) "wait" takes the warm start's place.
+        ``descend`` and ``wait`` are callables returning the start inputs (only the needed one is built).
         """
         cfg = self.cfg
         self._evals = 0
         lt = self.axis.L.T
+        name_w = "warm"
         if warm is None:
-            runs = [("descend", *self._run(lt @ descend, cfg.solver_max_evals)),
-                    ("wait", *self._run(lt @ wait, cfg.solver_max_evals))]
-        else:
-            name_w, (y_w, f_w, c_w) = "warm", self._run(lt @ warm, cfg.solver_max_evals)
-            descending = self.min_height(y_w) < self.hd - 0.3
-            name_p, start_p = ("wait", wait) if descending else ("descend", descend)
-            y_p, f_p, c_p = self._run(lt @ start_p, cfg.solver_probe_evals)
-            runs = [(name_w, y_w, f_w, c_w)]
-            if f_p < f_w and c_p == nlopt.MAXEVAL_REACHED:
+            name_w, warm = "wait", wait()
+        y_w, f_w, c_w = self._run(lt @ warm, cfg.solver_max_evals)
+        runs = [(name_w, y_w, f_w, c_w)]
+        lowest = self.min_height(y_w)
+        probes = []
+        if lowest > landing_cost.LOWER_CENTRE_M:
+            probes.append(("descend", descend))  # not on the deck within the horizon: try diving
+        if lowest < self.hd - 0.3:
+            probes.append(("wait", wait))  # going through the barrier: try aborting
+        for name_p, start_p in probes:
+            y_p, f_p, c_p = self._run(lt @ start_p(), cfg.solver_probe_evals)
+            if f_p < runs[0][2] and c_p == nlopt.MAXEVAL_REACHED:
                 y2, f2, c2 = self._run(y_p, max(cfg.solver_max_evals - cfg.solver_probe_evals, 1))
                 if f2 <= f_p:
                     y_p, f_p, c_p = y2, f2, c2
@@ -609,7 +669,15 @@ class MpcNe:
             raise ValueError("invalid MpcConfig: " + "; ".join(f"{k}: {m}" for k, m in problems))
         self.cfg = cfg
         self.axes = _make_axes(cfg)
+        self.lifted = lifted_axis(cfg.step_s, cfg.prediction_steps, cfg.control_steps)
         self.landing_solver = _LandingSolver(self.axes[2], cfg)
+        # Column-stacked per-axis data for evaluating all four axes at once.
+        self._w_all = np.stack([ax.W for ax in self.axes], axis=1)
+        self._lim_all = np.stack([ax.lim for ax in self.axes], axis=1)
+        self._wl_all = np.stack([ax.wl for ax in self.axes], axis=1)
+        self._t_all = np.array([ax.t for ax in self.axes])
+        self._umax_all = np.array([ax.u_max for ax in self.axes])
+        self._r_col = self.axes[0].r[:, None]
         self._times = cfg.step_s * np.arange(1, cfg.prediction_steps + 1)
         self.last_landing_problem: LandingProblem | None = None
         self.reset()
@@ -632,8 +700,9 @@ class MpcNe:
         if not ok:
             return self._fallback(data[0], reason)
         x0, pos, heading_ref, deck_z = data
-        mode = self._landing_mode(x0, pos, deck, landing)
-        return self._solve_mode(x0, pos, heading_ref, deck_z, deck, mode, t_s)
+        w = self._tilt_weight(deck) if landing else None
+        mode = self._landing_mode(x0, pos, w, landing)
+        return self._solve_mode(x0, pos, heading_ref, deck_z, w, mode, t_s)
 
     # ---------------------------------------------------------------- internals
 
@@ -660,20 +729,30 @@ class MpcNe:
         return True, None, (x0, pos, heading_ref, deck_z)
 
     def _tilt_weight(self, deck: DeckTilt | None) -> np.ndarray | None:
-        """α_L (b4² + b5²) at t + mΔ, m = 1..Mp, or None when the forecast is unusable."""
+        """α_L (b4² + b5²) at t + mΔ, m = 1..Mp, or None when the forecast is unusable (missing, not ready,
+        non-finite).  A forecast on the MPC's own grid is sliced; any other grid is interpolated
+        (:meth:`DeckTilt.sample`, end values held)."""
         if deck is None or not deck.ready:
             return None
+        mp = self.cfg.prediction_steps
         try:
-            roll, pitch = deck.sample(self._times)
+            roll = np.asarray(deck.roll_rad, dtype=float)
+            pitch = np.asarray(deck.pitch_rad, dtype=float)
+            if roll.ndim == 1 and roll.shape == pitch.shape and roll.size > mp and deck.step_s == self.cfg.step_s:
+                roll, pitch = roll[1: mp + 1], pitch[1: mp + 1]
+            else:
+                if not (float(deck.step_s) > 0.0):
+                    return None
+                roll, pitch = deck.sample(self._times)
         except (TypeError, ValueError):
             return None
-        w = self.cfg.alpha_landing * landing_cost.tilt_weight(roll, pitch)
-        if w.shape != self._times.shape or not np.all(np.isfinite(w)) or not (deck.step_s > 0):
+        w = self.cfg.alpha_landing * (roll * roll + pitch * pitch)
+        if w.shape != self._times.shape or not np.isfinite(w.sum()):
             return None
         return w
 
-    def _landing_mode(self, x0, pos, deck, landing) -> str:
-        """"off" (no landing), "hold" (landing requested, J2 not yet allowed) or "j2"."""
+    def _landing_mode(self, x0, pos, w, landing) -> str:
+        """"off" (no landing), "hold" (landing requested, J2 not allowed yet) or "j2"; ``w`` the tilt weight."""
         if not landing:
             self._gate_open = False
             return "off"
@@ -682,9 +761,8 @@ class MpcNe:
         speed = math.hypot(x0[1], x0[4])
         k = cfg.landing_gate_hysteresis if self._gate_open else 1.0
         gate = err <= k * cfg.landing_xy_error_max_m and speed <= k * cfg.landing_horizontal_speed_max_m_s
-        usable = self._tilt_weight(deck) is not None
         self._gate_open = gate
-        return "j2" if gate and usable else "hold"
+        return "j2" if gate and w is not None else "hold"
 
     def _warm(self, t_s):
         """(shift in steps, previous inputs shifted (Mc, 4) or None, u0 (4,))."""
@@ -703,75 +781,79 @@ class MpcNe:
         shifted = np.concatenate([prev[shift:], np.repeat(prev[-1:], shift, axis=0)], axis=0)
         return shift, shifted, u0
 
-    def _solve_mode(self, x0, pos, heading_ref, deck_z, deck, mode, t_s, descend_blind: bool = False) -> MpcSolution:
+    def _solve_mode(self, x0, pos, heading_ref, deck_z, w, mode, t_s) -> MpcSolution:
+        """Solve all four axes for a landing mode ("off", "hold", "j2", "descend" = blind descent of the
+        standard baseline) with tilt weight ``w`` (J2 only in "j2")."""
         cfg = self.cfg
+        mp = cfg.prediction_steps
         ax_x, ax_y, ax_z, ax_h = self.axes
         _, warm, u0 = self._warm(t_s)
-        xs, ys, zs, hs = x0[0:3], x0[3:6], x0[6:9], x0[9:12]
-        heading_target = hs[0] + _wrap(heading_ref - hs[0])
+        zs = x0[6:9]
+        heading_target = x0[9] + _wrap(heading_ref - x0[9])
+        if mode in ("j2", "descend"):
+            z_ref = deck_z + cfg.landing_reference_below_deck_m
+        elif mode == "hold":
+            z_ref = min(pos[2], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
+        else:
+            z_ref = pos[2]
+        refs = np.array([pos[0], pos[1], z_ref, heading_target])
+        x0s = x0.reshape(4, 3).T  # (3, 4): column = axis state [p, v, a]
+        u = np.empty((cfg.control_steps, 4))
         iterations = 0
         statuses = []
-        u = np.empty((cfg.control_steps, 4))
-        for i, (ax, s, ref) in enumerate(((ax_x, xs, pos[0]), (ax_y, ys, pos[1]), (ax_h, hs, heading_target))):
-            col = 3 if i == 2 else i
-            ui, it, st = ax.solve(s, ref, u0[col])
-            u[:, col] = ui
-            iterations += it
-            if st != "closed_form":
-                statuses.append(f"{'xyh'[i]}:{st}")
-        j2 = 0.0
+        for i in (0, 1, 3):
+            u[:, i] = self.axes[i].unconstrained(x0s[:, i], refs[i], u0[i])
         self.last_landing_problem = None
         if mode == "j2":
-            w = self._tilt_weight(deck)
-            z_ref = deck_z + cfg.landing_reference_below_deck_m
             hold_ref = min(zs[0], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
-            u_desc = ax_z.carrot(zs, z_ref, u0[2])
-            u_wait = ax_z.carrot(zs, hold_ref, u0[2])
             solver = self.landing_solver
             solver.setup(zs, z_ref, u0[2], deck_z, w)
-            uz, fz, evals, st = solver.solve(None if warm is None else warm[:, 2], u_desc, u_wait)
+            dive_ref = deck_z + cfg.landing_reference_below_deck_m + 1.0
+            uz, fz, evals, st = solver.solve(None if warm is None else warm[:, 2],
+                                             lambda: ax_z.rollout(zs, dive_ref, 10.0),
+                                             lambda: ax_z.rollout(zs, hold_ref, 2.5))
             iterations += evals
             statuses.append(st)
             u[:, 2] = uz
             self.last_landing_problem = LandingProblem(zs.copy(), z_ref, float(u0[2]), deck_z, w, uz.copy(), fz)
         else:
-            if mode == "descend":
-                z_ref = deck_z + cfg.landing_reference_below_deck_m
-            elif mode == "hold":
-                z_ref = min(pos[2], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
-            else:
-                z_ref = pos[2]
             uz, it, st = ax_z.solve(zs, z_ref, u0[2])
             u[:, 2] = uz
             iterations += it
             if st != "closed_form":
                 statuses.append(f"z:{st}")
-        # Predicted states and costs.
-        states = np.empty((cfg.prediction_steps + 1, 12))
-        states[0] = x0
-        mp = cfg.prediction_steps
-        j1 = 0.0
-        refs = (pos[0], pos[1], z_ref, heading_target)
-        inits = (xs, ys, zs, hs)
-        for i, ax in enumerate(self.axes):
-            xi, jq, js = ax.cost(inits[i], refs[i], u0[i], u[:, i])
-            states[1:, 3 * i] = xi[:mp]
-            states[1:, 3 * i + 1] = xi[mp: 2 * mp]
-            states[1:, 3 * i + 2] = xi[2 * mp:]
-            j1 += jq + js
+        # All four predictions at once: X (3Mp, 4) = F x0 + G U.
+        lifted = self.lifted
+        xs = lifted.F @ x0s + lifted.G @ u
+        viol = (np.abs(xs[mp:]) > self._lim_all).any(axis=0) | (np.abs(u) > self._umax_all).any(axis=0)
+        for i in (0, 1, 3):
+            if viol[i]:
+                ui, it, st = self.axes[i].solve(x0s[:, i], refs[i], u0[i])
+                u[:, i] = ui
+                xs[:, i] = lifted.F @ x0s[:, i] + lifted.G @ ui
+                iterations += it
+                statuses.append(f"{'xy?h'[i]}:{st}")
+        # J1 of every axis (quadratic + soft limits) and J2.
+        e = xs - self._r_col * refs
+        h = np.diff(u, axis=0, prepend=u0[None, :])
+        ex = np.maximum(np.abs(xs[mp:]) - self._lim_all, 0.0)
+        j1 = float((self._w_all * e * e).sum() + (self._t_all * (h * h)).sum() + (self._wl_all * ex * ex).sum())
+        j2 = 0.0
         if mode == "j2":
-            j2 = float(self.last_landing_problem.tilt_weight @ landing_cost.landing_weight(deck_z - states[1:, 6], cfg.wait_height_m))
-        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(states)) and math.isfinite(j1) and math.isfinite(j2)):
+            j2 = float(w @ landing_cost.landing_weight(deck_z - xs[:mp, 2], cfg.wait_height_m))
+        states = np.empty((mp + 1, 12))
+        states[0] = x0
+        states[1:] = xs.reshape(3, mp, 4).transpose(1, 2, 0).reshape(mp, 12)
+        if not (np.isfinite(j1) and np.isfinite(j2) and np.isfinite(states.sum()) and np.isfinite(u.sum())):
             return self._fallback(x0, "solver produced a non-finite plan")
-        k = min(cfg.setpoint_lookahead_steps, cfg.prediction_steps)
+        k = min(cfg.setpoint_lookahead_steps, mp)
         vel = np.array([states[k, 1], states[k, 4], states[k, 7]])
-        yaw_rate = float(states[k, 10])
-        vel, yaw_rate = self._clip(vel, yaw_rate)
+        vel, yaw_rate = self._clip(vel, float(states[k, 10]))
         self._prev_u = u.copy()
         self._prev_u0 = u0.copy()
         self._prev_t = None if t_s is None else float(t_s)
         status = mode if not statuses else mode + " " + " ".join(statuses)
-        return MpcSolution(vel, yaw_rate, states, u, float(j1), j2, int(iterations), status, None, True, mode == "j2")
+        return MpcSolution(vel, yaw_rate, states, u, j1, j2, int(iterations), status, None, True, mode == "j2")
 
     def _clip(self, vel: np.ndarray, yaw_rate: float) -> tuple[np.ndarray, float]:
         cfg = self.cfg
