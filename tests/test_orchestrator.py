@@ -185,3 +185,16 @@ def test_refused_audit_never_touches_the_vehicle(tmp_path):
     assert asyncio.run(main()) == 3
     assert fc.commands == [] and fc.sent == []
     assert any("Return" in e and "REFUSE" in e for _, e in read_events(rec.dir))
+
+
+def test_run_with_a_bad_config_exits_2_before_touching_the_vehicle(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("version: 1\nsafety:\n  deadman_s: -1\nmission:\n  unknown_key: 3\n")
+    p = subprocess.run([sys.executable, "-m", "companion", "run", "--config", str(bad), "--record-dir", str(tmp_path / "r")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert "safety.deadman_s" in p.stderr and "mission.unknown_key" in p.stderr and ":3:" in p.stderr
+    assert not (tmp_path / "r").exists(), "a run directory was created for a bad config"
