@@ -79,3 +79,16 @@ def test_core_lands_in_lockstep_against_the_sitl_world(tmp_path):
     td = report["touchdown"]
     assert td["tilt_deg"] < 20.0 and td["offset_m"] < 0.6
     assert report["loop"]["mpc_fallbacks"] == 0
+
+
+def test_campaign_statistics():
+    from companion.commands.sim import campaign_stats
+
+    def r(landed, tilt, attempts=1):
+        return {"landed": landed, "attempts": attempts,
+                "touchdown": {"tilt_deg": tilt, "sink_m_s": 1.0, "offset_m": 0.2, "time_since_ready_s": 5.0}}
+
+    s = campaign_stats([r(True, 3.0), r(True, 12.0, 2), r(False, 30.0), r(True, 25.0)])
+    assert s["runs"] == 4 and s["landed"] == 3 and s["success"] == 2
+    assert s["share_under_deg"] == {"5": 0.25, "10": 0.25, "15": 0.5, "20": 0.5}
+    assert s["tilt_deg"]["median"] == 12.0 and s["attempts_mean"] == 1.25

@@ -45,6 +45,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--truth-deck", action="store_true",
                         help="with --lockstep: feed the true deck pose (+ noise) instead of rendering the camera")
     parser.add_argument("--duration-s", type=float, default=300.0, help="with --lockstep: simulated time limit")
+    parser.add_argument("--seeds", type=int, default=0,
+                        help="with --lockstep: a campaign over seeds 1..N, printing landing statistics (DESIGN.md §7)")
 
 
 # ---------------------------------------------------------------------------------------------------- lockstep
@@ -331,6 +333,51 @@ def format_report(r: dict) -> str:
     return "\n".join(lines)
 
 
+def campaign_stats(reports: list[dict]) -> dict:
+    """Landing statistics of a campaign (DESIGN.md §7): success = landed with deck tilt < 20°; shares of touchdowns
+    under 5/10/15/20°; medians of sink speed, offset and time since the forecast was ready."""
+    import numpy as np
+
+    tds = [r["touchdown"] for r in reports if r.get("landed") and r.get("touchdown")]
+    tilt = np.array([t["tilt_deg"] for t in tds])
+    n = len(reports)
+
+    def med(key):
+        v = [t[key] for t in tds if t.get(key) is not None]
+        return round(float(np.median(v)), 3) if v else None
+
+    return {"runs": n, "landed": len(tds), "success": int(np.sum(tilt < 20.0)) if len(tilt) else 0,
+            "share_under_deg": {str(d): round(float(np.sum(tilt < d)) / n, 3) if n else 0.0 for d in (5, 10, 15, 20)},
+            "tilt_deg": {"median": round(float(np.median(tilt)), 2) if len(tilt) else None,
+                         "max": round(float(np.max(tilt)), 2) if len(tilt) else None},
+            "sink_m_s_median": med("sink_m_s"), "offset_m_median": med("offset_m"),
+            "time_since_ready_s_median": med("time_since_ready_s"),
+            "attempts_mean": round(float(np.mean([r["attempts"] for r in reports])), 2) if reports else None}
+
+
+def _campaign(base, args, record_dir: str) -> int:
+    reports = []
+    for seed in range(1, args.seeds + 1):
+        r = run_lockstep(base, args.scenario, seed, args.duration_s, camera=not args.truth_deck)
+        reports.append(r)
+        td = r["touchdown"] or {}
+        if not args.json:
+            print(f"seed {seed}: {'landed' if r['landed'] else 'NOT landed'} ({r['final_phase']}, {r['attempts']} attempt(s))"
+                  + (f", tilt {td['tilt_deg']:.2f} deg, sink {td['sink_m_s']:.2f} m/s, offset {td['offset_m']:.2f} m"
+                     if td else ""), flush=True)
+    stats = campaign_stats(reports)
+    if args.json:
+        print(json.dumps({"scenario": args.scenario, "mode": "lockstep", "camera": not args.truth_deck, **stats,
+                          "runs_detail": reports}, indent=2))
+    else:
+        print(f"campaign {args.scenario} ({'camera' if not args.truth_deck else 'truth deck'}), {stats['runs']} runs: "
+              f"{stats['landed']} landed, {stats['success']} under 20 deg; shares under 5/10/15/20 deg: "
+              + "/".join(f"{v:.0%}" for v in stats["share_under_deg"].values())
+              + f"; median tilt {stats['tilt_deg']['median']} deg, sink {stats['sink_m_s_median']} m/s, "
+                f"offset {stats['offset_m_median']} m, {stats['time_since_ready_s_median']} s after ready")
+    return 0 if stats["landed"] == stats["runs"] else 1
+
+
 def main(args: argparse.Namespace) -> int:
     path = args.config or str(default_config_path())
     try:
@@ -349,6 +396,8 @@ def main(args: argparse.Namespace) -> int:
         return 2
     record_dir = args.record_dir or base.recorder.directory
     Path(record_dir).mkdir(parents=True, exist_ok=True)
+    if args.lockstep and args.seeds > 0:
+        return _campaign(base, args, record_dir)
     if args.lockstep:
         report = run_lockstep(base, args.scenario, args.seed, args.duration_s, camera=not args.truth_deck,
                               record_dir=record_dir)
