@@ -79,6 +79,7 @@ def test_mavsdk_adapter_flies_the_sitl(sitl, method):
             await asyncio.sleep(0.05)
         end = ap.vehicle.get().value
         mode_offboard = ap.status.get().value.flight_mode
+        thrust = ap.status.get().value.thrust_fraction
         sitl.inject("pilot_takeover", mode="POSCTL")
         for _ in range(40):
             await asyncio.sleep(0.05)
@@ -87,9 +88,10 @@ def test_mavsdk_adapter_flies_the_sitl(sitl, method):
         mode_pilot = ap.status.get().value.flight_mode
         assert await ap.hold()
         await ap.close()
-        return rates, params, start, end, mode_offboard, mode_pilot
+        return rates, params, start, end, mode_offboard, mode_pilot, thrust
 
-    rates, params, start, end, mode_offboard, mode_pilot = asyncio.run(main())
+    rates, params, start, end, mode_offboard, mode_pilot, thrust = asyncio.run(main())
+    assert 0.05 < thrust < 1.0, thrust  # VFR_HUD throttle while flying
     assert rates["position"] >= 30 and rates["attitude"] >= 30 and rates["landed_state"] >= 5  # asked: 50, 50, 10
     assert rates["heartbeat"] >= 5, "HEARTBEAT rate request (fast mode-change detection) not honoured"
     assert set(params) == {"COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RC_OVERRIDE"} and params["COM_OF_LOSS_T"] == 1.0

@@ -3,7 +3,7 @@
 - :class:`MavsdkAutopilot` — PX4 over MAVLink through MAVSDK 4 (``mavsdk.asyncio``).  MAVSDK is configured as a
   companion computer, so it sends our own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) once a second.  Telemetry is read
   with the MavlinkDirect plugin's message callbacks (HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE_QUATERNION,
-  EXTENDED_SYS_STATE, SYS_STATUS, BATTERY_STATUS) straight into latest-value mailboxes on MAVSDK's callback thread
+  EXTENDED_SYS_STATE, SYS_STATUS, BATTERY_STATUS, VFR_HUD for the throttle) straight into latest-value mailboxes on MAVSDK's callback thread
   (no queue), at the rates we ask for with MAV_CMD_SET_MESSAGE_INTERVAL (511).  Setpoints:
 
   * ``local_ned`` (default): SET_POSITION_TARGET_LOCAL_NED, frame MAV_FRAME_LOCAL_NED (1), type_mask 0x05C7 (1479:
@@ -194,6 +194,7 @@ class MavsdkAutopilot:
         self._mode = "UNKNOWN"
         self._landed_state = 0
         self._battery = float("nan")
+        self._thrust = float("nan")
         self._att_q = (1.0, 0.0, 0.0, 0.0)
         self._yaw_rate = 0.0
         self._last_vel: tuple[float, np.ndarray] | None = None
@@ -223,7 +224,7 @@ class MavsdkAutopilot:
         self._offboard = OffboardAsync(system)
         self._param = ParamAsync(system)
         for name in ("HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "EXTENDED_SYS_STATE", "SYS_STATUS",
-                     "BATTERY_STATUS"):
+                     "BATTERY_STATUS", "VFR_HUD"):
             self._subs.append(self._direct.subscribe_message(name, self._on_message))
         self._on_event(f"autopilot: connected to system {self.target_system} on {self.cfg.connection_url}")
 
@@ -298,6 +299,10 @@ class MavsdkAutopilot:
                 rem = int(f.get("battery_remaining", -1))
                 if rem >= 0:
                     self._battery = rem / 100.0
+            elif name == "VFR_HUD":
+                thr = f.get("throttle")
+                if thr is not None:
+                    self._thrust = max(0.0, min(1.0, float(thr) / 100.0))
             elif name == "ATTITUDE_QUATERNION":
                 self._att_q = (float(f["q1"]), float(f["q2"]), float(f["q3"]), float(f["q4"]))
                 self._yaw_rate = float(f.get("yawspeed", 0.0))
@@ -316,9 +321,9 @@ class MavsdkAutopilot:
             if name == "LOCAL_POSITION_NED":
                 for listener in self.vehicle_listeners:
                     listener(state)
-            if name in ("HEARTBEAT", "EXTENDED_SYS_STATE", "SYS_STATUS", "BATTERY_STATUS"):
+            if name in ("HEARTBEAT", "EXTENDED_SYS_STATE", "SYS_STATUS", "BATTERY_STATUS", "VFR_HUD"):
                 self.status.put(FlightControllerStatus(now, self._armed, self._mode, self._landed_state, self._battery,
-                                                       True, float("nan"), self._boot_ms), now)
+                                                       True, self._thrust, self._boot_ms), now)
 
     # ------------------------------------------------------------------ commands
     def _command_msg(self, command: int, *params: float):
