@@ -255,8 +255,16 @@ class Daemon:
         self._install_signals(loop)
         code = EXIT_OK
         try:
+            pre = asyncio.ensure_future(self.preflight())
+            stop = asyncio.ensure_future(self._stop.wait())
+            await asyncio.wait({pre, stop}, return_when=asyncio.FIRST_COMPLETED)
+            if not pre.done():  # SIGTERM/SIGINT while connecting: nothing was commanded yet
+                pre.cancel()
+                self.notifier.stopping("stopped before the mission started")
+                return EXIT_OK
+            stop.cancel()
             try:
-                ok = await self.preflight()
+                ok = pre.result()
             except Exception as exc:
                 self.event(f"preflight failed: {exc}")
                 self.notifier.stopping(f"preflight failed: {exc}")

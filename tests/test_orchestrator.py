@@ -198,3 +198,30 @@ def test_run_with_a_bad_config_exits_2_before_touching_the_vehicle(tmp_path):
     assert p.returncode == 2
     assert "safety.deadman_s" in p.stderr and "mission.unknown_key" in p.stderr and ":3:" in p.stderr
     assert not (tmp_path / "r").exists(), "a run directory was created for a bad config"
+
+
+def test_sigterm_while_connecting_to_a_missing_autopilot_exits_cleanly(tmp_path):
+    """No vehicle on the port: `companion run` waits for it; SIGTERM ends it at once, exit 0, nothing commanded."""
+    import signal
+    import socket
+    import subprocess
+    import sys
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"version: 1\nautopilot:\n  connection_url: udpin://127.0.0.1:{port}\n  connect_timeout_s: 60.0\n"
+                   f"recorder:\n  directory: {tmp_path / 'runs'}\n")
+    p = subprocess.Popen([sys.executable, "-m", "companion", "run", "--config", str(cfg)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    t_end = time.monotonic() + 30
+    while time.monotonic() < t_end and not (tmp_path / "runs").exists():
+        time.sleep(0.1)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=20)
+    assert p.returncode == 0, err[-2000:]  # within 20 s although connect_timeout_s is 60: SIGTERM ended the wait
+    run = next((tmp_path / "runs").iterdir())
+    assert any("SIGTERM" in e for _, e in read_events(run))

@@ -37,7 +37,7 @@ def _quick(args: argparse.Namespace) -> int:
     obs = camera_observations(make_sea("paper-harsh", args.seed or 0), 180.0, seed=args.seed or 0)
     write_deck_csv(str(path), obs, comment="companion demo --quick: paper-harsh deck, 180 s, camera-like observations")
     print(f"companion demo --quick: wrote {len(obs.t_s)} deck observations to {path}; running companion predict")
-    return cli_main(["predict", str(path)])
+    return cli_main(["predict", "--input", str(path)])
 
 
 def main(args: argparse.Namespace) -> int:
