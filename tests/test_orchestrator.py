@@ -163,8 +163,9 @@ def test_stalled_loop_trips_the_deadman_which_zeroes_and_hands_back(tmp_path):
     msgs = [(t, m) for t, m in listener.got]
     assert sum(m.startswith(b"READY=1") for _, m in msgs) == 1
     pets = [t for t, m in msgs if m == b"WATCHDOG=1"]
+    t_fault = next(t for t, e in read_events(rec.dir) if "FAULT INJECTION" in e)
     assert pets and min(pets) < stall["t0"]
-    assert not [t for t in pets if t > stall["t0"] + 0.1], "watchdog petted by an unhealthy loop"
+    assert not [t for t in pets if t > t_fault], "watchdog petted by an unhealthy loop"
     assert d.deadman.state == "handed_back" and d.core.phase.value == "STAND_DOWN"
     assert fc.mode == "HOLD"
     ev = [e for _, e in read_events(rec.dir)]
