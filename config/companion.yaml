@@ -4,7 +4,7 @@
 # Regenerate this file with: companion config-defaults > config/companion.yaml
 version: 1
 forecast:
-  model: fft_kalman
+  model: auto
   horizon_s: 1.0
   step_s: 0.01
   window_s: 60.0
@@ -33,12 +33,13 @@ forecast:
   ready_fast_window_s: 1.0
   ready_min_scored_s: 2.0
   score_interval_s: 0.1
-  ar_order: 40
-  ar_rate_hz: 5.0
+  ar_order: 30
+  ar_rate_hz: 10.0
   ar_window_s: 60.0
   ar_refit_interval_s: 1.0
-  ar_ridge: 0.0001
-  auto_window_s: 20.0
+  ar_ridge: 1.0e-06
+  auto_window_s: 12.0
+  auto_switch_ratio: 0.8
 mpc:
   controller: mpc_ne
   step_s: 0.01
@@ -69,6 +70,7 @@ mpc:
   jerk_max_m_s3: 100.0
   heading_jerk_max_rad_s3: 100.0
   landing_reference_below_deck_m: 0.3
+  landing_reference_max_step_m: 1.2
   landing_xy_error_max_m: 0.3
   landing_horizontal_speed_max_m_s: 0.3
   landing_gate_hysteresis: 2.0

@@ -49,7 +49,7 @@ def test_json_shape_counts_and_readiness(deck_csv, capsys):
     log = read_deck_csv(str(deck_csv))
     assert res["observations"] == len(log.t_s) == 1200
     assert res["missing"] == log.missing > 0
-    assert res["model"] == "fft_kalman"
+    assert res["model"] == "auto"  # the default
 
 
 def test_horizons_model_and_output_options(deck_csv, tmp_path, capsys):

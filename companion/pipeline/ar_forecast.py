@@ -5,13 +5,15 @@ AR(p) (:class:`ArForecaster`), per axis:
 - the observations are put on a uniform grid at ``ar_rate_hz`` (grid point value = linear interpolation between
   the two valid observations around it; a gap longer than 2 s restarts the grid);
 - every ``ar_refit_interval_s`` the coefficients of z_k = Σ_{j=1..p} a_j z_{k−j} + e_k (z = value − window mean)
-  are fitted by ridge-regularised least squares over the last ``ar_window_s`` of the grid;
-  σ_e² = mean squared one-step residual;
+  are fitted by ridge-regularised least squares over the last ``ar_window_s`` of the grid (ridge
+  ``ar_ridge`` × mean diagonal of the normal matrix, raised tenfold until the fitted AR filter is stable, i.e.
+  its companion matrix has no root outside the unit circle); σ_e² = mean squared one-step residual;
 - forecast: the recursion run forward from the latest grid values (observations newer than the last grid point
   are not lost: the grid reaches the last valid observation's time within 1/ar_rate_hz), linearly interpolated
   at the requested times; variance σ_e² Σ_{j<k} ψ_j² with ψ the impulse response of the AR filter.
-- outliers: an observation farther than 5 σ_e from the AR one-step prediction is treated as missing (at most 5
-  in a row).
+- outliers: an observation farther than 5·max(σ_e, recent RMS one-step error) from the AR one-step prediction
+  is treated as missing (at most 5 in a row); the recent RMS (exponential, ≈ 30 samples) keeps the gate open
+  when the grid-rate σ_e understates the error at the observation times.
 
 Persistence (:class:`PersistenceForecaster`): the last valid observation held; variance (σ_v τ)² capped at
 2·var(signal), with σ_v² the mean squared rate of change between successive observations.
@@ -56,6 +58,7 @@ class _ArAxis:
         self.psi2_cum: np.ndarray | None = None
         self.next_fit = -math.inf
         self.rejected = 0
+        self.e2_avg = 0.0
 
     @property
     def fitted(self) -> bool:
@@ -90,9 +93,11 @@ class _ArAxis:
             return False
         if self.fitted and self.n >= self.p and t_s - self.last_t < GAP_RESTART_S:
             e = y - self.one_step(t_s)
-            if e * e > AR_OUTLIER_SIGMA**2 * self.sigma2 and self.rejected < AR_MAX_REJECTIONS:
+            e2 = e * e
+            if e2 > AR_OUTLIER_SIGMA**2 * max(self.sigma2, self.e2_avg) and self.rejected < AR_MAX_REJECTIONS:
                 self.rejected += 1
                 return False
+            self.e2_avg += (e2 - self.e2_avg) / 30.0
         self.rejected = 0
         if not math.isfinite(self.last_t) or t_s - self.last_t > GAP_RESTART_S:
             self.t0 = t_s
@@ -122,8 +127,18 @@ class _ArAxis:
         x = np.lib.stride_tricks.sliding_window_view(z[:-1], p)[:, ::-1]
         target = z[p:]
         g = x.T @ x
-        lam = self.ridge * (np.trace(g) / p + 1e-12)
-        coef = np.linalg.solve(g + lam * np.eye(p), x.T @ target)
+        xt = x.T @ target
+        scale = np.trace(g) / p + 1e-12
+        ridge = self.ridge
+        comp = np.zeros((p, p))
+        comp[1:, :-1] = np.eye(p - 1)
+        for _ in range(6):
+            coef = np.linalg.solve(g + ridge * scale * np.eye(p), xt)
+            comp[0] = coef
+            # an explosive fit (a root outside the unit circle) would blow the forecast up: regularise more
+            if float(np.max(np.abs(np.linalg.eigvals(comp)))) <= 1.0:
+                break
+            ridge = max(ridge * 10.0, 1e-8)
         res = target - x @ coef
         self.coef = coef
         self._coef_rev = coef[::-1].copy()

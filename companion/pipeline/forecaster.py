@@ -11,31 +11,35 @@ Models (``cfg.model``):
 
 - ``fft_kalman`` (:class:`FftKalmanForecaster`) — the paper's §III-A: mode identification over a growing,
   sliding window (:mod:`companion.pipeline.modes`) re-run every ``fft_interval_s`` (``warmup_interval_s``
-  until ready), feeding one Kalman observer per axis (:mod:`companion.pipeline.observer`).
+  during warm-up), feeding one Kalman observer per axis (:mod:`companion.pipeline.observer`).
 - ``ar`` (:class:`companion.pipeline.ar_forecast.ArForecaster`) — sliding-window AR(p), the baseline.
 - ``auto`` (:class:`AutoForecaster`) — runs both and, per axis, forecasts with the one whose measured error
-  over the last ``auto_window_s`` is lower.
+  over the last ``auto_window_s`` is lower (with hysteresis).
 - ``persistence`` (:class:`companion.pipeline.ar_forecast.PersistenceForecaster`, not selectable by config:
   a benchmark reference) — the last observation held.
 
-Readiness criterion (the paper's "FFT accuracy" made measurable), the same for every model:
+Readiness criterion (the paper's "FFT accuracy" made measurable), per axis; the forecaster is ready when both
+roll and pitch are.  It rests on measured forecast errors on samples the forecast had not seen:
 
-    Every ``score_interval_s`` the forecaster records its own forecast of each axis ``ready_horizon_s`` ahead.
-    When observations covering that instant arrive, the forecast is scored against them (linear interpolation
-    between the two valid observations around the target time; gaps longer than 0.5 s are not scored).
-    These are *held-back* samples: none of them was known when the forecast was made.  Per axis,
-    nRMSE = RMS error / standard deviation of the axis' observations over the last ``window_s``.
-    The forecaster is **ready** when, for both roll and pitch,
+1. **Held-back check** (FFT-Kalman, at every identification): the modes are identified on the window without
+   its last ``ready_holdback_s`` (1 s), that model forecasts the held-back observations, and the nRMSE of the
+   ones ``ready_horizon_s``/2 … ``ready_holdback_s`` ahead (outliers beyond 4 robust σ left out) must be
+   ≤ ``ready_nrmse`` (0.15).  The observer gets these validated frequencies (during warm-up re-fitted on the
+   whole window starting from them).
+2. **Online scores** (every model): every ``score_interval_s`` the forecaster records its own forecast
+   ``ready_horizon_s`` ahead; when the observations around that instant arrive, it is scored against them
+   (linear interpolation between the two valid observations around the target; not scored across gaps
+   > 0.5 s; observations the model rejected as outliers are not used).  Per axis, nRMSE = RMS error /
+   standard deviation of the axis' observations over the last ``window_s``.  nRMSE over the last
+   ``ready_fast_window_s`` (1 s) and over the last ``ready_window_s`` (4 s) must both be ≤ ``ready_nrmse``.
+   Models without a held-back check (AR, persistence) need at least ``ready_min_scored_s`` worth of scores
+   (×0.8 for dropped frames) before they can be ready; the FFT-Kalman model may be ready on its held-back
+   check alone until its first online scores arrive (one ``ready_horizon_s`` later), and its online scores
+   are cleared when the mode set changes (they were earned by another model).
 
-    1. the model has been identified/fitted,
-    2. at least ``ready_min_scored_s / score_interval_s`` scored forecasts (×0.8, for dropped frames) lie in
-       the last ``ready_window_s``,
-    3. nRMSE over the last ``ready_window_s`` ≤ ``ready_nrmse``, and
-    4. nRMSE over the last ``ready_fast_window_s`` ≤ ``ready_nrmse`` (at least one scored forecast there),
-       so that a regime change, a broken model or a long loss of observations withdraws readiness at once.
-
-    ``ready_since_s`` is the time of the observation at which it last became ready (None while not ready).
-    Pure noise is never ready (its best forecast has nRMSE ≈ 1).
+The fast window withdraws readiness within about a second when the sea changes or the model breaks; pure noise
+is never ready (its best forecast has nRMSE ≈ 1).  ``ready_since_s`` is the time of the observation at which it
+last became ready (None while not ready).
 
 Pure: no clock reads, no I/O; times come from the observations.
 """
@@ -151,26 +155,34 @@ class _WindowMean:
 
 
 class ErrorTracker:
-    """Scores forecasts of one axis made ``horizon_s`` ahead against the observations that later arrive."""
+    """Scores forecasts of one axis made ``horizon_s`` ahead against the observations that later arrive.
+
+    ``windows`` are running means of squared errors over different spans (readiness: slow and fast; the last
+    one: the auto-selection window).  :meth:`reset` starts a new *epoch*: the readiness windows are cleared
+    and forecasts made before it no longer count for them, but every forecast keeps counting for the last
+    window (auto compares the forecasts actually published).
+    """
 
     def __init__(self, windows_s: tuple[float, ...]):
-        self.pending: deque[tuple[float, float]] = deque()
+        self.pending: deque[tuple[float, float, int]] = deque()
         self.windows = [_WindowMean(w) for w in windows_s]
         self.prev_t = math.nan
         self.prev_y = math.nan
+        self.epoch = 0
 
     def push(self, target_t_s: float, prediction: float) -> None:
-        self.pending.append((target_t_s, prediction))
+        self.pending.append((target_t_s, prediction, self.epoch))
 
     def observe(self, t_s: float, y: float) -> None:
         """A valid observation: resolve every pending forecast whose target time it reaches."""
         pt, py = self.prev_t, self.prev_y
         while self.pending and self.pending[0][0] <= t_s:
-            target, pred = self.pending.popleft()
+            target, pred, epoch = self.pending.popleft()
             if target >= pt and t_s - pt <= MAX_SCORE_GAP_S:
                 truth = py + (y - py) * ((target - pt) / (t_s - pt)) if t_s > pt else y
                 e2 = (pred - truth) ** 2
-                for w in self.windows:
+                ws = self.windows if epoch == self.epoch else self.windows[-1:]
+                for w in ws:
                     w.add(target, e2)
         self.prev_t, self.prev_y = t_s, y
 
@@ -179,8 +191,8 @@ class ErrorTracker:
             w.trim(now_s)
 
     def reset(self) -> None:
-        self.pending.clear()
-        for w in self.windows:
+        self.epoch += 1
+        for w in self.windows[:-1]:
             w.items.clear()
             w.total = 0.0
 
@@ -325,8 +337,8 @@ class _ForecasterBase(ABC):
         if ready and not self._ready:
             self._ready_since = t
         if not ready:
-            if self._ready:
-                self._unready_since = t
+            if self._ready and self._ready_since is not None and t - self._ready_since >= self.cfg.warmup_s:
+                self._unready_since = t  # lost after a long ready spell: a new sea, warm up again
             self._ready_since = None
         self._ready = ready
 
@@ -349,7 +361,8 @@ class FftKalmanForecaster(_ForecasterBase):
     one update never pays for both.  R is the measured noise variance of the window
     (``observation_noise_mode: measured``).
 
-    Warm-up (not ready, and within ``warmup_s`` of the first observation or of losing readiness): every
+    Warm-up (not ready, and within ``warmup_s`` of the first observation or of losing a readiness that had
+    lasted at least ``warmup_s``): every
     ``warmup_interval_s``, with the thorough search (cold start besides the previous frequencies, mode splits,
     two residual candidates, frequencies re-fitted on the whole window).  Otherwise every ``fft_interval_s``
     with the cheap search (previous frequencies, one residual candidate, frequencies of the held-back fit):
@@ -478,8 +491,11 @@ class AutoForecaster:
     """Runs FFT-Kalman and AR(p) side by side; per axis, forecasts with the one of lower recent measured error.
 
     The error is the mean squared error of each model's own forecasts ``ready_horizon_s`` ahead, scored on
-    held-back observations over the last ``auto_window_s`` (see the readiness criterion).  Until both have
-    scores, FFT-Kalman is used.  Ready when, for each axis, the chosen model is ready for that axis.
+    held-back observations over the last ``auto_window_s`` (see the readiness criterion).  AR(p) is the
+    default; an axis switches to FFT-Kalman when that model is ready for the axis and its error is below
+    ``auto_switch_ratio`` times AR's, and back when it stops being ready or AR's error falls below the ratio
+    times its own (hysteresis: no flapping between two equal models).  Ready when, for each axis, the chosen
+    model is ready for that axis.
     """
 
     name = "auto"
@@ -489,13 +505,25 @@ class AutoForecaster:
 
         self.cfg = cfg
         self.models = [FftKalmanForecaster(cfg), ArForecaster(cfg)]
-        self.choice = [0, 0]
+        self.choice = [1, 1]
         self._ready = False
         self._ready_since: float | None = None
 
     @property
     def model_name(self) -> str:
         return self.name
+
+    @property
+    def n_updates(self) -> int:
+        return self.models[0].n_updates
+
+    @property
+    def n_missing(self) -> int:
+        return self.models[0].n_missing
+
+    @property
+    def t_last(self) -> float | None:
+        return self.models[0].t_last
 
     @property
     def chosen(self) -> tuple[str, str]:
@@ -515,10 +543,15 @@ class AutoForecaster:
     def update(self, obs: DeckObservation) -> None:
         for m in self.models:
             m.update(obs)
+        r = self.cfg.auto_switch_ratio
         for i in range(2):
-            e = [m.recent_mse(i) for m in self.models]
-            if all(math.isfinite(x) for x in e):
-                self.choice[i] = int(np.argmin(e))
+            e_fk, e_ar = (m.recent_mse(i) for m in self.models)
+            fk_ready = self.models[0].axis_ready(i)
+            if self.choice[i] == 1:
+                if fk_ready and math.isfinite(e_fk) and e_fk < r * e_ar:
+                    self.choice[i] = 0
+            elif not fk_ready or (math.isfinite(e_ar) and e_ar < r * e_fk):
+                self.choice[i] = 1
         ready = all(self.models[self.choice[i]].axis_ready(i) for i in range(2))
         t = float(obs.t_s)
         if ready and not self._ready:

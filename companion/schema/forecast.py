@@ -17,7 +17,7 @@ class ForecastConfig:
 
     # which forecaster: FFT modes + Kalman observer, sliding-window AR(p), or "auto" (per axis, online by the
     # recent measured forecast error of both)
-    model: Literal["fft_kalman", "ar", "auto"] = "fft_kalman"
+    model: Literal["fft_kalman", "ar", "auto"] = "auto"
     horizon_s: float = 1.0
     step_s: float = 0.01
     # --- mode identification (modes.py): the window grows from min_window_s up to window_s
@@ -62,13 +62,14 @@ class ForecastConfig:
     ready_min_scored_s: float = 2.0
     score_interval_s: float = 0.1
     # --- AR(p) baseline (ar_forecast.py)
-    ar_order: int = 40
-    ar_rate_hz: float = 5.0
+    ar_order: int = 30
+    ar_rate_hz: float = 10.0
     ar_window_s: float = 60.0
     ar_refit_interval_s: float = 1.0
-    ar_ridge: float = 1e-4
+    ar_ridge: float = 1e-6
     # --- auto: window over which the models' recent errors are compared
-    auto_window_s: float = 20.0
+    auto_window_s: float = 12.0
+    auto_switch_ratio: float = 0.8
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -90,6 +91,8 @@ class ForecastConfig:
             problems.append(("ar_order", "must be >= 1"))
         if self.outlier_max_consecutive < 0:
             problems.append(("outlier_max_consecutive", "must be >= 0"))
+        if not 0 < self.auto_switch_ratio <= 1:
+            problems.append(("auto_switch_ratio", "must be in (0, 1]"))
         if self.min_window_s > self.window_s:
             problems.append(("min_window_s", "must be <= window_s"))
         if self.min_freq_hz >= self.max_freq_hz:
