@@ -79,8 +79,12 @@ class Flight:
         raise AssertionError(f"timed out waiting for {what}:\n{self.log()}")
 
     def wait_descending(self, timeout_s: float = 150.0) -> dict:
-        """Until the daemon is in LAND (J2 on, descending from the waiting region)."""
-        return self.wait_for(lambda c: c["phase"][-1] == "LAND", timeout_s, "LAND")
+        """Until the daemon is in LAND (J2 on) and has come down below 2 m above the deck (on its way down to or in
+        the waiting region, h_d = 1.1 m)."""
+        def pred(c):
+            h = c["height_above_deck_m"][-1]
+            return c["phase"][-1] == "LAND" and h == h and h < 2.0
+        return self.wait_for(pred, timeout_s, "LAND below 2 m")
 
     def close(self) -> None:
         if self.daemon.poll() is None:
