@@ -148,8 +148,6 @@ class Mission:
     _last_action_s: float = -1e9
     _land_started_s: float | None = None
     _stand_down_reason: str = ""
-    _prev_height_m: float | None = None
-    _prev_t_s: float | None = None
 
     # ------------------------------------------------------------------ helpers
     def _goto(self, phase: Phase, t_s: float, events: list[str], why: str) -> None:

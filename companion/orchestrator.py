@@ -350,6 +350,9 @@ class Daemon:
         status = self.ap.status.get()
         poses = tuple(self.deck_log.drain())
         cmd = self._commands.pop(0) if self._commands else None
+        if cmd == "start" and self.deadman.tripped:
+            self.event("operator start command: the deadman is re-armed")
+            self.deadman.reset()
         inputs = CoreInputs(vehicle.value if vehicle else None, status.value if status else None, poses, cmd,
                             self.deadman.tripped, self.audit.ok if self.audit else False)
         self.core.tick_late_ms = late_s * 1e3

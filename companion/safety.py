@@ -301,6 +301,16 @@ class Deadman:
             self._last_kick_s = self._clock() if t_s is None else t_s
             self.state = "armed"
 
+    def reset(self) -> None:
+        """A new operator command after the deadman acted: watch again from scratch (it stays idle until kicked)."""
+        with self._lock:
+            self.state = "idle"
+            self._last_kick_s = None
+            self._zero_since_s = None
+        if self._thread is not None and not self._thread.is_alive():
+            self._thread = None
+            self.start()
+
     def disarm(self) -> None:
         """We no longer stream setpoints on purpose (stood down, handed back, landed): stop watching."""
         with self._lock:

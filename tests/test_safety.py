@@ -112,6 +112,11 @@ def test_deadman_zeroes_then_hands_back_with_an_injected_clock():
     now[0] += 10
     d.check()
     assert len(calls) == n, "acted again after handing back"
+    d.reset()  # a new operator command
+    assert not d.tripped and d.check() == "idle"
+    d.kick()
+    now[0] += CFG.deadman_s + 0.01
+    assert d.check() == "zeroing" and d.trips == 2
 
 
 def test_deadman_thread_acts_on_the_fake_autopilot_when_the_loop_stalls():
