@@ -325,10 +325,14 @@ class Mission:
             elif t_s - self._lost_since_s > self.safety.tag_loss_timeout_s:
                 self._goto(Phase.HANDBACK, t_s, events, f"tag not re-acquired within {self.safety.tag_loss_timeout_s:g} s")
             else:
-                # Hold the position where the tag was lost (MPC J1 fights the wind) and climb to widen the view.
+                # Hold over the last known pad position (the boat keeps station; the tag is usually lost because the
+                # vehicle drifted off it or tilted in a gust — MPC J1 fights the wind) and climb to widen the view.
                 ceiling = (pad.position_ned_m[2] if pad else pos[2]) - self.safety.tag_loss_max_height_m
                 z_ref = max(ceiling, self._reacquire_z_m - self.safety.tag_loss_climb_rate_m_s * self._in_phase_s(t_s))
-                hx, hy = self._hold_xy if self._hold_xy is not None else (pos[0], pos[1])
+                if pad is not None:
+                    hx, hy = pad.position_ned_m[0], pad.position_ned_m[1]
+                else:
+                    hx, hy = self._hold_xy if self._hold_xy is not None else (pos[0], pos[1])
                 if deck_z is None:
                     return self._decision("velocity", velocity_ned_m_s=(0.0, 0.0, -self.safety.tag_loss_climb_rate_m_s),
                                           events=tuple(events), height_above_deck_m=height)
