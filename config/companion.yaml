@@ -12,6 +12,7 @@ forecast:
   fft_interval_s: 5.0
   warmup_interval_s: 2.0
   warmup_s: 30.0
+  refine_every: 3
   resample_rate_hz: 10.0
   amp_gate: 0.05
   max_modes: 6

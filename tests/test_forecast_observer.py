@@ -196,3 +196,15 @@ def test_mode_management_resets_only_new_covariance_blocks():
     assert np.allclose(p_new[2:4, 2:4], np.diag([1e-4, (2 * np.pi * 0.45) ** 2 * 1e-4]))  # fresh block
     assert np.allclose(p_new[0:2, 2:4], 0.0)
     assert p_new[-1, -1] >= p_old[-1, -1]
+
+
+def test_point_mean_of_all_axes_equals_the_forecast():
+    obs = DeckObserver(2)
+    obs.set_modes(0, modeset([0.1, 0.2], [0.2, 0.1], [0.3, 1.0], offset=0.01))
+    obs.set_modes(1, modeset([0.083], [0.2], [2.0], offset=-0.02))
+    for k in range(50):
+        obs.update(0.03 * k, (0.1, 0.05))
+    obs.set_modes(0, modeset([0.1, 0.2, 0.3], [0.2, 0.1, 0.05], [0.3, 1.0, 0.1], 0.01, t_ref=1.5))  # with fade-out
+    for tau in (0.0, 0.37, 1.0):
+        expect = [float(obs.forecast(a, np.array([tau]), with_var=False)[0][0]) for a in range(2)]
+        assert np.allclose(obs.mean_at(tau), expect, atol=1e-14)

@@ -13,7 +13,8 @@ the end).  nRMSE = RMSE / standard deviation of that axis' valid observations ov
 (``--score ready``) only forecasts made while the forecaster reported ready are scored; ``--score all`` scores
 every forecast made after the first 1 s.  ``ready_s`` = time from the first observation to the first moment the
 axis was ready (null if never).  Cost: wall time per ``update`` — the mean over all updates, the mean over
-those that ran no re-identification, and the extra cost of one re-identification (one axis).
+those that ran no re-identification, and the extra cost of one re-identification (one axis); plus the CPU time
+per update (process time, which a busy machine inflates less than wall time).
 
 Input CSV: a header with ``t_s`` and either ``roll_rad``, ``pitch_rad`` or ``roll_deg``, ``pitch_deg``; other
 columns ignored; lines starting with ``#`` and blank lines ignored.  A missing column, a non-numeric cell or time
@@ -130,6 +131,7 @@ class ReplayResult:
     update_us_mean: float
     update_us_max: float
     update_us_plain: float  # mean over the updates that ran no identification
+    update_cpu_us_mean: float  # CPU time (process_time) per update: less sensitive to a busy machine
     identifications: int
     forecast_us_mean: float
     identify_us_mean: float | None
@@ -176,16 +178,20 @@ def replay(log: DeckLog, cfg: ForecastConfig, horizons_s: tuple[float, ...], mod
     ready = np.zeros(n, dtype=bool)
     axis_ready_t: list[float | None] = [None, None]
     upd = np.empty(n)
+    cpu = np.empty(n)
     fct = np.empty(n)
     reid = np.zeros(n, dtype=bool)
     id_model = getattr(f, "models", [f])[0]
     n_id = getattr(id_model, "n_identifications", 0)
     t0_log = float(log.t_s[0])
     clock = time.perf_counter
+    cpu_clock = time.process_time
     for k in range(n):
         obs = DeckObservation(float(log.t_s[k]), float(log.roll_rad[k]), float(log.pitch_rad[k]))
         a = clock()
+        ca = cpu_clock()
         f.update(obs)
+        cpu[k] = cpu_clock() - ca
         b = clock()
         fc = f.forecast(obs.t_s)
         c = clock()
@@ -229,6 +235,7 @@ def replay(log: DeckLog, cfg: ForecastConfig, horizons_s: tuple[float, ...], mod
         ready_s={a: axis_ready_t[i] for i, a in enumerate(AXES)},
         update_us_mean=float(upd.mean() * 1e6), update_us_max=float(upd.max() * 1e6),
         update_us_plain=float(plain.mean() * 1e6) if len(plain) else float("nan"),
+        update_cpu_us_mean=float(cpu.mean() * 1e6),
         identifications=int(reid.sum()),
         forecast_us_mean=float(fct.mean() * 1e6), identify_us_mean=id_us,
         observations=n, missing=log.missing, predictions=preds, ready_flags=ready,
@@ -312,7 +319,8 @@ def main(args: argparse.Namespace) -> int:
         id_txt = (f"; {res.identifications} re-identifications ≈ {res.identify_us_mean / 1e3:.1f} ms each"
                   if res.identify_us_mean is not None else "")
         print(f"  cost: update {res.update_us_mean:.0f} µs mean incl. re-identification ({res.update_us_plain:.0f} µs "
-              f"without; max {res.update_us_max / 1e3:.1f} ms){id_txt}; forecast {res.forecast_us_mean:.0f} µs mean")
+              f"without; max {res.update_us_max / 1e3:.1f} ms; CPU {res.update_cpu_us_mean:.0f} µs){id_txt}; "
+              f"forecast {res.forecast_us_mean:.0f} µs mean")
     return 0
 
 

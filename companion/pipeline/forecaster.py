@@ -247,6 +247,10 @@ class _ForecasterBase(ABC):
         """Forecast mean of one axis at one time (used for scoring; models may do it faster)."""
         return float(self._predict_axis(axis, np.array([t_s]))[0][0])
 
+    def _predict_points(self, t_s: float) -> list[float]:
+        """Forecast means of both axes at one time."""
+        return [self._predict_point(i, t_s) for i in range(2)]
+
     # -- interface --------------------------------------------------------------------------------------------
     @property
     def model_name(self) -> str:
@@ -311,9 +315,10 @@ class _ForecasterBase(ABC):
 
     def _score_and_check(self, t: float) -> None:
         h = self.cfg.ready_horizon_s
+        preds = self._predict_points(t + h)
         for i in range(2):
             if self._model_usable(i):
-                self.trackers[i].push(t + h, self._predict_point(i, t + h))
+                self.trackers[i].push(t + h, preds[i])
             self.trackers[i].trim(t)
             self._axis_ready[i] = self._check_axis(i)
         self._set_ready(all(self._axis_ready), t)
@@ -365,8 +370,10 @@ class FftKalmanForecaster(_ForecasterBase):
     lasted at least ``warmup_s``): every
     ``warmup_interval_s``, with the thorough search (cold start besides the previous frequencies, mode splits,
     two residual candidates, frequencies re-fitted on the whole window).  Otherwise every ``fft_interval_s``
-    with the cheap search (previous frequencies, one residual candidate, frequencies of the held-back fit):
-    the cost stays bounded on a sea where the model never gets ready (broadband).
+    with the cheap search (previous frequencies, one residual candidate, frequencies of the held-back fit), and
+    only every ``refine_every``-th time: in between, amplitudes, phases and offset are re-fitted linearly for
+    the current frequencies (held-back check included).  The cost stays bounded, also on a sea where the
+    model never gets ready (broadband).
 
     Each identification is also the **held-back check** of the readiness criterion: the modes are identified
     on the window *without* its last ``ready_holdback_s`` seconds; that model forecasts the held-back samples,
@@ -391,7 +398,7 @@ class FftKalmanForecaster(_ForecasterBase):
         self.holdback_nrmse = [math.inf, math.inf]
         self.last_modes: list = [None, None]
         self.n_identifications = 0
-        self._tau1 = np.zeros(1)
+        self._steady_ids = [0, 0]
 
     def _model_usable(self, axis: int) -> bool:
         return self.identified[axis]
@@ -423,10 +430,15 @@ class FftKalmanForecaster(_ForecasterBase):
         if cut < 16:
             return
         old_f = self.observer.freq_hz[i]
-        hb = identify_modes(tw[:cut], y[:cut], fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
-                            max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
-                            prior_freq_hz=old_f, cold_start=warm,
-                            split_candidates=2 if warm else 0, residual_candidates=2 if warm else 1)
+        self._steady_ids[i] = 0 if warm else self._steady_ids[i] + 1
+        if not warm and len(old_f) and self._steady_ids[i] % cfg.refine_every != 0:
+            # cheap identification: amplitudes and phases for the current frequencies (linear least squares)
+            hb = refit_modes(tw[:cut], y[:cut], old_f, fit_rate_hz=cfg.resample_rate_hz)
+        else:
+            hb = identify_modes(tw[:cut], y[:cut], fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
+                                max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
+                                prior_freq_hz=old_f, cold_start=warm,
+                                split_candidates=2 if warm else 0, residual_candidates=2 if warm else 1)
         if hb is None:
             return
         t_cut = t - cfg.ready_holdback_s
@@ -457,7 +469,7 @@ class FftKalmanForecaster(_ForecasterBase):
         if self._ready:
             return False
         since = self._unready_since if self._unready_since is not None else self.t_first
-        return t - since < self.cfg.warmup_s
+        return since is None or t - since < self.cfg.warmup_s
 
     @staticmethod
     def _holdback_score(hb, t_held: np.ndarray, y_held: np.ndarray, std: float) -> float:
@@ -478,9 +490,11 @@ class FftKalmanForecaster(_ForecasterBase):
         return obs.forecast(axis, np.asarray(t_s) - t0)
 
     def _predict_point(self, axis: int, t_s: float) -> float:
+        return self._predict_points(t_s)[axis]
+
+    def _predict_points(self, t_s: float) -> list[float]:
         obs = self.observer
-        self._tau1[0] = t_s - (obs.t_s if obs.t_s is not None else t_s)
-        return float(obs.forecast(axis, self._tau1, with_var=False)[0][0])
+        return obs.mean_at(t_s - (obs.t_s if obs.t_s is not None else t_s))
 
 
 # ------------------------------------------------------------------------------------------------------------

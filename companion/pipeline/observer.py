@@ -235,6 +235,10 @@ class DeckObserver:
             self.h[a, sl.stop - 1] = 1.0
             osc.append(sl.start + 2 * np.arange(len(self.freq_hz[a])))
         i = np.concatenate(osc).astype(int) if osc else np.zeros(0, dtype=int)
+        self._osc = i
+        self._blockmask = np.zeros((self.n_axes, n))
+        for a, sl in enumerate(self.slices):
+            self._blockmask[a, sl] = 1.0
         self._blk = np.concatenate([i * n + i, i * n + i + 1, (i + 1) * n + i, (i + 1) * n + i + 1])
         self._diag = np.arange(n) * (n + 1)
         self._ht = np.ascontiguousarray(self.h.T)
@@ -350,6 +354,21 @@ class DeckObserver:
         self.jump[a] = before - float(self.h[a] @ self.x) if counts["kept"] + counts["dropped"] > 0 else 0.0
         self.jump_t[a] = self.t_s
         return counts
+
+    def mean_at(self, tau_s: float) -> list[float]:
+        """Forecast mean of every axis at one time ``t_s + tau_s`` (same as :meth:`forecast`, all axes at once)."""
+        g = np.ones(len(self.x))
+        if len(self.omega):
+            z = np.exp(self._iomega * tau_s)
+            g.flat[self._osc] = z.real
+            g.flat[self._osc + 1] = z.imag * self._inv_omega
+        out = (self._blockmask * g) @ self.x
+        res = out.tolist()
+        for a in range(self.n_axes):
+            if self.jump[a] != 0.0:
+                age = (self.t_s - self.jump_t[a]) + tau_s
+                res[a] += self.jump[a] * math.exp(-max(age, 0.0) / self.blend_tau_s)
+        return res
 
     def forecast(self, a: int, tau_s: np.ndarray, with_var: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Forecast of axis ``a`` at ``t_s + tau_s`` (:func:`forecast_axis`)."""

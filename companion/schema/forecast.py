@@ -28,6 +28,9 @@ class ForecastConfig:
     # re-identification
     warmup_interval_s: float = 2.0
     warmup_s: float = 30.0
+    # after warm-up, the nonlinear frequency search runs at every refine_every-th identification (linear
+    # amplitude/phase re-fit for the current frequencies in between)
+    refine_every: int = 3
     # rate of the uniform grid the samples are binned onto before FFT and least squares (capped by the data's
     # own rate)
     resample_rate_hz: float = 10.0
@@ -87,6 +90,8 @@ class ForecastConfig:
             problems.append(("amp_gate", "must be in [0, 1)"))
         if self.max_modes < 1:
             problems.append(("max_modes", "must be >= 1"))
+        if self.refine_every < 1:
+            problems.append(("refine_every", "must be >= 1"))
         if self.ar_order < 1:
             problems.append(("ar_order", "must be >= 1"))
         if self.outlier_max_consecutive < 0:
