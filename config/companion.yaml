@@ -52,7 +52,7 @@ mpc:
   xy_velocity_weight: 1.0
   xy_acceleration_weight: 0.1
   xy_input_rate_weight: 0.001
-  z_position_weight: 12.0
+  z_position_weight: 10.0
   z_velocity_weight: 3.0
   z_acceleration_weight: 0.1
   z_input_rate_weight: 0.001

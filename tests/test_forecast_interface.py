@@ -37,6 +37,7 @@ def test_interface_shape_and_finiteness(model, harsh_obs):
     # before any observation: a finite forecast, not ready
     fc = f.forecast(0.0)
     assert isinstance(fc, DeckForecast) and len(fc.roll_rad) == 101 and not fc.ready
+    assert np.all(np.isfinite(fc.roll_rad)) and np.all(np.isfinite(fc.roll_var_rad2)) and np.all(fc.roll_var_rad2 > 0)
     feed(f, harsh_obs)
     t_last = float(harsh_obs.t_s[-1])
     for t0 in (t_last, t_last + 0.37):  # later than the last observation: extrapolate
@@ -53,6 +54,13 @@ def test_interface_shape_and_finiteness(model, harsh_obs):
 def test_horizon_and_step_from_config():
     f = make_forecaster(ForecastConfig(horizon_s=2.0, step_s=0.05))
     assert len(f.forecast(1.0).roll_rad) == 41
+
+
+def test_config_rules():
+    assert ForecastConfig().validate() == []
+    keys = {k for k, _ in ForecastConfig(ready_holdback_s=0.4, min_window_s=0.3, auto_switch_ratio=1.5,
+                                         ar_order=500).validate()}
+    assert keys == {"ready_holdback_s", "min_window_s", "auto_switch_ratio", "ar_order"}
 
 
 def test_model_by_config_and_unknown_model():

@@ -18,6 +18,9 @@ AR(p) (:class:`ArForecaster`), per axis:
 Persistence (:class:`PersistenceForecaster`): the last valid observation held; variance (σ_v τ)² capped at
 2·var(signal), with σ_v² the mean squared rate of change between successive observations.
 
+Before a model has anything to go on, the mean is the last value (or 0) and the variance
+``UNKNOWN_VAR_RAD2`` (1 rad²): always finite.
+
 Readiness is the common criterion of :mod:`companion.pipeline.forecaster` (measured held-back error).
 Units: rad, s.  Pure numpy.
 """
@@ -32,6 +35,7 @@ from companion.pipeline.forecaster import _ForecasterBase
 from companion.schema.forecast import ForecastConfig
 
 GAP_RESTART_S = 2.0
+UNKNOWN_VAR_RAD2 = 1.0  # variance reported while a model has nothing to go on (1 rad standard deviation)
 AR_OUTLIER_SIGMA = 5.0
 AR_MAX_REJECTIONS = 5
 
@@ -188,9 +192,9 @@ class _ArAxis:
     def predict(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t_s = np.asarray(t_s, dtype=float)
         if self.n == 0:
-            return np.zeros(t_s.shape), np.full(t_s.shape, math.inf)
+            return np.zeros(t_s.shape), np.full(t_s.shape, UNKNOWN_VAR_RAD2)
         if not self.fitted or self.n < self.p:
-            return np.full(t_s.shape, self.last_y), np.full(t_s.shape, math.inf)
+            return np.full(t_s.shape, self.last_y), np.full(t_s.shape, UNKNOWN_VAR_RAD2)
         k_last = self.n - 1
         t_last = self._grid_t(k_last)
         steps = int(math.ceil((float(t_s.max()) - t_last) / self.dt)) + 1
@@ -260,9 +264,10 @@ class PersistenceForecaster(_ForecasterBase):
 
     def _predict_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t_s = np.asarray(t_s, dtype=float)
-        y = self.last[axis] if math.isfinite(self.last[axis]) else 0.0
-        tau = np.maximum(t_s - self.last_t[axis], 0.0) if math.isfinite(self.last_t[axis]) else np.zeros(t_s.shape)
+        if not math.isfinite(self.last[axis]):
+            return np.zeros(t_s.shape), np.full(t_s.shape, UNKNOWN_VAR_RAD2)
+        tau = np.maximum(t_s - self.last_t[axis], 0.0)
         std = self.signal_std[axis]
-        cap = 2.0 * std**2 if std > 0 else math.inf
+        cap = 2.0 * std**2 if std > 0 else UNKNOWN_VAR_RAD2
         var = np.minimum(self.rate2[axis] * tau**2, cap)
-        return np.full(t_s.shape, y), var
+        return np.full(t_s.shape, self.last[axis]), var

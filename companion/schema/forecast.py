@@ -98,6 +98,10 @@ class ForecastConfig:
             problems.append(("outlier_max_consecutive", "must be >= 0"))
         if not 0 < self.auto_switch_ratio <= 1:
             problems.append(("auto_switch_ratio", "must be in (0, 1]"))
+        if self.ready_holdback_s <= self.ready_horizon_s / 2:
+            problems.append(("ready_holdback_s", "must be > ready_horizon_s / 2 (the held-back check scores that part)"))
+        if self.min_window_s <= self.ready_holdback_s:
+            problems.append(("min_window_s", "must be > ready_holdback_s"))
         if self.min_window_s > self.window_s:
             problems.append(("min_window_s", "must be <= window_s"))
         if self.min_freq_hz >= self.max_freq_hz:
