@@ -94,6 +94,7 @@ def make_plots(run_dir: str | Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(11, 4))
     shade(ax)
     obs = np.degrees(_arr(cols, "deck_tilt_rad"))
+    obs[~(_arr(cols, "deck_age_s") <= 0.25)] = np.nan  # gaps while the tag is not seen (the record holds the last pose)
     ax.plot(tt, obs, "k-", lw=1, label="observed deck tilt")
     ax.plot(tt, np.degrees(_arr(cols, "forecast_tilt_now_rad")), "b-", lw=0.8, alpha=0.7, label="forecast for now")
     f1 = np.degrees(_arr(cols, "forecast_tilt_1s_rad"))
@@ -145,6 +146,7 @@ def figures(run_dir: Path) -> dict:
     landing = json.loads((run_dir / "landing.json").read_text()) if (run_dir / "landing.json").exists() else {}
     td = landing.get("touchdown") or summary.get("touchdown")
     obs = _arr(cols, "deck_tilt_rad")
+    obs[~(_arr(cols, "deck_age_s") <= 0.25)] = np.nan
     f1 = _arr(cols, "forecast_tilt_1s_rad")
     # Forecast error at 1 s: the forecast made at t_i for t_i + 1 s vs the observation nearest t_i + 1 s.
     err = []
