@@ -144,6 +144,7 @@ class Mission:
     _lost_since_s: float | None = None
     _reacquire_z_m: float | None = None
     _resume_phase: Phase = Phase.ALIGN
+    _lapse_hold_h: float | None = None
     _hold_xy: tuple[float, float] | None = None
     _last_action_s: float = -1e9
     _land_started_s: float | None = None
@@ -378,6 +379,7 @@ class Mission:
                 if not inp.forecast_ready:
                     if self._not_ready_since_s is None:
                         self._not_ready_since_s = t_s
+                        self._lapse_hold_h = None
                     if t_s - self._not_ready_since_s > self.cfg.forecast_loss_grace_s and height > BLIND_HEIGHT_M:
                         self._goto(Phase.ABORT, t_s, events, "forecast lost confidence")
                 else:
@@ -389,8 +391,11 @@ class Mission:
                         # Aim slightly below the contact plane so the descent ends in contact, not a hover.
                         ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z + LAND_AIM_BELOW_M)
                         return self._mpc(ref, deck_z, True, events, actions, height)
-                    # No forecast, no J2: the deck reference would descend blind.  Hold at the align height.
-                    ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z - self.cfg.align_height_m)
+                    # No forecast, no J2: the deck reference would descend blind.  Hold the height where the lapse
+                    # began (at least lapse_hold_height_m, above the MPC's waiting region) until it is ready again.
+                    if self._lapse_hold_h is None:
+                        self._lapse_hold_h = min(self.cfg.align_height_m, max(self.cfg.lapse_hold_height_m, height))
+                    ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z - self._lapse_hold_h)
                     return self._mpc(ref, deck_z, False, events, actions, height)
 
         if self.phase == Phase.TOUCHDOWN:

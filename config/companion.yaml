@@ -202,6 +202,7 @@ mission:
   landing_speed_tolerance_m_s: 0.5
   landing_window_timeout_s: 90.0
   forecast_loss_grace_s: 2.0
+  lapse_hold_height_m: 1.5
   touchdown_height_m: 0.12
   touchdown_confirm_s: 0.15
   touchdown_press_m_s: 0.5

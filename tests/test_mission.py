@@ -128,6 +128,9 @@ def test_forecast_losing_confidence_during_landing_aborts():
     heights = [o.record["height_above_deck_m"] for t, o in h.outputs
                if t > h.forecaster.lose_at_s and o.record["height_above_deck_m"] != ""]
     assert heights and min(heights) > 0.9
+    # During the grace period it held its height (lapse_hold_height_m at least) instead of climbing back up.
+    refs = [o.record["height_above_deck_m"] for t, o in h.outputs if o.phase == "LAND" and t > h.forecaster.lose_at_s]
+    assert refs and max(refs) < h.cfg.mission.align_height_m - 0.5
 
 
 def test_battery_below_reserve_hands_back_before_landing_and_critical_anytime():

@@ -12,7 +12,9 @@ class MissionConfig:
     ``autostart``: start the mission as soon as the preflight audit passes (otherwise wait for the operator's start
     command, SIGUSR2).  Heights named ``*_height_m`` are above the pad (metres, up positive) except ``search_height_m``, which is
     above the point where the mission started.  ``gear_height_m``: the landing gear's depth below the point whose
-    position the FC reports (body origin); heights above the deck are of the gear.  Speeds in m/s, durations in s.
+    position the FC reports (body origin); heights above the deck are of the gear.  ``lapse_hold_height_m``: while the
+    forecast is not ready during LAND (up to ``forecast_loss_grace_s``, then abort) the vehicle holds the height it
+    had, but at least this much (above the MPC's waiting region h_d).  Speeds in m/s, durations in s.
     """
 
     autostart: bool = False
@@ -31,6 +33,7 @@ class MissionConfig:
     landing_speed_tolerance_m_s: float = 0.5
     landing_window_timeout_s: float = 90.0
     forecast_loss_grace_s: float = 2.0
+    lapse_hold_height_m: float = 1.5
     touchdown_height_m: float = 0.12
     touchdown_confirm_s: float = 0.15
     touchdown_press_m_s: float = 0.5
@@ -62,6 +65,8 @@ class MissionConfig:
             problems.append(("max_attempts", "must be >= 1"))
         if self.offboard_prestream_s < 1.0 and self.offboard_prestream_s > 0:
             problems.append(("offboard_prestream_s", "PX4 needs setpoints for about 1 s before OFFBOARD: must be >= 1.0"))
+        if not 0 < self.lapse_hold_height_m <= self.align_height_m:
+            problems.append(("lapse_hold_height_m", f"must be in (0, align_height_m = {self.align_height_m}]"))
         if self.abort_height_m < self.align_height_m:
             problems.append(("abort_height_m", f"must be >= align_height_m ({self.align_height_m})"))
         return problems
