@@ -316,9 +316,11 @@ class Mission:
             if inp.pad_fresh and pad is not None:
                 self._lost_since_s = None
                 resume = self._resume_phase
+                # Resume the landing if still roughly over the pad (MPC-NE gates J2 on its own x/y error, so the last
+                # metres are re-centred there); further off, align again first.
                 if resume in (Phase.LAND, Phase.WAIT) and not self._settled(
-                        v, (pad.position_ned_m[0], pad.position_ned_m[1], 0.0), self.cfg.landing_xy_tolerance_m,
-                        self.cfg.landing_speed_tolerance_m_s):
+                        v, (pad.position_ned_m[0], pad.position_ned_m[1], 0.0), 2.0 * self.cfg.landing_xy_tolerance_m,
+                        2.0 * self.cfg.landing_speed_tolerance_m_s):
                     resume = Phase.ALIGN
                 if resume == Phase.LAND and not inp.forecast_ready:
                     resume = Phase.WAIT
