@@ -41,6 +41,7 @@ forecast:
   ar_ridge: 1.0e-06
   auto_window_s: 12.0
   auto_switch_ratio: 0.8
+  auto_unready_ratio: 0.5
 mpc:
   controller: mpc_ne
   step_s: 0.01

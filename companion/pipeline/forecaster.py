@@ -505,11 +505,13 @@ class AutoForecaster:
     """Runs FFT-Kalman and AR(p) side by side; per axis, forecasts with the one of lower recent measured error.
 
     The error is the mean squared error of each model's own forecasts ``ready_horizon_s`` ahead, scored on
-    held-back observations over the last ``auto_window_s`` (see the readiness criterion).  AR(p) is the
-    default; an axis switches to FFT-Kalman when that model is ready for the axis and its error is below
-    ``auto_switch_ratio`` times AR's, and back when it stops being ready or AR's error falls below the ratio
-    times its own (hysteresis: no flapping between two equal models).  Ready when, for each axis, the chosen
-    model is ready for that axis.
+    held-back observations over the last ``auto_window_s`` (see the readiness criterion).  Per axis, starting
+    with AR(p): if exactly one model is ready for the axis, that one (its measured error is within the
+    readiness limit, the other's is not); otherwise the choice switches only when the other model's error is
+    below ``auto_switch_ratio`` times the current one's (hysteresis: no flapping between two equal models),
+    and when neither is ready, FFT-Kalman takes over from AR only below ``auto_unready_ratio`` times AR's error
+    (on a broadband sea the two are close and AR is the safer one).
+    Ready when, for each axis, the chosen model is ready for that axis.
     """
 
     name = "auto"
@@ -559,13 +561,18 @@ class AutoForecaster:
             m.update(obs)
         r = self.cfg.auto_switch_ratio
         for i in range(2):
-            e_fk, e_ar = (m.recent_mse(i) for m in self.models)
-            fk_ready = self.models[0].axis_ready(i)
-            if self.choice[i] == 1:
-                if fk_ready and math.isfinite(e_fk) and e_fk < r * e_ar:
+            fk, ar = self.models
+            if fk.axis_ready(i) != ar.axis_ready(i):
+                # the ready one's measured error is within the readiness limit, the other's is not
+                self.choice[i] = 0 if fk.axis_ready(i) else 1
+            else:
+                e_fk, e_ar = fk.recent_mse(i), ar.recent_mse(i)
+                # neither ready (a broadband sea, or warm-up): FFT-Kalman must be clearly better to take over
+                r_in = r if fk.axis_ready(i) else self.cfg.auto_unready_ratio
+                if self.choice[i] == 1 and e_fk < r_in * e_ar:
                     self.choice[i] = 0
-            elif not fk_ready or (math.isfinite(e_ar) and e_ar < r * e_fk):
-                self.choice[i] = 1
+                elif self.choice[i] == 0 and e_ar < r * e_fk:
+                    self.choice[i] = 1
         ready = all(self.models[self.choice[i]].axis_ready(i) for i in range(2))
         t = float(obs.t_s)
         if ready and not self._ready:

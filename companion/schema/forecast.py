@@ -73,6 +73,7 @@ class ForecastConfig:
     # --- auto: window over which the models' recent errors are compared
     auto_window_s: float = 12.0
     auto_switch_ratio: float = 0.8
+    auto_unready_ratio: float = 0.5
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -96,8 +97,9 @@ class ForecastConfig:
             problems.append(("ar_order", "must be >= 1"))
         if self.outlier_max_consecutive < 0:
             problems.append(("outlier_max_consecutive", "must be >= 0"))
-        if not 0 < self.auto_switch_ratio <= 1:
-            problems.append(("auto_switch_ratio", "must be in (0, 1]"))
+        for key in ("auto_switch_ratio", "auto_unready_ratio"):
+            if not 0 < getattr(self, key) <= 1:
+                problems.append((key, "must be in (0, 1]"))
         if self.ready_holdback_s <= self.ready_horizon_s / 2:
             problems.append(("ready_holdback_s", "must be > ready_horizon_s / 2 (the held-back check scores that part)"))
         if self.min_window_s <= self.ready_holdback_s:
