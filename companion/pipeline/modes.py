@@ -27,10 +27,13 @@ Pipeline (:func:`identify_modes`), for camera samples that arrive at ~30 Hz with
    projection, Golub & Pereyra 1973, Kaufman's Jacobian, Levenberg–Marquardt steps), then try to grow the
    model — add the strongest peak of the *residual* spectrum, or split a strong mode into two close ones
    (a pair the short window merged) — refit jointly, and keep the best trial only if it pays for its three
-   parameters (Bayesian information criterion); stop at ``max_modes``.
+   parameters (Bayesian information criterion); stop at ``max_modes``.  A small ridge on the amplitudes keeps
+   two modes from collapsing onto one frequency with huge opposite amplitudes.  With ``cold_start`` a second
+   search from the FFT peaks alone runs too and the lower BIC wins (the previous frequencies can trap the fit
+   while the window is short).
 4. **Robust pass** — bins whose residual exceeds 5 robust σ (outliers) are removed and the fit repeated once.
 
-Everything here is pure numpy/scipy: no clock, no I/O.
+Everything here is pure numpy: no clock, no I/O.
 """
 
 from __future__ import annotations

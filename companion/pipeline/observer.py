@@ -1,29 +1,31 @@
-"""Kalman observer of one deck axis (paper §III-A, eq. 3–9; DESIGN.md §3).
+"""Kalman observer of the deck axes (paper §III-A, eq. 3–9; DESIGN.md §3).
 
-State (paper eq. 4–6): one oscillator block per mode plus the offset::
+State of one axis (paper eq. 4–6): one oscillator block per mode plus the offset::
 
     x = [v1_1, v2_1, …, v1_M, v2_M, b_off],   v1_i = A_i sin Φ_i,   v2_i = ω_i A_i cos Φ_i,   ω_i = 2π f_i
 
 continuous dynamics B̄ = blockdiag([[0, 1], [−ω_i², 0]], …, 0) (eq. 3, 6), output h = [1, 0, 1, 0, …, 1] (eq. 7–8).
+:class:`DeckObserver` stacks roll and pitch into one block-diagonal filter (identical to two filters, cheaper).
 
 Discrete model for the *actual* interval Δt of each observation (eq. 9 with the exact exponential instead of a
-fixed step): Ψ = exp(B̄ Δt), block i = [[cos ωΔt, sin ωΔt / ω], [−ω sin ωΔt, cos ωΔt]], offset block 1;
-Q = ½ (Ψ Q_I Ψᵀ + Q_I) Δt with Q_I = λ I (the paper's trapezoidal integral of the process noise); R the
-measurement noise variance.
+fixed step): Ψ = exp(B̄ Δt), block i = [[cos ωΔt, sin ωΔt / ω], [−ω sin ωΔt, cos ωΔt]], offset block 1
+(cached while Δt repeats); Q = ½ (Ψ Q_I Ψᵀ + Q_I) Δt with Q_I = λ I (the paper's trapezoidal integral of the
+process noise); R the measurement noise variance (the forecaster sets it from the measured noise).
 
-Outliers: an observation whose innovation exceeds ``gate_sigma`` standard deviations (√S) is rejected; after
-``max_rejections`` consecutive rejections the observer accepts again (then it is the model that is wrong, not
-the observation; isolated camera outliers never come in such runs).
+Outliers: innovation gating, see :class:`DeckObserver` (the gate widens when all innovations are large, i.e.
+when the model rather than the observation is wrong).
 
-Mode management on re-identification (:meth:`AxisObserver.set_modes`): modes whose frequency matches an
-existing one (within ``match_tol_hz``) keep their state and covariance (amplitude and phase carried over, the
-velocity component rescaled to the new ω); new modes are initialised from the identification; vanished modes
-are dropped; only the covariance blocks of new modes are reset.  The offset absorbs the value of the added
-and dropped modes at that instant so that the estimated deck value, and hence the forecast, stays
-continuous.
+Mode management on re-identification (:func:`manage_modes`): modes whose frequency matches an existing one
+(within ``match_tol_hz``) keep their covariance blocks (velocity rows rescaled to the new ω); new modes are
+initialised from the identification with fresh covariance blocks; vanished modes are dropped with their rows
+and columns; no other block is reset.  With ``reid_state="fit"`` (default) the state takes the identified
+amplitudes, phases and offset and the change of the estimated value is faded out of the published forecast
+(continuity); with ``"keep"`` (the paper) matched modes keep the observer's amplitude and phase and the offset
+absorbs the added/dropped modes' value.
 
 Forecast (eq. 12 with atan2): A = ‖(v1, v2/ω)‖, Φ = atan2(ω v1, v2), b(t_obs + τ) = Σ A sin(ωτ + Φ) + b_off;
-variance gΨ(τ)PΨ(τ)ᵀgᵀ plus the process noise accumulated over τ (closed form of ∫ λ‖hΨ(s)‖² ds).
+variance g(τ)Pg(τ)ᵀ with g(τ) = hΨ(τ), plus the process noise accumulated over τ (closed form of
+∫ λ‖hΨ(s)‖² ds).  See :func:`forecast_axis`.
 
 Units: the axis' units (rad for roll/pitch), seconds.  Pure numpy; times come in as arguments.
 """
