@@ -97,10 +97,12 @@ def simulate_landing(cfg: MpcConfig, seed: int, heave: bool = False, vehicle: st
     prev_gap = None
     sub_t = SUBSTEP_S * np.arange(1, n_sub + 1)
     need_deck = cfg.controller == "mpc_ne"
+    same_grid = abs(cfg.step_s - SUBSTEP_S) < 1e-12 and cfg.prediction_steps >= n_sub
     while t < time_cap_s:
         # One vectorised sea sample per tick: the horizon (for J2) and the substep instants (for contact).
-        m = sea.sample(t + (horizon if need_deck else np.zeros(1)))
-        ms = sea.sample(t + sub_t)
+        m = sea.sample(t + (horizon if need_deck else np.concatenate([[0.0], sub_t])))
+        # The substep instants t + kΔ, k = 1..5, are points 1..5 of either grid when the MPC step is 0.01 s.
+        ms = m if (not need_deck or same_grid) else sea.sample(t + np.concatenate([[0.0], sub_t]))
         deck = DeckTilt(cfg.step_s, m.roll_rad, m.pitch_rad, True) if need_deck else None
         deck_z = float(m.heave_m[0]) if heave else 0.0
         ref = MpcReference(np.array([0.0, 0.0, deck_z - START_HEIGHT_M]), 0.0, deck_z)
@@ -120,8 +122,8 @@ def simulate_landing(cfg: MpcConfig, seed: int, heave: bool = False, vehicle: st
                     new[pos_idx[i]] = state[pos_idx[i]] + v_sp[i] * SUBSTEP_S + (v - v_sp[i]) * tau_s * (1.0 - decay)
                     new[acc_idx[i]] = (v_sp[i] - new[vel_idx[i]]) / tau_s
             t_new = t + SUBSTEP_S
-            roll, pitch = float(ms.roll_rad[k]), float(ms.pitch_rad[k])
-            zc = float(ms.heave_m[k]) if heave else 0.0
+            roll, pitch = float(ms.roll_rad[k + 1]), float(ms.pitch_rad[k + 1])
+            zc = float(ms.heave_m[k + 1]) if heave else 0.0
             zp = zc - math.tan(pitch) * new[0] + math.tan(roll) * new[3] / math.cos(pitch)
             gap = zp - new[6]  # height of the point above the deck plane (m)
             if prev_gap is None:

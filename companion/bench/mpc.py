@@ -5,7 +5,9 @@
 The sequence is realistic: closed-loop landings (:func:`companion.bench.landing_numeric.simulate_landing`,
 first-order vehicle, harsh deck :func:`sitl.sea.paper_harsh` with seeds ``seed .. seed+seeds-1``, true deck
 forecast), landing requested from the start, so J2 is on at every tick.  Each tick's :meth:`MpcNe.solve`
-(all four axes) is timed with ``time.perf_counter`` (solve_ms: median, p99, max; iterations: median, max).
+(all four axes) is timed with ``time.perf_counter`` (solve_ms: median, p99, max; iterations: median, max);
+``cpu_ms`` is the same with ``time.thread_time`` (CPU time of the thread: on a shared machine the wall
+time includes waiting for a core, the CPU time does not).
 
 Objective gap: at every ``--gap-every``-th tick the tick's z problem (the only non-convex axis; x, y and ψ
 are solved exactly) is re-solved by :func:`companion.pipeline.mpc.solve_landing_reference` — a multi-start
@@ -14,7 +16,7 @@ NLopt solve with tight tolerances and many more starts — and the gap is
 when the controller found the better point.  ``objective_gap`` is the mean over the re-solved ticks;
 its p99 and max are printed too.
 
-JSON: ``{"solve_ms": {"median": .., "p99": .., "max": ..}, "objective_gap": .., "objective_gap_p99": ..,
+JSON: ``{"solve_ms": {"median": .., "p99": .., "max": ..}, "cpu_ms": {...}, "objective_gap": .., "objective_gap_p99": ..,
 "objective_gap_max": .., "iterations": {"median": .., "max": ..}, "ticks": .., "gap_ticks": ..}``.
 """
 
@@ -47,6 +49,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     cfg = MpcConfig()
     times_ms: list[float] = []
+    cpu_ms: list[float] = []
     iterations: list[int] = []
     problems: list[LandingProblem] = []
     ticks = [0]
@@ -54,11 +57,14 @@ def main(args: argparse.Namespace) -> int:
     # The timed call is the controller's own call inside the closed loop (same warm-start history).
     class Timed(MpcNe):
         def solve(self, *a, **k):
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             sol = super().solve(*a, **k)
             dt = (time.perf_counter() - t0) * 1e3
+            dc = (time.thread_time() - c0) * 1e3
             if sol.landing_active:
                 times_ms.append(dt)
+                cpu_ms.append(dc)
                 iterations.append(sol.iterations)
                 ticks[0] += 1
                 if self.last_landing_problem is not None and ticks[0] % args.gap_every == 0:
@@ -76,6 +82,8 @@ def main(args: argparse.Namespace) -> int:
     g = np.array(gaps) if gaps else np.zeros(1)
     out = {
         "solve_ms": {"median": float(np.median(t)), "p99": float(np.percentile(t, 99)), "max": float(np.max(t))},
+        "cpu_ms": {"median": float(np.median(cpu_ms)), "p99": float(np.percentile(cpu_ms, 99)),
+                   "max": float(np.max(cpu_ms))},
         "objective_gap": float(np.mean(g)),
         "objective_gap_p99": float(np.percentile(g, 99)),
         "objective_gap_max": float(np.max(g)),
@@ -88,7 +96,10 @@ def main(args: argparse.Namespace) -> int:
         return 0
     s = out["solve_ms"]
     print(f"MPC-NE solve per 20 Hz tick (all four axes, J2 on), {out['ticks']} ticks over {args.seeds} landing(s):")
-    print(f"  solve_ms median {s['median']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f}")
+    print(f"  solve_ms median {s['median']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f}   (wall clock, perf_counter)")
+    c = out["cpu_ms"]
+    print(f"  cpu_ms   median {c['median']:.3f}  p99 {c['p99']:.3f}  max {c['max']:.3f}   (this thread's CPU time; "
+          f"differs from wall when the machine is shared)")
     print(f"  iterations (objective evaluations + Newton steps) median {out['iterations']['median']:.0f}  "
           f"max {out['iterations']['max']}")
     print(f"  objective gap vs multi-start reference ({out['gap_ticks']} ticks): mean {out['objective_gap']:.2e}  "

@@ -19,19 +19,22 @@ How it is solved
 ----------------
 * x, y and ψ (and z while J2 is off) are convex piecewise-quadratic QPs in the Mc inputs.  Their
   unconstrained optimum is linear in (x0, p*, u0): U* = Kx x0 + Kr p* + Ku u0 with gains from a Cholesky
-  factorisation of the Hessian H = GᵀWG + T DᵀD built once per configuration.  If U* leaves the jerk
-  bounds or its predicted v/a cross a soft limit, a primal–dual active-set loop (Hintermüller–Ito–Kunisch
-  for the bounds, Newton on the active hinge rows — exact for a piecewise quadratic) is run until the
-  active sets repeat, which is the exact KKT point; if it does not settle within
-  ``newton_max_iterations`` NLopt (LD_LBFGS with bounds) finishes the convex problem.
+  factorisation of the Hessian H = GᵀWG + T DᵀD built once per configuration (one small matrix-vector
+  product per axis and tick).  If U* leaves the jerk bounds or its predicted v/a cross a soft limit, a
+  projected Newton method (Bertsekas 1982) on the exact piecewise-quadratic objective takes over, from a
+  cheap limit-respecting start; on a piecewise quadratic it ends at the exact KKT point.
 * z with J2 on is non-convex.  NLopt (``solver_algorithm``, default LD_LBFGS) with the analytic gradient
-  works in whitened inputs y = Lᵀ U (H = L Lᵀ), in which J1's quadratic part is yᵀy + 2b̃ᵀy + c:
-  perfectly conditioned, so few evaluations are needed.  Starts: the previous solution shifted by the
-  elapsed ticks (full budget ``solver_max_evals``), "descend now" (the J1-only optimum towards the deck) and
-  "wait" (the J1-only optimum holding at least h_d + ``hold_height_margin_m``), each probed with
-  ``solver_probe_evals``; the best probe is continued if it beats the warm start.  The jerk bounds are
-  not passed to the whitened problem; if its solution leaves them, the problem is re-solved in U with
-  NLopt bounds from the clipped point.  Everything is deterministic: same inputs and history, same output.
+  works in whitened inputs y = Lᵀ U (H = L Lᵀ), in which J1's quadratic part is ‖y + b̃‖² + const: perfectly
+  conditioned, so few evaluations are needed (typically 10–20).  Basin guard: NLopt runs from the previous
+  solution shifted by the elapsed ticks (``solver_max_evals``), then from the start(s) of the other basin(s),
+  each with ``solver_probe_evals``: "descend" (a dive at the velocity limit) unless the warm plan already
+  reaches the deck within the horizon, "wait" (climb/hold to h_d + ``hold_height_margin_m``) if it dips
+  below h_d − 0.3 m; a probe that is already better is continued with the rest of the budget; the best plan
+  wins.  The probe starts are rolled out by a cascaded tracking law on the model (they respect the
+  limits).  The jerk bounds are not passed to the whitened problem; if its solution leaves them the problem
+  is re-solved in U with NLopt bounds from the clipped point (in practice only on a first tick from rest).
+  No randomness, no clock: same inputs and history, same output.
+* The Mc = 40 decision inputs are kept as in the paper (no move blocking).
 
 J2 is on only when ``landing`` is requested, a ready, finite deck-tilt forecast is given, and the x/y
 error and horizontal speed are below the gate thresholds (with hysteresis).  While J2 is on, J1's z
@@ -792,6 +795,8 @@ class MpcNe:
         heading_target = x0[9] + _wrap(heading_ref - x0[9])
         if mode in ("j2", "descend"):
             z_ref = deck_z + cfg.landing_reference_below_deck_m
+            if cfg.landing_reference_max_step_m > 0.0:
+                z_ref = min(z_ref, zs[0] + cfg.landing_reference_max_step_m)
         elif mode == "hold":
             z_ref = min(pos[2], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
         else:

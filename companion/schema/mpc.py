@@ -28,7 +28,7 @@ class MpcConfig:
     xy_velocity_weight: float = 1.0
     xy_acceleration_weight: float = 0.1
     xy_input_rate_weight: float = 1.0e-3
-    z_position_weight: float = 12.0
+    z_position_weight: float = 10.0
     z_velocity_weight: float = 3.0
     z_acceleration_weight: float = 0.1
     z_input_rate_weight: float = 1.0e-3
@@ -54,7 +54,11 @@ class MpcConfig:
     # Landing: J1 z reference while J2 is on (metres below the deck: a target inside the deck gives a finite
     # sink speed at contact), the gate that switches J2 on (x/y error and horizontal speed, with hysteresis)
     # and the minimum height held above the deck while landing is requested but the gate is closed.
+    # landing_reference_max_step_m: the J1 z reference is at most this far below the vehicle (a moving
+    # "carrot" reference, paper §III-C allows trajectory references; 0 = off), so that far above the deck
+    # J1's pull does not overwhelm J2's barrier.
     landing_reference_below_deck_m: float = 0.3
+    landing_reference_max_step_m: float = 1.2
     landing_xy_error_max_m: float = 0.3
     landing_horizontal_speed_max_m_s: float = 0.3
     landing_gate_hysteresis: float = 2.0
