@@ -17,6 +17,7 @@ import sys
 
 # name -> one-line help.  Only commands whose module exists are offered.
 COMMANDS: dict[str, str] = {
+    "demo": "the README's main job: a simulated landing on the bundled SITL, with its report",
     "check-config": "validate a config file (exit 0, or 2 with every problem)",
     "config-defaults": "print the complete default config as YAML",
     "predict": "replay a deck-motion CSV causally and score the forecaster",
