@@ -202,14 +202,14 @@ mission:
   landing_xy_tolerance_m: 0.5
   landing_speed_tolerance_m_s: 0.5
   landing_window_timeout_s: 90.0
-  forecast_loss_grace_s: 2.0
+  forecast_loss_grace_s: 8.0
   lapse_hold_height_m: 1.5
   touchdown_height_m: 0.12
   touchdown_confirm_s: 0.15
   touchdown_press_m_s: 0.5
   gear_height_m: 0.15
   disarm_after_touchdown: true
-  max_attempts: 3
+  max_attempts: 4
   abort_height_m: 5.0
   abort_climb_rate_m_s: 1.0
   deck_pose_max_age_s: 0.4

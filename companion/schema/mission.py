@@ -32,14 +32,14 @@ class MissionConfig:
     landing_xy_tolerance_m: float = 0.5
     landing_speed_tolerance_m_s: float = 0.5
     landing_window_timeout_s: float = 90.0
-    forecast_loss_grace_s: float = 2.0
+    forecast_loss_grace_s: float = 8.0
     lapse_hold_height_m: float = 1.5
     touchdown_height_m: float = 0.12
     touchdown_confirm_s: float = 0.15
     touchdown_press_m_s: float = 0.5
     gear_height_m: float = 0.15
     disarm_after_touchdown: bool = True
-    max_attempts: int = 3
+    max_attempts: int = 4
     abort_height_m: float = 5.0
     abort_climb_rate_m_s: float = 1.0
     deck_pose_max_age_s: float = 0.4
