@@ -30,6 +30,7 @@ forecast:
   ready_horizon_s: 1.0
   ready_holdback_s: 1.0
   ready_nrmse: 0.15
+  ready_exit_ratio: 1.3
   ready_window_s: 4.0
   ready_fast_window_s: 1.0
   ready_min_scored_s: 2.0

@@ -32,13 +32,19 @@ roll and pitch are.  It rests on measured forecast errors on samples the forecas
    > 0.5 s; observations the model rejected as outliers are not used).  Per axis, nRMSE = RMS error /
    standard deviation of the axis' observations over the last ``window_s``.  nRMSE over the last
    ``ready_fast_window_s`` (1 s) and over the last ``ready_window_s`` (4 s) must both be ≤ ``ready_nrmse``.
+   The observations carry measurement noise, which no forecast can predict: half the measured noise
+   variance (:func:`companion.pipeline.modes.noise_variance` of the latest samples — the part certainly in
+   the score) is taken out of the mean squared errors, here and in the held-back check, and the standard
+   deviation that normalises them is that of the signal without the noise, √(var − noise var); an axis
+   whose variance is more than 90 % noise is never ready.
    Models without a held-back check (AR, persistence) need at least ``ready_min_scored_s`` worth of scores
    (×0.8 for dropped frames) before they can be ready; the FFT-Kalman model may be ready on its held-back
    check alone until its first online scores arrive (one ``ready_horizon_s`` later), and its online scores
    are cleared when the mode set changes (they were earned by another model).
 
-The fast window withdraws readiness within about a second when the sea changes or the model breaks; pure noise
-is never ready (its best forecast has nRMSE ≈ 1).  ``ready_since_s`` is the time of the observation at which it
+Hysteresis: once an axis is ready, its limits widen to ``ready_exit_ratio`` × ``ready_nrmse`` (so that
+readiness does not flap on noise around the limit).  The fast window withdraws readiness within about a second
+when the sea changes or the model breaks; pure noise is never ready (its best forecast has nRMSE ≈ 1).  ``ready_since_s`` is the time of the observation at which it
 last became ready (None while not ready).
 
 Pure: no clock reads, no I/O; times come from the observations.
@@ -54,12 +60,13 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from companion.messages import DeckForecast, DeckObservation
-from companion.pipeline.modes import identify_modes, refit_modes
+from companion.pipeline.modes import identify_modes, noise_variance, refit_modes
 from companion.pipeline.observer import DeckObserver
 from companion.schema.forecast import ForecastConfig
 
 AXES = ("roll", "pitch")
 MAX_SCORE_GAP_S = 0.5
+NOISE_SAMPLES = 300  # the latest samples the measurement-noise estimate for the readiness scores uses
 
 
 @runtime_checkable
@@ -218,6 +225,7 @@ class _ForecasterBase(ABC):
         self._next_score_t = -math.inf
         self._next_std_t = -math.inf
         self.signal_std = np.full(2, math.nan)
+        self.noise_var = [0.0, 0.0]
         self._axis_ready = [False, False]
         self._ready = False
         self._ready_since: float | None = None
@@ -312,6 +320,7 @@ class _ForecasterBase(ABC):
         for i in range(2):
             x = v[i][np.isfinite(v[i])]
             self.signal_std[i] = float(x.std()) if len(x) >= 2 else math.nan
+            self.noise_var[i] = noise_variance(v[i][-NOISE_SAMPLES:])
 
     def _score_and_check(self, t: float) -> None:
         h = self.cfg.ready_horizon_s
@@ -323,16 +332,29 @@ class _ForecasterBase(ABC):
             self._axis_ready[i] = self._check_axis(i)
         self._set_ready(all(self._axis_ready), t)
 
+    def clean_std(self, i: int) -> float:
+        """Standard deviation of axis ``i`` without its measurement noise, √(var − noise var); NaN when the
+        noise makes up more than 90 % of the variance (nothing there to forecast)."""
+        var = self.signal_std[i] ** 2
+        clean = var - self.noise_var[i]
+        return math.sqrt(clean) if clean > 0.1 * var else math.nan
+
     def _check_axis(self, i: int) -> bool:
         tr = self.trackers[i]
-        std = self.signal_std[i]
+        std = self.clean_std(i)
         if not self._model_usable(i) or not (std > 0) or not self._extra_ready(i):
             return False
         slow, fast = tr.windows[0], tr.windows[1]
-        lim = (self.cfg.ready_nrmse * std) ** 2
+        # hysteresis: once ready, the limit is ready_exit_ratio times wider
+        ratio = self.cfg.ready_exit_ratio if self._axis_ready[i] else 1.0
+        lim = (ratio * self.cfg.ready_nrmse * std) ** 2
         if self._needs_online_evidence() and (slow.count < self._min_scored or fast.count < 1):
             return False
-        return (fast.count == 0 or fast.mean() <= lim) and (slow.count < self._min_scored or slow.mean() <= lim)
+        # the observations scored against carry measurement noise: take out the part of it that is certainly
+        # there (half its variance: a value interpolated between two noisy samples has between ½ and 1 of it)
+        nv = 0.5 * self.noise_var[i]
+        return ((fast.count == 0 or fast.mean() - nv <= lim)
+                and (slow.count < self._min_scored or slow.mean() - nv <= lim))
 
     def _needs_online_evidence(self) -> bool:
         """Whether readiness needs scored online forecasts (models without a held-back check do)."""
@@ -404,7 +426,8 @@ class FftKalmanForecaster(_ForecasterBase):
         return self.identified[axis]
 
     def _extra_ready(self, axis: int) -> bool:
-        return self.holdback_nrmse[axis] <= self.cfg.ready_nrmse
+        ratio = self.cfg.ready_exit_ratio if self._axis_ready[axis] else 1.0
+        return self.holdback_nrmse[axis] <= ratio * self.cfg.ready_nrmse
 
     def _needs_online_evidence(self) -> bool:
         return False
@@ -443,7 +466,7 @@ class FftKalmanForecaster(_ForecasterBase):
             return
         t_cut = t - cfg.ready_holdback_s
         skip = int(np.searchsorted(tw, t_cut + 0.5 * cfg.ready_horizon_s, side="right"))
-        self.holdback_nrmse[i] = self._holdback_score(hb, tw[skip:], y[skip:], self.signal_std[i])
+        self.holdback_nrmse[i] = self._holdback_score(hb, tw[skip:], y[skip:], self.clean_std(i))
         if cfg.reid_frequencies == "refit" and warm:
             modes = identify_modes(tw, y, fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
                                    max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz,
@@ -474,7 +497,8 @@ class FftKalmanForecaster(_ForecasterBase):
     @staticmethod
     def _holdback_score(hb, t_held: np.ndarray, y_held: np.ndarray, std: float) -> float:
         """nRMSE of the held-back model's forecast of the held-back samples (outliers beyond 4 robust σ plus
-        3 noise σ left out); inf without enough samples."""
+        3 noise σ left out; half the measured noise variance taken out of the mean square, as for the online
+        scores); inf without enough samples."""
         ok = np.isfinite(y_held)
         if ok.sum() < 3 or not std > 0:
             return math.inf
@@ -482,7 +506,7 @@ class FftKalmanForecaster(_ForecasterBase):
         med = float(np.median(err))
         mad = float(np.median(np.abs(err - med)))
         keep = np.abs(err - med) <= 4.0 * 1.4826 * mad + 3.0 * math.sqrt(hb.noise_var) + 1e-12
-        return float(np.sqrt(np.mean(err[keep] ** 2))) / std
+        return float(np.sqrt(max(np.mean(err[keep] ** 2) - 0.5 * hb.noise_var, 0.0))) / std
 
     def _predict_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         obs = self.observer

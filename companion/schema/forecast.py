@@ -60,6 +60,8 @@ class ForecastConfig:
     # forecast and scored (the held-back check)
     ready_holdback_s: float = 1.0
     ready_nrmse: float = 0.15
+    # once ready, readiness is withdrawn only above ready_exit_ratio × ready_nrmse (hysteresis)
+    ready_exit_ratio: float = 1.3
     ready_window_s: float = 4.0
     ready_fast_window_s: float = 1.0
     ready_min_scored_s: float = 2.0
@@ -100,6 +102,8 @@ class ForecastConfig:
         for key in ("auto_switch_ratio", "auto_unready_ratio"):
             if not 0 < getattr(self, key) <= 1:
                 problems.append((key, "must be in (0, 1]"))
+        if self.ready_exit_ratio < 1:
+            problems.append(("ready_exit_ratio", "must be >= 1"))
         if self.ready_holdback_s <= self.ready_horizon_s / 2:
             problems.append(("ready_holdback_s", "must be > ready_horizon_s / 2 (the held-back check scores that part)"))
         if self.min_window_s <= self.ready_holdback_s:
