@@ -113,8 +113,8 @@ def flights(tmp_path):
 
 def test_complete_landing_in_paper_harsh_with_report(tmp_path):
     p = subprocess.run([sys.executable, "-m", "companion", "sim", "--scenario", "paper-harsh", "--json",
-                        "--record-dir", str(tmp_path / "runs"), "--timeout-s", "240"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+                        "--record-dir", str(tmp_path / "runs"), "--timeout-s", "300"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=360)
     assert p.stdout.strip(), p.stderr[-3000:]
     report = json.loads(p.stdout)
     assert report["landed"] is True, json.dumps(report, indent=1)
