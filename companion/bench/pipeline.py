@@ -168,7 +168,8 @@ def main(args: argparse.Namespace) -> int:
            "poses": deck.worker.stats.detections if deck.worker else 0, "ticks": daemon.stats.ticks,
            "overruns": daemon.stats.overruns, "resolution": f"{args.width}x{args.height}", "fps": args.fps,
            "control_rate_hz": cfg.mission.control_rate_hz, "duration_s": args.duration_s,
-           "targets": {"latency_p99_ms": 25.0, "cpu_fraction": 0.4}}
+           "targets": {"latency_p99_ms": 25.0, "cpu_fraction": 0.4},
+           "load_average_1min": round(os.getloadavg()[0], 2), "cpu_count": os.cpu_count()}
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -180,5 +181,6 @@ def main(args: argparse.Namespace) -> int:
               f"   [target p99 <= 25 ms]")
         print(f"  wait for the 20 Hz tick: median {w['median']} ms, p99 {w['p99']} ms; "
               f"capture-to-setpoint age: median {a['median']} ms, p99 {a['p99']} ms")
-        print(f"  CPU: {out['cpu_fraction']:.3f} of one core   [target <= 0.4]")
+        print(f"  CPU: {out['cpu_fraction']:.3f} of one core   [target <= 0.4]; machine load average "
+              f"{out['load_average_1min']} on {out['cpu_count']} cores (figures are pessimistic when it is high)")
     return 0
