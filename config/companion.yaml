@@ -79,9 +79,9 @@ mpc:
   landing_gate_hysteresis: 2.0
   hold_height_margin_m: 0.3
   solver_algorithm: LD_LBFGS
-  solver_ftol_rel: 1.0e-05
+  solver_ftol_rel: 0.0001
   solver_max_evals: 40
-  solver_probe_evals: 8
+  solver_probe_evals: 6
   newton_max_iterations: 30
   setpoint_lookahead_steps: 20
   control_period_s: 0.05

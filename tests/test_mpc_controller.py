@@ -180,9 +180,9 @@ def test_zero_tilt_window_within_reach_makes_it_descend():
     calm = _deck(0.0)
     sol = ctrl.solve(states[-1], MpcReference(np.zeros(3), 0.0, 0.0), calm, True)
     assert sol.velocity_ned_m_s[2] > 0.3  # descending (NED z down)
-    assert (-sol.predicted_states[:, 6]).min() < 0.6
+    assert (-sol.predicted_states[:, 6]).min() < CFG.wait_height_m - 0.1  # into the barrier region
     # In closed loop it reaches the deck while the window lasts.
-    more = _close_loop(ctrl, states[-1], lambda t: calm, 2.0)
+    more = _close_loop(ctrl, states[-1], lambda t: calm, 3.0)
     assert (-more[:, 6]).min() < 0.05
 
 

@@ -721,9 +721,9 @@ class MpcNe:
             return False, f"state must have shape (12,), got {x0.shape}", (np.zeros(12),)
         if pos.shape != (3,):
             return False, f"reference position must have shape (3,), got {pos.shape}", (np.nan_to_num(x0),)
-        if not np.all(np.isfinite(x0)):
+        if not math.isfinite(float(x0 @ x0)):  # one reduction: NaN/inf anywhere (or overflow) → fallback
             return False, "non-finite state", (np.nan_to_num(x0),)
-        if not (np.all(np.isfinite(pos)) and math.isfinite(heading_ref)):
+        if not (math.isfinite(float(pos @ pos)) and math.isfinite(heading_ref)):
             return False, "non-finite reference", (x0,)
         if landing and not math.isfinite(deck_z):
             return False, "non-finite deck height while landing", (x0,)
@@ -840,12 +840,17 @@ class MpcNe:
                 statuses.append(f"{'xy?h'[i]}:{st}")
         # J1 of every axis (quadratic + soft limits) and J2.
         e = xs - self._r_col * refs
-        h = np.diff(u, axis=0, prepend=u0[None, :])
+        h = u.copy()
+        h[1:] -= u[:-1]
+        h[0] -= u0
         ex = np.maximum(np.abs(xs[mp:]) - self._lim_all, 0.0)
         j1 = float((self._w_all * e * e).sum() + (self._t_all * (h * h)).sum() + (self._wl_all * ex * ex).sum())
         j2 = 0.0
         if mode == "j2":
-            j2 = float(w @ landing_cost.landing_weight(deck_z - xs[:mp, 2], cfg.wait_height_m))
+            # The solver's objective is J1_z + J2; J2 is its remainder (avoids re-evaluating eq. 18).
+            jz = float((self._w_all[:, 2] * e[:, 2] * e[:, 2]).sum() + self._t_all[2] * (h[:, 2] @ h[:, 2])
+                       + (self._wl_all[:, 2] * ex[:, 2] * ex[:, 2]).sum())
+            j2 = max(fz - jz, 0.0)
         states = np.empty((mp + 1, 12))
         states[0] = x0
         states[1:] = xs.reshape(3, mp, 4).transpose(1, 2, 0).reshape(mp, 12)

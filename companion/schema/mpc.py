@@ -66,9 +66,9 @@ class MpcConfig:
 
     # NLopt solver of the z axis (J2 on): algorithm, relative f tolerance, evaluation caps per start.
     solver_algorithm: Literal["LD_LBFGS", "LD_SLSQP", "LD_MMA", "LD_CCSAQ"] = "LD_LBFGS"
-    solver_ftol_rel: float = 1.0e-5
+    solver_ftol_rel: float = 1.0e-4
     solver_max_evals: int = 40
-    solver_probe_evals: int = 8
+    solver_probe_evals: int = 6
     newton_max_iterations: int = 30
 
     # Output: predicted step whose velocity is the setpoint (1 = Δ ahead as in the paper, 5 = next 20 Hz tick),
