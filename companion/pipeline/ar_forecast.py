@@ -7,13 +7,17 @@ AR(p) (:class:`ArForecaster`), per axis:
 - every ``ar_refit_interval_s`` the coefficients of z_k = Σ_{j=1..p} a_j z_{k−j} + e_k (z = value − window mean)
   are fitted by ridge-regularised least squares over the last ``ar_window_s`` of the grid (ridge
   ``ar_ridge`` × mean diagonal of the normal matrix, raised tenfold until the fitted AR filter is stable, i.e.
-  its companion matrix has no root outside the unit circle); σ_e² = mean squared one-step residual;
+  its companion matrix has no root outside the unit circle); σ_e² = mean squared one-step residual; while
+  the window holds fewer than 10·p samples the order is reduced to (samples / 10), zero-padded to p;
 - forecast: the recursion run forward from the latest grid values (observations newer than the last grid point
   are not lost: the grid reaches the last valid observation's time within 1/ar_rate_hz), linearly interpolated
   at the requested times; variance σ_e² Σ_{j<k} ψ_j² with ψ the impulse response of the AR filter.
 - outliers: an observation farther than 5·max(σ_e, recent RMS one-step error) from the AR one-step prediction
-  is treated as missing (at most 5 in a row); the recent RMS (exponential, ≈ 30 samples) keeps the gate open
-  when the grid-rate σ_e understates the error at the observation times.
+  is treated as missing (at most 5 in a row), once 100 observations have been checked after the first fit,
+  and only within one grid step of the last grid point (a prediction from an older grid point says little,
+  and rejecting on it would feed on itself);
+  the recent RMS (exponential, ≈ 30 samples) keeps the gate open when the grid-rate σ_e understates the error
+  at the observation times.
 
 Persistence (:class:`PersistenceForecaster`): the last valid observation held; variance (σ_v τ)² capped at
 2·var(signal), with σ_v² the mean squared rate of change between successive observations.
@@ -38,6 +42,7 @@ GAP_RESTART_S = 2.0
 UNKNOWN_VAR_RAD2 = 1.0  # variance reported while a model has nothing to go on (1 rad standard deviation)
 AR_OUTLIER_SIGMA = 5.0
 AR_MAX_REJECTIONS = 5
+AR_SAMPLES_PER_COEF = 10
 
 
 class _ArAxis:
@@ -63,6 +68,7 @@ class _ArAxis:
         self.next_fit = -math.inf
         self.rejected = 0
         self.e2_avg = 0.0
+        self.n_checked = 0
 
     @property
     def fitted(self) -> bool:
@@ -95,13 +101,17 @@ class _ArAxis:
         """Add one observation (NaN = missing); returns whether it was used (False: missing or outlier)."""
         if not math.isfinite(y):
             return False
-        if self.fitted and self.n >= self.p and t_s - self.last_t < GAP_RESTART_S:
+        fresh = self.n > 0 and t_s - self._grid_t(self.n - 1) <= self.dt  # within one grid step of the grid
+        if self.fitted and self.n >= self.p and fresh:
             e = y - self.one_step(t_s)
             e2 = e * e
-            if e2 > AR_OUTLIER_SIGMA**2 * max(self.sigma2, self.e2_avg) and self.rejected < AR_MAX_REJECTIONS:
+            # gate only once the recent one-step error is known (100 samples after the first fit)
+            if (self.n_checked >= 100 and e2 > AR_OUTLIER_SIGMA**2 * max(self.sigma2, self.e2_avg)
+                    and self.rejected < AR_MAX_REJECTIONS):
                 self.rejected += 1
                 return False
-            self.e2_avg += (e2 - self.e2_avg) / 30.0
+            self.n_checked += 1
+            self.e2_avg += (e2 - self.e2_avg) / min(self.n_checked, 30)
         self.rejected = 0
         if not math.isfinite(self.last_t) or t_s - self.last_t > GAP_RESTART_S:
             self.t0 = t_s
@@ -126,24 +136,29 @@ class _ArAxis:
         z = self.z[self.n - n:self.n]
         mean = float(z.mean())
         z = z - mean
-        p = self.p
-        # lagged design: row k predicts z[k] from z[k-1..k-p]
-        x = np.lib.stride_tricks.sliding_window_view(z[:-1], p)[:, ::-1]
-        target = z[p:]
+        # while the window is short, a lower order (at least AR_SAMPLES_PER_COEF samples per coefficient):
+        # an AR(30) fitted on 100 samples extrapolates wildly; the coefficients are zero-padded to order p
+        q = max(2, min(self.p, n // AR_SAMPLES_PER_COEF))
+        # lagged design: row k predicts z[k] from z[k-1..k-q]
+        x = np.lib.stride_tricks.sliding_window_view(z[:-1], q)[:, ::-1]
+        target = z[q:]
         g = x.T @ x
         xt = x.T @ target
-        scale = np.trace(g) / p + 1e-12
+        scale = np.trace(g) / q + 1e-12
         ridge = self.ridge
-        comp = np.zeros((p, p))
-        comp[1:, :-1] = np.eye(p - 1)
+        comp = np.zeros((q, q))
+        comp[1:, :-1] = np.eye(q - 1)
         for _ in range(6):
-            coef = np.linalg.solve(g + ridge * scale * np.eye(p), xt)
-            comp[0] = coef
+            coef_q = np.linalg.solve(g + ridge * scale * np.eye(q), xt)
+            comp[0] = coef_q
             # an explosive fit (a root outside the unit circle) would blow the forecast up: regularise more
             if float(np.max(np.abs(np.linalg.eigvals(comp)))) <= 1.0:
                 break
             ridge = max(ridge * 10.0, 1e-8)
-        res = target - x @ coef
+        res = target - x @ coef_q
+        p = self.p
+        coef = np.zeros(p)
+        coef[:q] = coef_q
         self.coef = coef
         self._coef_rev = coef[::-1].copy()
         # k-step predictors: row k−1 (k = 0..K) maps [z_n, z_{n−1}, …] (most recent first) to ẑ_{n+k}
