@@ -67,6 +67,8 @@ ARM_TIMEOUT_S = 10.0
 DISARM_RETRY_S = 1.0
 #: LAND reference this far below the gear-contact plane (m).
 LAND_AIM_BELOW_M = 0.1
+#: In LAND the x/y gate closes above this multiple of landing_xy_tolerance_m and reopens below 1×.
+XY_GATE_CLOSE = 1.6
 
 
 @dataclass(frozen=True)
@@ -145,6 +147,7 @@ class Mission:
     _reacquire_z_m: float | None = None
     _resume_phase: Phase = Phase.ALIGN
     _lapse_hold_h: float | None = None
+    _xy_gate_open: bool = True
     _hold_xy: tuple[float, float] | None = None
     _last_action_s: float = -1e9
     _land_started_s: float | None = None
@@ -163,6 +166,7 @@ class Mission:
         self._not_ready_since_s = None
         if phase == Phase.LAND:
             self._land_started_s = t_s
+            self._xy_gate_open = True
         if phase == Phase.REACQUIRE:
             self._reacquire_z_m = None
 
@@ -389,6 +393,19 @@ class Mission:
                 if self.phase == Phase.LAND and self._in_phase_s(t_s) > self.cfg.landing_window_timeout_s and height > BLIND_HEIGHT_M:
                     self._goto(Phase.ABORT, t_s, events, f"no landing window within {self.cfg.landing_window_timeout_s:g} s")
                 if self.phase == Phase.LAND:
+                    # x/y gate with hysteresis (J2 only with small x/y error, paper "Landing approach"): drifted off
+                    # the pad (gusts), hold lapse_hold_height_m with J2 off and re-centre — lower down the pad
+                    # would leave the camera's view.
+                    err = math.hypot(pos[0] - pad.position_ned_m[0], pos[1] - pad.position_ned_m[1])
+                    if self._xy_gate_open and err > XY_GATE_CLOSE * self.cfg.landing_xy_tolerance_m:
+                        self._xy_gate_open = False
+                        events.append(f"x/y error {err:.2f} m: holding {self.cfg.lapse_hold_height_m:g} m above the "
+                                      "deck to re-centre (J2 off)")
+                    elif not self._xy_gate_open and err < self.cfg.landing_xy_tolerance_m:
+                        self._xy_gate_open = True
+                    if inp.forecast_ready and not self._xy_gate_open:
+                        ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z - self.cfg.lapse_hold_height_m)
+                        return self._mpc(ref, deck_z, False, events, actions, height)
                     if inp.forecast_ready:
                         # Aim slightly below the contact plane so the descent ends in contact, not a hover.
                         ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z + LAND_AIM_BELOW_M)
