@@ -39,13 +39,21 @@ How it is solved
 J2 is on only when ``landing`` is requested, a ready, finite deck-tilt forecast is given, and the x/y
 error and horizontal speed are below the gate thresholds (with hysteresis).  While J2 is on, J1's z
 reference is the deck (``reference.deck_z_ned_m``) plus ``landing_reference_below_deck_m`` (a target inside
-the deck, so contact happens at a finite sink speed).  While landing is requested but the gate is closed,
+the deck, so contact happens at a finite sink speed), but at most ``landing_reference_max_step_m`` below the
+vehicle (a moving "carrot"; the paper allows trajectory references): far above the deck J1's pull then
+does not overwhelm the J2 barrier, so the vehicle settles in the waiting region instead of diving on
+arrival (measured with ``companion bench landing-numeric``).  While landing is requested but the gate is closed,
 the z reference is ``reference.position_ned_m[2]`` but never lower than h_d + ``hold_height_margin_m``
 above the deck.  With ``landing`` false the z reference is ``reference.position_ned_m[2]`` and J2 is off.
 
 Output: the velocity (NED) and heading rate of the predicted state ``setpoint_lookahead_steps`` steps
-ahead (1 = Δ = 0.01 s as in the paper, 5 = the next 20 Hz tick; chosen by the landing benchmark), clipped
+ahead, clipped
 to the configured speed and yaw-rate limits (the horizontal velocity is scaled, keeping its direction).
+The instant was chosen with the landing benchmark (200 runs, first-order vehicle, τ = 0.2 s): 0.01 s
+ahead (the paper) gives 34 % of touchdowns under 10° (100 runs; the vehicle barely accelerates, because
+the state 0.01 s ahead hardly differs from the measured one), 0.05 s (next tick) 56 % (100 runs), 0.2 s
+(≈ the velocity loop's time constant, i.e. v + τ·a) 98.5 %.  Default 20 steps; retune it to the
+autopilot's velocity response.
 Non-finite inputs or a solver failure give the safe fallback: zero velocity and yaw rate (hold) with the
 reason; a NaN never leaves :meth:`MpcNe.solve`.
 """
