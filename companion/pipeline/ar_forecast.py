@@ -140,7 +140,7 @@ class _ArAxis:
         # an AR(30) fitted on 100 samples extrapolates wildly; the coefficients are zero-padded to order p
         q = max(2, min(self.p, n // AR_SAMPLES_PER_COEF))
         # lagged design: row k predicts z[k] from z[k-1..k-q]
-        x = np.lib.stride_tricks.sliding_window_view(z[:-1], q)[:, ::-1]
+        x = np.ascontiguousarray(np.lib.stride_tricks.sliding_window_view(z[:-1], q)[:, ::-1])
         target = z[q:]
         g = x.T @ x
         xt = x.T @ target
@@ -162,15 +162,16 @@ class _ArAxis:
         self.coef = coef
         self._coef_rev = coef[::-1].copy()
         # k-step predictors: row k−1 (k = 0..K) maps [z_n, z_{n−1}, …] (most recent first) to ẑ_{n+k}
+        # (first row of C^k, computed as the row recursion r_k = r_{k−1} C: one vector-matrix product per step)
         c = np.zeros((p, p))
         c[0] = coef
         c[1:, :-1] = np.eye(p - 1)
-        rows = [np.eye(p)[0]]
-        m = np.eye(p)
-        for _ in range(self.k_max):
-            m = c @ m
-            rows.append(m[0].copy())
-        self.k_rows = np.array(rows)
+        rows = np.empty((self.k_max + 1, p))
+        rows[0] = 0.0
+        rows[0, 0] = 1.0
+        for k in range(1, self.k_max + 1):
+            rows[k] = rows[k - 1] @ c
+        self.k_rows = rows
         self.mean = mean
         self.sigma2 = max(float(res @ res) / max(len(res) - p, 1), 1e-12)
         self.psi2_cum = None

@@ -226,6 +226,9 @@ class _ForecasterBase(ABC):
         self._next_std_t = -math.inf
         self.signal_std = np.full(2, math.nan)
         self.noise_var = [0.0, 0.0]
+        self._std_t = math.nan  # time of the last _refresh_std
+        # a model fed the same observations (auto's FFT-Kalman, updated first) whose statistics are reused
+        self._stats_source: _ForecasterBase | None = None
         self._axis_ready = [False, False]
         self._ready = False
         self._ready_since: float | None = None
@@ -316,6 +319,13 @@ class _ForecasterBase(ABC):
     # -- readiness ------------------------------------------------------------------------------------------
     def _refresh_std(self, t: float) -> None:
         self._next_std_t = t + 1.0
+        self._std_t = t
+        src = self._stats_source
+        if src is not None and src._std_t == t:
+            # same observations, same window, refreshed at this very update: the same figures
+            self.signal_std[:] = src.signal_std
+            self.noise_var = list(src.noise_var)
+            return
         _, v = self.buffer.window(t - self.cfg.window_s)
         for i in range(2):
             x = v[i][np.isfinite(v[i])]
@@ -545,6 +555,7 @@ class AutoForecaster:
 
         self.cfg = cfg
         self.models = [FftKalmanForecaster(cfg), ArForecaster(cfg)]
+        self.models[1]._stats_source = self.models[0]  # signal and noise statistics computed once
         self.choice = [1, 1]
         self._ready = False
         self._ready_since: float | None = None

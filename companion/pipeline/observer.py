@@ -246,6 +246,10 @@ class DeckObserver:
         self._ht = np.ascontiguousarray(self.h.T)
         self._iomega = 1j * self.omega
         self._inv_omega = 1.0 / self.omega if len(self.omega) else self.omega
+        # Ψ's 2×2 blocks in one call: Re(e^{iωΔt} · k) with k = 1, −i/ω, iω, 1 gives cos, sin/ω, −ω sin, cos
+        self._iomega4 = np.tile(self._iomega, 4)
+        self._blk_k = np.concatenate((np.ones(len(self.omega)), -1j * self._inv_omega, self._iomega,
+                                      np.ones(len(self.omega))))
         self._psi = np.eye(n)
         self._dt_key: float | None = None
 
@@ -267,9 +271,7 @@ class DeckObserver:
         """Joint Ψ = exp(B̄ Δt) (exact; cached while Δt repeats)."""
         if dt != self._dt_key:
             if len(self.omega):
-                z = np.exp(self._iomega * dt)
-                c, s = z.real, z.imag
-                self._psi.flat[self._blk] = np.concatenate((c, s * self._inv_omega, -self.omega * s, c))
+                self._psi.flat[self._blk] = (np.exp(self._iomega4 * dt) * self._blk_k).real
             self._dt_key = dt
         return self._psi
 
