@@ -122,9 +122,15 @@ class _ArAxis:
             t_next = self._grid_t(k_next)
             if t_next <= t_s:
                 k_end = int(math.floor((t_s - self.t0) / self.dt + 1e-9))
-                tk = self.t0 + self.dt * np.arange(k_next, k_end + 1)
-                frac = (tk - self.last_t) / (t_s - self.last_t)
-                self._append(self.last_y + (y - self.last_y) * frac)
+                if k_end == k_next and self.n < len(self.z):
+                    # the usual case at camera rates: one new grid point, in plain floats (same arithmetic)
+                    frac = (self.t0 + self.dt * k_next - self.last_t) / (t_s - self.last_t)
+                    self.z[self.n] = self.last_y + (y - self.last_y) * frac
+                    self.n += 1
+                else:
+                    tk = self.t0 + self.dt * np.arange(k_next, k_end + 1)
+                    frac = (tk - self.last_t) / (t_s - self.last_t)
+                    self._append(self.last_y + (y - self.last_y) * frac)
         self.last_t, self.last_y = t_s, y
         if t_s >= self.next_fit and self.n >= 3 * self.p + 10:
             self._fit()
