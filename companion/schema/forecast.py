@@ -70,9 +70,7 @@ class ForecastConfig:
     ar_order: int = 30
     ar_rate_hz: float = 10.0
     ar_window_s: float = 60.0
-    # the coefficients are re-fitted every ar_refit_interval_s (2 s: half the cost of 1 s, same nRMSE in the
-    # bench); the forecast always starts from the latest grid values
-    ar_refit_interval_s: float = 2.0
+    ar_refit_interval_s: float = 1.0
     ar_ridge: float = 1e-6
     # --- auto: window over which the models' recent errors are compared
     auto_window_s: float = 12.0
