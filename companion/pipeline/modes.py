@@ -388,8 +388,10 @@ def identify_modes(
     sig_amp = 3.0 * float(np.std(yy)) * math.sqrt(2.0) + 1e-12
 
     def refine(fr: np.ndarray, iters: int = 25) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        fr, c, _ = fit_frequencies(tau, yy, fr, min_freq_hz, max_f, max_iter=iters)
-        fr = _prune(fr, c, bin_hz, amp_gate, min_freq_hz, max_f, sig_amp)
+        fr_fit, c, r = fit_frequencies(tau, yy, fr, min_freq_hz, max_f, max_iter=iters)
+        fr = _prune(fr_fit, c, bin_hz, amp_gate, min_freq_hz, max_f, sig_amp)
+        if len(fr) == len(fr_fit):
+            return fr_fit, c, r  # nothing pruned: the fit's own linear solution is the re-fit (same numbers)
         if len(fr) == 0:
             c = np.array([float(yy.mean())])
             return fr, c, yy - c[0]

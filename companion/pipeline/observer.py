@@ -306,8 +306,8 @@ class DeckObserver:
         accept = [v == v for v in ys]
         if not any(accept):
             return accept
-        ph = self.p @ self._ht  # n × axes
-        s = (np.einsum("ij,ij->j", self._ht, ph) + self.r).tolist()
+        ph = self.p @ self._ht  # PHᵀ, n × axes (H is 0/1: sums of P's columns)
+        s = ((self.h @ ph).diagonal() + self.r).tolist()  # S = HPHᵀ + R, per axis
         hx = (self.h @ self.x).tolist()
         w = [0.0] * self.n_axes
         nu = [0.0] * self.n_axes
