@@ -400,7 +400,8 @@ class FftKalmanForecaster(_ForecasterBase):
 
     Warm-up (not ready, and within ``warmup_s`` of the first observation or of losing a readiness that had
     lasted at least ``warmup_s``): every
-    ``warmup_interval_s``, with the thorough search (cold start besides the previous frequencies, mode splits,
+    ``warmup_interval_s``, with the thorough search (a cold start from the FFT peaks besides the previous frequencies when the
+    warm-started model fails the held-back check, lower BIC wins; mode splits,
     two residual candidates, frequencies re-fitted on the whole window).  Otherwise every ``fft_interval_s``
     with the cheap search (previous frequencies, one residual candidate, frequencies of the held-back fit), and
     only every ``refine_every``-th time: in between, amplitudes, phases and offset are re-fitted linearly for
@@ -468,15 +469,26 @@ class FftKalmanForecaster(_ForecasterBase):
             # cheap identification: amplitudes and phases for the current frequencies (linear least squares)
             hb = refit_modes(tw[:cut], y[:cut], old_f, fit_rate_hz=cfg.resample_rate_hz)
         else:
-            hb = identify_modes(tw[:cut], y[:cut], fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
-                                max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
-                                prior_freq_hz=old_f, cold_start=warm,
-                                split_candidates=2 if warm else 0, residual_candidates=2 if warm else 1)
-        if hb is None:
-            return
+            kw = dict(fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate, max_modes=cfg.max_modes,
+                      min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
+                      split_candidates=2 if warm else 0, residual_candidates=2 if warm else 1)
+            hb = identify_modes(tw[:cut], y[:cut], prior_freq_hz=old_f, **kw)
         t_cut = t - cfg.ready_holdback_s
         skip = int(np.searchsorted(tw, t_cut + 0.5 * cfg.ready_horizon_s, side="right"))
-        self.holdback_nrmse[i] = self._holdback_score(hb, tw[skip:], y[skip:], self.clean_std(i))
+        std = self.clean_std(i)
+        score = math.inf if hb is None else self._holdback_score(hb, tw[skip:], y[skip:], std)
+        if warm and len(old_f) and not score <= cfg.ready_nrmse:
+            # warm-up cold start: the previous frequencies can hold the fit in a local minimum while the window
+            # is short, so a search from the FFT peaks alone runs too and the lower BIC wins (what
+            # identify_modes(cold_start=True) does) -- only when the warm-started model fails the held-back
+            # check (a model that passes it needs no rescue; this halves the warm-up cost)
+            cold = identify_modes(tw[:cut], y[:cut], **kw)
+            if cold is not None and (hb is None or cold.bic < hb.bic):
+                hb = cold
+                score = self._holdback_score(hb, tw[skip:], y[skip:], std)
+        if hb is None:
+            return
+        self.holdback_nrmse[i] = score
         if cfg.reid_frequencies == "refit" and warm:
             modes = identify_modes(tw, y, fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
                                    max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz,

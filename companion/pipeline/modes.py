@@ -39,7 +39,7 @@ Everything here is pure numpy: no clock, no I/O.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -64,6 +64,9 @@ class ModeSet:
     noise_var: float = 0.0
     signal_std: float = 0.0
     window_s: float = 0.0
+    # Bayesian information criterion of the search's fit before the robust pass (identify_modes; inf
+    # otherwise): lets a caller compare two searches on the same window as identify_modes' cold start does
+    bic: float = math.inf
 
     @property
     def n_modes(self) -> int:
@@ -455,8 +458,9 @@ def identify_modes(
         if bic_of(cold) < bic_of(fit):
             fit = cold
     freq, coef, res = fit
+    fit_bic = bic_of(fit)
     if len(freq) == 0:
-        return _modeset(t_ref, freq, coef, res, y, span)
+        return replace(_modeset(t_ref, freq, coef, res, y, span), bic=fit_bic)
 
     # robust pass: remove outlier bins (> 5 robust sigma) and refit once
     mad = float(np.median(np.abs(res - np.median(res))))
@@ -465,7 +469,8 @@ def identify_modes(
         tau, yy = tau[~bad], yy[~bad]
         freq, coef, res = refine(freq)
 
-    return _modeset(t_ref, freq, coef, res, y, span, bin_gain(freq, data_rate_hz(t_s[ok]), rate))
+    return replace(_modeset(t_ref, freq, coef, res, y, span, bin_gain(freq, data_rate_hz(t_s[ok]), rate)),
+                   bic=fit_bic)
 
 
 def refit_modes(t_s: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, *, fit_rate_hz: float = 5.0) -> ModeSet | None:
