@@ -400,9 +400,9 @@ class FftKalmanForecaster(_ForecasterBase):
 
     Warm-up (not ready, and within ``warmup_s`` of the first observation or of losing a readiness that had
     lasted at least ``warmup_s``): every
-    ``warmup_interval_s``, with the thorough search (a cold start from the FFT peaks besides the previous frequencies when the
-    warm-started model fails the held-back check, lower BIC wins; mode splits,
-    two residual candidates, frequencies re-fitted on the whole window).  Otherwise every ``fft_interval_s``
+    ``warmup_interval_s``, with the thorough search (a cold start from the FFT peaks besides the previous
+    frequencies when the warm-started model fails the held-back check, the lower BIC wins; mode splits, two
+    residual candidates, frequencies re-fitted on the whole window).  Otherwise every ``fft_interval_s``
     with the cheap search (previous frequencies, one residual candidate, frequencies of the held-back fit), and
     only every ``refine_every``-th time: in between, amplitudes, phases and offset are re-fitted linearly for
     the current frequencies (held-back check included).  The cost stays bounded, also on a sea where the
