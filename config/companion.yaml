@@ -82,6 +82,9 @@ mpc:
   solver_ftol_rel: 0.0001
   solver_max_evals: 40
   solver_probe_evals: 6
+  solver_tick_max_evals: 40
+  solver_probe_screen: 1.0
+  j2_negligible_rel: 1.0e-05
   newton_max_iterations: 30
   setpoint_lookahead_steps: 20
   control_period_s: 0.05

@@ -224,6 +224,10 @@ class _Axis:
         with np.errstate(divide="ignore"):
             self.C_p_inv_abs = np.where(c_p != 0.0, 1.0 / np.abs(c_p), np.inf)
         self.C_lim = np.concatenate([np.full(mc, self.u_max), self.lim])
+        # Unconstrained optimum and its prediction as one precomputed map of v = [x0, p*, u0]:
+        # [U*; X*] = KP v, X* = F x0 + G U* = P v (P = F [I3 0] + G K_aug).
+        p_aug = self.F @ np.hstack([np.eye(3), np.zeros((3, 2))]) + self.G @ self.K_aug
+        self.KP = np.ascontiguousarray(np.vstack([self.K_aug, p_aug]))
 
     # J1 of one axis (quadratic + soft limits) for inputs U; returns (X, j_quadratic, j_soft)
     def cost(self, x0: np.ndarray, p_ref: float, u0: float, u: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -360,6 +364,9 @@ class _LandingSolver:
         self._lo_a = 1.0 / landing_cost.LOWER_SCALE_M
         self._lo_c = -landing_cost.LOWER_CENTRE_M / landing_cost.LOWER_SCALE_M
         self._s_switch = self._up_a * landing_cost.SWITCH_HEIGHT_M + self._up_c
+        # Lower-branch argument as a function of s: a_lo h + c_lo with h = (s − c_up)/a_up.
+        self._lo_k = self._lo_a / self._up_a
+        self._lo_s = self._lo_c - self._lo_a * self._up_c / self._up_a
         # Rows of the lifted map in whitened inputs, rescaled so that the objective needs few operations:
         # position rows give the upper-branch sigmoid argument s = a_up (deck − z) + c_up directly, v/a rows
         # are in units of their soft limit.
@@ -368,7 +375,11 @@ class _LandingSolver:
         self.G3w = g3w
         self.Gp_T = np.ascontiguousarray(g3w[:mp].T)
         self.Gva_T = np.ascontiguousarray(g3w[mp:].T)
+        self.G3w_T = np.ascontiguousarray(g3w.T)
         self._wl_scaled = axis.wl * axis.lim**2
+        self._wl2_scaled = 2.0 * self._wl_scaled
+        self._r_buf = np.zeros(3 * mp)
+        self._no_grad = np.zeros(0)
         self._F_scaled = axis.F * self._row_scale[:, None]
         # b̃ = L⁻¹ b is affine in v = [x0 (3), z_ref, u0]; c = e0ᵀWe0 + T u0² − ‖b̃‖² is quadratic in v.
         linv = solve_triangular(axis.L, np.eye(mc), lower=True)
@@ -399,38 +410,41 @@ class _LandingSolver:
 
         Written for few numpy calls per evaluation: J1's quadratic part is ‖y + b̃‖² − ‖b̃‖² + c; the
         position rows of the lifted map give the upper-branch sigmoid argument s directly and the v/a rows
-        are in units of their limit (soft limits bind where |row| > 1).  Heights on the lower branch of
-        eq. 18 (z̃ < 0.16 m) are converted back (h = (s − c_up)/a_up) and re-evaluated on that branch."""
+        are in units of their limit (soft limits bind where |row| > 1, the signed excess is row − clip(row)).
+        Heights on the lower branch of eq. 18 (z̃ < 0.16 m, i.e. s > s(0.16 m)) use the lower branch's
+        argument, affine in s: k s + c with k = a_lo/a_up; its slope is scaled by k."""
         self._evals += 1
         mp = self.mp
-        x = self._x0 + self.G3w @ y
+        x = self.G3w @ y
+        x += self._x0
         s = x[:mp]
         if s.max() <= self._s_switch:
             f = expit(s)
-            fac = None
+            low = None
         else:
-            h = (s - self._up_c) / self._up_a
-            low = h < landing_cost.SWITCH_HEIGHT_M
-            f = expit(np.where(low, self._lo_a * h + self._lo_c, s))
-            fac = np.where(low, self._lo_a / self._up_a, 1.0)
+            low = s > self._s_switch
+            f = expit(np.where(low, self._lo_k * s + self._lo_s, s))
         wf = self._w * f
         yb = y + self._bw
-        value = yb @ yb + self._c + wf.sum()
+        value = float(yb @ yb + self._c + wf.sum())
         va = x[mp:]
         hinge = va.max() > 1.0 or va.min() < -1.0
         if hinge:
-            ex = np.maximum(np.abs(va) - 1.0, 0.0)
-            value += self._wl_scaled @ (ex * ex)
+            ex = va - np.clip(va, -1.0, 1.0)
+            value += float(self._wl_scaled @ (ex * ex))
         if grad.size:
             q = wf - wf * f  # α w f(1 − f) = dJ2/ds
-            if fac is not None:
-                q *= fac
-            g = self.Gp_T @ q
-            g += 2.0 * yb
+            if low is not None:
+                q = np.where(low, self._lo_k * q, q)
             if hinge:
-                g += self.Gva_T @ (2.0 * self._wl_scaled * ex * np.sign(va))
-            grad[:] = g
-        value = float(value)
+                r = self._r_buf
+                r[:mp] = q
+                np.multiply(self._wl2_scaled, ex, out=r[mp:])
+                np.dot(self.G3w_T, r, out=grad)
+            else:
+                np.dot(self.Gp_T, q, out=grad)
+            grad += yb
+            grad += yb
         if value < self._best_f:
             self._best_f = value
             self._best_y = y.copy()
@@ -447,6 +461,12 @@ class _LandingSolver:
         self._x0 = x
         self._deck = float(deck_z)
         self._w = tilt_weight
+
+    def j2_negligible(self) -> bool:
+        """True when J2 cannot matter (after :meth:`setup`): J2 ≤ Σ α_L(b4² + b5²) for every plan (f ≤ 1),
+        and every plan's J1_z is at least c − ‖b̃‖² (the unconstrained quadratic minimum), so if Σw is at
+        most ``j2_negligible_rel`` times that, the J1-only optimum is within that relative gap."""
+        return float(self._w.sum()) <= self.cfg.j2_negligible_rel * self._c
 
     def objective_u(self, u: np.ndarray) -> float:
         """Objective J1_z + J2 at inputs U (after :meth:`setup`)."""
@@ -479,19 +499,26 @@ class _LandingSolver:
     def solve(self, warm: np.ndarray | None, descend, wait) -> tuple[np.ndarray, float, int, str]:
         """Basin-guarded solve; returns (U, objective, evaluations, status).
 
-        NLopt from the warm start (``solver_max_evals``); then probes (``solver_probe_evals`` each) from the
-        starts of the other basins: "descend" unless the warm plan already reaches the deck (z̃ < 0.1 m) within
-        the horizon, "wait" if it dips below h_d − 0.3 m (both while it is part-way down).  A probe is
-        continued with the rest of the budget only if it is already better than the warm start.  Without a warm start (first tick) "wait" takes the warm start's place.
-        ``descend`` and ``wait`` are callables returning the start inputs (only the needed one is built).
+        NLopt from the warm start (``solver_max_evals``, at most ``solver_tick_max_evals`` −
+        ``solver_probe_evals``); then probes from the starts of the other basins: "descend" unless the warm
+        plan already reaches the deck (z̃ < 0.1 m) within the horizon, "wait" if it dips below h_d − 0.3 m
+        (both while it is part-way down).  A probe start is screened first (one evaluation, no gradient): it
+        is run (``solver_probe_evals``) only if its objective is at most (1 + ``solver_probe_screen``) times
+        the warm solution's, and continued with the rest of the budget only if it is already better than the
+        warm start.  Every run of the tick draws from one budget of ``solver_tick_max_evals`` evaluations
+        (counted, so the work is capped deterministically).  Without a warm start (first tick) "wait" takes
+        the warm start's place.  ``descend`` and ``wait`` are callables returning the start inputs (only the
+        needed one is built).
         """
         cfg = self.cfg
         self._evals = 0
+        budget = cfg.solver_tick_max_evals
+        probe_evals = cfg.solver_probe_evals
         lt = self.axis.L.T
         name_w = "warm"
         if warm is None:
             name_w, warm = "wait", wait()
-        y_w, f_w, c_w = self._run(lt @ warm, cfg.solver_max_evals)
+        y_w, f_w, c_w = self._run(lt @ warm, min(cfg.solver_max_evals, budget - probe_evals))
         runs = [(name_w, y_w, f_w, c_w)]
         lowest = self.min_height(y_w)
         probes = []
@@ -499,10 +526,20 @@ class _LandingSolver:
             probes.append(("descend", descend))  # not on the deck within the horizon: try diving
         if lowest < self.hd - 0.3:
             probes.append(("wait", wait))  # going through the barrier: try aborting
+        screened = 0
         for name_p, start_p in probes:
-            y_p, f_p, c_p = self._run(lt @ start_p(), cfg.solver_probe_evals)
-            if f_p < runs[0][2] and c_p == nlopt.MAXEVAL_REACHED:
-                y2, f2, c2 = self._run(y_p, max(cfg.solver_max_evals - cfg.solver_probe_evals, 1))
+            left = budget - self._evals
+            if left < 2:
+                break
+            y0 = lt @ start_p()
+            f0 = self._objective(y0, self._no_grad)
+            if not f0 <= (1.0 + cfg.solver_probe_screen) * f_w:
+                screened += 1
+                continue
+            y_p, f_p, c_p = self._run(y0, min(probe_evals, left - 1))
+            left = budget - self._evals
+            if f_p < f_w and c_p == nlopt.MAXEVAL_REACHED and left >= 1:
+                y2, f2, c2 = self._run(y_p, min(max(cfg.solver_max_evals - probe_evals, 1), left))
                 if f2 <= f_p:
                     y_p, f_p, c_p = y2, f2, c2
             runs.append((name_p, y_p, f_p, c_p))
@@ -511,12 +548,13 @@ class _LandingSolver:
         status = f"nlopt:{name}:{_RESULT_NAMES.get(code, code)}"
         um = self.axis.u_max
         if np.any(np.abs(u) > um):
-            u, f = self._bounded(np.clip(u, -um, um))
+            u, f = self._bounded(np.clip(u, -um, um), max(budget - self._evals, 2 * probe_evals))
             status += "+bounded"
         return u, f, self._evals, status
 
-    def _bounded(self, u_start: np.ndarray) -> tuple[np.ndarray, float]:
-        """Re-solve in U with NLopt bounds (used only when the whitened solution leaves the jerk bounds)."""
+    def _bounded(self, u_start: np.ndarray, max_evals: int) -> tuple[np.ndarray, float]:
+        """Re-solve in U with NLopt bounds (used only when the whitened solution leaves the jerk bounds),
+        at most ``max_evals`` evaluations."""
         lt, l_ = self.axis.L.T, self.axis.L
 
         def obj(u, grad):
@@ -531,7 +569,7 @@ class _LandingSolver:
         opt.set_lower_bounds(np.full(self.mc, -self.axis.u_max))
         opt.set_upper_bounds(np.full(self.mc, self.axis.u_max))
         opt.set_ftol_rel(self.cfg.solver_ftol_rel)
-        opt.set_maxeval(self.cfg.solver_max_evals * 2)
+        opt.set_maxeval(int(max_evals))
         best = [self.objective_u(u_start), u_start.copy()]
 
         def tracked(u, grad):
@@ -811,22 +849,41 @@ class MpcNe:
             z_ref = pos[2]
         refs = np.array([pos[0], pos[1], z_ref, heading_target])
         x0s = x0.reshape(4, 3).T  # (3, 4): column = axis state [p, v, a]
-        u = np.empty((cfg.control_steps, 4))
+        mc = cfg.control_steps
+        u = np.empty((mc, 4))
+        xs = np.empty((3 * mp, 4))
         iterations = 0
         statuses = []
-        for i in (0, 1, 3):
-            u[:, i] = self.axes[i].unconstrained(x0s[:, i], refs[i], u0[i])
+        # x, y, ψ: unconstrained optimum and its prediction, [U*; X*] = KP [x0, p*, u0] (one product per axis
+        # group; x and y share their data).
+        v = np.empty((5, 4))
+        v[:3] = x0s
+        v[3] = refs
+        v[4] = u0
+        r_xy = ax_x.KP @ v[:, :2]
+        r_h = ax_h.KP @ v[:, 3]
+        u[:, :2] = r_xy[:mc]
+        u[:, 3] = r_h[:mc]
+        xs[:, :2] = r_xy[mc:]
+        xs[:, 3] = r_h[mc:]
         self.last_landing_problem = None
         if mode == "j2":
             hold_ref = min(zs[0], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
             solver = self.landing_solver
             solver.setup(zs, z_ref, u0[2], deck_z, w)
-            dive_ref = deck_z + cfg.landing_reference_below_deck_m + 1.0
-            uz, fz, evals, st = solver.solve(None if warm is None else warm[:, 2],
-                                             lambda: ax_z.rollout(zs, dive_ref, 10.0),
-                                             lambda: ax_z.rollout(zs, hold_ref, 2.5))
-            iterations += evals
-            statuses.append(st)
+            if solver.j2_negligible():
+                # J2 ≤ Σw for every plan and J1_z ≥ solver.c_min: the quadratic optimum is within the bound.
+                uz, it, st = ax_z.solve(zs, z_ref, u0[2])
+                fz = solver.objective_u(uz)
+                iterations += it
+                statuses.append(f"z:quadratic:{st}")
+            else:
+                dive_ref = deck_z + cfg.landing_reference_below_deck_m + 1.0
+                uz, fz, evals, st = solver.solve(None if warm is None else warm[:, 2],
+                                                 lambda: ax_z.rollout(zs, dive_ref, 10.0),
+                                                 lambda: ax_z.rollout(zs, hold_ref, 2.5))
+                iterations += evals
+                statuses.append(st)
             u[:, 2] = uz
             self.last_landing_problem = LandingProblem(zs.copy(), z_ref, float(u0[2]), deck_z, w, uz.copy(), fz)
         else:
@@ -835,9 +892,9 @@ class MpcNe:
             iterations += it
             if st != "closed_form":
                 statuses.append(f"z:{st}")
-        # All four predictions at once: X (3Mp, 4) = F x0 + G U.
+        # Prediction of z (x, y, ψ above): X (3Mp,) = F x0 + G U.
         lifted = self.lifted
-        xs = lifted.F @ x0s + lifted.G @ u
+        xs[:, 2] = lifted.F @ zs + lifted.G @ u[:, 2]
         viol = (np.abs(xs[mp:]) > self._lim_all).any(axis=0) | (np.abs(u) > self._umax_all).any(axis=0)
         for i in (0, 1, 3):
             if viol[i]:

@@ -64,11 +64,19 @@ class MpcConfig:
     landing_gate_hysteresis: float = 2.0
     hold_height_margin_m: float = 0.3
 
-    # NLopt solver of the z axis (J2 on): algorithm, relative f tolerance, evaluation caps per start.
+    # NLopt solver of the z axis (J2 on): algorithm, relative f tolerance, evaluation caps per start and per
+    # tick (solver_tick_max_evals bounds all runs of one tick together: warm start, probes, continuations and
+    # the bounded re-solve), and the probe screen: a basin probe is run only if its start's objective is at
+    # most (1 + solver_probe_screen) times the warm solution's (measured: winning probes start <= 1.42x).
     solver_algorithm: Literal["LD_LBFGS", "LD_SLSQP", "LD_MMA", "LD_CCSAQ"] = "LD_LBFGS"
     solver_ftol_rel: float = 1.0e-4
     solver_max_evals: int = 40
     solver_probe_evals: int = 6
+    solver_tick_max_evals: int = 40
+    solver_probe_screen: float = 1.0
+    # J2 is skipped (z solved as the quadratic problem) when α_L Σ(b4² + b5²) over the horizon, an upper bound
+    # of J2 for any plan, is at most this fraction of the quadratic optimum's J1 (it bounds the objective gap).
+    j2_negligible_rel: float = 1.0e-5
     newton_max_iterations: int = 30
 
     # Output: predicted step whose velocity is the setpoint (1 = Δ ahead as in the paper, 5 = next 20 Hz tick,
@@ -112,6 +120,12 @@ class MpcConfig:
         problems += [(k, "must be >= 0") for k in non_negative if getattr(self, k) < 0]
         if self.landing_gate_hysteresis < 1:
             problems.append(("landing_gate_hysteresis", "must be >= 1"))
+        if self.solver_probe_screen < 0:
+            problems.append(("solver_probe_screen", "must be >= 0"))
+        if self.j2_negligible_rel < 0:
+            problems.append(("j2_negligible_rel", "must be >= 0"))
+        if self.solver_tick_max_evals < self.solver_probe_evals + 1:
+            problems.append(("solver_tick_max_evals", "must be > solver_probe_evals"))
         for k in ("solver_max_evals", "solver_probe_evals", "newton_max_iterations"):
             if getattr(self, k) < 1:
                 problems.append((k, "must be >= 1"))
