@@ -366,3 +366,30 @@ def test_config_validation_names_the_fields():
     assert {"jerk_max_m_s3", "landing_gate_hysteresis", "standard_delay_max_s", "setpoint_lookahead_steps"} <= keys
     with pytest.raises(ValueError, match="jerk_max_m_s3"):
         MpcNe(bad)
+
+
+def test_evaluations_per_tick_stay_within_the_tick_budget():
+    """All z runs of a tick (warm start, screened probes, continuations) share solver_tick_max_evals."""
+    cfg = dataclasses.replace(CFG, solver_tick_max_evals=12, solver_probe_evals=4)
+    ctrl = MpcNe(cfg)
+    roll = lambda t: _deck(0.3 * math.cos(1.3 * t), 0.1)  # noqa: E731 - a deck rolling through calm windows
+    state = _state(z=-1.6)
+    t = 0.0
+    for _ in range(30):
+        sol = ctrl.solve(state, MpcReference(np.zeros(3), 0.0, 0.0), roll(t), True, t_s=t)
+        assert sol.ok and sol.landing_active
+        if "+bounded" not in sol.status:
+            assert sol.iterations <= cfg.solver_tick_max_evals
+        state = sol.predicted_states[5].copy()
+        t += 0.05
+
+
+def test_negligible_tilt_is_solved_as_the_quadratic_problem_within_the_bound():
+    ctrl = MpcNe(CFG)
+    sol = ctrl.solve(_state(z=-1.4, vz=0.2), MpcReference(np.zeros(3), 0.0, 0.0), _deck(1e-7, 1e-7), True)
+    assert sol.landing_active and "z:quadratic" in sol.status
+    problem = ctrl.last_landing_problem
+    _, f_ref = solve_landing_reference(CFG, problem, random_starts=1)
+    assert landing_objective(CFG, problem, problem.inputs) <= f_ref * (1 + CFG.j2_negligible_rel) + 1e-12
+    # A noticeable tilt goes to the non-convex solver.
+    assert "nlopt" in ctrl.solve(_state(z=-1.4), MpcReference(np.zeros(3), 0.0, 0.0), _deck(0.05), True).status

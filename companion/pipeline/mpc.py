@@ -19,8 +19,9 @@ How it is solved
 ----------------
 * x, y and ψ (and z while J2 is off) are convex piecewise-quadratic QPs in the Mc inputs.  Their
   unconstrained optimum is linear in (x0, p*, u0): U* = Kx x0 + Kr p* + Ku u0 with gains from a Cholesky
-  factorisation of the Hessian H = GᵀWG + T DᵀD built once per configuration (one small matrix-vector
-  product per axis and tick).  If U* leaves the jerk bounds or its predicted v/a cross a soft limit, a
+  factorisation of the Hessian H = GᵀWG + T DᵀD built once per configuration; U* and its prediction
+  X* = F x0 + G U* come from one precomputed (Mc + 3Mp) × 5 map per axis (one small product per axis
+  and tick).  If U* leaves the jerk bounds or its predicted v/a cross a soft limit, a
   projected Newton method (Bertsekas 1982) on the exact piecewise-quadratic objective takes over, from a
   cheap limit-respecting start; on a piecewise quadratic it ends at the exact KKT point.
 * z with J2 on is non-convex.  NLopt (``solver_algorithm``, default LD_LBFGS) with the analytic gradient
@@ -29,8 +30,13 @@ How it is solved
   solution shifted by the elapsed ticks (``solver_max_evals``), then from the start(s) of the other basin(s),
   each with ``solver_probe_evals``: "descend" (a dive at the velocity limit) unless the warm plan already
   reaches the deck within the horizon, "wait" (climb/hold to h_d + ``hold_height_margin_m``) if it dips
-  below h_d − 0.3 m; a probe that is already better is continued with the rest of the budget; the best plan
-  wins.  The probe starts are rolled out by a cascaded tracking law on the model (they respect the
+  below h_d − 0.3 m; a probe start whose objective exceeds (1 + ``solver_probe_screen``) times the warm
+  solution's is dropped after that one evaluation; a probe that is already better is continued with the
+  rest of the budget; the best plan wins.  All runs of a tick share ``solver_tick_max_evals`` evaluations
+  (a deterministic cap on the work per tick; a plan cut short is continued at the next tick from the warm
+  start).  When α_L Σ(b4² + b5²) (an upper bound of J2 for every plan) is at most ``j2_negligible_rel``
+  times the unconstrained quadratic minimum of J1_z (a lower bound of J1_z), z is solved as the quadratic
+  problem (its relative gap is then at most that ratio).  The probe starts are rolled out by a cascaded tracking law on the model (they respect the
   limits).  The jerk bounds are not passed to the whitened problem; if its solution leaves them the problem
   is re-solved in U with NLopt bounds from the clipped point (in practice only on a first tick from rest).
   No randomness, no clock: same inputs and history, same output.
@@ -720,13 +726,15 @@ class MpcNe:
         self.axes = _make_axes(cfg)
         self.lifted = lifted_axis(cfg.step_s, cfg.prediction_steps, cfg.control_steps)
         self.landing_solver = _LandingSolver(self.axes[2], cfg)
-        # Column-stacked per-axis data for evaluating all four axes at once.
-        self._w_all = np.stack([ax.W for ax in self.axes], axis=1)
-        self._lim_all = np.stack([ax.lim for ax in self.axes], axis=1)
-        self._wl_all = np.stack([ax.wl for ax in self.axes], axis=1)
+        # Row-stacked per-axis data for evaluating all four axes at once (layout (4, n): long inner loops).
+        self._w_all = np.stack([ax.W for ax in self.axes])
+        self._lim_all = np.stack([ax.lim for ax in self.axes])
+        self._wl_all = np.stack([ax.wl for ax in self.axes])
         self._t_all = np.array([ax.t for ax in self.axes])
-        self._umax_all = np.array([ax.u_max for ax in self.axes])
-        self._r_col = self.axes[0].r[:, None]
+        self._umax_col = np.array([ax.u_max for ax in self.axes])[:, None]
+        self._r_row = self.axes[0].r
+        self._KP_xy_T = np.ascontiguousarray(self.axes[0].KP.T)  # (5, Mc + 3Mp)
+        self._KP_h = self.axes[3].KP
         self._times = cfg.step_s * np.arange(1, cfg.prediction_steps + 1)
         self.last_landing_problem: LandingProblem | None = None
         self.reset()
@@ -850,22 +858,22 @@ class MpcNe:
         refs = np.array([pos[0], pos[1], z_ref, heading_target])
         x0s = x0.reshape(4, 3).T  # (3, 4): column = axis state [p, v, a]
         mc = cfg.control_steps
-        u = np.empty((mc, 4))
-        xs = np.empty((3 * mp, 4))
+        u = np.empty((4, mc))  # row = axis
+        xs = np.empty((4, 3 * mp))
         iterations = 0
         statuses = []
         # x, y, ψ: unconstrained optimum and its prediction, [U*; X*] = KP [x0, p*, u0] (one product per axis
         # group; x and y share their data).
-        v = np.empty((5, 4))
-        v[:3] = x0s
-        v[3] = refs
-        v[4] = u0
-        r_xy = ax_x.KP @ v[:, :2]
-        r_h = ax_h.KP @ v[:, 3]
-        u[:, :2] = r_xy[:mc]
-        u[:, 3] = r_h[:mc]
-        xs[:, :2] = r_xy[mc:]
-        xs[:, 3] = r_h[mc:]
+        v = np.empty((2, 5))
+        v[:, :3] = x0s[:, :2].T
+        v[:, 3] = refs[:2]
+        v[:, 4] = u0[:2]
+        r_xy = v @ self._KP_xy_T
+        r_h = self._KP_h @ np.array([x0s[0, 3], x0s[1, 3], x0s[2, 3], refs[3], u0[3]])
+        u[:2] = r_xy[:, :mc]
+        u[3] = r_h[:mc]
+        xs[:2] = r_xy[:, mc:]
+        xs[3] = r_h[mc:]
         self.last_landing_problem = None
         if mode == "j2":
             hold_ref = min(zs[0], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
@@ -884,41 +892,42 @@ class MpcNe:
                                                  lambda: ax_z.rollout(zs, hold_ref, 2.5))
                 iterations += evals
                 statuses.append(st)
-            u[:, 2] = uz
+            u[2] = uz
             self.last_landing_problem = LandingProblem(zs.copy(), z_ref, float(u0[2]), deck_z, w, uz.copy(), fz)
         else:
             uz, it, st = ax_z.solve(zs, z_ref, u0[2])
-            u[:, 2] = uz
+            u[2] = uz
             iterations += it
             if st != "closed_form":
                 statuses.append(f"z:{st}")
         # Prediction of z (x, y, ψ above): X (3Mp,) = F x0 + G U.
         lifted = self.lifted
-        xs[:, 2] = lifted.F @ zs + lifted.G @ u[:, 2]
-        viol = (np.abs(xs[mp:]) > self._lim_all).any(axis=0) | (np.abs(u) > self._umax_all).any(axis=0)
+        xs[2] = lifted.F @ zs + lifted.G @ uz
+        viol = (np.abs(xs[:, mp:]) > self._lim_all).any(axis=1) | (np.abs(u) > self._umax_col).any(axis=1)
         for i in (0, 1, 3):
             if viol[i]:
                 ui, it, st = self.axes[i].solve(x0s[:, i], refs[i], u0[i])
-                u[:, i] = ui
-                xs[:, i] = lifted.F @ x0s[:, i] + lifted.G @ ui
+                u[i] = ui
+                xs[i] = lifted.F @ x0s[:, i] + lifted.G @ ui
                 iterations += it
                 statuses.append(f"{'xy?h'[i]}:{st}")
         # J1 of every axis (quadratic + soft limits) and J2.
-        e = xs - self._r_col * refs
+        e = xs - refs[:, None] * self._r_row
         h = u.copy()
-        h[1:] -= u[:-1]
-        h[0] -= u0
-        ex = np.maximum(np.abs(xs[mp:]) - self._lim_all, 0.0)
-        j1 = float((self._w_all * e * e).sum() + (self._t_all * (h * h)).sum() + (self._wl_all * ex * ex).sum())
+        h[:, 1:] -= u[:, :-1]
+        h[:, 0] -= u0
+        ex = np.maximum(np.abs(xs[:, mp:]) - self._lim_all, 0.0)
+        j1 = float((self._w_all * e * e).sum() + self._t_all @ (h * h).sum(axis=1) + (self._wl_all * ex * ex).sum())
         j2 = 0.0
         if mode == "j2":
             # The solver's objective is J1_z + J2; J2 is its remainder (avoids re-evaluating eq. 18).
-            jz = float((self._w_all[:, 2] * e[:, 2] * e[:, 2]).sum() + self._t_all[2] * (h[:, 2] @ h[:, 2])
-                       + (self._wl_all[:, 2] * ex[:, 2] * ex[:, 2]).sum())
+            jz = float(self._w_all[2] @ (e[2] * e[2]) + self._t_all[2] * (h[2] @ h[2])
+                       + self._wl_all[2] @ (ex[2] * ex[2]))
             j2 = max(fz - jz, 0.0)
         states = np.empty((mp + 1, 12))
         states[0] = x0
-        states[1:] = xs.reshape(3, mp, 4).transpose(1, 2, 0).reshape(mp, 12)
+        states[1:] = xs.reshape(4, 3, mp).transpose(2, 0, 1).reshape(mp, 12)
+        u = np.ascontiguousarray(u.T)  # (Mc, 4)
         if not (np.isfinite(j1) and np.isfinite(j2) and np.isfinite(states.sum()) and np.isfinite(u.sum())):
             return self._fallback(x0, "solver produced a non-finite plan")
         k = min(cfg.setpoint_lookahead_steps, mp)

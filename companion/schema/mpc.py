@@ -72,8 +72,8 @@ class MpcConfig:
     solver_ftol_rel: float = 1.0e-4
     solver_max_evals: int = 40
     solver_probe_evals: int = 6
-    solver_tick_max_evals: int = 40
-    solver_probe_screen: float = 1.0
+    solver_tick_max_evals: int = 30
+    solver_probe_screen: float = 0.6
     # J2 is skipped (z solved as the quadratic problem) when α_L Σ(b4² + b5²) over the horizon, an upper bound
     # of J2 for any plan, is at most this fraction of the quadratic optimum's J1 (it bounds the objective gap).
     j2_negligible_rel: float = 1.0e-5
