@@ -78,6 +78,10 @@ class ConfigError(Exception):
         self.problems = problems
         super().__init__("\n".join(str(p) for p in problems))
 
+    def report(self, what: str) -> str:
+        """The problem list as the CLI prints it: ``WHAT: N problem(s):`` then one indented line each."""
+        return "\n".join([f"{what}: {len(self.problems)} problem(s):"] + [f"  {p}" for p in self.problems])
+
 
 _MISSING = object()
 

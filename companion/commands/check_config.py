@@ -16,9 +16,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         load_config(args.file)
     except ConfigError as exc:
-        print(f"{args.file}: {len(exc.problems)} problem(s):", file=sys.stderr)
-        for p in exc.problems:
-            print(f"  {p}", file=sys.stderr)
+        print(exc.report(args.file), file=sys.stderr)
         return 2
     print(f"{args.file}: ok")
     return 0

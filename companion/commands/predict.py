@@ -281,9 +281,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         cfg = load_config(args.config).forecast if args.config else CompanionConfig().forecast
     except ConfigError as exc:
-        print(f"companion predict: {len(exc.problems)} config problem(s):", file=sys.stderr)
-        for p in exc.problems:
-            print(f"  {p}", file=sys.stderr)
+        print(exc.report("companion predict: config"), file=sys.stderr)
         return 2
     if args.model and args.model != "persistence":
         cfg = replace(cfg, model=args.model)

@@ -42,9 +42,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         cfg = load_config(path)
     except ConfigError as exc:
-        print(f"{path}: {len(exc.problems)} problem(s):", file=sys.stderr)
-        for p in exc.problems:
-            print(f"  {p}", file=sys.stderr)
+        print(exc.report(path), file=sys.stderr)
         return 2
     if args.record_dir:
         cfg = dataclasses.replace(cfg, recorder=dataclasses.replace(cfg.recorder, directory=args.record_dir))

@@ -383,9 +383,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         base = load_config(path)
     except ConfigError as exc:
-        print(f"{path}: {len(exc.problems)} problem(s):", file=sys.stderr)
-        for p in exc.problems:
-            print(f"  {p}", file=sys.stderr)
+        print(exc.report(path), file=sys.stderr)
         return 2
     from sitl.scenario import ScenarioError, load_scenario
 
