@@ -100,7 +100,8 @@ def test_mavsdk_adapter_flies_the_sitl(sitl, method):
     assert end.position_ned_m[1] - start.position_ned_m[1] > 2.0
     assert abs(end.position_ned_m[0] - start.position_ned_m[0]) < 0.6
     assert end.position_ned_m[2] < start.position_ned_m[2] - 0.8
-    assert 1.0 < math.remainder(end.yaw_rad - start.yaw_rad, 2 * math.pi) < 1.8
+    turned_rad = math.remainder(end.yaw_rad - start.yaw_rad, 2 * math.pi)
+    assert turned_rad > 1.0 and turned_rad < 1.8, turned_rad
     assert end.fc_time_boot_ms is not None and end.fc_time_boot_ms > 0
 
 

@@ -207,7 +207,7 @@ def test_mavlink_direct_stream_local_ned_and_fallback_after_com_of_loss_t():
             await until(tel.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 4.0)
             t_hold = next(t for t, m in srv.world.autopilot.mode_history if t > t_stop - 0.2 and m == "HOLD")
             t_last = srv.world.autopilot.last_setpoint_s                    # simulation clock, exact
-            assert 1.0 <= t_hold - t_last <= 1.0 + 0.03                     # COM_OF_LOSS_T
+            assert t_hold - t_last >= 1.0 and t_hold - t_last <= 1.0 + 0.03  # COM_OF_LOSS_T
         finally:
             mav.destroy()
 
