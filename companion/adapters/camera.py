@@ -94,7 +94,19 @@ class CameraSource:
         self.stats.last_error = message
 
 
-class FileSource(CameraSource):
+class _VideoCaptureSource(CameraSource):
+    """A source backed by a ``cv2.VideoCapture`` (``self._cap``, None while closed)."""
+
+    _cap = None
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+        self.stats.connected = False
+
+
+class FileSource(_VideoCaptureSource):
     """A video file (whatever OpenCV opens), a directory of images or a glob pattern of images.
 
     Timestamps: for videos, the container's presentation time (``CAP_PROP_POS_MSEC``) when it increases,
@@ -193,14 +205,8 @@ class FileSource(CameraSource):
             self.exhausted = True
             return None
 
-    def close(self) -> None:
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
-        self.stats.connected = False
 
-
-class V4L2Source(CameraSource):
+class V4L2Source(_VideoCaptureSource):
     """A V4L2 camera through ``cv2.VideoCapture(device, CAP_V4L2)``; reopened when it goes away.
 
     Capture time: the driver's buffer timestamp (``CAP_PROP_POS_MSEC``, CLOCK_MONOTONIC on V4L2) when it lies
@@ -270,11 +276,6 @@ class V4L2Source(CameraSource):
         self.stats.frames += 1
         return Frame(t, seq, to_gray(img))
 
-    def close(self) -> None:
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
-        self.stats.connected = False
 
 
 class SitlSource(CameraSource):
