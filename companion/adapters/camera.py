@@ -277,7 +277,6 @@ class V4L2Source(_VideoCaptureSource):
         return Frame(t, seq, to_gray(img))
 
 
-
 class SitlSource(CameraSource):
     """Client of the SITL camera stream (TCP, INTERFACES.md wire format); reconnects when the stream drops.
 
