@@ -42,7 +42,10 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.linalg import lapack
 
+_dpotrf = lapack.dpotrf
+_dpotrs = lapack.dpotrs
 TWO_PI = 2.0 * math.pi
 
 
@@ -229,40 +232,57 @@ class _VarPro:
     """Residual and Jacobian of y ≈ X(ω) c with c solved linearly (Golub–Pereyra; Kaufman's Jacobian).
 
     X = [1, cos ω_1τ, sin ω_1τ, …]; c minimises ‖y − Xc‖² + ridge·‖c_osc‖² (offset not penalised), solved by
-    the normal equations.  Without the small ridge two modes can collapse onto one frequency with huge
-    opposite amplitudes (which imitates a beat) and trap the fit.
+    the normal equations (G = XᵀX + ridge·I_osc, Cholesky factor kept for the Jacobian).  Without the small
+    ridge two modes can collapse onto one frequency with huge opposite amplitudes (which imitates a beat) and
+    trap the fit.  X is held transposed (``xt``, one contiguous row per column of X): the trigonometric
+    functions are written straight into it, and every product is one BLAS call.
     """
 
     def __init__(self, tau: np.ndarray, y: np.ndarray, ridge: float = 0.0):
-        self.tau = tau
-        self.y = y
+        self.tau = np.ascontiguousarray(tau, dtype=float)
+        self.y = np.ascontiguousarray(y, dtype=float)
         self.ridge = ridge
 
     def solve(self, w: np.ndarray) -> None:
-        ph = np.multiply.outer(self.tau, w)
-        z = np.exp(1j * ph)
-        cos, sin = z.real, z.imag
-        k = len(w)
-        m = 2 * k + 1
-        x = np.empty((len(self.tau), m))
-        x[:, 0] = 1.0
-        x[:, 1::2] = cos
-        x[:, 2::2] = sin
-        g = x.T @ x
+        w = np.asarray(w, dtype=float)
+        m = 2 * len(w) + 1
+        xt = np.empty((m, len(self.tau)))
+        xt[0] = 1.0
+        ph = np.multiply.outer(w, self.tau)
+        np.cos(ph, out=xt[1::2])
+        np.sin(ph, out=xt[2::2])
+        g = xt @ xt.T
         g.flat[m + 1::m + 1] += self.ridge
-        self.ginv = np.linalg.inv(g)
-        self.c = self.ginv @ (x.T @ self.y)
-        self.x, self.cos, self.sin = x, cos, sin
-        self.res = self.y - x @ self.c
-        self.cost = float(self.res @ self.res + self.ridge * (self.c[1:] @ self.c[1:]))
+        cf, info = _dpotrf(g, lower=0, clean=0, overwrite_a=1)
+        if info != 0:
+            # not positive definite (degenerate frequencies and no ridge): least squares through the SVD
+            self._pinv = np.linalg.pinv(xt @ xt.T + np.diag(np.r_[0.0, np.full(m - 1, self.ridge)]))
+            self._cf = None
+            c = self._pinv @ (xt @ self.y)
+        else:
+            self._cf = cf
+            c, _ = _dpotrs(cf, xt @ self.y)
+        self.xt, self.c = xt, c
+        self.res = self.y - c @ xt
+        co = c[1:]
+        self.cost = float(self.res @ self.res + self.ridge * (co @ co))
+
+    def _gsolve(self, b: np.ndarray) -> np.ndarray:
+        if self._cf is None:
+            return self._pinv @ b
+        return _dpotrs(self._cf, b)[0]
+
+    def jacobian_t(self) -> np.ndarray:
+        """Kaufman's Jacobian of the residual w.r.t. ω at the last :meth:`solve`, transposed (k × n):
+        Jᵀ = −(P⊥ ∂(Xc)/∂ω)ᵀ, with ∂(Xc)/∂ω_i = τ (b_i cos ω_iτ − a_i sin ω_iτ)."""
+        xt, c = self.xt, self.c
+        d = (xt[1::2] * c[2::2, None] - xt[2::2] * c[1::2, None]) * self.tau
+        d -= self._gsolve(xt @ d.T).T @ xt
+        return -d
 
     def jacobian(self) -> np.ndarray:
-        """Kaufman's Jacobian of the residual w.r.t. ω at the last :meth:`solve`: −P⊥ ∂(Xc)/∂ω."""
-        a = self.c[1::2]
-        b = self.c[2::2]
-        d = self.tau[:, None] * (self.cos * b - self.sin * a)
-        d -= self.x @ (self.ginv @ (self.x.T @ d))
-        return -d
+        """Kaufman's Jacobian of the residual w.r.t. ω at the last :meth:`solve` (n × k): −P⊥ ∂(Xc)/∂ω."""
+        return self.jacobian_t().T
 
 
 def fit_frequencies(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, min_freq_hz: float,
@@ -271,7 +291,8 @@ def fit_frequencies(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, min_fre
     """Joint nonlinear least-squares refinement of all frequencies (variable projection + Levenberg–Marquardt).
 
     Amplitudes and phases are solved linearly for every trial set of frequencies (ridge
-    ``ridge_per_sample × n``); the frequencies move by damped Gauss–Newton steps on Kaufman's Jacobian.
+    ``ridge_per_sample × n``); the frequencies move by damped Gauss–Newton steps on Kaufman's Jacobian,
+    (JᵀJ + μ diag(JᵀJ)) δω = −Jᵀr.
     Returns ``(freq_hz, coef, residual)`` with ``coef = [offset, a_1, b_1, a_2, b_2, …]`` for the model
     offset + Σ a_i cos(ω_i τ) + b_i sin(ω_i τ).
     """
@@ -280,21 +301,22 @@ def fit_frequencies(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, min_fre
     vp.solve(w)
     cost = vp.cost
     best = (w, vp.c, vp.res)
-    mu = None
+    mu = 1e-3
+    k = len(w)
     for _ in range(max_iter):
-        j = vp.jacobian()
-        a = j.T @ j
-        grad = j.T @ vp.res
-        dg = np.diag(a).copy()
-        if mu is None:
-            mu = 1e-3
+        jt = vp.jacobian_t()
+        a = jt @ jt.T
+        grad = jt @ vp.res
+        dg = a.diagonal() + 1e-12
         improved = False
         for _ in range(8):
-            try:
-                step = -np.linalg.solve(a + mu * np.diag(dg + 1e-12), grad)
-            except np.linalg.LinAlgError:
+            lhs = a.copy()
+            lhs.flat[::k + 1] += mu * dg
+            cf, info = _dpotrf(lhs, lower=0, clean=0, overwrite_a=1)
+            if info != 0:
                 mu *= 10.0
                 continue
+            step = -_dpotrs(cf, grad)[0]
             w_new = w + step
             vp.solve(w_new)
             if vp.cost < cost:
