@@ -379,12 +379,23 @@ class _LandingSolver:
         self._row_scale = np.concatenate([np.full(mp, -self._up_a), 1.0 / axis.lim])
         g3w = (axis.G @ self.M) * self._row_scale[:, None]
         self.G3w = g3w
-        self.Gp_T = np.ascontiguousarray(g3w[:mp].T)
-        self.Gva_T = np.ascontiguousarray(g3w[mp:].T)
-        self.G3w_T = np.ascontiguousarray(g3w.T)
-        self._wl_scaled = axis.wl * axis.lim**2
-        self._wl2_scaled = 2.0 * self._wl_scaled
-        self._r_buf = np.zeros(3 * mp)
+        # One stacked map per evaluation: X = A y + X0 = [y + b̃ (Mc); s (Mp); v/v_max, a/a_max (2Mp)].
+        self._A = np.asfortranarray(np.vstack([np.eye(mc), g3w]))
+        self._X0 = np.zeros(mc + 3 * mp)
+        self._X = np.zeros(mc + 3 * mp)
+        self._T = np.zeros(2 * mp)  # scratch
+        self._F = np.zeros(mp)  # f(z̃_m) of the current evaluation
+        self._W = np.zeros(mp)  # the tick's tilt weights α_L(b4² + b5²) (set in setup())
+        self._low = np.zeros(mp, dtype=bool)
+        # Transposed maps for the gradient, dJ/dy = Aᵀ r with r = [y + b̃; f(1 − f); 2 w_l ℓ² ex]: the 2 of
+        # d‖y + b̃‖²/dy is in the identity block, the tick's tilt weights α_L(b4² + b5²) are folded into the
+        # position block by setup() (so the sigmoid slope needs no multiplication by them per evaluation).
+        # _AT_s covers [yb; s] (no soft limit binding), _AT the full stack.
+        self._AT = np.ascontiguousarray(np.vstack([np.eye(mc), g3w]).T)
+        self._AT[:, :mc] *= 2.0
+        self._AT_s = np.ascontiguousarray(self._AT[:, : mc + mp])
+        self._GpT = np.ascontiguousarray(g3w[:mp].T)
+        self._wl2_scaled = 2.0 * axis.wl * axis.lim**2  # soft-limit weights in limit units, doubled
         self._no_grad = np.zeros(0)
         self._F_scaled = axis.F * self._row_scale[:, None]
         # b̃ = L⁻¹ b is affine in v = [x0 (3), z_ref, u0]; c = e0ᵀWe0 + T u0² − ‖b̃‖² is quadratic in v.
@@ -396,77 +407,111 @@ class _LandingSolver:
         q = e_map.T @ (axis.W[:, None] * e_map)
         q[4, 4] += axis.t
         self._c_map = q
-        self.algorithm = _ALGORITHMS[cfg.solver_algorithm]
-        self.opt = nlopt.opt(self.algorithm, mc)
-        self.opt.set_min_objective(self._objective)
-        self.opt.set_ftol_rel(cfg.solver_ftol_rel)
-        # Per-solve data (set in setup()).
-        self._x0 = np.zeros(3 * mp)
-        self._bw = np.zeros(mc)
+        # Per-solve data (set in setup()); _state = [c, evaluations, best f, best max s, best y].
         self._c = 0.0
         self._deck = 0.0
         self._w = np.zeros(mp)
-        self._best_f = math.inf
-        self._best_y = np.zeros(mc)
-        self._evals = 0
+        self._state = [0.0, 0, math.inf, -math.inf, np.zeros(mc)]
+        self.algorithm = _ALGORITHMS[cfg.solver_algorithm]
+        self.opt = nlopt.opt(self.algorithm, mc)
+        self._objective = self._make_objective()
+        self.opt.set_min_objective(self._objective)
+        self.opt.set_ftol_rel(cfg.solver_ftol_rel)
 
-    # objective in whitened coordinates, analytic gradient (NLopt callback signature)
-    def _objective(self, y: np.ndarray, grad: np.ndarray) -> float:
-        """J1_z + soft limits + J2 at y, gradient into ``grad``.
+    @property
+    def _evals(self) -> int:
+        return self._state[1]
 
-        Written for few numpy calls per evaluation: J1's quadratic part is ‖y + b̃‖² − ‖b̃‖² + c; the
-        position rows of the lifted map give the upper-branch sigmoid argument s directly and the v/a rows
-        are in units of their limit (soft limits bind where |row| > 1, the signed excess is row − clip(row)).
-        Heights on the lower branch of eq. 18 (z̃ < 0.16 m, i.e. s > s(0.16 m)) use the lower branch's
-        argument, affine in s: k s + c with k = a_lo/a_up; its slope is scaled by k."""
-        self._evals += 1
-        mp = self.mp
-        x = self.G3w @ y
-        x += self._x0
-        s = x[:mp]
-        if s.max() <= self._s_switch:
-            f = expit(s)
-            low = None
-        else:
-            low = s > self._s_switch
-            f = expit(np.where(low, self._lo_k * s + self._lo_s, s))
-        wf = self._w * f
-        yb = y + self._bw
-        value = float(yb @ yb + self._c + wf.sum())
-        va = x[mp:]
-        hinge = va.max() > 1.0 or va.min() < -1.0
-        if hinge:
-            ex = va - np.clip(va, -1.0, 1.0)
-            value += float(self._wl_scaled @ (ex * ex))
-        if grad.size:
-            q = wf - wf * f  # α w f(1 − f) = dJ2/ds
-            if low is not None:
-                q = np.where(low, self._lo_k * q, q)
+    @property
+    def _best_f(self) -> float:
+        return self._state[2]
+
+    @property
+    def _best_y(self) -> np.ndarray:
+        return self._state[4]
+
+    def _make_objective(self):
+        """The objective in whitened coordinates with its analytic gradient (NLopt callback signature):
+        J1_z + soft limits + J2 at y, gradient into ``grad`` (skipped when ``grad`` is empty).
+
+        Written for few numpy calls per evaluation (the arrays are small, so the cost is the calls): one
+        product X = A y + X0 gives y + b̃ (J1's quadratic part is ‖y + b̃‖² − ‖b̃‖² + c), the upper-branch
+        sigmoid argument s of every step and v, a in units of their soft limit (a limit binds where
+        |row| > 1, the signed excess is row − clip(row, −1, 1)); the gradient is one product Aᵀ r with r
+        written into X itself.  Heights on the lower branch of eq. 18 (z̃ < 0.16 m, i.e. s > s(0.16 m))
+        use the lower branch's argument, affine in s: k s + c with k = a_lo/a_up; their slope is scaled by
+        k.  Also tracks the number of evaluations and the best point (with its largest s)."""
+        mc, mp = self.mc, self.mp
+        A, X0, X, T, F, W, low = self._A, self._X0, self._X, self._T, self._F, self._W, self._low
+        AT, AT_s = self._AT, self._AT_s
+        yb = X[:mc]
+        S = X[mc: mc + mp]
+        VA = X[mc + mp:]
+        X_s = X[: mc + mp]
+        T_s = T[:mp]
+        wl2 = self._wl2_scaled
+        state = self._state
+        s_switch, lo_k, lo_s = self._s_switch, self._lo_k, self._lo_s
+        add, multiply, subtract, maximum, minimum = np.add, np.multiply, np.subtract, np.maximum, np.minimum
+        # (ndarray methods and argmax/argmin are used where they are cheaper per call than the numpy functions
+        # and ufunc reductions.)
+
+        def objective(y, grad):
+            state[1] += 1
+            A.dot(y, out=X)
+            add(X, X0, out=X)
+            s_max = S.item(S.argmax())
+            lower = s_max > s_switch
+            if lower:
+                np.greater(S, s_switch, out=low)
+                multiply(S, lo_k, out=T_s)
+                add(T_s, lo_s, out=T_s)
+                np.copyto(S, T_s, where=low)
+            expit(S, out=F)
+            value = yb.dot(yb) + state[0] + W.dot(F)
+            hinge = VA.item(VA.argmax()) > 1.0 or VA.item(VA.argmin()) < -1.0
             if hinge:
-                r = self._r_buf
-                r[:mp] = q
-                np.multiply(self._wl2_scaled, ex, out=r[mp:])
-                np.dot(self.G3w_T, r, out=grad)
-            else:
-                np.dot(self.Gp_T, q, out=grad)
-            grad += yb
-            grad += yb
-        if value < self._best_f:
-            self._best_f = value
-            self._best_y = y.copy()
-        return value
+                maximum(VA, -1.0, out=T)
+                minimum(T, 1.0, out=T)
+                subtract(VA, T, out=T)  # signed excess beyond the limit (limit units)
+                multiply(wl2, T, out=VA)
+                value += 0.5 * VA.dot(T)
+            if grad.size:
+                multiply(F, F, out=T_s)
+                subtract(F, T_s, out=S)  # f(1 − f) = df/ds
+                if lower:
+                    multiply(S, lo_k, out=S, where=low)
+                if hinge:
+                    AT.dot(X, out=grad)
+                else:
+                    AT_s.dot(X_s, out=grad)
+            value = float(value)
+            if value < state[2]:
+                state[2] = value
+                state[3] = s_max
+                state[4] = y.copy()
+            return value
+
+        return objective
 
     def setup(self, x0: np.ndarray, z_ref: float, u0: float, deck_z: float, tilt_weight: np.ndarray) -> None:
         """Load one problem: z-axis state x0 [z, vz, az] (NED), J1 reference, previous jerk, deck height,
         α_L(b4² + b5²) at steps 1..Mp."""
+        mc, mp = self.mc, self.mp
         v = np.array([x0[0], x0[1], x0[2], z_ref, u0])
-        self._bw = self._bw_map @ v
-        self._c = float(v @ self._c_map @ v) - float(self._bw @ self._bw)
-        x = self._F_scaled @ x0
-        x[: self.mp] += self._up_a * deck_z + self._up_c  # s = a_up·deck + c_up − a_up·z
-        self._x0 = x
+        bw = self._bw_map @ v
+        self._X0[:mc] = bw
+        self._c = float(v @ self._c_map @ v) - float(bw @ bw)
+        self._state[0] = self._c
+        x = self._X0[mc:]
+        np.dot(self._F_scaled, x0, out=x)
+        x[:mp] += self._up_a * deck_z + self._up_c  # s = a_up·deck + c_up − a_up·z
         self._deck = float(deck_z)
-        self._w = tilt_weight
+        w = np.asarray(tilt_weight, dtype=float)
+        self._w = w
+        self._W[:] = w
+        np.multiply(self._GpT, w, out=self._AT[:, mc: mc + mp])
+        self._AT_s[:, mc:] = self._AT[:, mc: mc + mp]
 
     def j2_negligible(self) -> bool:
         """True when J2 cannot matter (after :meth:`setup`): J2 ≤ Σ α_L(b4² + b5²) for every plan (f ≤ 1),
@@ -477,15 +522,17 @@ class _LandingSolver:
     def objective_u(self, u: np.ndarray) -> float:
         """Objective J1_z + J2 at inputs U (after :meth:`setup`)."""
         y = self.axis.L.T @ u
-        saved = (self._best_f, self._best_y, self._evals)
-        value = self._objective(y, np.zeros(0))
-        self._best_f, self._best_y, self._evals = saved
+        saved = list(self._state)
+        value = self._objective(y, self._no_grad)
+        self._state[:] = saved
         return value
 
-    def _run(self, y0: np.ndarray, max_evals: int) -> tuple[np.ndarray, float, int]:
-        """One NLopt local solve from y0; returns (best y, best f, NLopt result code)."""
-        self._best_f = math.inf
-        self._best_y = y0.copy()
+    def _run(self, y0: np.ndarray, max_evals: int) -> tuple[np.ndarray, float, int, float]:
+        """One NLopt local solve from y0; returns (best y, best f, NLopt result code, largest s of best y)."""
+        state = self._state
+        state[2] = math.inf
+        state[3] = math.nan
+        state[4] = y0.copy()
         self.opt.set_maxeval(int(max_evals))
         code = 0
         try:
@@ -495,11 +542,19 @@ class _LandingSolver:
             code = nlopt.ROUNDOFF_LIMITED
         except _NLOPT_ERRORS:
             code = nlopt.FAILURE
-        return self._best_y, self._best_f, code
+        s_max = state[3]
+        if not math.isfinite(state[2]):
+            s_max = self._s_max(state[4])
+        return state[4], state[2], code, s_max
+
+    def _s_max(self, y: np.ndarray) -> float:
+        return float(np.max(self._X0[self.mc: self.mc + self.mp] + self.G3w[: self.mp] @ y))
 
     def min_height(self, y: np.ndarray) -> float:
         """Lowest predicted height above the deck (m) of the plan y (after :meth:`setup`)."""
-        s_max = float(np.max(self._x0[: self.mp] + self.G3w[: self.mp] @ y))
+        return self._height_of_s(self._s_max(y))
+
+    def _height_of_s(self, s_max: float) -> float:
         return (s_max - self._up_c) / self._up_a
 
     def solve(self, warm: np.ndarray | None, descend, wait) -> tuple[np.ndarray, float, int, str]:
@@ -517,16 +572,16 @@ class _LandingSolver:
         needed one is built).
         """
         cfg = self.cfg
-        self._evals = 0
+        self._state[1] = 0
         budget = cfg.solver_tick_max_evals
         probe_evals = cfg.solver_probe_evals
         lt = self.axis.L.T
         name_w = "warm"
         if warm is None:
             name_w, warm = "wait", wait()
-        y_w, f_w, c_w = self._run(lt @ warm, min(cfg.solver_max_evals, budget - probe_evals))
+        y_w, f_w, c_w, s_w = self._run(lt @ warm, min(cfg.solver_max_evals, budget - probe_evals))
         runs = [(name_w, y_w, f_w, c_w)]
-        lowest = self.min_height(y_w)
+        lowest = self._height_of_s(s_w)
         probes = []
         if lowest > landing_cost.LOWER_CENTRE_M:
             probes.append(("descend", descend))  # not on the deck within the horizon: try diving
@@ -542,10 +597,10 @@ class _LandingSolver:
             if not f0 <= (1.0 + cfg.solver_probe_screen) * f_w:
                 screened += 1
                 continue
-            y_p, f_p, c_p = self._run(y0, min(probe_evals, left - 1))
+            y_p, f_p, c_p, _ = self._run(y0, min(probe_evals, left - 1))
             left = budget - self._evals
             if f_p < f_w and c_p == nlopt.MAXEVAL_REACHED and left >= 1:
-                y2, f2, c2 = self._run(y_p, min(max(cfg.solver_max_evals - probe_evals, 1), left))
+                y2, f2, c2, _ = self._run(y_p, min(max(cfg.solver_max_evals - probe_evals, 1), left))
                 if f2 <= f_p:
                     y_p, f_p, c_p = y2, f2, c2
             runs.append((name_p, y_p, f_p, c_p))
