@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from scipy.optimize import minimize
 
 from companion.messages import DeckForecast
-from companion.pipeline import uav_model
+from companion.pipeline import landing_cost, uav_model
 from companion.pipeline.mpc import (
     DeckTilt,
     MpcNe,
@@ -393,3 +393,70 @@ def test_negligible_tilt_is_solved_as_the_quadratic_problem_within_the_bound():
     assert landing_objective(CFG, problem, problem.inputs) <= f_ref * (1 + CFG.j2_negligible_rel) + 1e-12
     # A noticeable tilt goes to the non-convex solver.
     assert "nlopt" in ctrl.solve(_state(z=-1.4), MpcReference(np.zeros(3), 0.0, 0.0), _deck(0.05), True).status
+
+
+def _independent_costs(ctrl, sol, state, reference, deck, u0):
+    """J1 of all four axes (quadratic + soft limits, via each axis' own cost()) and J2 (eq. 16–18 via
+    landing_cost) of the solution's plan, evaluated from scratch."""
+    x0 = np.asarray(state, float)
+    refs = [reference.position_ned_m[0], reference.position_ned_m[1], None, reference.heading_rad]
+    problem = ctrl.last_landing_problem
+    refs[2] = problem.z_ref_m if problem is not None else reference.position_ned_m[2]
+    j1 = 0.0
+    for i, ax in enumerate(ctrl.axes):
+        _, jq, js = ax.cost(x0[3 * i: 3 * i + 3], refs[i], u0[i], sol.inputs[:, i])
+        j1 += jq + js
+    j2 = 0.0
+    if sol.landing_active:
+        roll, pitch = deck.sample(CFG.step_s * np.arange(1, MP + 1))
+        heights = reference.deck_z_ned_m - sol.predicted_states[1:, 6]
+        j2 = landing_cost.landing_cost_j2(heights, roll, pitch, CFG.alpha_landing, CFG.wait_height_m)
+    return j1, j2
+
+
+@pytest.mark.parametrize("case", ["j2", "j2_low", "off_binding", "hold"])
+def test_reported_cost_terms_match_an_independent_evaluation(case):
+    """sol.j1 / sol.j2 (closed-form dᵀQd for the quadratic axes, J2 tracked by the solver) equal J1 and J2
+    evaluated from the plan itself."""
+    ctrl = MpcNe(CFG)
+    reference = MpcReference(np.array([0.1, -0.05, -2.0]), 0.1, 0.0)
+    deck = _deck(0.2, 0.05)
+    landing = case != "off_binding"
+    state = {"j2": _state(z=-1.5, vz=0.3, x=0.05), "j2_low": _state(z=-0.2, vz=0.6),
+             "off_binding": _state(z=-5.0, x=2.5, heading=1.0), "hold": _state(z=-1.5, x=0.8)}[case]
+    sol = ctrl.solve(state, reference, deck, landing)
+    assert sol.ok
+    assert sol.landing_active == (case in ("j2", "j2_low"))
+    if case == "off_binding":
+        assert "projected_newton" in sol.status  # limits bind on x, z and ψ: the exact solves run
+    j1, j2 = _independent_costs(ctrl, sol, state, reference, deck, np.zeros(4))
+    assert sol.j1 == pytest.approx(j1, rel=1e-9)
+    assert sol.j2 == pytest.approx(j2, rel=1e-9, abs=1e-12)
+    # A second tick (warm start, non-zero previous jerk) as well.
+    u0 = sol.inputs[4].copy()
+    state2 = sol.predicted_states[5].copy()
+    sol2 = ctrl.solve(state2, reference, deck, landing)
+    j1, j2 = _independent_costs(ctrl, sol2, state2, reference, deck, u0)
+    assert sol2.j1 == pytest.approx(j1, rel=1e-9)
+    assert sol2.j2 == pytest.approx(j2, rel=1e-9, abs=1e-12)
+
+
+def test_cheap_limit_bound_is_sound_and_closed_form_cost_is_exact():
+    """Where limits_hold_bound() says nothing binds, the unconstrained optimum really respects the jerk bounds
+    and the soft v/a limits, and optimal_cost() equals the axis' J1 there."""
+    ctrl = MpcNe(CFG)
+    rng = np.random.default_rng(11)
+    proved = 0
+    for ax in (ctrl.axes[0], ctrl.axes[2], ctrl.axes[3]):
+        for _ in range(300):
+            p_ref = rng.uniform(-50.0, 50.0)
+            x0 = np.array([p_ref + rng.normal(0.0, 0.4), rng.normal(0.0, 0.4), rng.normal(0.0, 1.0)])
+            u0 = rng.normal(0.0, 20.0)
+            u = ax.unconstrained(x0, p_ref, u0)
+            x, jq, js = ax.cost(x0, p_ref, u0, u)
+            if ax.limits_hold_bound(x0[0], x0[1], x0[2], p_ref, u0):
+                proved += 1
+                assert np.all(np.abs(u) <= ax.u_max) and np.all(np.abs(x[MP:]) <= ax.lim)
+                assert js == 0.0
+            assert ax.optimal_cost(x0[0], x0[1], x0[2], p_ref, u0) == pytest.approx(jq, rel=1e-9, abs=1e-9)
+    assert proved > 100  # the bound is useful, not only sound

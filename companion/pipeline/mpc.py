@@ -234,6 +234,38 @@ class _Axis:
         # [U*; X*] = KP v, X* = F x0 + G U* = P v (P = F [I3 0] + G K_aug).
         p_aug = self.F @ np.hstack([np.eye(3), np.zeros((3, 2))]) + self.G @ self.K_aug
         self.KP = np.ascontiguousarray(np.vstack([self.K_aug, p_aug]))
+        # Sound cheap test that U* respects the jerk bounds and the soft v/a limits: every such row of
+        # C_aug v, divided by its limit, is at most Σ_j c_j |d_j| + c_t |p*| with d = [p − p*, v, a, u0]
+        # (the rows depend on p and p* only through p − p*, up to roundoff, bounded by c_t |p*|).
+        cn = self.C_aug / self.C_lim[:, None]
+        self.bound_coef = tuple(float(c) for c in np.abs(cn[:, [0, 1, 2, 4]]).max(axis=0))
+        self.bound_shift = float(np.abs(cn[:, 0] + cn[:, 3]).max())
+        # J1 at U* (nothing binding) as a quadratic form in d: J* = c − bᵀH⁻¹b = dᵀ Q d (the objective
+        # depends on p and p* only through p − p*, so p* = 0 and p = d_0).
+        e_map = np.hstack([self.F, np.zeros((3 * mp, 1))])  # e = X − r p* at p* = 0 for [x0, u0]
+        b_map = np.hstack([self.GWF, np.zeros((mc, 1))])
+        b_map[0, 3] = -self.t
+        q = e_map.T @ (self.W[:, None] * e_map)
+        q[3, 3] += self.t
+        q -= b_map.T @ cho_solve(self.chol, b_map)
+        q = 0.5 * (q + q.T)
+        self.Q_opt = tuple(tuple(float(v) for v in row) for row in q)
+
+    def limits_hold_bound(self, p: float, v: float, a: float, p_ref: float, u0: float) -> bool:
+        """True if the cheap bound proves that U* (and its prediction) leaves no jerk bound and no soft
+        limit active (state p, v, a, reference p*, previous jerk u0; floats).  False means: check exactly."""
+        c = self.bound_coef
+        bound = (c[0] * abs(p - p_ref) + c[1] * abs(v) + c[2] * abs(a) + c[3] * abs(u0)
+                 + self.bound_shift * abs(p_ref))
+        return bound <= 1.0 - 1e-9
+
+    def optimal_cost(self, p: float, v: float, a: float, p_ref: float, u0: float) -> float:
+        """J1 of the axis (quadratic part; the soft limits are 0) at the unconstrained optimum U*, dᵀQd."""
+        d = (p - p_ref, v, a, u0)
+        total = 0.0
+        for di, row in zip(d, self.Q_opt):
+            total += di * (row[0] * d[0] + row[1] * d[1] + row[2] * d[2] + row[3] * d[3])
+        return total
 
     # J1 of one axis (quadratic + soft limits) for inputs U; returns (X, j_quadratic, j_soft)
     def cost(self, x0: np.ndarray, p_ref: float, u0: float, u: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -407,11 +439,11 @@ class _LandingSolver:
         q = e_map.T @ (axis.W[:, None] * e_map)
         q[4, 4] += axis.t
         self._c_map = q
-        # Per-solve data (set in setup()); _state = [c, evaluations, best f, best max s, best y].
+        # Per-solve data (set in setup()); _state = [c, evaluations, best f, best max s, best y, J2 of best y].
         self._c = 0.0
         self._deck = 0.0
         self._w = np.zeros(mp)
-        self._state = [0.0, 0, math.inf, -math.inf, np.zeros(mc)]
+        self._state = [0.0, 0, math.inf, -math.inf, np.zeros(mc), 0.0]
         self.algorithm = _ALGORITHMS[cfg.solver_algorithm]
         self.opt = nlopt.opt(self.algorithm, mc)
         self._objective = self._make_objective()
@@ -468,7 +500,8 @@ class _LandingSolver:
                 add(T_s, lo_s, out=T_s)
                 np.copyto(S, T_s, where=low)
             expit(S, out=F)
-            value = yb.dot(yb) + state[0] + W.dot(F)
+            j2 = W.dot(F)
+            value = yb.dot(yb) + state[0] + j2
             hinge = VA.item(VA.argmax()) > 1.0 or VA.item(VA.argmin()) < -1.0
             if hinge:
                 maximum(VA, -1.0, out=T)
@@ -490,6 +523,7 @@ class _LandingSolver:
                 state[2] = value
                 state[3] = s_max
                 state[4] = y.copy()
+                state[5] = j2
             return value
 
         return objective
@@ -521,18 +555,26 @@ class _LandingSolver:
 
     def objective_u(self, u: np.ndarray) -> float:
         """Objective J1_z + J2 at inputs U (after :meth:`setup`)."""
+        return self.terms_u(u)[0]
+
+    def terms_u(self, u: np.ndarray) -> tuple[float, float]:
+        """(J1_z + J2, J2) at inputs U (after :meth:`setup`); leaves the solve's tracking untouched."""
         y = self.axis.L.T @ u
         saved = list(self._state)
+        self._state[2] = math.inf
         value = self._objective(y, self._no_grad)
+        j2 = float(self._state[5])
         self._state[:] = saved
-        return value
+        return value, j2
 
-    def _run(self, y0: np.ndarray, max_evals: int) -> tuple[np.ndarray, float, int, float]:
-        """One NLopt local solve from y0; returns (best y, best f, NLopt result code, largest s of best y)."""
+    def _run(self, y0: np.ndarray, max_evals: int) -> tuple[np.ndarray, float, int, float, float]:
+        """One NLopt local solve from y0; returns (best y, best f, NLopt result code, largest s of best y,
+        J2 of best y)."""
         state = self._state
         state[2] = math.inf
         state[3] = math.nan
         state[4] = y0.copy()
+        state[5] = math.nan
         self.opt.set_maxeval(int(max_evals))
         code = 0
         try:
@@ -545,7 +587,7 @@ class _LandingSolver:
         s_max = state[3]
         if not math.isfinite(state[2]):
             s_max = self._s_max(state[4])
-        return state[4], state[2], code, s_max
+        return state[4], state[2], code, s_max, float(state[5])
 
     def _s_max(self, y: np.ndarray) -> float:
         return float(np.max(self._X0[self.mc: self.mc + self.mp] + self.G3w[: self.mp] @ y))
@@ -557,8 +599,8 @@ class _LandingSolver:
     def _height_of_s(self, s_max: float) -> float:
         return (s_max - self._up_c) / self._up_a
 
-    def solve(self, warm: np.ndarray | None, descend, wait) -> tuple[np.ndarray, float, int, str]:
-        """Basin-guarded solve; returns (U, objective, evaluations, status).
+    def solve(self, warm: np.ndarray | None, descend, wait) -> tuple[np.ndarray, float, float, int, str]:
+        """Basin-guarded solve; returns (U, objective J1_z + J2, J2, evaluations, status).
 
         NLopt from the warm start (``solver_max_evals``, at most ``solver_tick_max_evals`` −
         ``solver_probe_evals``); then probes from the starts of the other basins: "descend" unless the warm
@@ -579,8 +621,8 @@ class _LandingSolver:
         name_w = "warm"
         if warm is None:
             name_w, warm = "wait", wait()
-        y_w, f_w, c_w, s_w = self._run(lt @ warm, min(cfg.solver_max_evals, budget - probe_evals))
-        runs = [(name_w, y_w, f_w, c_w)]
+        y_w, f_w, c_w, s_w, j_w = self._run(lt @ warm, min(cfg.solver_max_evals, budget - probe_evals))
+        runs = [(name_w, y_w, f_w, c_w, j_w)]
         lowest = self._height_of_s(s_w)
         probes = []
         if lowest > landing_cost.LOWER_CENTRE_M:
@@ -597,21 +639,25 @@ class _LandingSolver:
             if not f0 <= (1.0 + cfg.solver_probe_screen) * f_w:
                 screened += 1
                 continue
-            y_p, f_p, c_p, _ = self._run(y0, min(probe_evals, left - 1))
+            y_p, f_p, c_p, _, j_p = self._run(y0, min(probe_evals, left - 1))
             left = budget - self._evals
             if f_p < f_w and c_p == nlopt.MAXEVAL_REACHED and left >= 1:
-                y2, f2, c2, _ = self._run(y_p, min(max(cfg.solver_max_evals - probe_evals, 1), left))
+                y2, f2, c2, _, j2 = self._run(y_p, min(max(cfg.solver_max_evals - probe_evals, 1), left))
                 if f2 <= f_p:
-                    y_p, f_p, c_p = y2, f2, c2
-            runs.append((name_p, y_p, f_p, c_p))
-        name, y, f, code = min(runs, key=lambda r: r[2])
+                    y_p, f_p, c_p, j_p = y2, f2, c2, j2
+            runs.append((name_p, y_p, f_p, c_p, j_p))
+        name, y, f, code, j2 = runs[0]
+        for run in runs[1:]:
+            if run[2] < f:
+                name, y, f, code, j2 = run
         u = self.M @ y
         status = f"nlopt:{name}:{_RESULT_NAMES.get(code, code)}"
         um = self.axis.u_max
-        if np.any(np.abs(u) > um):
+        if u.item(u.argmax()) > um or u.item(u.argmin()) < -um:
             u, f = self._bounded(np.clip(u, -um, um), max(budget - self._evals, 2 * probe_evals))
+            j2 = self.terms_u(u)[1]
             status += "+bounded"
-        return u, f, self._evals, status
+        return u, f, j2, self._evals, status
 
     def _bounded(self, u_start: np.ndarray, max_evals: int) -> tuple[np.ndarray, float]:
         """Re-solve in U with NLopt bounds (used only when the whitened solution leaves the jerk bounds),
@@ -781,16 +827,11 @@ class MpcNe:
         self.axes = _make_axes(cfg)
         self.lifted = lifted_axis(cfg.step_s, cfg.prediction_steps, cfg.control_steps)
         self.landing_solver = _LandingSolver(self.axes[2], cfg)
-        # Row-stacked per-axis data for evaluating all four axes at once (layout (4, n): long inner loops).
-        self._w_all = np.stack([ax.W for ax in self.axes])
-        self._lim_all = np.stack([ax.lim for ax in self.axes])
-        self._wl_all = np.stack([ax.wl for ax in self.axes])
-        self._t_all = np.array([ax.t for ax in self.axes])
-        self._umax_col = np.array([ax.u_max for ax in self.axes])[:, None]
-        self._r_row = self.axes[0].r
         self._KP_xy_T = np.ascontiguousarray(self.axes[0].KP.T)  # (5, Mc + 3Mp)
         self._KP_h = self.axes[3].KP
         self._times = cfg.step_s * np.arange(1, cfg.prediction_steps + 1)
+        self._ones_x = np.ones(4 * 3 * cfg.prediction_steps)
+        self._ones_u = np.ones(4 * cfg.control_steps)
         self.last_landing_problem: LandingProblem | None = None
         self.reset()
 
@@ -877,122 +918,129 @@ class MpcNe:
         return "j2" if gate and w is not None else "hold"
 
     def _warm(self, t_s):
-        """(shift in steps, previous inputs shifted (Mc, 4) or None, u0 (4,))."""
+        """(previous z inputs shifted by the elapsed steps (Mc,) or None, u0 (4,) the jerks applied before
+        this solve).  Only the z axis is warm-started (x, y and ψ are solved exactly)."""
         cfg = self.cfg
         if self._prev_u is None:
-            return 0, None, np.zeros(4)
+            return None, np.zeros(4)
         if t_s is not None and self._prev_t is not None:
             shift = int(round((float(t_s) - self._prev_t) / cfg.step_s))
         else:
             shift = int(round(cfg.control_period_s / cfg.step_s))
         shift = min(max(shift, 0), cfg.control_steps)
-        prev = self._prev_u
+        prev = self._prev_u  # (4, Mc), row = axis
         if shift == 0:
-            return 0, prev.copy(), self._prev_u0.copy()
-        u0 = prev[shift - 1].copy()
-        shifted = np.concatenate([prev[shift:], np.repeat(prev[-1:], shift, axis=0)], axis=0)
-        return shift, shifted, u0
+            return prev[2].copy(), self._prev_u0.copy()
+        u0 = prev[:, shift - 1].copy()
+        warm_z = np.empty(cfg.control_steps)
+        n = cfg.control_steps - shift
+        warm_z[:n] = prev[2, shift:]
+        warm_z[n:] = prev[2, -1]
+        return warm_z, u0
 
     def _solve_mode(self, x0, pos, heading_ref, deck_z, w, mode, t_s) -> MpcSolution:
         """Solve all four axes for a landing mode ("off", "hold", "j2", "descend" = blind descent of the
         standard baseline) with tilt weight ``w`` (J2 only in "j2")."""
         cfg = self.cfg
-        mp = cfg.prediction_steps
-        ax_x, ax_y, ax_z, ax_h = self.axes
-        _, warm, u0 = self._warm(t_s)
+        mp, mc = cfg.prediction_steps, cfg.control_steps
+        ax_z = self.axes[2]
+        warm_z, u0 = self._warm(t_s)
+        xl = x0.tolist()
+        ul = u0.tolist()
         zs = x0[6:9]
-        heading_target = x0[9] + _wrap(heading_ref - x0[9])
+        heading_target = xl[9] + _wrap(heading_ref - xl[9])
         if mode in ("j2", "descend"):
             z_ref = deck_z + cfg.landing_reference_below_deck_m
             if cfg.landing_reference_max_step_m > 0.0:
-                z_ref = min(z_ref, zs[0] + cfg.landing_reference_max_step_m)
+                z_ref = min(z_ref, xl[6] + cfg.landing_reference_max_step_m)
         elif mode == "hold":
             z_ref = min(pos[2], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
         else:
             z_ref = pos[2]
-        refs = np.array([pos[0], pos[1], z_ref, heading_target])
-        x0s = x0.reshape(4, 3).T  # (3, 4): column = axis state [p, v, a]
-        mc = cfg.control_steps
+        refs = (float(pos[0]), float(pos[1]), float(z_ref), heading_target)
         u = np.empty((4, mc))  # row = axis
         xs = np.empty((4, 3 * mp))
         iterations = 0
         statuses = []
         # x, y, ψ: unconstrained optimum and its prediction, [U*; X*] = KP [x0, p*, u0] (one product per axis
         # group; x and y share their data).
-        v = np.empty((2, 5))
-        v[:, :3] = x0s[:, :2].T
-        v[:, 3] = refs[:2]
-        v[:, 4] = u0[:2]
+        v = np.array([[xl[0], xl[1], xl[2], refs[0], ul[0]], [xl[3], xl[4], xl[5], refs[1], ul[1]]])
         r_xy = v @ self._KP_xy_T
-        r_h = self._KP_h @ np.array([x0s[0, 3], x0s[1, 3], x0s[2, 3], refs[3], u0[3]])
+        r_h = self._KP_h @ np.array([xl[9], xl[10], xl[11], refs[3], ul[3]])
         u[:2] = r_xy[:, :mc]
         u[3] = r_h[:mc]
         xs[:2] = r_xy[:, mc:]
         xs[3] = r_h[mc:]
         self.last_landing_problem = None
+        j1 = 0.0
+        j2 = 0.0
         if mode == "j2":
-            hold_ref = min(zs[0], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
+            hold_ref = min(xl[6], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
             solver = self.landing_solver
-            solver.setup(zs, z_ref, u0[2], deck_z, w)
+            solver.setup(zs, z_ref, ul[2], deck_z, w)
             if solver.j2_negligible():
                 # J2 ≤ Σw for every plan and J1_z ≥ solver.c_min: the quadratic optimum is within the bound.
-                uz, it, st = ax_z.solve(zs, z_ref, u0[2])
-                fz = solver.objective_u(uz)
+                uz, it, st = ax_z.solve(zs, z_ref, ul[2])
+                fz, j2 = solver.terms_u(uz)
                 iterations += it
                 statuses.append(f"z:quadratic:{st}")
             else:
                 dive_ref = deck_z + cfg.landing_reference_below_deck_m + 1.0
-                uz, fz, evals, st = solver.solve(None if warm is None else warm[:, 2],
-                                                 lambda: ax_z.rollout(zs, dive_ref, 10.0),
-                                                 lambda: ax_z.rollout(zs, hold_ref, 2.5))
+                uz, fz, j2, evals, st = solver.solve(warm_z, lambda: ax_z.rollout(zs, dive_ref, 10.0),
+                                                     lambda: ax_z.rollout(zs, hold_ref, 2.5))
                 iterations += evals
                 statuses.append(st)
-            u[2] = uz
-            self.last_landing_problem = LandingProblem(zs.copy(), z_ref, float(u0[2]), deck_z, w, uz.copy(), fz)
+            # The solver's objective is J1_z + J2 (J2 tracked with it: eq. 18 is not evaluated again).
+            j1 += fz - j2
+            self.last_landing_problem = LandingProblem(zs.copy(), z_ref, ul[2], deck_z, w, uz.copy(), fz)
         else:
-            uz, it, st = ax_z.solve(zs, z_ref, u0[2])
-            u[2] = uz
+            uz, it, st = ax_z.solve(zs, z_ref, ul[2])
             iterations += it
-            if st != "closed_form":
+            if st == "closed_form":
+                j1 += ax_z.optimal_cost(xl[6], xl[7], xl[8], z_ref, ul[2])
+            else:
                 statuses.append(f"z:{st}")
+                _, jq, js = ax_z.cost(zs, z_ref, ul[2], uz)
+                j1 += jq + js
+        u[2] = uz
         # Prediction of z (x, y, ψ above): X (3Mp,) = F x0 + G U.
         lifted = self.lifted
-        xs[2] = lifted.F @ zs + lifted.G @ uz
-        viol = (np.abs(xs[:, mp:]) > self._lim_all).any(axis=1) | (np.abs(u) > self._umax_col).any(axis=1)
+        np.dot(lifted.G, uz, out=xs[2])
+        xs[2] += lifted.F @ zs
+        # x, y, ψ: keep the closed form when nothing binds (a cheap bound, else the exact check), else the
+        # exact piecewise-quadratic solve; J1 of a closed-form axis is dᵀQd (no soft-limit excess).
         for i in (0, 1, 3):
-            if viol[i]:
-                ui, it, st = self.axes[i].solve(x0s[:, i], refs[i], u0[i])
-                u[i] = ui
-                xs[i] = lifted.F @ x0s[:, i] + lifted.G @ ui
-                iterations += it
-                statuses.append(f"{'xy?h'[i]}:{st}")
-        # J1 of every axis (quadratic + soft limits) and J2.
-        e = xs - refs[:, None] * self._r_row
-        h = u.copy()
-        h[:, 1:] -= u[:, :-1]
-        h[:, 0] -= u0
-        ex = np.maximum(np.abs(xs[:, mp:]) - self._lim_all, 0.0)
-        j1 = float((self._w_all * e * e).sum() + self._t_all @ (h * h).sum(axis=1) + (self._wl_all * ex * ex).sum())
-        j2 = 0.0
-        if mode == "j2":
-            # The solver's objective is J1_z + J2; J2 is its remainder (avoids re-evaluating eq. 18).
-            jz = float(self._w_all[2] @ (e[2] * e[2]) + self._t_all[2] * (h[2] @ h[2])
-                       + self._wl_all[2] @ (ex[2] * ex[2]))
-            j2 = max(fz - jz, 0.0)
+            ax = self.axes[i]
+            k = 3 * i
+            if not ax.limits_hold_bound(xl[k], xl[k + 1], xl[k + 2], refs[i], ul[i]):
+                ui = u[i]
+                if (np.abs(xs[i, mp:]) > ax.lim).any() or ui.item(ui.argmax()) > ax.u_max \
+                        or ui.item(ui.argmin()) < -ax.u_max:
+                    x0i = x0[k: k + 3]
+                    ui, it, st = ax.solve(x0i, refs[i], ul[i])
+                    u[i] = ui
+                    xs[i], jq, js = ax.cost(x0i, refs[i], ul[i], ui)
+                    j1 += jq + js
+                    iterations += it
+                    statuses.append(f"{'xy?h'[i]}:{st}")
+                    continue
+            j1 += ax.optimal_cost(xl[k], xl[k + 1], xl[k + 2], refs[i], ul[i])
         states = np.empty((mp + 1, 12))
         states[0] = x0
         states[1:] = xs.reshape(4, 3, mp).transpose(2, 0, 1).reshape(mp, 12)
-        u = np.ascontiguousarray(u.T)  # (Mc, 4)
-        if not (np.isfinite(j1) and np.isfinite(j2) and np.isfinite(states.sum()) and np.isfinite(u.sum())):
+        # One reduction each: NaN/inf anywhere in the plan or the inputs (or overflow) → fallback.
+        if not math.isfinite(j1 + j2 + xs.ravel().dot(self._ones_x) + u.ravel().dot(self._ones_u)):
             return self._fallback(x0, "solver produced a non-finite plan")
         k = min(cfg.setpoint_lookahead_steps, mp)
-        vel = np.array([states[k, 1], states[k, 4], states[k, 7]])
-        vel, yaw_rate = self._clip(vel, float(states[k, 10]))
-        self._prev_u = u.copy()
-        self._prev_u0 = u0.copy()
+        sk = states[k]
+        vel = np.array([sk[1], sk[4], sk[7]])
+        vel, yaw_rate = self._clip(vel, float(sk[10]))
+        self._prev_u = u
+        self._prev_u0 = u0
         self._prev_t = None if t_s is None else float(t_s)
         status = mode if not statuses else mode + " " + " ".join(statuses)
-        return MpcSolution(vel, yaw_rate, states, u, j1, j2, int(iterations), status, None, True, mode == "j2")
+        return MpcSolution(vel, yaw_rate, states, np.ascontiguousarray(u.T), j1, j2, int(iterations), status,
+                           None, True, mode == "j2")
 
     def _clip(self, vel: np.ndarray, yaw_rate: float) -> tuple[np.ndarray, float]:
         cfg = self.cfg
