@@ -249,7 +249,9 @@ class _Axis:
         q[3, 3] += self.t
         q -= b_map.T @ cho_solve(self.chol, b_map)
         q = 0.5 * (q + q.T)
-        self.Q_opt = tuple(tuple(float(v) for v in row) for row in q)
+        self.Q_opt = q
+        # Upper triangle, off-diagonal terms doubled: dᵀQd = Σ_i q_ii d_i² + Σ_{i<j} 2 q_ij d_i d_j.
+        self._q = tuple(float(q[i, j] * (1.0 if i == j else 2.0)) for i in range(4) for j in range(i, 4))
 
     def limits_hold_bound(self, p: float, v: float, a: float, p_ref: float, u0: float) -> bool:
         """True if the cheap bound proves that U* (and its prediction) leaves no jerk bound and no soft
@@ -261,11 +263,10 @@ class _Axis:
 
     def optimal_cost(self, p: float, v: float, a: float, p_ref: float, u0: float) -> float:
         """J1 of the axis (quadratic part; the soft limits are 0) at the unconstrained optimum U*, dᵀQd."""
-        d = (p - p_ref, v, a, u0)
-        total = 0.0
-        for di, row in zip(d, self.Q_opt):
-            total += di * (row[0] * d[0] + row[1] * d[1] + row[2] * d[2] + row[3] * d[3])
-        return total
+        d0 = p - p_ref
+        q00, q01, q02, q03, q11, q12, q13, q22, q23, q33 = self._q
+        return (d0 * (q00 * d0 + q01 * v + q02 * a + q03 * u0) + v * (q11 * v + q12 * a + q13 * u0)
+                + a * (q22 * a + q23 * u0) + q33 * u0 * u0)
 
     # J1 of one axis (quadratic + soft limits) for inputs U; returns (X, j_quadratic, j_soft)
     def cost(self, x0: np.ndarray, p_ref: float, u0: float, u: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -313,18 +314,25 @@ class _Axis:
         block = 5
         t = block * self.step_s
         t2, t3 = t * t / 2.0, t * t * t / 6.0
-        vm, am, um = self.lim[0], self.lim[self.mp], self.u_max
+        vm, am, um = float(self.lim[0]), float(self.lim[self.mp]), self.u_max
         ka = 0.8 / t
-        out = np.zeros(self.mc)
+        jerks = []
         settle = self.mc - 2 * block  # the last two blocks bring the acceleration to 0 (held jerk is 0)
         for k in range(0, self.mc - 1, block):
-            vt = min(max(position_gain * (p_target - p), -vm), vm)
-            at = min(max(8.0 * (vt - v), -am), am) if k < settle else 0.0
-            j = min(max(ka * (at - a), -um), um)
-            out[k: k + block] = j
+            vt = position_gain * (p_target - p)
+            vt = vm if vt > vm else (-vm if vt < -vm else vt)
+            if k < settle:
+                at = 8.0 * (vt - v)
+                at = am if at > am else (-am if at < -am else at)
+            else:
+                at = 0.0
+            j = ka * (at - a)
+            j = um if j > um else (-um if j < -um else j)
+            jerks.append(j)
             p += v * t + a * t2 + j * t3
             v += a * t + j * t2
             a += j * t
+        out = np.repeat(jerks, block)[: self.mc]
         out[-1] = 0.0
         return out
 
@@ -430,15 +438,11 @@ class _LandingSolver:
         self._wl2_scaled = 2.0 * axis.wl * axis.lim**2  # soft-limit weights in limit units, doubled
         self._no_grad = np.zeros(0)
         self._F_scaled = axis.F * self._row_scale[:, None]
-        # b̃ = L⁻¹ b is affine in v = [x0 (3), z_ref, u0]; c = e0ᵀWe0 + T u0² − ‖b̃‖² is quadratic in v.
+        # b̃ = L⁻¹ b is affine in v = [x0 (3), z_ref, u0] (c, the J1_z minimum, is the axis' optimal_cost()).
         linv = solve_triangular(axis.L, np.eye(mc), lower=True)
         b_map = np.hstack([axis.GWF, -axis.GWr[:, None], np.zeros((mc, 1))])
         b_map[0, 4] = -axis.t
         self._bw_map = linv @ b_map
-        e_map = np.hstack([axis.F, -axis.r[:, None], np.zeros((3 * mp, 1))])
-        q = e_map.T @ (axis.W[:, None] * e_map)
-        q[4, 4] += axis.t
-        self._c_map = q
         # Per-solve data (set in setup()); _state = [c, evaluations, best f, best max s, best y, J2 of best y].
         self._c = 0.0
         self._deck = 0.0
@@ -532,10 +536,10 @@ class _LandingSolver:
         """Load one problem: z-axis state x0 [z, vz, az] (NED), J1 reference, previous jerk, deck height,
         α_L(b4² + b5²) at steps 1..Mp."""
         mc, mp = self.mc, self.mp
-        v = np.array([x0[0], x0[1], x0[2], z_ref, u0])
-        bw = self._bw_map @ v
-        self._X0[:mc] = bw
-        self._c = float(v @ self._c_map @ v) - float(bw @ bw)
+        z, vz, az = float(x0[0]), float(x0[1]), float(x0[2])
+        np.dot(self._bw_map, np.array([z, vz, az, z_ref, u0]), out=self._X0[:mc])
+        # c = e0ᵀWe0 + T u0² − ‖b̃‖², the unconstrained minimum of J1_z (dᵀQd: no cancellation of large terms)
+        self._c = self.axis.optimal_cost(z, vz, az, float(z_ref), float(u0))
         self._state[0] = self._c
         x = self._X0[mc:]
         np.dot(self._F_scaled, x0, out=x)
