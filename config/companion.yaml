@@ -38,11 +38,12 @@ forecast:
   ar_order: 30
   ar_rate_hz: 10.0
   ar_window_s: 60.0
-  ar_refit_interval_s: 1.0
+  ar_refit_interval_s: 2.0
   ar_ridge: 1.0e-06
   auto_window_s: 12.0
   auto_switch_ratio: 0.8
   auto_unready_ratio: 0.5
+  auto_background_after_s: 20.0
 mpc:
   controller: mpc_ne
   step_s: 0.01

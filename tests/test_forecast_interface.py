@@ -6,9 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from companion.config import loads_config
 from companion.messages import DeckForecast, DeckObservation
+from companion.pipeline.ar_forecast import ar_stable
 from companion.pipeline.forecaster import DeckForecaster, SampleBuffer, make_forecaster
 from companion.schema.forecast import ForecastConfig
 from sitl.sea import camera_observations, paper_harsh
@@ -116,3 +119,29 @@ def test_sample_buffer_keeps_the_window_while_growing():
     assert len(t) == len(v[0]) and np.all(np.diff(t) > 0)
     assert t[-1] == pytest.approx(1999 * 0.033) and v[1][-1] == -1999.0
     assert b.window(0.0)[0][0] <= 1999 * 0.033 - 10.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(order=st.integers(1, 30), scale=st.floats(0.05, 1.5), seed=st.integers(0, 2**31 - 1))
+def test_ar_stability_test_agrees_with_the_companion_eigenvalues(order, scale, seed):
+    """ar_stable (Schur–Cohn step-down) ⇔ every eigenvalue of the AR companion matrix strictly inside the unit
+    circle; random coefficient sets, plus AR filters built from known roots just inside and just outside it."""
+    rng = np.random.default_rng(seed)
+    coef = rng.normal(0.0, scale / math.sqrt(order), order)
+
+    def companion_radius(a):
+        c = np.zeros((len(a), len(a)))
+        c[0] = a
+        c[1:, :-1] = np.eye(len(a) - 1)
+        return float(np.max(np.abs(np.linalg.eigvals(c))))
+
+    r = companion_radius(coef)
+    if abs(r - 1.0) > 1e-9:  # a root on the circle within rounding: either answer is right
+        assert ar_stable(coef) == (r < 1.0)
+    # roots of known radius: λ^q − a_1 λ^{q−1} − … = Π (λ − ρ e^{±iθ}) (and one real root for odd q)
+    for radius in (0.98, 1.02):
+        theta = rng.uniform(0.05, 3.0, order // 2)
+        roots = np.concatenate([radius * np.exp(1j * theta), radius * np.exp(-1j * theta),
+                                [radius * (1 if rng.random() < 0.5 else -1)] * (order % 2)])
+        a = -np.real(np.poly(roots))[1:]
+        assert ar_stable(a) == (radius < 1.0)

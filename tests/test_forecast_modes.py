@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from companion.pipeline.modes import (
     amplitude_spectrum,
@@ -13,6 +15,7 @@ from companion.pipeline.modes import (
     fft_peaks,
     grid_samples,
     identify_modes,
+    median,
     mode_state,
     noise_variance,
     refit_modes,
@@ -161,3 +164,11 @@ def test_too_few_samples():
     assert identify_modes(np.arange(10.0), np.zeros(10)) is None
     t = np.arange(0, 10, 0.1)
     assert identify_modes(t, np.full(len(t), np.nan)) is None
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3, allow_nan=False), min_size=1, max_size=400))
+def test_fast_median_is_numpys_median(values):
+    x = np.array(values)
+    assert median(x) == float(np.median(x))
+    assert math.isnan(median(np.zeros(0)))

@@ -8,7 +8,7 @@ import pytest
 from companion.messages import DeckObservation
 from companion.pipeline.forecaster import make_forecaster
 from companion.schema.forecast import ForecastConfig
-from sitl.sea import camera_observations, paper_harsh
+from sitl.sea import camera_observations, irregular, paper_harsh
 
 
 def run(f, t, roll, pitch):
@@ -72,3 +72,28 @@ def test_ar_becomes_ready_on_a_regular_sea_and_auto_follows_the_better_model():
     fk, ar = f.models
     for axis in range(2):
         assert fk.recent_mse(axis) < ar.recent_mse(axis)
+
+
+def test_auto_puts_fft_kalman_on_the_background_pace_on_a_broadband_sea():
+    """Irregular (JONSWAP) sea: after auto_background_after_s, an FFT-Kalman axis that is not ready and measures
+    worse than AR(p) is identified every fft_interval_s instead of every warmup_interval_s; with the background
+    pace off, the warm-up pace runs to the end of the warm-up."""
+    obs = camera_observations(irregular(0), 32.0, seed=1)
+    counts = {}
+    for after in (20.0, 0.0):
+        cfg = ForecastConfig(model="auto", auto_background_after_s=after)
+        f = make_forecaster(cfg)
+        fk = f.models[0]
+        late, throttled = 0, 0
+        for k in range(len(obs.t_s)):
+            n0 = fk.n_identifications
+            f.update(DeckObservation(float(obs.t_s[k]), float(obs.roll_rad[k]), float(obs.pitch_rad[k])))
+            if obs.t_s[k] >= 22.0:
+                late += fk.n_identifications - n0
+                throttled += any(fk.throttled)
+        counts[after] = (late, throttled)
+    late_bg, throttled_bg = counts[20.0]
+    late_warm, throttled_warm = counts[0.0]
+    assert throttled_warm == 0
+    assert throttled_bg > 0
+    assert late_bg < late_warm  # 22–32 s: at most 2 per throttled axis at the 5 s pace, vs 5 per axis at 2 s

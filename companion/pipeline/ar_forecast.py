@@ -7,8 +7,9 @@ AR(p) (:class:`ArForecaster`), per axis:
 - every ``ar_refit_interval_s`` the coefficients of z_k = Σ_{j=1..p} a_j z_{k−j} + e_k (z = value − window mean)
   are fitted by ridge-regularised least squares over the last ``ar_window_s`` of the grid (ridge
   ``ar_ridge`` × mean diagonal of the normal matrix, raised tenfold until the fitted AR filter is stable, i.e.
-  its companion matrix has no root outside the unit circle); σ_e² = mean squared one-step residual; while
-  the window holds fewer than 10·p samples the order is reduced to (samples / 10), zero-padded to p;
+  its characteristic polynomial has every root inside the unit circle, :func:`ar_stable`); σ_e² = mean
+  squared one-step residual; while the window holds fewer than 10·p samples the order is reduced to
+  (samples / 10), zero-padded to p;
 - forecast: the recursion run forward from the latest grid values (observations newer than the last grid point
   are not lost: the grid reaches the last valid observation's time within 1/ar_rate_hz), linearly interpolated
   at the requested times; variance σ_e² Σ_{j<k} ψ_j² with ψ the impulse response of the AR filter.
@@ -43,6 +44,27 @@ UNKNOWN_VAR_RAD2 = 1.0  # variance reported while a model has nothing to go on (
 AR_OUTLIER_SIGMA = 5.0
 AR_MAX_REJECTIONS = 5
 AR_SAMPLES_PER_COEF = 10
+
+
+def ar_stable(coef: np.ndarray) -> bool:
+    """Whether the AR filter z_k = Σ_{j=1..q} a_j z_{k−j} is stable: every root of its characteristic polynomial
+    λ^q − a_1 λ^{q−1} − … − a_q strictly inside the unit circle.
+
+    Schur–Cohn test by the Levinson step-down recursion: with c = (−a_1, …, −a_q), the reflection coefficient
+    of order m is k_m = c_m, and c_j ← (c_j − k_m c_{m−j}) / (1 − k_m²) (j < m) gives the polynomial of order
+    m − 1; stable ⇔ |k_m| < 1 for every m.  O(q²) scalar operations instead of an eigenvalue problem
+    (the companion matrix's eigenvalues: same answer, a third of the cost at q = 30).
+    """
+    c = [-float(v) for v in coef]
+    m = len(c)
+    while m > 0:
+        k = c[m - 1]
+        if not -1.0 < k < 1.0:
+            return False
+        d = 1.0 / (1.0 - k * k)
+        c = [(c[j] - k * c[m - 2 - j]) * d for j in range(m - 1)]
+        m -= 1
+    return True
 
 
 class _ArAxis:
@@ -152,13 +174,11 @@ class _ArAxis:
         xt = x.T @ target
         scale = np.trace(g) / q + 1e-12
         ridge = self.ridge
-        comp = np.zeros((q, q))
-        comp[1:, :-1] = np.eye(q - 1)
+        eye_q = np.eye(q)
         for _ in range(6):
-            coef_q = np.linalg.solve(g + ridge * scale * np.eye(q), xt)
-            comp[0] = coef_q
+            coef_q = np.linalg.solve(g + ridge * scale * eye_q, xt)
             # an explosive fit (a root outside the unit circle) would blow the forecast up: regularise more
-            if float(np.max(np.abs(np.linalg.eigvals(comp)))) <= 1.0:
+            if ar_stable(coef_q):
                 break
             ridge = max(ridge * 10.0, 1e-8)
         res = target - x @ coef_q

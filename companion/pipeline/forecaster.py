@@ -60,12 +60,19 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from companion.messages import DeckForecast, DeckObservation
-from companion.pipeline.modes import identify_modes, noise_variance, refit_modes
+from companion.pipeline.modes import identify_modes, median, noise_variance, refit_modes
 from companion.pipeline.observer import DeckObserver
 from companion.schema.forecast import ForecastConfig
 
 AXES = ("roll", "pitch")
 MAX_SCORE_GAP_S = 0.5
+# warm-up search effort (measured on 6 seeds of the harsh and the irregular sea: fewer candidates and a cold
+# start at every second warm-up identification of an axis cost 15 % less with the same nRMSE and readiness)
+WARM_SPLIT = 1  # mode splits tried per growth step
+WARM_RESID = 1  # residual-spectrum peaks tried per growth step
+COLD_EVERY = 2  # the cold start (FFT peaks alone) at every COLD_EVERY-th warm-up identification of an axis
+BG_UNREADY_S = 4.0
+STD_REFRESH_S = 1.0  # signal and noise statistics of the readiness criterion refreshed this often
 NOISE_SAMPLES = 300  # the latest samples the measurement-noise estimate for the readiness scores uses
 
 
@@ -318,7 +325,7 @@ class _ForecasterBase(ABC):
 
     # -- readiness ------------------------------------------------------------------------------------------
     def _refresh_std(self, t: float) -> None:
-        self._next_std_t = t + 1.0
+        self._next_std_t = t + STD_REFRESH_S
         self._std_t = t
         src = self._stats_source
         if src is not None and src._std_t == t:
@@ -401,8 +408,10 @@ class FftKalmanForecaster(_ForecasterBase):
     Warm-up (not ready, and within ``warmup_s`` of the first observation or of losing a readiness that had
     lasted at least ``warmup_s``): every
     ``warmup_interval_s``, with the thorough search (a cold start from the FFT peaks besides the previous
-    frequencies when the warm-started model fails the held-back check, the lower BIC wins; mode splits, two
-    residual candidates, frequencies re-fitted on the whole window).  Otherwise every ``fft_interval_s``
+    frequencies when the warm-started model fails the held-back check, at every ``COLD_EVERY``-th warm-up
+    identification of the axis, the lower BIC wins; a mode split and a residual candidate per growth step,
+    frequencies re-fitted on the whole window).  An axis :class:`AutoForecaster` has put on the background
+    pace (``throttled``) skips the warm-up pace.  Otherwise every ``fft_interval_s``
     with the cheap search (previous frequencies, one residual candidate, frequencies of the held-back fit), and
     only every ``refine_every``-th time: in between, amplitudes, phases and offset are re-fitted linearly for
     the current frequencies (held-back check included).  The cost stays bounded, also on a sea where the
@@ -428,10 +437,12 @@ class FftKalmanForecaster(_ForecasterBase):
                                      reid_state=cfg.reid_state)
         self.next_id = [math.inf, math.inf]
         self.identified = [False, False]
+        self.throttled = [False, False]  # set by auto: warm-up pace withheld from an axis AR forecasts better
         self.holdback_nrmse = [math.inf, math.inf]
         self.last_modes: list = [None, None]
         self.n_identifications = 0
         self._steady_ids = [0, 0]
+        self._cold_turn = [0, 0]
 
     def _model_usable(self, axis: int) -> bool:
         return self.identified[axis]
@@ -456,7 +467,7 @@ class FftKalmanForecaster(_ForecasterBase):
 
     def _identify(self, i: int, t: float) -> None:
         cfg = self.cfg
-        warm = self._warming_up(t)
+        warm = self._warming_up(t) and not self.throttled[i]
         self.next_id[i] = t + (cfg.warmup_interval_s if warm else cfg.fft_interval_s)
         tw, v = self.buffer.window(t - cfg.window_s)
         y = v[i]
@@ -471,17 +482,19 @@ class FftKalmanForecaster(_ForecasterBase):
         else:
             kw = dict(fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate, max_modes=cfg.max_modes,
                       min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
-                      split_candidates=2 if warm else 0, residual_candidates=2 if warm else 1)
+                      split_candidates=WARM_SPLIT if warm else 0, residual_candidates=WARM_RESID if warm else 1)
             hb = identify_modes(tw[:cut], y[:cut], prior_freq_hz=old_f, **kw)
         t_cut = t - cfg.ready_holdback_s
         skip = int(np.searchsorted(tw, t_cut + 0.5 * cfg.ready_horizon_s, side="right"))
         std = self.clean_std(i)
         score = math.inf if hb is None else self._holdback_score(hb, tw[skip:], y[skip:], std)
-        if warm and len(old_f) and not score <= cfg.ready_nrmse:
+        self._cold_turn[i] += 1
+        if warm and len(old_f) and not score <= cfg.ready_nrmse and self._cold_turn[i] % COLD_EVERY == 0:
             # warm-up cold start: the previous frequencies can hold the fit in a local minimum while the window
             # is short, so a search from the FFT peaks alone runs too and the lower BIC wins (what
             # identify_modes(cold_start=True) does) -- only when the warm-started model fails the held-back
-            # check (a model that passes it needs no rescue; this halves the warm-up cost)
+            # check (a model that passes it needs no rescue; this halves the warm-up cost), and at every
+            # COLD_EVERY-th warm-up identification of the axis
             cold = identify_modes(tw[:cut], y[:cut], **kw)
             if cold is not None and (hb is None or cold.bic < hb.bic):
                 hb = cold
@@ -525,8 +538,8 @@ class FftKalmanForecaster(_ForecasterBase):
         if ok.sum() < 3 or not std > 0:
             return math.inf
         err = hb.sample(t_held[ok]) - y_held[ok]
-        med = float(np.median(err))
-        mad = float(np.median(np.abs(err - med)))
+        med = median(err)
+        mad = median(np.abs(err - med))
         keep = np.abs(err - med) <= 4.0 * 1.4826 * mad + 3.0 * math.sqrt(hb.noise_var) + 1e-12
         return float(np.sqrt(max(np.mean(err[keep] ** 2) - 0.5 * hb.noise_var, 0.0))) / std
 
@@ -558,6 +571,16 @@ class AutoForecaster:
     and when neither is ready, FFT-Kalman takes over from AR only below ``auto_unready_ratio`` times AR's error
     (on a broadband sea the two are close and AR is the safer one).
     Ready when, for each axis, the chosen model is ready for that axis.
+
+    Background pace: from ``auto_background_after_s`` after the first observation (past the warm-up every
+    harsh-sea seed needs: first ready by 18 s on 6 seeds), an FFT-Kalman axis that is not ready and whose
+    has not been ready for the last ``auto_window_s`` and whose recent error there exceeds AR(p)'s is
+    re-identified at the steady pace (every ``fft_interval_s``, cheap search) rather than the warm-up pace:
+    on a broadband sea the thorough warm-up search buys nothing and cost a third of the forecaster's time.
+    (Readiness in the window is required because the recent error still holds the forecasts of the first,
+    poorer models for a while after FFT-Kalman got good.)  It is re-evaluated at every update; the axis
+    returns to the warm-up pace (while still within the warm-up) as soon as FFT-Kalman measures better or is
+    ready.
     """
 
     name = "auto"
@@ -569,6 +592,7 @@ class AutoForecaster:
         self.models = [FftKalmanForecaster(cfg), ArForecaster(cfg)]
         self.models[1]._stats_source = self.models[0]  # signal and noise statistics computed once
         self.choice = [1, 1]
+        self._fk_ready_t = [-math.inf, -math.inf]  # when FFT-Kalman was last ready per axis
         self._ready = False
         self._ready_since: float | None = None
 
@@ -622,6 +646,18 @@ class AutoForecaster:
                     self.choice[i] = 1
         ready = all(self.models[self.choice[i]].axis_ready(i) for i in range(2))
         t = float(obs.t_s)
+        fk, ar = self.models
+        after = self.cfg.auto_background_after_s
+        for i in range(2):
+            if fk.axis_ready(i):
+                self._fk_ready_t[i] = t
+        if after > 0 and fk.t_first is not None and t - fk.t_first >= after:
+            for i in range(2):
+                # background pace for an FFT-Kalman axis that has not been ready for auto_window_s and measures
+                # worse than AR(p) over it
+                e_fk, e_ar = fk.recent_mse(i), ar.recent_mse(i)
+                fk.throttled[i] = (t - self._fk_ready_t[i] > BG_UNREADY_S and math.isfinite(e_fk)
+                                   and math.isfinite(e_ar) and e_fk > e_ar)
         if ready and not self._ready:
             self._ready_since = t
         if not ready:

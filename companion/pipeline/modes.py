@@ -47,6 +47,8 @@ from scipy.linalg import lapack
 _dpotrf = lapack.dpotrf
 _dpotrs = lapack.dpotrs
 TWO_PI = 2.0 * math.pi
+LM_REL_TOL = 1e-7  # Levenberg–Marquardt stops when a step improves the cost by less than this fraction
+SCREEN_ITERS = 2  # LM iterations a growth trial gets before the best one is refined fully (same fits as 4)
 
 
 @dataclass(frozen=True)
@@ -126,13 +128,26 @@ def grid_samples(t_s: np.ndarray, y: np.ndarray, rate_hz: float) -> tuple[np.nda
     return tg, yg, filled
 
 
+def median(x: np.ndarray) -> float:
+    """Median of a 1-D array of *finite* values (the same number as ``np.median``, by one ``np.partition``:
+    ``np.median``'s generic machinery costs ten times more on the few hundred samples used here)."""
+    n = len(x)
+    if n == 0:
+        return math.nan
+    k = n // 2
+    if n % 2:
+        return float(np.partition(x, k)[k])
+    part = np.partition(x, (k - 1, k))
+    return 0.5 * (float(part[k - 1]) + float(part[k]))
+
+
 def data_rate_hz(t_s: np.ndarray) -> float:
     """The data's own sample rate: 1 / median spacing of the timestamps (finite and positive)."""
     d = np.diff(t_s)
     d = d[d > 0]
     if len(d) == 0:
         return float("inf")
-    return 1.0 / float(np.median(d))
+    return 1.0 / median(d)
 
 
 def noise_variance(y: np.ndarray) -> float:
@@ -145,7 +160,7 @@ def noise_variance(y: np.ndarray) -> float:
     d = d[np.isfinite(d)]
     if len(d) < 3:
         return 0.0
-    mad = float(np.median(np.abs(d - np.median(d))))
+    mad = median(np.abs(d - median(d)))
     return (1.4826 * mad) ** 2 / 6.0
 
 
@@ -317,6 +332,11 @@ def fit_frequencies(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, min_fre
                 mu *= 10.0
                 continue
             step = -_dpotrs(cf, grad)[0]
+            # converged: the Gauss–Newton model ‖r + Jδ‖² itself promises less than the stopping tolerance
+            # (without this, a converged fit spends its last iteration on up to 8 rejected trial solves)
+            pred = -(2.0 * (step @ grad) + step @ (a @ step))
+            if pred < LM_REL_TOL * cost:
+                break
             w_new = w + step
             vp.solve(w_new)
             if vp.cost < cost:
@@ -328,7 +348,7 @@ def fit_frequencies(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, min_fre
         rel = (cost - vp.cost) / max(cost, 1e-300)
         w, cost, best = w_new, vp.cost, (w_new, vp.c, vp.res)
         mu = max(mu / 10.0, 1e-9)
-        if rel < 1e-7 or float(np.max(np.abs(step))) < 1e-5:
+        if rel < LM_REL_TOL or float(np.max(np.abs(step))) < 1e-5:
             break
     w, c, r = best
     return w / TWO_PI, c.copy(), r.copy()
@@ -458,7 +478,7 @@ def identify_modes(
             # screen the trials with a few iterations, then refine the most promising one fully
             best = None
             for fr in trials:
-                trial = refine(fr, 4)
+                trial = refine(fr, SCREEN_ITERS)
                 if len(trial[0]) <= len(freq):
                     continue
                 b_trial = bic_of(trial)
@@ -485,7 +505,7 @@ def identify_modes(
         return replace(_modeset(t_ref, freq, coef, res, y, span), bic=fit_bic)
 
     # robust pass: remove outlier bins (> 5 robust sigma) and refit once
-    mad = float(np.median(np.abs(res - np.median(res))))
+    mad = median(np.abs(res - median(res)))
     bad = np.abs(res) > 5.0 * 1.4826 * mad + 1e-12
     if bad.any() and (~bad).sum() >= max(16, 3 * len(freq) + 2) and len(freq):
         tau, yy = tau[~bad], yy[~bad]
@@ -514,7 +534,7 @@ def refit_modes(t_s: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, *, fit_rate
     if len(yy) < 3 * len(freq) + 2:
         return None
     coef, res = _linear_fit(tau, yy, freq)
-    mad = float(np.median(np.abs(res - np.median(res))))
+    mad = median(np.abs(res - median(res)))
     bad = np.abs(res) > 5.0 * 1.4826 * mad + 1e-12
     if bad.any() and (~bad).sum() >= 3 * len(freq) + 2:
         coef, res = _linear_fit(tau[~bad], yy[~bad], freq)

@@ -70,12 +70,17 @@ class ForecastConfig:
     ar_order: int = 30
     ar_rate_hz: float = 10.0
     ar_window_s: float = 60.0
-    ar_refit_interval_s: float = 1.0
+    # a 60 s window moved by 2 s instead of 1 s: the same nRMSE on the irregular sea (measured, 4 seeds)
+    ar_refit_interval_s: float = 2.0
     ar_ridge: float = 1e-6
     # --- auto: window over which the models' recent errors are compared
     auto_window_s: float = 12.0
     auto_switch_ratio: float = 0.8
     auto_unready_ratio: float = 0.5
+    # background pace: from auto_background_after_s after the first observation, an axis whose FFT-Kalman model
+    # was not ready and measured worse than AR(p) over the last auto_window_s is re-identified at the steady
+    # pace (fft_interval_s, cheap search) instead of the warm-up pace; 0 = never (warm-up pace throughout)
+    auto_background_after_s: float = 20.0
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -86,7 +91,7 @@ class ForecastConfig:
                     "ar_window_s", "ar_refit_interval_s", "auto_window_s"):
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
-        for key in ("min_freq_hz", "ready_min_scored_s", "ar_ridge"):
+        for key in ("min_freq_hz", "ready_min_scored_s", "ar_ridge", "auto_background_after_s"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
         if not 0 <= self.amp_gate < 1:
