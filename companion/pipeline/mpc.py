@@ -426,6 +426,7 @@ class _LandingSolver:
         self._T = np.zeros(2 * mp)  # scratch
         self._F = np.zeros(mp)  # f(z̃_m) of the current evaluation
         self._W = np.zeros(mp)  # the tick's tilt weights α_L(b4² + b5²) (set in setup())
+        self._ones = np.ones(mp)
         self._low = np.zeros(mp, dtype=bool)
         # Transposed maps for the gradient, dJ/dy = Aᵀ r with r = [y + b̃; f(1 − f); 2 w_l ℓ² ex]: the 2 of
         # d‖y + b̃‖²/dy is in the identity block, the tick's tilt weights α_L(b4² + b5²) are folded into the
@@ -487,10 +488,13 @@ class _LandingSolver:
         T_s = T[:mp]
         wl2 = self._wl2_scaled
         state = self._state
-        s_switch, lo_k, lo_s = self._s_switch, self._lo_k, self._lo_s
+        s_switch = self._s_switch
         add, multiply, subtract, maximum, minimum = np.add, np.multiply, np.subtract, np.maximum, np.minimum
-        # (ndarray methods and argmax/argmin are used where they are cheaper per call than the numpy functions
-        # and ufunc reductions.)
+        copyto, greater = np.copyto, np.greater
+        # ndarray methods and argmax/argmin are used where they are cheaper per call than the numpy functions
+        # and ufunc reductions, and constants as arrays (a ufunc with a Python float converts it every call).
+        SW, LOK, LOS = np.full(mp, s_switch), np.full(mp, self._lo_k), np.full(mp, self._lo_s)
+        NEG1, POS1 = np.full(2 * mp, -1.0), np.full(2 * mp, 1.0)
 
         def objective(y, grad):
             state[1] += 1
@@ -499,17 +503,17 @@ class _LandingSolver:
             s_max = S.item(S.argmax())
             lower = s_max > s_switch
             if lower:
-                np.greater(S, s_switch, out=low)
-                multiply(S, lo_k, out=T_s)
-                add(T_s, lo_s, out=T_s)
-                np.copyto(S, T_s, where=low)
+                greater(S, SW, out=low)
+                multiply(S, LOK, out=T_s)
+                add(T_s, LOS, out=T_s)
+                copyto(S, T_s, where=low)
             expit(S, out=F)
             j2 = W.dot(F)
             value = yb.dot(yb) + state[0] + j2
             hinge = VA.item(VA.argmax()) > 1.0 or VA.item(VA.argmin()) < -1.0
             if hinge:
-                maximum(VA, -1.0, out=T)
-                minimum(T, 1.0, out=T)
+                maximum(VA, NEG1, out=T)
+                minimum(T, POS1, out=T)
                 subtract(VA, T, out=T)  # signed excess beyond the limit (limit units)
                 multiply(wl2, T, out=VA)
                 value += 0.5 * VA.dot(T)
@@ -517,7 +521,8 @@ class _LandingSolver:
                 multiply(F, F, out=T_s)
                 subtract(F, T_s, out=S)  # f(1 − f) = df/ds
                 if lower:
-                    multiply(S, lo_k, out=S, where=low)
+                    multiply(S, LOK, out=T_s)
+                    copyto(S, T_s, where=low)
                 if hinge:
                     AT.dot(X, out=grad)
                 else:
@@ -555,7 +560,7 @@ class _LandingSolver:
         """True when J2 cannot matter (after :meth:`setup`): J2 ≤ Σ α_L(b4² + b5²) for every plan (f ≤ 1),
         and every plan's J1_z is at least c − ‖b̃‖² (the unconstrained quadratic minimum), so if Σw is at
         most ``j2_negligible_rel`` times that, the J1-only optimum is within that relative gap."""
-        return float(self._w.sum()) <= self.cfg.j2_negligible_rel * self._c
+        return float(self._W.dot(self._ones)) <= self.cfg.j2_negligible_rel * self._c
 
     def objective_u(self, u: np.ndarray) -> float:
         """Objective J1_z + J2 at inputs U (after :meth:`setup`)."""
@@ -835,6 +840,7 @@ class MpcNe:
         self._KP_h = self.axes[3].KP
         self._times = cfg.step_s * np.arange(1, cfg.prediction_steps + 1)
         self._ones_x = np.ones(4 * 3 * cfg.prediction_steps)
+        self._ones_mp = np.ones(cfg.prediction_steps)
         self._ones_u = np.ones(4 * cfg.control_steps)
         self.last_landing_problem: LandingProblem | None = None
         self.reset()
@@ -903,8 +909,10 @@ class MpcNe:
                 roll, pitch = deck.sample(self._times)
         except (TypeError, ValueError):
             return None
-        w = self.cfg.alpha_landing * (roll * roll + pitch * pitch)
-        if w.shape != self._times.shape or not np.isfinite(w.sum()):
+        w = roll * roll
+        w += pitch * pitch
+        w *= self.cfg.alpha_landing
+        if w.shape != self._times.shape or not math.isfinite(float(w.dot(self._ones_mp))):
             return None
         return w
 
