@@ -115,7 +115,7 @@ class _ArAxis:
         u = (t_s - self._grid_t(k_last)) / self.dt
         if 0.0 <= u <= 1.0:
             z = self.z[self.n - self.p:self.n]
-            nxt = float(self._coef_rev @ (z - self.mean)) + self.mean
+            nxt = float(self._coef_rev @ z) + self._mean_gain  # a·(z − m) + m = a·z + m(1 − Σa)
             return float(z[-1]) + (nxt - float(z[-1])) * u
         return float(self.predict(np.array([t_s]))[0][0])
 
@@ -187,6 +187,7 @@ class _ArAxis:
         coef[:q] = coef_q
         self.coef = coef
         self._coef_rev = coef[::-1].copy()
+        self._mean_gain = mean * (1.0 - float(coef.sum()))
         # k-step predictors: row k−1 (k = 0..K) maps [z_n, z_{n−1}, …] (most recent first) to ẑ_{n+k}
         # (first row of C^k, computed as the row recursion r_k = r_{k−1} C: one vector-matrix product per step)
         c = np.zeros((p, p))

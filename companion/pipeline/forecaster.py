@@ -24,8 +24,8 @@ roll and pitch are.  It rests on measured forecast errors on samples the forecas
 1. **Held-back check** (FFT-Kalman, at every identification): the modes are identified on the window without
    its last ``ready_holdback_s`` (1 s), that model forecasts the held-back observations, and the nRMSE of the
    ones ``ready_horizon_s``/2 … ``ready_holdback_s`` ahead (outliers beyond 4 robust σ left out) must be
-   ≤ ``ready_nrmse`` (0.15).  The observer gets these validated frequencies (during warm-up re-fitted on the
-   whole window starting from them).
+   ≤ ``ready_nrmse`` (0.15).  The observer gets these validated frequencies (during warm-up, if they failed
+   the check, re-fitted on the whole window starting from them).
 2. **Online scores** (every model): every ``score_interval_s`` the forecaster records its own forecast
    ``ready_horizon_s`` ahead; when the observations around that instant arrive, it is scored against them
    (linear interpolation between the two valid observations around the target; not scored across gaps
@@ -71,7 +71,9 @@ MAX_SCORE_GAP_S = 0.5
 WARM_SPLIT = 1  # mode splits tried per growth step
 WARM_RESID = 1  # residual-spectrum peaks tried per growth step
 COLD_EVERY = 2  # the cold start (FFT peaks alone) at every COLD_EVERY-th warm-up identification of an axis
-BG_UNREADY_S = 4.0
+BG_MEMORY_S = 60.0  # memory of the share of time FFT-Kalman was ready (auto's background pace)
+BG_READY_SHARE = 0.25  # ... below which an unready axis that measures worse than AR(p) goes on the background pace
+AR_BG_REFIT_FACTOR = 5.0  # AR(p) refits this much less often while FFT-Kalman is ready and chosen for the axis
 STD_REFRESH_S = 1.0  # signal and noise statistics of the readiness criterion refreshed this often
 NOISE_SAMPLES = 300  # the latest samples the measurement-noise estimate for the readiness scores uses
 
@@ -410,7 +412,7 @@ class FftKalmanForecaster(_ForecasterBase):
     ``warmup_interval_s``, with the thorough search (a cold start from the FFT peaks besides the previous
     frequencies when the warm-started model fails the held-back check, at every ``COLD_EVERY``-th warm-up
     identification of the axis, the lower BIC wins; a mode split and a residual candidate per growth step,
-    frequencies re-fitted on the whole window).  An axis :class:`AutoForecaster` has put on the background
+    frequencies that failed the held-back check re-fitted on the whole window).  An axis :class:`AutoForecaster` has put on the background
     pace (``throttled``) skips the warm-up pace.  Otherwise every ``fft_interval_s``
     with the cheap search (previous frequencies, one residual candidate, frequencies of the held-back fit), and
     only every ``refine_every``-th time: in between, amplitudes, phases and offset are re-fitted linearly for
@@ -482,7 +484,8 @@ class FftKalmanForecaster(_ForecasterBase):
         else:
             kw = dict(fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate, max_modes=cfg.max_modes,
                       min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
-                      split_candidates=WARM_SPLIT if warm else 0, residual_candidates=WARM_RESID if warm else 1)
+                      split_candidates=WARM_SPLIT if warm else 0, residual_candidates=WARM_RESID if warm else 1,
+                      grow=not self.throttled[i])  # background pace: refine the modes, try no new ones
             hb = identify_modes(tw[:cut], y[:cut], prior_freq_hz=old_f, **kw)
         t_cut = t - cfg.ready_holdback_s
         skip = int(np.searchsorted(tw, t_cut + 0.5 * cfg.ready_horizon_s, side="right"))
@@ -502,7 +505,9 @@ class FftKalmanForecaster(_ForecasterBase):
         if hb is None:
             return
         self.holdback_nrmse[i] = score
-        if cfg.reid_frequencies == "refit" and warm:
+        # the held-back model's frequencies re-fitted on the whole window during warm-up, unless they already
+        # passed the held-back check (then a linear re-fit; measured: same nRMSE, steadier readiness)
+        if cfg.reid_frequencies == "refit" and warm and not score <= cfg.ready_nrmse:
             modes = identify_modes(tw, y, fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
                                    max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz,
                                    max_freq_hz=cfg.max_freq_hz, prior_freq_hz=hb.freq_hz, grow=False)
@@ -573,14 +578,15 @@ class AutoForecaster:
     Ready when, for each axis, the chosen model is ready for that axis.
 
     Background pace: from ``auto_background_after_s`` after the first observation (past the warm-up every
-    harsh-sea seed needs: first ready by 18 s on 6 seeds), an FFT-Kalman axis that is not ready and whose
-    has not been ready for the last ``auto_window_s`` and whose recent error there exceeds AR(p)'s is
-    re-identified at the steady pace (every ``fft_interval_s``, cheap search) rather than the warm-up pace:
-    on a broadband sea the thorough warm-up search buys nothing and cost a third of the forecaster's time.
-    (Readiness in the window is required because the recent error still holds the forecasts of the first,
-    poorer models for a while after FFT-Kalman got good.)  It is re-evaluated at every update; the axis
-    returns to the warm-up pace (while still within the warm-up) as soon as FFT-Kalman measures better or is
-    ready.
+    harsh-sea seed needs: first ready by 18 s on 6 seeds), an FFT-Kalman axis that is not ready, was ready
+    less than ``BG_READY_SHARE`` of the recent time (exponential memory ``BG_MEMORY_S``; brief spurious
+    readiness on a broadband sea does not count, the drop-outs of a regular sea do not either) and whose
+    recent error exceeds AR(p)'s is re-identified at the steady pace (every ``fft_interval_s``, the cheap
+    search, and its nonlinear refinements try no new modes) rather than the warm-up pace: on a broadband sea
+    the thorough search buys nothing and cost a third of the forecaster's time.  It is re-evaluated at every
+    update: the axis leaves the background pace as soon as FFT-Kalman is ready or measures better.
+    Conversely, AR(p) refits ``AR_BG_REFIT_FACTOR`` times less often on an axis where FFT-Kalman is ready and
+    chosen.  (Measured on 6 seeds × 180 s of both seas: same nRMSE and readiness, a fifth less cost.)
     """
 
     name = "auto"
@@ -592,7 +598,9 @@ class AutoForecaster:
         self.models = [FftKalmanForecaster(cfg), ArForecaster(cfg)]
         self.models[1]._stats_source = self.models[0]  # signal and noise statistics computed once
         self.choice = [1, 1]
-        self._fk_ready_t = [-math.inf, -math.inf]  # when FFT-Kalman was last ready per axis
+        self._fk_ready_w = [0.0, 0.0]  # FFT-Kalman's ready time per axis, exponentially forgotten
+        self._elapsed_w = 0.0
+        self._t_prev: float | None = None
         self._ready = False
         self._ready_since: float | None = None
 
@@ -648,16 +656,27 @@ class AutoForecaster:
         t = float(obs.t_s)
         fk, ar = self.models
         after = self.cfg.auto_background_after_s
+        # share of recent time FFT-Kalman was ready per axis: ready time over elapsed time, both forgotten with
+        # time constant BG_MEMORY_S (so the share is unbiased from the first observation on)
+        if self._t_prev is not None and t > self._t_prev:
+            dt = t - self._t_prev
+            decay = math.exp(-dt / BG_MEMORY_S)
+            self._elapsed_w = self._elapsed_w * decay + dt
+            for i in range(2):
+                self._fk_ready_w[i] = self._fk_ready_w[i] * decay + (dt if fk.axis_ready(i) else 0.0)
+        self._t_prev = t
         for i in range(2):
-            if fk.axis_ready(i):
-                self._fk_ready_t[i] = t
+            # AR(p) on the background pace while FFT-Kalman is ready and chosen for the axis (a spare: its
+            # coefficients of a 60 s window hardly move in a few seconds)
+            bg = self.choice[i] == 0 and fk.axis_ready(i)
+            ar.axes[i].refit_interval = self.cfg.ar_refit_interval_s * (AR_BG_REFIT_FACTOR if bg else 1.0)
         if after > 0 and fk.t_first is not None and t - fk.t_first >= after:
             for i in range(2):
-                # background pace for an FFT-Kalman axis that has not been ready for auto_window_s and measures
-                # worse than AR(p) over it
+                # background pace for an FFT-Kalman axis that is not ready, has rarely been ready, and measures
+                # worse than AR(p)
                 e_fk, e_ar = fk.recent_mse(i), ar.recent_mse(i)
-                fk.throttled[i] = (t - self._fk_ready_t[i] > BG_UNREADY_S and math.isfinite(e_fk)
-                                   and math.isfinite(e_ar) and e_fk > e_ar)
+                fk.throttled[i] = (not fk.axis_ready(i) and self._fk_ready_w[i] < BG_READY_SHARE * self._elapsed_w
+                                   and math.isfinite(e_fk) and math.isfinite(e_ar) and e_fk > e_ar)
         if ready and not self._ready:
             self._ready_since = t
         if not ready:

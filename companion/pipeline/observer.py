@@ -252,6 +252,12 @@ class DeckObserver:
                                       np.ones(len(self.omega))))
         self._psi = np.eye(n)
         self._dt_key: float | None = None
+        # work buffers of the filter step (no allocation per observation)
+        self._buf = np.empty((n, n))
+        self._xbuf = np.empty(n)
+        self._phbuf = np.empty((n, self.n_axes))
+        self._kbuf = np.empty((n, self.n_axes))
+        self._pdiag_of: np.ndarray | None = None
 
     def axis_state(self, a: int) -> tuple[np.ndarray, np.ndarray]:
         """Copies of axis ``a``'s state and covariance."""
@@ -286,50 +292,62 @@ class DeckObserver:
         psi = self.transition(dt)
         q = 0.5 * self.lam * dt
         p = self.p
-        p.flat[self._diag] += q
-        p = psi @ p @ psi.T
-        p.flat[self._diag] += q
+        if self._pdiag_of is not p:  # P's diagonal as a strided view (P is updated in place from here on)
+            self._pdiag = p.reshape(-1)[::len(p) + 1]
+            self._pdiag_of = p
+        diag = self._pdiag
+        diag += q
+        np.matmul(psi, p, out=self._buf)
+        np.matmul(self._buf, psi.T, out=p)
+        diag += q
         self._count += 1
         if self._count % self.symmetrize_every == 0:
-            p = 0.5 * (p + p.T)
-        self.p = p
-        self.x = psi @ self.x
+            p[...] = 0.5 * (p + p.T)
+        np.matmul(psi, self.x, out=self._xbuf)
+        self.x, self._xbuf = self._xbuf, self.x
         self.t_s = t_s
 
     def update(self, t_s: float, y) -> list[bool]:
         """Predict to ``t_s`` and correct with the observations ``y`` (one per axis, NaN = missing).
 
         Returns per axis whether its observation was used (False = missing or rejected as an outlier).
+        Per accepted axis a: S_a = h_a P h_aᵀ + R_a, x ← x + PHᵀ_a ν_a / S_a, P ← P − PHᵀ_a (PHᵀ_a)ᵀ / S_a
+        (the axes' blocks of P are independent, so the per-axis corrections are one joint update).
         """
         self.predict_to(t_s)
         ys = [float(v) for v in y]
         accept = [v == v for v in ys]
         if not any(accept):
             return accept
-        ph = self.p @ self._ht  # PHᵀ, n × axes (H is 0/1: sums of P's columns)
-        s = ((self.h @ ph).diagonal() + self.r).tolist()  # S = HPHᵀ + R, per axis
+        ph = np.matmul(self.p, self._ht, out=self._phbuf)  # PHᵀ, n × axes (H is 0/1: sums of P's columns)
+        hph = (self.h @ ph).tolist()
         hx = (self.h @ self.x).tolist()
-        w = [0.0] * self.n_axes
-        nu = [0.0] * self.n_axes
+        r = self.r
+        na = self.n_axes
+        w = [0.0] * na
+        nu = [0.0] * na
         rej = self.rejected
-        for a in range(self.n_axes):
+        for a in range(na):
             if not accept[a]:
                 continue
+            s_a = hph[a][a] + float(r[a])  # S = HPHᵀ + R
             e = ys[a] - hx[a]
             e2 = e * e
-            if e2 > self.gate2 * max(s[a], self.nu2[a]) and rej[a] < self.max_rejections:
+            if e2 > self.gate2 * max(s_a, self.nu2[a]) and rej[a] < self.max_rejections:
                 accept[a] = False
                 rej[a] += 1
                 self.rejections_total += 1
                 continue
             rej[a] = 0
             self.nu2[a] += (e2 - self.nu2[a]) * (1.0 / 30.0)
-            w[a] = 1.0 / s[a]
+            w[a] = 1.0 / s_a
             nu[a] = e * w[a]
         if not any(accept):
             return accept
-        self.x = self.x + ph @ np.array(nu)
-        self.p = self.p - (ph * np.array(w)) @ ph.T
+        self.x += ph @ nu
+        np.multiply(ph, w, out=self._kbuf)
+        np.matmul(self._kbuf, ph.T, out=self._buf)
+        self.p -= self._buf
         return accept
 
     def set_modes(self, a: int, modes: ModeSet, init_var_scale: float = 1.0) -> dict[str, int]:

@@ -78,8 +78,8 @@ class ForecastConfig:
     auto_switch_ratio: float = 0.8
     auto_unready_ratio: float = 0.5
     # background pace: from auto_background_after_s after the first observation, an axis whose FFT-Kalman model
-    # was not ready and measured worse than AR(p) over the last auto_window_s is re-identified at the steady
-    # pace (fft_interval_s, cheap search) instead of the warm-up pace; 0 = never (warm-up pace throughout)
+    # is not ready, has rarely been ready and measures worse than AR(p) is re-identified at the steady pace
+    # (fft_interval_s, cheap search) instead of the warm-up pace; 0 = never (see forecaster.AutoForecaster)
     auto_background_after_s: float = 20.0
 
     def validate(self) -> list[tuple[str, str]]:
