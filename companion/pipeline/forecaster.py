@@ -601,6 +601,7 @@ class AutoForecaster:
         self._fk_ready_w = [0.0, 0.0]  # FFT-Kalman's ready time per axis, exponentially forgotten
         self._elapsed_w = 0.0
         self._t_prev: float | None = None
+        self._decided_for = -math.inf  # the models' next scoring time when the choice was last made
         self._ready = False
         self._ready_since: float | None = None
 
@@ -636,26 +637,34 @@ class AutoForecaster:
         return self.models[self.choice[axis]].axis_ready(axis)
 
     def update(self, obs: DeckObservation) -> None:
-        for m in self.models:
-            m.update(obs)
-        r = self.cfg.auto_switch_ratio
-        for i in range(2):
-            fk, ar = self.models
-            if fk.axis_ready(i) != ar.axis_ready(i):
-                # the ready one's measured error is within the readiness limit, the other's is not
-                self.choice[i] = 0 if fk.axis_ready(i) else 1
-            else:
-                e_fk, e_ar = fk.recent_mse(i), ar.recent_mse(i)
-                # neither ready (a broadband sea, or warm-up): FFT-Kalman must be clearly better to take over
-                r_in = r if fk.axis_ready(i) else self.cfg.auto_unready_ratio
-                if self.choice[i] == 1 and e_fk < r_in * e_ar:
-                    self.choice[i] = 0
-                elif self.choice[i] == 0 and e_ar < r * e_fk:
-                    self.choice[i] = 1
-        ready = all(self.models[self.choice[i]].axis_ready(i) for i in range(2))
-        t = float(obs.t_s)
         fk, ar = self.models
-        after = self.cfg.auto_background_after_s
+        fk.update(obs)
+        ar.update(obs)
+        # readiness changes only when the models score (every score_interval_s, both at the same updates):
+        # the choice is made then, on the errors measured up to that instant
+        if fk._next_score_t == self._decided_for:
+            return
+        self._decided_for = fk._next_score_t
+        t = float(obs.t_s)
+        cfg = self.cfg
+        r = cfg.auto_switch_ratio
+        fk_ready = fk._axis_ready
+        ar_ready = ar._axis_ready
+        e_fk = [fk.recent_mse(0), fk.recent_mse(1)]
+        e_ar = [ar.recent_mse(0), ar.recent_mse(1)]
+        choice = self.choice
+        for i in range(2):
+            if fk_ready[i] != ar_ready[i]:
+                # the ready one's measured error is within the readiness limit, the other's is not
+                choice[i] = 0 if fk_ready[i] else 1
+            else:
+                # neither ready (a broadband sea, or warm-up): FFT-Kalman must be clearly better to take over
+                r_in = r if fk_ready[i] else cfg.auto_unready_ratio
+                if choice[i] == 1 and e_fk[i] < r_in * e_ar[i]:
+                    choice[i] = 0
+                elif choice[i] == 0 and e_ar[i] < r * e_fk[i]:
+                    choice[i] = 1
+        ready = (fk_ready[0] if choice[0] == 0 else ar_ready[0]) and (fk_ready[1] if choice[1] == 0 else ar_ready[1])
         # share of recent time FFT-Kalman was ready per axis: ready time over elapsed time, both forgotten with
         # time constant BG_MEMORY_S (so the share is unbiased from the first observation on)
         if self._t_prev is not None and t > self._t_prev:
@@ -663,20 +672,20 @@ class AutoForecaster:
             decay = math.exp(-dt / BG_MEMORY_S)
             self._elapsed_w = self._elapsed_w * decay + dt
             for i in range(2):
-                self._fk_ready_w[i] = self._fk_ready_w[i] * decay + (dt if fk.axis_ready(i) else 0.0)
+                self._fk_ready_w[i] = self._fk_ready_w[i] * decay + (dt if fk_ready[i] else 0.0)
         self._t_prev = t
         for i in range(2):
             # AR(p) on the background pace while FFT-Kalman is ready and chosen for the axis (a spare: its
             # coefficients of a 60 s window hardly move in a few seconds)
-            bg = self.choice[i] == 0 and fk.axis_ready(i)
-            ar.axes[i].refit_interval = self.cfg.ar_refit_interval_s * (AR_BG_REFIT_FACTOR if bg else 1.0)
+            bg = choice[i] == 0 and fk_ready[i]
+            ar.axes[i].refit_interval = cfg.ar_refit_interval_s * (AR_BG_REFIT_FACTOR if bg else 1.0)
+        after = cfg.auto_background_after_s
         if after > 0 and fk.t_first is not None and t - fk.t_first >= after:
             for i in range(2):
                 # background pace for an FFT-Kalman axis that is not ready, has rarely been ready, and measures
                 # worse than AR(p)
-                e_fk, e_ar = fk.recent_mse(i), ar.recent_mse(i)
-                fk.throttled[i] = (not fk.axis_ready(i) and self._fk_ready_w[i] < BG_READY_SHARE * self._elapsed_w
-                                   and math.isfinite(e_fk) and math.isfinite(e_ar) and e_fk > e_ar)
+                fk.throttled[i] = (not fk_ready[i] and self._fk_ready_w[i] < BG_READY_SHARE * self._elapsed_w
+                                   and math.isfinite(e_fk[i]) and math.isfinite(e_ar[i]) and e_fk[i] > e_ar[i])
         if ready and not self._ready:
             self._ready_since = t
         if not ready:
