@@ -203,8 +203,13 @@ class ErrorTracker:
         self.prev_t, self.prev_y = t_s, y
 
     def trim(self, now_s: float) -> None:
-        for w in self.windows:
-            w.trim(now_s)
+        for w in self.windows:  # _WindowMean.trim, inlined (it runs for every window at every score)
+            lim = now_s - w.window_s
+            items = w.items
+            while items and items[0][0] < lim:
+                w.total -= items.popleft()[1]
+            if not items:
+                w.total = 0.0
 
     def reset(self) -> None:
         self.epoch += 1
@@ -301,7 +306,8 @@ class _ForecasterBase(ABC):
         self.n_updates += 1
         if not (math.isfinite(ys[0]) and math.isfinite(ys[1])):
             self.n_missing += 1
-        self.buffer.append(t, ys[0], ys[1])
+        if self._stats_source is None:  # a model whose statistics come from another keeps no buffer of its own
+            self.buffer.append(t, ys[0], ys[1])
         accepted = self._update_model(t, ys)
         self.t_last = t
         for i, y in enumerate(ys):
@@ -335,7 +341,7 @@ class _ForecasterBase(ABC):
             self.signal_std[:] = src.signal_std
             self.noise_var = list(src.noise_var)
             return
-        _, v = self.buffer.window(t - self.cfg.window_s)
+        _, v = (src or self).buffer.window(t - self.cfg.window_s)
         for i in range(2):
             x = v[i][np.isfinite(v[i])]
             self.signal_std[i] = float(x.std()) if len(x) >= 2 else math.nan
@@ -344,11 +350,14 @@ class _ForecasterBase(ABC):
     def _score_and_check(self, t: float) -> None:
         h = self.cfg.ready_horizon_s
         preds = self._predict_points(t + h)
+        online = self._needs_online_evidence()
         for i in range(2):
-            if self._model_usable(i):
-                self.trackers[i].push(t + h, preds[i])
-            self.trackers[i].trim(t)
-            self._axis_ready[i] = self._check_axis(i)
+            tr = self.trackers[i]
+            usable = self._model_usable(i)
+            if usable:
+                tr.pending.append((t + h, preds[i], tr.epoch))
+            tr.trim(t)
+            self._axis_ready[i] = self._check_axis(i, usable, online)
         self._set_ready(all(self._axis_ready), t)
 
     def clean_std(self, i: int) -> float:
@@ -358,22 +367,24 @@ class _ForecasterBase(ABC):
         clean = var - self.noise_var[i]
         return math.sqrt(clean) if clean > 0.1 * var else math.nan
 
-    def _check_axis(self, i: int) -> bool:
-        tr = self.trackers[i]
+    def _check_axis(self, i: int, usable: bool, online: bool) -> bool:
+        """The readiness criterion of axis ``i`` (module docstring); ``usable`` = :meth:`_model_usable`,
+        ``online`` = :meth:`_needs_online_evidence` (passed in: they are asked once per score)."""
         std = self.clean_std(i)
-        if not self._model_usable(i) or not (std > 0) or not self._extra_ready(i):
+        if not usable or not (std > 0) or not self._extra_ready(i):
             return False
-        slow, fast = tr.windows[0], tr.windows[1]
+        slow, fast = self.trackers[i].windows[:2]
+        n_slow, n_fast = len(slow.items), len(fast.items)
+        if online and (n_slow < self._min_scored or n_fast < 1):
+            return False
         # hysteresis: once ready, the limit is ready_exit_ratio times wider
         ratio = self.cfg.ready_exit_ratio if self._axis_ready[i] else 1.0
         lim = (ratio * self.cfg.ready_nrmse * std) ** 2
-        if self._needs_online_evidence() and (slow.count < self._min_scored or fast.count < 1):
-            return False
         # the observations scored against carry measurement noise: take out the part of it that is certainly
         # there (half its variance: a value interpolated between two noisy samples has between ½ and 1 of it)
         nv = 0.5 * self.noise_var[i]
-        return ((fast.count == 0 or fast.mean() - nv <= lim)
-                and (slow.count < self._min_scored or slow.mean() - nv <= lim))
+        return ((n_fast == 0 or fast.total / n_fast - nv <= lim)
+                and (n_slow < self._min_scored or slow.total / n_slow - nv <= lim))
 
     def _needs_online_evidence(self) -> bool:
         """Whether readiness needs scored online forecasts (models without a held-back check do)."""
