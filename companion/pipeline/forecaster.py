@@ -586,7 +586,10 @@ class AutoForecaster:
     below ``auto_switch_ratio`` times the current one's (hysteresis: no flapping between two equal models),
     and when neither is ready, FFT-Kalman takes over from AR only below ``auto_unready_ratio`` times AR's error
     (on a broadband sea the two are close and AR is the safer one).
-    Ready when, for each axis, the chosen model is ready for that axis.
+    Ready when, for each axis, the chosen model is ready for that axis.  After ``auto_background_after_s``,
+    FFT-Kalman's readiness of an axis counts for the choice only if it was ready at least ``BG_READY_SHARE`` of
+    the recent time: on a broadband sea it is ready in brief spells that forecast no better than AR(p)
+    (measured: auto 2.6 % worse than AR(p) at 1 s on the irregular bench sea without this, equal with it).
 
     Background pace: from ``auto_background_after_s`` after the first observation (past the warm-up every
     harsh-sea seed needs: first ready by 18 s on 6 seeds), an FFT-Kalman axis that is not ready, was ready
@@ -659,8 +662,14 @@ class AutoForecaster:
         t = float(obs.t_s)
         cfg = self.cfg
         r = cfg.auto_switch_ratio
-        fk_ready = fk._axis_ready
         ar_ready = ar._axis_ready
+        after = cfg.auto_background_after_s
+        late = after > 0 and fk.t_first is not None and t - fk.t_first >= after
+        # after auto_background_after_s, FFT-Kalman's readiness counts for the choice only on an axis where it
+        # has been ready a fair share of the recent time: on a broadband sea it is ready in brief spells that
+        # forecast no better than AR(p) (it can still take over by measuring clearly better, see below)
+        fk_ready = [fk._axis_ready[i] and not (late and self._fk_ready_w[i] < BG_READY_SHARE * self._elapsed_w)
+                    for i in range(2)]
         e_fk = [fk.recent_mse(0), fk.recent_mse(1)]
         e_ar = [ar.recent_mse(0), ar.recent_mse(1)]
         choice = self.choice
@@ -675,6 +684,7 @@ class AutoForecaster:
                     choice[i] = 0
                 elif choice[i] == 0 and e_ar[i] < r * e_fk[i]:
                     choice[i] = 1
+        fk_ready = fk._axis_ready
         ready = (fk_ready[0] if choice[0] == 0 else ar_ready[0]) and (fk_ready[1] if choice[1] == 0 else ar_ready[1])
         # share of recent time FFT-Kalman was ready per axis: ready time over elapsed time, both forgotten with
         # time constant BG_MEMORY_S (so the share is unbiased from the first observation on)
@@ -690,8 +700,7 @@ class AutoForecaster:
             # coefficients of a 60 s window hardly move in a few seconds)
             bg = choice[i] == 0 and fk_ready[i]
             ar.axes[i].refit_interval = cfg.ar_refit_interval_s * (AR_BG_REFIT_FACTOR if bg else 1.0)
-        after = cfg.auto_background_after_s
-        if after > 0 and fk.t_first is not None and t - fk.t_first >= after:
+        if late:
             for i in range(2):
                 # background pace for an FFT-Kalman axis that is not ready, has rarely been ready, and measures
                 # worse than AR(p)
