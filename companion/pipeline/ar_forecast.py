@@ -199,6 +199,7 @@ class _ArAxis:
         for k in range(1, self.k_max + 1):
             rows[k] = rows[k - 1] @ c
         self.k_rows = rows
+        self._k_off = (mean * (1.0 - rows.sum(axis=1))).tolist()
         self.mean = mean
         self.sigma2 = max(float(res @ res) / max(len(res) - p, 1), 1e-12)
         self.psi2_cum = None
@@ -221,16 +222,19 @@ class _ArAxis:
         predictor (first rows of the companion matrix powers) applied to the latest p grid values."""
         if not self.fitted or self.n < self.p:
             return self.last_y if math.isfinite(self.last_y) else 0.0
-        u = max((t_s - self._grid_t(self.n - 1)) / self.dt, 0.0)
+        n = self.n
+        u = max((t_s - (self.t0 + (n - 1) * self.dt)) / self.dt, 0.0)
         steps = int(math.ceil(u))
         if steps == 0:
-            return float(self.z[self.n - 1])
+            return float(self.z[n - 1])
         if steps >= len(self.k_rows):
             return float(self.predict(np.array([t_s]))[0][0])
-        recent = self.z[self.n - 1:self.n - 1 - self.p:-1] if self.n > self.p else self.z[self.n - 1::-1]
-        v = self.k_rows[steps - 1:steps + 1] @ (recent - self.mean)
-        frac = u - (steps - 1)
-        return float(v[0] + (v[1] - v[0]) * frac) + self.mean
+        recent = self.z[n - 1:n - 1 - self.p:-1] if n > self.p else self.z[n - 1::-1]
+        # row_k · (recent − m) + m = row_k · recent + m (1 − Σ row_k)
+        a0, a1 = (self.k_rows[steps - 1:steps + 1] @ recent).tolist()
+        a0 += self._k_off[steps - 1]
+        a1 += self._k_off[steps]
+        return a0 + (a1 - a0) * (u - (steps - 1))
 
     def predict(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t_s = np.asarray(t_s, dtype=float)

@@ -246,6 +246,7 @@ class DeckObserver:
         self._ht = np.ascontiguousarray(self.h.T)
         self._iomega = 1j * self.omega
         self._inv_omega = 1.0 / self.omega if len(self.omega) else self.omega
+        self._omega_inv = [[(float(w), 1.0 / float(w)) for w in om] for om in self.omega_axis]
         # Ψ's 2×2 blocks in one call: Re(e^{iωΔt} · k) with k = 1, −i/ω, iω, 1 gives cos, sin/ω, −ω sin, cos
         self._iomega4 = np.tile(self._iomega, 4)
         self._blk_k = np.concatenate((np.ones(len(self.omega)), -1j * self._inv_omega, self._iomega,
@@ -378,18 +379,23 @@ class DeckObserver:
         return counts
 
     def mean_at(self, tau_s: float) -> list[float]:
-        """Forecast mean of every axis at one time ``t_s + tau_s`` (same as :meth:`forecast`, all axes at once)."""
-        g = np.ones(len(self.x))
-        if len(self.omega):
-            z = np.exp(self._iomega * tau_s)
-            g.flat[self._osc] = z.real
-            g.flat[self._osc + 1] = z.imag * self._inv_omega
-        out = (self._blockmask * g) @ self.x
-        res = out.tolist()
-        for a in range(self.n_axes):
+        """Forecast mean of every axis at one time ``t_s + tau_s`` (same as :meth:`forecast`, all axes at once):
+        Σ_i v1_i cos ω_iτ + v2_i sin ω_iτ / ω_i + b_off per axis, plus the fade-out.  In plain floats: with a
+        dozen modes, scalar arithmetic costs a third of the vectorised form (this runs at every score)."""
+        xs = self.x.tolist()
+        res = []
+        cos, sin = math.cos, math.sin
+        for a, sl in enumerate(self.slices):
+            j = sl.start
+            acc = xs[sl.stop - 1]
+            for w, iw in self._omega_inv[a]:
+                ph = w * tau_s
+                acc += xs[j] * cos(ph) + xs[j + 1] * iw * sin(ph)
+                j += 2
             if self.jump[a] != 0.0:
                 age = (self.t_s - self.jump_t[a]) + tau_s
-                res[a] += self.jump[a] * math.exp(-max(age, 0.0) / self.blend_tau_s)
+                acc += self.jump[a] * math.exp(-max(age, 0.0) / self.blend_tau_s)
+            res.append(acc)
         return res
 
     def forecast(self, a: int, tau_s: np.ndarray, with_var: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
