@@ -84,6 +84,9 @@ class _ArAxis:
         self.last_t = math.nan
         self.last_y = math.nan
         self.coef: np.ndarray | None = None
+        self._fit_id = 0
+        self._os_key: tuple | None = None  # one_step's cache key (grid length, grid origin, fit)
+        self._os_last = self._os_next = math.nan
         self.mean = 0.0
         self.sigma2 = math.inf
         self.psi2_cum: np.ndarray | None = None
@@ -112,11 +115,15 @@ class _ArAxis:
         """AR prediction of the value at ``t_s`` (for outlier gating): cheap when ``t_s`` lies within one grid step
         of the last grid point (the usual case at camera rates), else the full recursion."""
         k_last = self.n - 1
-        u = (t_s - self._grid_t(k_last)) / self.dt
+        u = (t_s - (self.t0 + k_last * self.dt)) / self.dt
         if 0.0 <= u <= 1.0:
-            z = self.z[self.n - self.p:self.n]
-            nxt = float(self._coef_rev @ z) + self._mean_gain  # a·(z − m) + m = a·z + m(1 − Σa)
-            return float(z[-1]) + (nxt - float(z[-1])) * u
+            key = (self.n, self.t0, self._fit_id)
+            if key != self._os_key:  # the next grid value changes only with the grid or the fit
+                z = self.z[self.n - self.p:self.n]
+                self._os_last = float(z[-1])
+                self._os_next = float(self._coef_rev @ z) + self._mean_gain  # a·(z − m) + m = a·z + m(1 − Σa)
+                self._os_key = key
+            return self._os_last + (self._os_next - self._os_last) * u
         return float(self.predict(np.array([t_s]))[0][0])
 
     def update(self, t_s: float, y: float) -> bool:
@@ -186,6 +193,7 @@ class _ArAxis:
         coef = np.zeros(p)
         coef[:q] = coef_q
         self.coef = coef
+        self._fit_id += 1
         self._coef_rev = coef[::-1].copy()
         self._mean_gain = mean * (1.0 - float(coef.sum()))
         # k-step predictors: row k−1 (k = 0..K) maps [z_n, z_{n−1}, …] (most recent first) to ẑ_{n+k}

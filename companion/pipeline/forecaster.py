@@ -312,7 +312,11 @@ class _ForecasterBase(ABC):
         self.t_last = t
         for i, y in enumerate(ys):
             if accepted[i]:
-                self.trackers[i].observe(t, y)
+                tr = self.trackers[i]
+                if tr.pending and tr.pending[0][0] <= t:
+                    tr.observe(t, y)
+                else:  # nothing to resolve (the usual case): what observe would do
+                    tr.prev_t, tr.prev_y = t, y
         if t >= self._next_std_t:
             self._refresh_std(t)
         if t >= self._next_score_t:
