@@ -30,9 +30,9 @@ How it is solved
   solution shifted by the elapsed ticks (``solver_max_evals``), then from the start(s) of the other basin(s),
   each with ``solver_probe_evals``: "descend" (a dive at the velocity limit) unless the warm plan already
   reaches the deck within the horizon, "wait" (climb/hold to h_d + ``hold_height_margin_m``) if it dips
-  below h_d − 0.3 m; a probe start whose objective exceeds (1 + ``solver_probe_screen``) times the warm
-  solution's is dropped after that one evaluation; a probe that is already better is continued with the
-  rest of the budget; the best plan wins.  All runs of a tick share ``solver_tick_max_evals`` evaluations
+  below h_d − 0.3 m; a probe start whose objective exceeds (1 + ``solver_probe_screen``) times the best
+  solution so far is dropped after that one evaluation; a probe that is already better is continued with
+  the rest of the budget; the best plan wins.  All runs of a tick share ``solver_tick_max_evals`` evaluations
   (a deterministic cap on the work per tick; a plan cut short is continued at the next tick from the warm
   start).  When α_L Σ(b4² + b5²) (an upper bound of J2 for every plan) is at most ``j2_negligible_rel``
   times the unconstrained quadratic minimum of J1_z (a lower bound of J1_z), z is solved as the quadratic
@@ -454,6 +454,13 @@ class _LandingSolver:
         self._objective = self._make_objective()
         self.opt.set_min_objective(self._objective)
         self.opt.set_ftol_rel(cfg.solver_ftol_rel)
+        # The re-solve in U with the jerk bounds (see _bounded()).
+        self._LT = np.ascontiguousarray(axis.L.T)
+        self._gy = np.zeros(mc)
+        self._bounded_opt = nlopt.opt(nlopt.LD_LBFGS, mc)
+        self._bounded_opt.set_lower_bounds(np.full(mc, -axis.u_max))
+        self._bounded_opt.set_upper_bounds(np.full(mc, axis.u_max))
+        self._bounded_opt.set_ftol_rel(cfg.solver_ftol_rel)
 
     @property
     def _evals(self) -> int:
@@ -616,8 +623,8 @@ class _LandingSolver:
         plan already reaches the deck (z̃ < 0.1 m) within the horizon, "wait" if it dips below h_d − 0.3 m
         (both while it is part-way down).  A probe start is screened first (one evaluation, no gradient): it
         is run (``solver_probe_evals``) only if its objective is at most (1 + ``solver_probe_screen``) times
-        the warm solution's, and continued with the rest of the budget only if it is already better than the
-        warm start.  Every run of the tick draws from one budget of ``solver_tick_max_evals`` evaluations
+        the best solution so far, and continued with the rest of the budget only if it is already better than
+        that.  Every run of the tick draws from one budget of ``solver_tick_max_evals`` evaluations
         (counted, so the work is capped deterministically).  Without a warm start (first tick) "wait" takes
         the warm start's place.  ``descend`` and ``wait`` are callables returning the start inputs (only the
         needed one is built).
@@ -626,7 +633,7 @@ class _LandingSolver:
         self._state[1] = 0
         budget = cfg.solver_tick_max_evals
         probe_evals = cfg.solver_probe_evals
-        lt = self.axis.L.T
+        lt = self._LT
         name_w = "warm"
         if warm is None:
             name_w, warm = "wait", wait()
@@ -638,23 +645,23 @@ class _LandingSolver:
             probes.append(("descend", descend))  # not on the deck within the horizon: try diving
         if lowest < self.hd - 0.3:
             probes.append(("wait", wait))  # going through the barrier: try aborting
-        screened = 0
+        f_best = f_w
         for name_p, start_p in probes:
             left = budget - self._evals
             if left < 2:
                 break
             y0 = lt @ start_p()
             f0 = self._objective(y0, self._no_grad)
-            if not f0 <= (1.0 + cfg.solver_probe_screen) * f_w:
-                screened += 1
+            if not f0 <= (1.0 + cfg.solver_probe_screen) * f_best:
                 continue
             y_p, f_p, c_p, _, j_p = self._run(y0, min(probe_evals, left - 1))
             left = budget - self._evals
-            if f_p < f_w and c_p == nlopt.MAXEVAL_REACHED and left >= 1:
+            if f_p < f_best and c_p == nlopt.MAXEVAL_REACHED and left >= 1:
                 y2, f2, c2, _, j2 = self._run(y_p, min(max(cfg.solver_max_evals - probe_evals, 1), left))
                 if f2 <= f_p:
                     y_p, f_p, c_p, j_p = y2, f2, c2, j2
             runs.append((name_p, y_p, f_p, c_p, j_p))
+            f_best = min(f_best, f_p)
         name, y, f, code, j2 = runs[0]
         for run in runs[1:]:
             if run[2] < f:
@@ -671,30 +678,22 @@ class _LandingSolver:
     def _bounded(self, u_start: np.ndarray, max_evals: int) -> tuple[np.ndarray, float]:
         """Re-solve in U with NLopt bounds (used only when the whitened solution leaves the jerk bounds),
         at most ``max_evals`` evaluations."""
-        lt, l_ = self.axis.L.T, self.axis.L
-
-        def obj(u, grad):
-            gy = np.zeros(self.mc) if grad.size else np.zeros(0)
-            value = self._objective(lt @ u, gy)
-            if grad.size:
-                grad[:] = l_ @ gy  # dJ/dU = L dJ/dy
-            return value
-
-        opt = nlopt.opt(nlopt.LD_LBFGS, self.mc)
-        opt.set_min_objective(obj)
-        opt.set_lower_bounds(np.full(self.mc, -self.axis.u_max))
-        opt.set_upper_bounds(np.full(self.mc, self.axis.u_max))
-        opt.set_ftol_rel(self.cfg.solver_ftol_rel)
-        opt.set_maxeval(int(max_evals))
+        lt, l_, gy, no_grad, objective = self._LT, self.axis.L, self._gy, self._no_grad, self._objective
         best = [self.objective_u(u_start), u_start.copy()]
 
         def tracked(u, grad):
-            v = obj(u, grad)
-            if v < best[0]:
-                best[0], best[1] = v, u.copy()
-            return v
+            if grad.size:
+                value = objective(lt.dot(u), gy)
+                l_.dot(gy, out=grad)  # dJ/dU = L dJ/dy
+            else:
+                value = objective(lt.dot(u), no_grad)
+            if value < best[0]:
+                best[0], best[1] = value, u.copy()
+            return value
 
+        opt = self._bounded_opt
         opt.set_min_objective(tracked)
+        opt.set_maxeval(int(max_evals))
         try:
             opt.optimize(u_start)
         except _NLOPT_ERRORS:
