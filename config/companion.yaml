@@ -83,7 +83,7 @@ mpc:
   solver_ftol_rel: 0.0001
   solver_max_evals: 40
   solver_probe_evals: 6
-  solver_tick_max_evals: 30
+  solver_tick_max_evals: 36
   solver_probe_screen: 0.6
   j2_negligible_rel: 1.0e-05
   newton_max_iterations: 30

@@ -21,13 +21,17 @@ How it is solved
   unconstrained optimum is linear in (x0, p*, u0): U* = Kx x0 + Kr p* + Ku u0 with gains from a Cholesky
   factorisation of the Hessian H = GᵀWG + T DᵀD built once per configuration; U* and its prediction
   X* = F x0 + G U* come from one precomputed (Mc + 3Mp) × 5 map per axis (one small product per axis
-  and tick).  If U* leaves the jerk bounds or its predicted v/a cross a soft limit, a
-  projected Newton method (Bertsekas 1982) on the exact piecewise-quadratic objective takes over, from a
-  cheap limit-respecting start; on a piecewise quadratic it ends at the exact KKT point.
+  and tick), and its J1 is a precomputed quadratic form dᵀQd in d = [p − p*, v, a, u0].  Whether U*
+  leaves the jerk bounds or its predicted v/a cross a soft limit is first decided by a cheap sound bound
+  (Σ c_j |d_j| ≤ 1), else exactly; if it does, a projected Newton method (Bertsekas 1982) on the exact
+  piecewise-quadratic objective takes over, from a cheap limit-respecting start; on a piecewise quadratic
+  it ends at the exact KKT point.
 * z with J2 on is non-convex.  NLopt (``solver_algorithm``, default LD_LBFGS) with the analytic gradient
   works in whitened inputs y = Lᵀ U (H = L Lᵀ), in which J1's quadratic part is ‖y + b̃‖² + const: perfectly
-  conditioned, so few evaluations are needed (typically 10–20).  Basin guard: NLopt runs from the previous
-  solution shifted by the elapsed ticks (``solver_max_evals``), then from the start(s) of the other basin(s),
+  conditioned, so few evaluations are needed (median 8 on the bench), each one stacked matrix-vector
+  product for the value and one for the gradient (see ``_LandingSolver._make_objective``).  Basin guard:
+  NLopt runs from the previous solution shifted by the elapsed ticks (``solver_max_evals``), then from the
+  start(s) of the other basin(s),
   each with ``solver_probe_evals``: "descend" (a dive at the velocity limit) unless the warm plan already
   reaches the deck within the horizon, "wait" (climb/hold to h_d + ``hold_height_margin_m``) if it dips
   below h_d − 0.3 m; a probe start whose objective exceeds (1 + ``solver_probe_screen``) times the best
@@ -36,9 +40,10 @@ How it is solved
   (a deterministic cap on the work per tick; a plan cut short is continued at the next tick from the warm
   start).  When α_L Σ(b4² + b5²) (an upper bound of J2 for every plan) is at most ``j2_negligible_rel``
   times the unconstrained quadratic minimum of J1_z (a lower bound of J1_z), z is solved as the quadratic
-  problem (its relative gap is then at most that ratio).  The probe starts are rolled out by a cascaded tracking law on the model (they respect the
-  limits).  The jerk bounds are not passed to the whitened problem; if its solution leaves them the problem
-  is re-solved in U with NLopt bounds from the clipped point (in practice only on a first tick from rest).
+  problem (its relative gap is then at most that ratio).  The probe starts are rolled out by a cascaded
+  tracking law on the model (they respect the limits).  The jerk bounds are not passed to the whitened
+  problem; if its solution leaves them the problem is re-solved in U with NLopt bounds from the clipped
+  point (in practice only on a first tick from rest).
   No randomness, no clock: same inputs and history, same output.
 * The Mc = 40 decision inputs are kept as in the paper (no move blocking).
 
@@ -438,7 +443,8 @@ class _LandingSolver:
         self._GpT = np.ascontiguousarray(g3w[:mp].T)
         self._wl2_scaled = 2.0 * axis.wl * axis.lim**2  # soft-limit weights in limit units, doubled
         self._no_grad = np.zeros(0)
-        self._F_scaled = axis.F * self._row_scale[:, None]
+        self._F_aug = np.hstack([axis.F * self._row_scale[:, None],
+                                 np.concatenate([np.ones(mp), np.zeros(2 * mp)])[:, None]])
         # b̃ = L⁻¹ b is affine in v = [x0 (3), z_ref, u0] (c, the J1_z minimum, is the axis' optimal_cost()).
         linv = solve_triangular(axis.L, np.eye(mc), lower=True)
         b_map = np.hstack([axis.GWF, -axis.GWr[:, None], np.zeros((mc, 1))])
@@ -479,8 +485,8 @@ class _LandingSolver:
         J1_z + soft limits + J2 at y, gradient into ``grad`` (skipped when ``grad`` is empty).
 
         Written for few numpy calls per evaluation (the arrays are small, so the cost is the calls): one
-        product X = A y + X0 gives y + b̃ (J1's quadratic part is ‖y + b̃‖² − ‖b̃‖² + c), the upper-branch
-        sigmoid argument s of every step and v, a in units of their soft limit (a limit binds where
+        product X = A y + X0 gives y + b̃ (J1's quadratic part is ‖y + b̃‖² + c, c its minimum), the
+        upper sigmoid argument s of every step and v, a in units of their soft limit (a limit binds where
         |row| > 1, the signed excess is row − clip(row, −1, 1)); the gradient is one product Aᵀ r with r
         written into X itself.  Heights on the lower branch of eq. 18 (z̃ < 0.16 m, i.e. s > s(0.16 m))
         use the lower branch's argument, affine in s: k s + c with k = a_lo/a_up; their slope is scaled by
@@ -550,12 +556,11 @@ class _LandingSolver:
         mc, mp = self.mc, self.mp
         z, vz, az = float(x0[0]), float(x0[1]), float(x0[2])
         np.dot(self._bw_map, np.array([z, vz, az, z_ref, u0]), out=self._X0[:mc])
-        # c = e0ᵀWe0 + T u0² − ‖b̃‖², the unconstrained minimum of J1_z (dᵀQd: no cancellation of large terms)
+        # c = e0ᵀWe0 + T u0² − ‖b̃‖², the unconstrained minimum of J1_z (as dᵀQd: no cancellation)
         self._c = self.axis.optimal_cost(z, vz, az, float(z_ref), float(u0))
         self._state[0] = self._c
-        x = self._X0[mc:]
-        np.dot(self._F_scaled, x0, out=x)
-        x[:mp] += self._up_a * deck_z + self._up_c  # s = a_up·deck + c_up − a_up·z
+        # s = a_up·deck + c_up − a_up·z on the position rows (the constant through the last column of F_aug).
+        np.dot(self._F_aug, np.array([z, vz, az, self._up_a * deck_z + self._up_c]), out=self._X0[mc:])
         self._deck = float(deck_z)
         w = np.asarray(tilt_weight, dtype=float)
         self._w = w
@@ -838,9 +843,8 @@ class MpcNe:
         self._KP_xy_T = np.ascontiguousarray(self.axes[0].KP.T)  # (5, Mc + 3Mp)
         self._KP_h = self.axes[3].KP
         self._times = cfg.step_s * np.arange(1, cfg.prediction_steps + 1)
-        self._ones_x = np.ones(4 * 3 * cfg.prediction_steps)
+        self._ones_ux = np.ones(4 * (cfg.control_steps + 3 * cfg.prediction_steps))
         self._ones_mp = np.ones(cfg.prediction_steps)
-        self._ones_u = np.ones(4 * cfg.control_steps)
         self.last_landing_problem: LandingProblem | None = None
         self.reset()
 
@@ -880,9 +884,9 @@ class MpcNe:
             return False, f"state must have shape (12,), got {x0.shape}", (np.zeros(12),)
         if pos.shape != (3,):
             return False, f"reference position must have shape (3,), got {pos.shape}", (np.nan_to_num(x0),)
-        if not math.isfinite(float(x0 @ x0)):  # one reduction: NaN/inf anywhere (or overflow) → fallback
+        if not math.isfinite(float(x0.dot(x0))):  # one reduction: NaN/inf anywhere (or overflow) → fallback
             return False, "non-finite state", (np.nan_to_num(x0),)
-        if not (math.isfinite(float(pos @ pos)) and math.isfinite(heading_ref)):
+        if not (math.isfinite(float(pos.dot(pos))) and math.isfinite(heading_ref)):
             return False, "non-finite reference", (x0,)
         if landing and not math.isfinite(deck_z):
             return False, "non-finite deck height while landing", (x0,)
@@ -969,19 +973,17 @@ class MpcNe:
         else:
             z_ref = pos[2]
         refs = (float(pos[0]), float(pos[1]), float(z_ref), heading_target)
-        u = np.empty((4, mc))  # row = axis
-        xs = np.empty((4, 3 * mp))
+        # Row i of ux = [U_i (Mc); X_i (3Mp)] of axis i (x, y, z, ψ).
+        ux = np.empty((4, mc + 3 * mp))
+        u = ux[:, :mc]
+        xs = ux[:, mc:]
         iterations = 0
         statuses = []
         # x, y, ψ: unconstrained optimum and its prediction, [U*; X*] = KP [x0, p*, u0] (one product per axis
-        # group; x and y share their data).
+        # group, written in place; x and y share their data).
         v = np.array([[xl[0], xl[1], xl[2], refs[0], ul[0]], [xl[3], xl[4], xl[5], refs[1], ul[1]]])
-        r_xy = v @ self._KP_xy_T
-        r_h = self._KP_h @ np.array([xl[9], xl[10], xl[11], refs[3], ul[3]])
-        u[:2] = r_xy[:, :mc]
-        u[3] = r_h[:mc]
-        xs[:2] = r_xy[:, mc:]
-        xs[3] = r_h[mc:]
+        np.dot(v, self._KP_xy_T, out=ux[:2])
+        np.dot(self._KP_h, np.array([xl[9], xl[10], xl[11], refs[3], ul[3]]), out=ux[3])
         self.last_landing_problem = None
         j1 = 0.0
         j2 = 0.0
@@ -1039,8 +1041,8 @@ class MpcNe:
         states = np.empty((mp + 1, 12))
         states[0] = x0
         states[1:] = xs.reshape(4, 3, mp).transpose(2, 0, 1).reshape(mp, 12)
-        # One reduction each: NaN/inf anywhere in the plan or the inputs (or overflow) → fallback.
-        if not math.isfinite(j1 + j2 + xs.ravel().dot(self._ones_x) + u.ravel().dot(self._ones_u)):
+        # One reduction: NaN/inf anywhere in the plan or the inputs (or overflow) → fallback.
+        if not math.isfinite(j1 + j2 + ux.ravel().dot(self._ones_ux)):
             return self._fallback(x0, "solver produced a non-finite plan")
         k = min(cfg.setpoint_lookahead_steps, mp)
         sk = states[k]

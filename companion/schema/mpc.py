@@ -65,14 +65,17 @@ class MpcConfig:
     hold_height_margin_m: float = 0.3
 
     # NLopt solver of the z axis (J2 on): algorithm, relative f tolerance, evaluation caps per start and per
-    # tick (solver_tick_max_evals bounds all runs of one tick together: warm start, probes, continuations and
-    # the bounded re-solve), and the probe screen: a basin probe is run only if its start's objective is at
-    # most (1 + solver_probe_screen) times the warm solution's (measured: winning probes start <= 1.42x).
+    # tick (solver_tick_max_evals bounds all runs of one tick together: warm start, probes and continuations;
+    # the rare bounded re-solve gets what is left, at least 2 * solver_probe_evals), and the probe screen: a
+    # basin probe is run only if its start's objective is at most (1 + solver_probe_screen) times the best
+    # plan so far (measured: winning probes start <= 1.42x).  Tick budget measured with `companion bench mpc`
+    # (3 landings, 286 re-solved ticks): 30 evaluations give objective gap mean 2.6e-5, max 6.1e-3; 36 give
+    # mean 7e-6, max 6.4e-4 (p99 solve time +0.2 ms).
     solver_algorithm: Literal["LD_LBFGS", "LD_SLSQP", "LD_MMA", "LD_CCSAQ"] = "LD_LBFGS"
     solver_ftol_rel: float = 1.0e-4
     solver_max_evals: int = 40
     solver_probe_evals: int = 6
-    solver_tick_max_evals: int = 30
+    solver_tick_max_evals: int = 36
     solver_probe_screen: float = 0.6
     # J2 is skipped (z solved as the quadratic problem) when α_L Σ(b4² + b5²) over the horizon, an upper bound
     # of J2 for any plan, is at most this fraction of the quadratic optimum's J1 (it bounds the objective gap).
