@@ -74,26 +74,35 @@ def test_ar_becomes_ready_on_a_regular_sea_and_auto_follows_the_better_model():
         assert fk.recent_mse(axis) < ar.recent_mse(axis)
 
 
-def test_auto_puts_fft_kalman_on_the_background_pace_on_a_broadband_sea():
-    """Irregular (JONSWAP) sea: after auto_background_after_s, an FFT-Kalman axis that is not ready and measures
-    worse than AR(p) is identified every fft_interval_s instead of every warmup_interval_s; with the background
-    pace off, the warm-up pace runs to the end of the warm-up."""
-    obs = camera_observations(irregular(0), 32.0, seed=1)
-    counts = {}
-    for after in (20.0, 0.0):
-        cfg = ForecastConfig(model="auto", auto_background_after_s=after)
-        f = make_forecaster(cfg)
-        fk = f.models[0]
-        late, throttled = 0, 0
+def test_auto_puts_fft_kalman_on_the_background_pace_on_a_broadband_sea(monkeypatch):
+    """Irregular (JONSWAP) sea: after the warm-up, FFT-Kalman axes that have rarely been ready and measure worse
+    than AR(p) are on the background pace, where the steady nonlinear searches try no new modes; with
+    auto_background_after_s = 0 they always may.  On the harsh sea nothing is put on the background pace."""
+    import companion.pipeline.forecaster as fmod
+
+    calls = []
+    real = fmod.identify_modes
+
+    def spy(*args, **kw):
+        if "split_candidates" in kw:  # the identification searches (not the warm-up's full-window re-fit)
+            calls.append(kw.get("grow", True))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(fmod, "identify_modes", spy)
+
+    def replay(sea, after, duration_s=60.0):
+        obs = camera_observations(sea, duration_s, seed=1)
+        f = make_forecaster(ForecastConfig(model="auto", auto_background_after_s=after))
+        calls.clear()
+        throttled = 0
         for k in range(len(obs.t_s)):
-            n0 = fk.n_identifications
             f.update(DeckObservation(float(obs.t_s[k]), float(obs.roll_rad[k]), float(obs.pitch_rad[k])))
-            if obs.t_s[k] >= 22.0:
-                late += fk.n_identifications - n0
-                throttled += any(fk.throttled)
-        counts[after] = (late, throttled)
-    late_bg, throttled_bg = counts[20.0]
-    late_warm, throttled_warm = counts[0.0]
-    assert throttled_warm == 0
-    assert throttled_bg > 0
-    assert late_bg < late_warm  # 22–32 s: at most 2 per throttled axis at the 5 s pace, vs 5 per axis at 2 s
+            throttled += any(f.models[0].throttled)
+        return throttled, list(calls)
+
+    throttled, grows = replay(irregular(0), 20.0)
+    assert throttled > 0 and False in grows
+    throttled, grows = replay(irregular(0), 0.0)
+    assert throttled == 0 and False not in grows
+    throttled, grows = replay(paper_harsh(0), 20.0)
+    assert throttled == 0 and False not in grows

@@ -427,12 +427,12 @@ class FftKalmanForecaster(_ForecasterBase):
     ``warmup_interval_s``, with the thorough search (a cold start from the FFT peaks besides the previous
     frequencies when the warm-started model fails the held-back check, at every ``COLD_EVERY``-th warm-up
     identification of the axis, the lower BIC wins; a mode split and a residual candidate per growth step,
-    frequencies that failed the held-back check re-fitted on the whole window).  An axis :class:`AutoForecaster` has put on the background
-    pace (``throttled``) skips the warm-up pace.  Otherwise every ``fft_interval_s``
-    with the cheap search (previous frequencies, one residual candidate, frequencies of the held-back fit), and
-    only every ``refine_every``-th time: in between, amplitudes, phases and offset are re-fitted linearly for
-    the current frequencies (held-back check included).  The cost stays bounded, also on a sea where the
-    model never gets ready (broadband).
+    frequencies that failed the held-back check re-fitted on the whole window).  Otherwise every
+    ``fft_interval_s`` with the cheap search (previous frequencies, one residual candidate, frequencies of the
+    held-back fit), and only every ``refine_every``-th time: in between, amplitudes, phases and offset are
+    re-fitted linearly for the current frequencies (held-back check included); on an axis
+    :class:`AutoForecaster` has put on the background pace (``throttled``) that search tries no new modes.
+    The cost stays bounded, also on a sea where the model never gets ready (broadband).
 
     Each identification is also the **held-back check** of the readiness criterion: the modes are identified
     on the window *without* its last ``ready_holdback_s`` seconds; that model forecasts the held-back samples,
@@ -454,7 +454,7 @@ class FftKalmanForecaster(_ForecasterBase):
                                      reid_state=cfg.reid_state)
         self.next_id = [math.inf, math.inf]
         self.identified = [False, False]
-        self.throttled = [False, False]  # set by auto: warm-up pace withheld from an axis AR forecasts better
+        self.throttled = [False, False]  # set by auto: steady searches try no new modes (background pace)
         self.holdback_nrmse = [math.inf, math.inf]
         self.last_modes: list = [None, None]
         self.n_identifications = 0
@@ -484,7 +484,7 @@ class FftKalmanForecaster(_ForecasterBase):
 
     def _identify(self, i: int, t: float) -> None:
         cfg = self.cfg
-        warm = self._warming_up(t) and not self.throttled[i]
+        warm = self._warming_up(t)
         self.next_id[i] = t + (cfg.warmup_interval_s if warm else cfg.fft_interval_s)
         tw, v = self.buffer.window(t - cfg.window_s)
         y = v[i]
@@ -500,7 +500,7 @@ class FftKalmanForecaster(_ForecasterBase):
             kw = dict(fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate, max_modes=cfg.max_modes,
                       min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
                       split_candidates=WARM_SPLIT if warm else 0, residual_candidates=WARM_RESID if warm else 1,
-                      grow=not self.throttled[i])  # background pace: refine the modes, try no new ones
+                      grow=warm or not self.throttled[i])  # background: refine the modes, try no new ones
             hb = identify_modes(tw[:cut], y[:cut], prior_freq_hz=old_f, **kw)
         t_cut = t - cfg.ready_holdback_s
         skip = int(np.searchsorted(tw, t_cut + 0.5 * cfg.ready_horizon_s, side="right"))
@@ -590,21 +590,21 @@ class AutoForecaster:
     below ``auto_switch_ratio`` times the current one's (hysteresis: no flapping between two equal models),
     and when neither is ready, FFT-Kalman takes over from AR only below ``auto_unready_ratio`` times AR's error
     (on a broadband sea the two are close and AR is the safer one).
-    Ready when, for each axis, the chosen model is ready for that axis.  After ``auto_background_after_s``,
-    FFT-Kalman's readiness of an axis counts for the choice only if it was ready at least ``BG_READY_SHARE`` of
-    the recent time: on a broadband sea it is ready in brief spells that forecast no better than AR(p)
-    (measured: auto 2.6 % worse than AR(p) at 1 s on the irregular bench sea without this, equal with it).
+    Ready when, for each axis, the chosen model is ready for that axis.
 
-    Background pace: from ``auto_background_after_s`` after the first observation (past the warm-up every
-    harsh-sea seed needs: first ready by 18 s on 6 seeds), an FFT-Kalman axis that is not ready, was ready
-    less than ``BG_READY_SHARE`` of the recent time (exponential memory ``BG_MEMORY_S``; brief spurious
-    readiness on a broadband sea does not count, the drop-outs of a regular sea do not either) and whose
-    recent error exceeds AR(p)'s is re-identified at the steady pace (every ``fft_interval_s``, the cheap
-    search, and its nonlinear refinements try no new modes) rather than the warm-up pace: on a broadband sea
-    the thorough search buys nothing and cost a third of the forecaster's time.  It is re-evaluated at every
-    update: the axis leaves the background pace as soon as FFT-Kalman is ready or measures better.
+    After ``auto_background_after_s`` (past the warm-up every harsh-sea seed needs: first ready by 18 s on 12
+    seeds), per axis, with the share of the recent time FFT-Kalman was ready (exponential memory
+    ``BG_MEMORY_S``) below ``BG_READY_SHARE`` (a broadband sea, where it is ready only in brief spells):
+
+    - its readiness no longer counts for the choice (those spells forecast no better than AR(p): without this
+      auto was 2.6 % worse than AR(p) at 1 s on the irregular bench sea, with it equal); it can still take
+      over by measuring clearly better;
+    - if it is also not ready and measures worse than AR(p), its steady-pace nonlinear searches try no new
+      modes (the background pace; the warm-up pace is never withheld: on 12 harsh seeds that cost readiness).
+
     Conversely, AR(p) refits ``AR_BG_REFIT_FACTOR`` times less often on an axis where FFT-Kalman is ready and
-    chosen.  (Measured on 6 seeds × 180 s of both seas: same nRMSE and readiness, a fifth less cost.)
+    chosen.  Measured on 12 seeds × 180 s of the harsh sea and 6 of the irregular one: same nRMSE and
+    readiness as without these rules.
     """
 
     name = "auto"

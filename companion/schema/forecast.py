@@ -77,9 +77,9 @@ class ForecastConfig:
     auto_window_s: float = 12.0
     auto_switch_ratio: float = 0.8
     auto_unready_ratio: float = 0.5
-    # background pace: from auto_background_after_s after the first observation, an axis whose FFT-Kalman model
-    # is not ready, has rarely been ready and measures worse than AR(p) is re-identified at the steady pace
-    # (fft_interval_s, cheap search) instead of the warm-up pace; 0 = never (see forecaster.AutoForecaster)
+    # from auto_background_after_s after the first observation, on an axis where FFT-Kalman has rarely been
+    # ready, its brief readiness no longer decides auto's choice and (while it measures worse than AR(p)) its
+    # steady searches try no new modes; 0 = never (see forecaster.AutoForecaster)
     auto_background_after_s: float = 20.0
 
     def validate(self) -> list[tuple[str, str]]:
