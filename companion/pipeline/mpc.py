@@ -470,15 +470,8 @@ class _LandingSolver:
 
     @property
     def _evals(self) -> int:
+        """Objective evaluations since the start of the current solve()."""
         return self._state[1]
-
-    @property
-    def _best_f(self) -> float:
-        return self._state[2]
-
-    @property
-    def _best_y(self) -> np.ndarray:
-        return self._state[4]
 
     def _make_objective(self):
         """The objective in whitened coordinates with its analytic gradient (NLopt callback signature):
