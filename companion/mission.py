@@ -148,6 +148,7 @@ class Mission:
     _resume_phase: Phase = Phase.ALIGN
     _lapse_hold_h: float | None = None
     _xy_gate_open: bool = True
+    _committed_j2: bool | None = None  # J2 when the descent became committed (None: not committed)
     _hold_xy: tuple[float, float] | None = None
     _last_action_s: float = -1e9
     _land_started_s: float | None = None
@@ -167,6 +168,7 @@ class Mission:
         if phase == Phase.LAND:
             self._land_started_s = t_s
             self._xy_gate_open = True
+            self._committed_j2 = None
         if phase == Phase.REACQUIRE:
             self._reacquire_z_m = None
 
@@ -378,9 +380,15 @@ class Mission:
                            f"touchdown ({td.reason}): height {td.height_above_deck_m:.3f} m, sink {td.sink_m_s:.2f} m/s, "
                            f"offset {td.offset_m:.2f} m")
             elif math.isfinite(height) and height < BLIND_HEIGHT_M:
-                # Committed: this close the descent is finished whatever the forecast or the camera says now.
+                # Committed: this close the descent is finished whatever the forecast or the camera says now.  A
+                # descent committed with J2 keeps J2 to the deck: the tag leaves the view below about half a metre
+                # and the forecast may lapse with it, and dropping J2 then slowed the dive that J2 had timed into
+                # a low-tilt window (SITL: 1.5 -> 0.2 m/s over the last 0.5 m, touchdown 0.75 s late at 17 deg
+                # instead of the 3 deg the dive aimed at).  The core keeps feeding the forecaster's extrapolation.
+                if self._committed_j2 is None:
+                    self._committed_j2 = bool(inp.forecast_ready and self._xy_gate_open)
                 ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z + LAND_AIM_BELOW_M)
-                return self._mpc(ref, deck_z, inp.forecast_ready, events, actions, height)
+                return self._mpc(ref, deck_z, self._committed_j2 or inp.forecast_ready, events, actions, height)
             else:
                 if not inp.forecast_ready:
                     if self._not_ready_since_s is None:

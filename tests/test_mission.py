@@ -221,3 +221,27 @@ def test_operator_abort_during_landing_climbs_to_safe_height_then_hands_back():
     heights = [o.record["height_above_deck_m"] for _, o in h.outputs if o.phase == "ABORT"]
     assert max(heights) >= cfg.mission.abort_height_m - 0.35
     assert h.fc.mode == "HOLD"
+
+
+def test_a_descent_committed_with_j2_keeps_j2_to_the_deck_when_the_forecast_lapses():
+    """Below the blind height the descent is committed; if J2 timed it, J2 stays on to touchdown even when the
+    forecast stops being ready and the camera loses the tag (both happen this close to the deck)."""
+    h = Harness(cfg=_cfg(search_height_m=4.0, align_settle_s=3.0), ready_after_n=400)
+    h.run(200.0, until_phase="LAND")
+    committed_t = None
+    for _ in range(4000):
+        h.run(0.05)
+        last = h.outputs[-1][1]
+        height = last.record["height_above_deck_m"]
+        if committed_t is None and last.phase == "LAND" and height != "" and height < 0.7:
+            committed_t = h.t_s
+            h.forecaster.lose_at_s = h.t_s - 1.0  # not ready from now on
+            h.hidden = ((h.t_s, h.t_s + 100.0),)  # and the tag out of view
+        if last.phase in ("TOUCHDOWN", "DONE"):
+            break
+    assert committed_t is not None, h.phases()
+    assert "TOUCHDOWN" in h.phases(), h.phases()
+    after = [o for t, o in h.outputs if t > committed_t and o.phase == "LAND"]
+    assert after, "touched down on the very tick of commitment"
+    assert not any(o.record["forecast_ready"] for o in after[1:])  # the lapse did happen
+    assert all(o.record["landing_j2"] == 1 for o in after)
