@@ -106,3 +106,22 @@ def test_auto_puts_fft_kalman_on_the_background_pace_on_a_broadband_sea(monkeypa
     assert throttled == 0 and False not in grows
     throttled, grows = replay(paper_harsh(0), 20.0)
     assert throttled == 0 and False not in grows
+
+
+def test_readiness_survives_short_gaps_in_the_observations():
+    """1.5 s without observations (the tag out of view) three times: an identification falling due in or just
+    after a gap waits for the held-back second to be observed again instead of scoring nothing, so readiness
+    does not lapse for the 5 s until the next identification."""
+    obs = camera_observations(paper_harsh(0), 90.0, seed=1)
+    roll, pitch = obs.roll_rad.copy(), obs.pitch_rad.copy()
+    gaps = (40.0, 55.0, 70.0)
+    for g0 in gaps:
+        hidden = (obs.t_s >= g0) & (obs.t_s < g0 + 1.5)
+        roll[hidden] = np.nan
+        pitch[hidden] = np.nan
+    f = make_forecaster(ForecastConfig(model="fft_kalman"))
+    ready = run(f, obs.t_s, roll, pitch)
+    assert ready[(obs.t_s > 30.0) & (obs.t_s < 40.0)].mean() > 0.9
+    for g0 in gaps:
+        after = (obs.t_s >= g0 + 1.5) & (obs.t_s < g0 + 13.5)
+        assert ready[after].mean() > 0.9, (g0, ready[after].mean())

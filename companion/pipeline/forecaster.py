@@ -24,7 +24,8 @@ roll and pitch are.  It rests on measured forecast errors on samples the forecas
 1. **Held-back check** (FFT-Kalman, at every identification): the modes are identified on the window without
    its last ``ready_holdback_s`` (1 s), that model forecasts the held-back observations, and the nRMSE of the
    ones ``ready_horizon_s``/2 … ``ready_holdback_s`` ahead (outliers beyond 4 robust σ left out) must be
-   ≤ ``ready_nrmse`` (0.15).  The observer gets these validated frequencies (during warm-up, if they failed
+   ≤ ``ready_nrmse`` (0.15); an identification due while that second is not observed (a gap: the tag out of
+   view) waits until it is, rather than scoring nothing.  The observer gets these validated frequencies (during warm-up, if they failed
    the check, re-fitted on the whole window starting from them).
 2. **Online scores** (every model): every ``score_interval_s`` the forecaster records its own forecast
    ``ready_horizon_s`` ahead; when the observations around that instant arrive, it is scored against them
@@ -73,6 +74,9 @@ WARM_RESID = 1  # residual-spectrum peaks tried per growth step
 COLD_EVERY = 2  # the cold start (FFT peaks alone) at every COLD_EVERY-th warm-up identification of an axis
 BG_MEMORY_S = 60.0  # memory of the share of time FFT-Kalman was ready (auto's background pace)
 BG_READY_SHARE = 0.25  # ... below which an unready axis that measures worse than AR(p) goes on the background pace
+HELD_MIN_SAMPLES = 5  # an identification waits until the held-back span holds this many valid samples
+HELD_MAX_LEAD = 0.4  # ... starting within this fraction of the span from its beginning
+HELD_RETRY_S = 0.25  # ... and is retried this often until it does
 AR_BG_REFIT_FACTOR = 5.0  # AR(p) refits this much less often while FFT-Kalman is ready and chosen for the axis
 STD_REFRESH_S = 1.0  # signal and noise statistics of the readiness criterion refreshed this often
 NOISE_SAMPLES = 300  # the latest samples the measurement-noise estimate for the readiness scores uses
@@ -490,6 +494,16 @@ class FftKalmanForecaster(_ForecasterBase):
         y = v[i]
         cut = int(np.searchsorted(tw, t - cfg.ready_holdback_s, side="right"))
         if cut < 16:
+            return
+        # the held-back check needs the held-back second observed: right after a gap in the observations (the tag
+        # out of view) it would score nothing (inf) and withdraw readiness until the next identification, 5 s
+        # later -- postpone the identification until the held-back span is covered again
+        scored_from = t - cfg.ready_holdback_s + 0.5 * cfg.ready_horizon_s
+        held = tw[int(np.searchsorted(tw, scored_from, side="right")):]
+        held = held[np.isfinite(y[len(tw) - len(held):])]
+        span = t - scored_from
+        if len(held) < HELD_MIN_SAMPLES or held[0] - scored_from > HELD_MAX_LEAD * span:
+            self.next_id[i] = t + HELD_RETRY_S
             return
         old_f = self.observer.freq_hz[i]
         self._steady_ids[i] = 0 if warm else self._steady_ids[i] + 1
