@@ -460,3 +460,23 @@ def test_cheap_limit_bound_is_sound_and_closed_form_cost_is_exact():
                 assert js == 0.0
             assert ax.optimal_cost(x0[0], x0[1], x0[2], p_ref, u0) == pytest.approx(jq, rel=1e-9, abs=1e-9)
     assert proved > 100  # the bound is useful, not only sound
+
+
+def test_basin_guard_finds_the_landing_basin_where_the_dive_start_does_not():
+    """Harsh sea seed 4, about 1 m above the deck at ~1 m/s down (t ≈ 15 s of the closed-loop landing): the
+    warm plan hovers just above the deck and the dive start falls into the same basin; the smooth "land"
+    start (J1 optimum towards a point inside the deck) reaches the touchdown basin (5 % lower objective).
+    Every tick around that moment stays within the 0.1 % target of the multi-start reference."""
+    from companion.bench.landing_numeric import simulate_landing
+
+    problems = []
+
+    def on_tick(ctrl, state, reference, deck, t_s, sol):
+        if 14.8 <= t_s <= 15.1 and ctrl.last_landing_problem is not None:
+            problems.append(ctrl.last_landing_problem)
+
+    simulate_landing(CFG, 4, time_cap_s=15.15, on_tick=on_tick)
+    assert len(problems) >= 5
+    for problem in problems:
+        _, f_ref = solve_landing_reference(CFG, problem, random_starts=0)
+        assert landing_objective(CFG, problem, problem.inputs) <= f_ref * (1 + 1e-3)

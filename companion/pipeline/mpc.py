@@ -28,22 +28,23 @@ How it is solved
   it ends at the exact KKT point.
 * z with J2 on is non-convex.  NLopt (``solver_algorithm``, default LD_LBFGS) with the analytic gradient
   works in whitened inputs y = Lᵀ U (H = L Lᵀ), in which J1's quadratic part is ‖y + b̃‖² + const: perfectly
-  conditioned, so few evaluations are needed (median 8 on the bench), each one stacked matrix-vector
+  conditioned, so few evaluations are needed (median 9 on the bench), each one stacked matrix-vector
   product for the value and one for the gradient (see ``_LandingSolver._make_objective``).  Basin guard:
   NLopt runs from the previous solution shifted by the elapsed ticks (``solver_max_evals``), then from the
-  start(s) of the other basin(s),
-  each with ``solver_probe_evals``: "descend" (a dive at the velocity limit) unless the warm plan already
-  reaches the deck within the horizon, "wait" (climb/hold to h_d + ``hold_height_margin_m``) if it dips
-  below h_d − 0.3 m; a probe start whose objective exceeds (1 + ``solver_probe_screen``) times the best
+  start(s) of the other basin(s), each with ``solver_probe_evals``: "descend" (a dive at the velocity
+  limit) or "land" (the J1-only optimum towards 2 × ``landing_reference_below_deck_m`` inside the deck, a
+  smooth touchdown; the one whose start screens lower is run) unless the warm plan already reaches the
+  deck within the horizon, "wait" (climb/hold to h_d + ``hold_height_margin_m``) if it dips below
+  h_d − 0.3 m; a probe start whose objective exceeds (1 + ``solver_probe_screen``) times the best
   solution so far is dropped after that one evaluation; a probe that is already better is continued with
   the rest of the budget; the best plan wins.  All runs of a tick share ``solver_tick_max_evals`` evaluations
   (a deterministic cap on the work per tick; a plan cut short is continued at the next tick from the warm
   start).  When α_L Σ(b4² + b5²) (an upper bound of J2 for every plan) is at most ``j2_negligible_rel``
   times the unconstrained quadratic minimum of J1_z (a lower bound of J1_z), z is solved as the quadratic
-  problem (its relative gap is then at most that ratio).  The probe starts are rolled out by a cascaded
-  tracking law on the model (they respect the limits).  The jerk bounds are not passed to the whitened
-  problem; if its solution leaves them the problem is re-solved in U with NLopt bounds from the clipped
-  point (in practice only on a first tick from rest).
+  problem (its relative gap is then at most that ratio).  The "descend" and "wait" starts are rolled out
+  by a cascaded tracking law on the model (they respect the limits); "land" is the closed-form U*.  The
+  jerk bounds are not passed to the whitened problem; if its solution leaves them the problem is re-solved
+  in U with NLopt bounds from the clipped point (in practice only on a first tick from rest).
   No randomness, no clock: same inputs and history, same output.
 * The Mc = 40 decision inputs are kept as in the paper (no move blocking).
 
@@ -613,12 +614,13 @@ class _LandingSolver:
     def _height_of_s(self, s_max: float) -> float:
         return (s_max - self._up_c) / self._up_a
 
-    def solve(self, warm: np.ndarray | None, descend, wait) -> tuple[np.ndarray, float, float, int, str]:
+    def solve(self, warm: np.ndarray | None, descend, wait, land=None) -> tuple[np.ndarray, float, float, int, str]:
         """Basin-guarded solve; returns (U, objective J1_z + J2, J2, evaluations, status).
 
         NLopt from the warm start (``solver_max_evals``, at most ``solver_tick_max_evals`` −
-        ``solver_probe_evals``); then probes from the starts of the other basins: "descend" unless the warm
-        plan already reaches the deck (z̃ < 0.1 m) within the horizon, "wait" if it dips below h_d − 0.3 m
+        ``solver_probe_evals``); then probes from the starts of the other basins: "descend" (or "land" when
+        that callable is given and its start has the lower objective; one more screening evaluation) unless
+        the warm plan already reaches the deck (z̃ < 0.1 m) within the horizon, "wait" if it dips below h_d − 0.3 m
         (both while it is part-way down).  A probe start is screened first (one evaluation, no gradient): it
         is run (``solver_probe_evals``) only if its objective is at most (1 + ``solver_probe_screen``) times
         the best solution so far, and continued with the rest of the budget only if it is already better than
@@ -640,16 +642,24 @@ class _LandingSolver:
         lowest = self._height_of_s(s_w)
         probes = []
         if lowest > landing_cost.LOWER_CENTRE_M:
-            probes.append(("descend", descend))  # not on the deck within the horizon: try diving
+            # not on the deck within the horizon: try diving, or landing smoothly (the better start of the two)
+            probes.append(("descend", descend) if land is None else ("descend", descend, "land", land))
         if lowest < self.hd - 0.3:
             probes.append(("wait", wait))  # going through the barrier: try aborting
         f_best = f_w
-        for name_p, start_p in probes:
+        for probe in probes:
             left = budget - self._evals
             if left < 2:
                 break
-            y0 = lt @ start_p()
+            name_p = probe[0]
+            y0 = lt @ probe[1]()
             f0 = self._objective(y0, self._no_grad)
+            if len(probe) > 2 and left >= 3:
+                y1 = lt @ probe[3]()
+                f1 = self._objective(y1, self._no_grad)
+                if f1 < f0:
+                    name_p, y0, f0 = probe[2], y1, f1
+                left -= 1
             if not f0 <= (1.0 + cfg.solver_probe_screen) * f_best:
                 continue
             y_p, f_p, c_p, _, j_p = self._run(y0, min(probe_evals, left - 1))
@@ -992,8 +1002,10 @@ class MpcNe:
                 statuses.append(f"z:quadratic:{st}")
             else:
                 dive_ref = deck_z + cfg.landing_reference_below_deck_m + 1.0
+                land_ref = deck_z + 2.0 * cfg.landing_reference_below_deck_m
                 uz, fz, j2, evals, st = solver.solve(warm_z, lambda: ax_z.rollout(zs, dive_ref, 10.0),
-                                                     lambda: ax_z.rollout(zs, hold_ref, 2.5))
+                                                     lambda: ax_z.rollout(zs, hold_ref, 2.5),
+                                                     lambda: ax_z.unconstrained(zs, land_ref, ul[2]))
                 iterations += evals
                 statuses.append(st)
             # The solver's objective is J1_z + J2 (J2 tracked with it: eq. 18 is not evaluated again).
