@@ -41,7 +41,11 @@ def setup() -> None:
 
 
 def run(cmd: list[str]) -> int:
-    return subprocess.call(cmd, cwd=ROOT)
+    # single-threaded BLAS for everything started from here (tests import numpy before companion can set it)
+    env = dict(os.environ)
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")
+    return subprocess.call(cmd, cwd=ROOT, env=env)
 
 
 def main(argv: list[str]) -> int:

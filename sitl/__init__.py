@@ -13,3 +13,9 @@ Modules:
 - ``camera_server``: camera model over ``render`` and the TCP frame stream.
 - ``server``: the real-time loop (``companion-sitl run``), control channel, external follower.
 """
+
+import os as _os
+
+# Single-threaded BLAS/OpenMP unless the environment says otherwise (small matrices only; see companion/__init__.py).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    _os.environ.setdefault(_var, "1")
