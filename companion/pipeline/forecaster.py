@@ -686,18 +686,18 @@ class AutoForecaster:
         # after auto_background_after_s, FFT-Kalman's readiness counts for the choice only on an axis where it
         # has been ready a fair share of the recent time: on a broadband sea it is ready in brief spells that
         # forecast no better than AR(p) (it can still take over by measuring clearly better, see below)
-        fk_ready = [fk._axis_ready[i] and not (late and self._fk_ready_w[i] < BG_READY_SHARE * self._elapsed_w)
-                    for i in range(2)]
+        fk_counts = [fk._axis_ready[i] and not (late and self._fk_ready_w[i] < BG_READY_SHARE * self._elapsed_w)
+                     for i in range(2)]
         e_fk = [fk.recent_mse(0), fk.recent_mse(1)]
         e_ar = [ar.recent_mse(0), ar.recent_mse(1)]
         choice = self.choice
         for i in range(2):
-            if fk_ready[i] != ar_ready[i]:
+            if fk_counts[i] != ar_ready[i]:
                 # the ready one's measured error is within the readiness limit, the other's is not
-                choice[i] = 0 if fk_ready[i] else 1
+                choice[i] = 0 if fk_counts[i] else 1
             else:
                 # neither ready (a broadband sea, or warm-up): FFT-Kalman must be clearly better to take over
-                r_in = r if fk_ready[i] else cfg.auto_unready_ratio
+                r_in = r if fk_counts[i] else cfg.auto_unready_ratio
                 if choice[i] == 1 and e_fk[i] < r_in * e_ar[i]:
                     choice[i] = 0
                 elif choice[i] == 0 and e_ar[i] < r * e_fk[i]:

@@ -295,10 +295,6 @@ class _VarPro:
         d -= self._gsolve(xt @ d.T).T @ xt
         return -d
 
-    def jacobian(self) -> np.ndarray:
-        """Kaufman's Jacobian of the residual w.r.t. ω at the last :meth:`solve` (n × k): −P⊥ ∂(Xc)/∂ω."""
-        return self.jacobian_t().T
-
 
 def fit_frequencies(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, min_freq_hz: float,
                     max_freq_hz: float, max_iter: int = 25,

@@ -237,12 +237,7 @@ class DeckObserver:
             self.h[a, sl.stop - 1] = 1.0
             osc.append(sl.start + 2 * np.arange(len(self.freq_hz[a])))
         i = np.concatenate(osc).astype(int) if osc else np.zeros(0, dtype=int)
-        self._osc = i
-        self._blockmask = np.zeros((self.n_axes, n))
-        for a, sl in enumerate(self.slices):
-            self._blockmask[a, sl] = 1.0
         self._blk = np.concatenate([i * n + i, i * n + i + 1, (i + 1) * n + i, (i + 1) * n + i + 1])
-        self._diag = np.arange(n) * (n + 1)
         self._ht = np.ascontiguousarray(self.h.T)
         self._iomega = 1j * self.omega
         self._inv_omega = 1.0 / self.omega if len(self.omega) else self.omega
