@@ -25,8 +25,8 @@ roll and pitch are.  It rests on measured forecast errors on samples the forecas
    its last ``ready_holdback_s`` (1 s), that model forecasts the held-back observations, and the nRMSE of the
    ones ``ready_horizon_s``/2 … ``ready_holdback_s`` ahead (outliers beyond 4 robust σ left out) must be
    ≤ ``ready_nrmse`` (0.15); an identification due while that second is not observed (a gap: the tag out of
-   view) waits until it is, rather than scoring nothing.  The observer gets these validated frequencies (during warm-up, if they failed
-   the check, re-fitted on the whole window starting from them).
+   view) waits until it is, rather than scoring nothing.  The observer gets these validated frequencies
+   (during warm-up, if they failed the check, re-fitted on the whole window starting from them).
 2. **Online scores** (every model): every ``score_interval_s`` the forecaster records its own forecast
    ``ready_horizon_s`` ahead; when the observations around that instant arrive, it is scored against them
    (linear interpolation between the two valid observations around the target; not scored across gaps
@@ -617,8 +617,8 @@ class AutoForecaster:
       modes (the background pace; the warm-up pace is never withheld: on 12 harsh seeds that cost readiness).
 
     Conversely, AR(p) refits ``AR_BG_REFIT_FACTOR`` times less often on an axis where FFT-Kalman is ready and
-    chosen.  Measured on 12 seeds × 180 s of the harsh sea and 6 of the irregular one: same nRMSE and
-    readiness as without these rules.
+    chosen.  Measured on 12 seeds × 180 s of each sea: same nRMSE and readiness on the harsh sea as without
+    these rules; on the irregular one auto equals AR(p) (1 s nRMSE 0.330 both; 0.332 without the rules).
     """
 
     name = "auto"
