@@ -115,7 +115,7 @@ class _ArAxis:
         """AR prediction of the value at ``t_s`` (for outlier gating): cheap when ``t_s`` lies within one grid step
         of the last grid point (the usual case at camera rates), else the full recursion."""
         k_last = self.n - 1
-        u = (t_s - (self.t0 + k_last * self.dt)) / self.dt
+        u = (t_s - self._grid_t(k_last)) / self.dt
         if 0.0 <= u <= 1.0:
             key = (self.n, self.t0, self._fit_id)
             if key != self._os_key:  # the next grid value changes only with the grid or the fit
@@ -231,7 +231,7 @@ class _ArAxis:
         if not self.fitted or self.n < self.p:
             return self.last_y if math.isfinite(self.last_y) else 0.0
         n = self.n
-        u = max((t_s - (self.t0 + (n - 1) * self.dt)) / self.dt, 0.0)
+        u = max((t_s - self._grid_t(n - 1)) / self.dt, 0.0)
         steps = int(math.ceil(u))
         if steps == 0:
             return float(self.z[n - 1])

@@ -207,13 +207,8 @@ class ErrorTracker:
         self.prev_t, self.prev_y = t_s, y
 
     def trim(self, now_s: float) -> None:
-        for w in self.windows:  # _WindowMean.trim, inlined (it runs for every window at every score)
-            lim = now_s - w.window_s
-            items = w.items
-            while items and items[0][0] < lim:
-                w.total -= items.popleft()[1]
-            if not items:
-                w.total = 0.0
+        for w in self.windows:
+            w.trim(now_s)
 
     def reset(self) -> None:
         self.epoch += 1
@@ -382,8 +377,7 @@ class _ForecasterBase(ABC):
         if not usable or not (std > 0) or not self._extra_ready(i):
             return False
         slow, fast = self.trackers[i].windows[:2]
-        n_slow, n_fast = len(slow.items), len(fast.items)
-        if online and (n_slow < self._min_scored or n_fast < 1):
+        if online and (slow.count < self._min_scored or fast.count < 1):
             return False
         # hysteresis: once ready, the limit is ready_exit_ratio times wider
         ratio = self.cfg.ready_exit_ratio if self._axis_ready[i] else 1.0
@@ -391,8 +385,8 @@ class _ForecasterBase(ABC):
         # the observations scored against carry measurement noise: take out the part of it that is certainly
         # there (half its variance: a value interpolated between two noisy samples has between ½ and 1 of it)
         nv = 0.5 * self.noise_var[i]
-        return ((n_fast == 0 or fast.total / n_fast - nv <= lim)
-                and (n_slow < self._min_scored or slow.total / n_slow - nv <= lim))
+        return ((fast.count == 0 or fast.mean() - nv <= lim)
+                and (slow.count < self._min_scored or slow.mean() - nv <= lim))
 
     def _needs_online_evidence(self) -> bool:
         """Whether readiness needs scored online forecasts (models without a held-back check do)."""
