@@ -211,8 +211,7 @@ class DeckObserver:
         self.symmetrize_every = symmetrize_every
         self.t_s: float | None = None
         self.freq_hz = [np.zeros(0) for _ in range(n_axes)]
-        self.x = np.zeros(n_axes)
-        self.p = np.eye(n_axes) * offset_var
+        self._set_state(np.zeros(n_axes), np.eye(n_axes) * offset_var)
         self.rejected = [0] * n_axes
         self.rejections_total = 0
         self.nu2 = [0.0] * n_axes
@@ -249,11 +248,20 @@ class DeckObserver:
         self._psi = np.eye(n)
         self._dt_key: float | None = None
         # work buffers of the filter step (no allocation per observation)
-        self._buf = np.empty((n, n))
-        self._xbuf = np.empty(n)
-        self._phbuf = np.empty((n, self.n_axes))
+        self._bm = np.empty((n, n + 1))
+        self._hm = np.empty((self.n_axes, n + 1))
         self._kbuf = np.empty((n, self.n_axes))
-        self._pdiag_of: np.ndarray | None = None
+
+    def _set_state(self, x: np.ndarray, p: np.ndarray) -> None:
+        """Store x and P side by side in one array M = [P | x] (n × n+1): one matrix product then propagates
+        both (ΨM = [ΨP | Ψx]), and one product gives H P and H x together (HM)."""
+        n = len(x)
+        self._m = np.empty((n, n + 1))
+        self._m[:, :n] = p
+        self._m[:, n] = x
+        self.p = self._m[:, :n]  # views into M
+        self.x = self._m[:, n]
+        self._pdiag = self._m.reshape(-1)[::n + 2][:n]  # P's diagonal
 
     def axis_state(self, a: int) -> tuple[np.ndarray, np.ndarray]:
         """Copies of axis ``a``'s state and covariance."""
@@ -287,37 +295,38 @@ class DeckObserver:
             return
         psi = self.transition(dt)
         q = 0.5 * self.lam * dt
-        p = self.p
-        if self._pdiag_of is not p:  # P's diagonal as a strided view (P is updated in place from here on)
-            self._pdiag = p.reshape(-1)[::len(p) + 1]
-            self._pdiag_of = p
         diag = self._pdiag
         diag += q
-        np.matmul(psi, p, out=self._buf)
-        np.matmul(self._buf, psi.T, out=p)
+        n = len(psi)
+        bm = np.matmul(psi, self._m, out=self._bm)  # [Ψ(P + qI) | Ψx]
+        np.matmul(bm[:, :n], psi.T, out=self.p)
+        self.x[:] = bm[:, n]
         diag += q
         self._count += 1
         if self._count % self.symmetrize_every == 0:
+            p = self.p
             p[...] = 0.5 * (p + p.T)
-        np.matmul(psi, self.x, out=self._xbuf)
-        self.x, self._xbuf = self._xbuf, self.x
         self.t_s = t_s
 
     def update(self, t_s: float, y) -> list[bool]:
         """Predict to ``t_s`` and correct with the observations ``y`` (one per axis, NaN = missing).
 
         Returns per axis whether its observation was used (False = missing or rejected as an outlier).
-        Per accepted axis a: S_a = h_a P h_aᵀ + R_a, x ← x + PHᵀ_a ν_a / S_a, P ← P − PHᵀ_a (PHᵀ_a)ᵀ / S_a
-        (the axes' blocks of P are independent, so the per-axis corrections are one joint update).
+        Per accepted axis a: S_a = h_a P h_aᵀ + R_a, K_a = PHᵀ_a / S_a, x ← x + K_a ν_a, P ← P − K_a (H_a P)
+        (the axes' blocks of P are independent, so the per-axis corrections are one joint update).  With
+        M = [P | x]: HM = [HP | Hx] in one product, PHᵀ = (HP)ᵀ (P symmetric), and both corrections are one
+        rank-update M ← M − K [HP | −ν] (K's column is zero for an axis not used).
         """
         self.predict_to(t_s)
         ys = [float(v) for v in y]
         accept = [v == v for v in ys]
         if not any(accept):
             return accept
-        ph = np.matmul(self.p, self._ht, out=self._phbuf)  # PHᵀ, n × axes (H is 0/1: sums of P's columns)
-        hph = (self.h @ ph).tolist()
-        hx = (self.h @ self.x).tolist()
+        hm = np.matmul(self.h, self._m, out=self._hm)  # [HP | Hx]
+        n = len(self.x)
+        hp = hm[:, :n]
+        hph = (hp @ self._ht).tolist()
+        hx = hm[:, n].tolist()
         r = self.r
         na = self.n_axes
         w = [0.0] * na
@@ -337,13 +346,12 @@ class DeckObserver:
             rej[a] = 0
             self.nu2[a] += (e2 - self.nu2[a]) * (1.0 / 30.0)
             w[a] = 1.0 / s_a
-            nu[a] = e * w[a]
+            nu[a] = -e
         if not any(accept):
             return accept
-        self.x += ph @ nu
-        np.multiply(ph, w, out=self._kbuf)
-        np.matmul(self._kbuf, ph.T, out=self._buf)
-        self.p -= self._buf
+        hm[:, n] = nu  # [HP | −ν]
+        np.multiply(hp.T, w, out=self._kbuf)  # K = PHᵀ / S
+        self._m -= np.matmul(self._kbuf, hm, out=self._bm)
         return accept
 
     def set_modes(self, a: int, modes: ModeSet, init_var_scale: float = 1.0) -> dict[str, int]:
@@ -363,10 +371,10 @@ class DeckObserver:
         self.freq_hz[a] = f
         self._layout()
         n = int(self.starts[-1])
-        self.x = np.concatenate([x for x, _ in xs])
-        self.p = np.zeros((n, n))
+        pj = np.zeros((n, n))
         for b, sl in enumerate(self.slices):
-            self.p[sl, sl] = xs[b][1]
+            pj[sl, sl] = xs[b][1]
+        self._set_state(np.concatenate([x for x, _ in xs]), pj)
         self.rejected[a] = 0
         # the first identification replaces an offset-only estimate: nothing to be continuous with
         self.jump[a] = before - float(self.h[a] @ self.x) if counts["kept"] + counts["dropped"] > 0 else 0.0
