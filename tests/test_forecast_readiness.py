@@ -75,37 +75,89 @@ def test_ar_becomes_ready_on_a_regular_sea_and_auto_follows_the_better_model():
 
 
 def test_auto_puts_fft_kalman_on_the_background_pace_on_a_broadband_sea(monkeypatch):
-    """Irregular (JONSWAP) sea: after the warm-up, FFT-Kalman axes that have rarely been ready and measure worse
-    than AR(p) are on the background pace, where the steady nonlinear searches try no new modes; with
-    auto_background_after_s = 0 they always may.  On the harsh sea nothing is put on the background pace."""
+    """Irregular (JONSWAP) sea: after auto_background_after_s, FFT-Kalman axes that have rarely been ready and
+    measure worse than AR(p) go on the background pace, where the nonlinear searches try no new modes, and past
+    the warm-up they are suspended (forecast with AR(p), the observer idling when both are); with
+    auto_background_after_s = 0 nothing is.  On the harsh sea nothing goes on the background pace.  Anywhere
+    else a search tries no new modes only on an axis that is ready."""
     import companion.pipeline.forecaster as fmod
 
-    calls = []
-    real = fmod.identify_modes
+    calls = []  # (grow, axis ready, axis throttled) of every identification search
+    real_identify_modes = fmod.identify_modes
+    real_identify = fmod.FftKalmanForecaster._identify
+    axis = {}
+
+    def spy_identify(self, i, t):
+        axis["fk"], axis["i"] = self, i
+        return real_identify(self, i, t)
 
     def spy(*args, **kw):
         if "split_candidates" in kw:  # the identification searches (not the warm-up's full-window re-fit)
-            calls.append(kw.get("grow", True))
-        return real(*args, **kw)
+            fk, i = axis["fk"], axis["i"]
+            calls.append((kw.get("grow", True), fk._axis_ready[i], fk.throttled[i]))
+        return real_identify_modes(*args, **kw)
 
+    monkeypatch.setattr(fmod.FftKalmanForecaster, "_identify", spy_identify)
     monkeypatch.setattr(fmod, "identify_modes", spy)
 
     def replay(sea, after, duration_s=60.0):
         obs = camera_observations(sea, duration_s, seed=1)
         f = make_forecaster(ForecastConfig(model="auto", auto_background_after_s=after))
+        fk = f.models[0]
         calls.clear()
-        throttled = 0
+        throttled = suspended = idle = 0
         for k in range(len(obs.t_s)):
             f.update(DeckObservation(float(obs.t_s[k]), float(obs.roll_rad[k]), float(obs.pitch_rad[k])))
-            throttled += any(f.models[0].throttled)
-        return throttled, list(calls)
+            throttled += any(fk.throttled)
+            suspended += any(fk.suspended)
+            for i in range(2):
+                if fk.suspended[i]:
+                    assert f.choice[i] == 1 and not fk.axis_ready(i)  # a suspended axis is forecast by AR(p)
+            if all(fk.suspended):
+                idle += fk.observer.t_s < obs.t_s[k]  # no axis carries modes: the observer idles
+        for grow, ready, thr in calls:
+            assert grow or ready or thr  # no new modes only on a ready axis or on the background pace
+        return throttled, suspended, idle, list(calls)
 
-    throttled, grows = replay(irregular(0), 20.0)
-    assert throttled > 0 and False in grows
-    throttled, grows = replay(irregular(0), 0.0)
-    assert throttled == 0 and False not in grows
-    throttled, grows = replay(paper_harsh(0), 20.0)
-    assert throttled == 0 and False not in grows
+    throttled, suspended, idle, calls_bg = replay(irregular(0), 20.0)
+    assert throttled > 0 and any(not g and thr for g, _, thr in calls_bg)
+    assert suspended > 0 and idle > 0
+    throttled, suspended, _, calls_never = replay(irregular(0), 0.0)
+    assert throttled == 0 and suspended == 0
+    throttled, suspended, _, calls_harsh = replay(paper_harsh(0), 20.0)
+    assert throttled == 0 and suspended == 0
+    assert any(not g for g, _, _ in calls_harsh)  # the ready axes' steady searches
+
+
+def test_auto_recovers_fft_kalman_when_a_broadband_sea_turns_regular():
+    """90 s of the irregular sea (FFT-Kalman suspended on both axes), then the harsh multi-sine: the suspended
+    axes' searches from the FFT peaks find the new modes once the window holds mostly the new sea, and auto is
+    ready on FFT-Kalman within 80 s of the change -- no later than FFT-Kalman alone."""
+    t_change = 90.0
+    a = camera_observations(irregular(0), t_change, seed=1)
+    b = camera_observations(paper_harsh(0), 100.0, seed=2, t_start_s=t_change)
+    t = np.concatenate([a.t_s, b.t_s])
+    roll = np.concatenate([a.roll_rad, b.roll_rad])
+    pitch = np.concatenate([a.pitch_rad, b.pitch_rad])
+    f = make_forecaster(ForecastConfig(model="auto"))
+    fk = f.models[0]
+    both_suspended = np.zeros(len(t), dtype=bool)
+    on_fk = np.zeros(len(t), dtype=bool)
+    for k in range(len(t)):
+        f.update(DeckObservation(float(t[k]), float(roll[k]), float(pitch[k])))
+        both_suspended[k] = all(fk.suspended)
+        on_fk[k] = f.chosen == ("fft_kalman", "fft_kalman") and f.ready
+    alone = make_forecaster(ForecastConfig(model="fft_kalman"))
+    ready = run(alone, t, roll, pitch)
+    before = (t >= 40.0) & (t < t_change)
+    assert both_suspended[before].mean() > 0.7
+    after = t > t_change
+    assert on_fk[after].any()
+    t_auto = t[after][np.argmax(on_fk[after])]
+    t_alone = t[after][np.argmax(ready[after])] if ready[after].any() else np.inf
+    assert t_auto - t_change <= 80.0
+    assert t_auto <= t_alone + 5.0
+    assert on_fk[t > t_auto + 10.0].mean() > 0.8
 
 
 def test_readiness_survives_short_gaps_in_the_observations():

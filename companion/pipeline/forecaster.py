@@ -56,6 +56,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections import deque
+from dataclasses import replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -74,6 +75,7 @@ WARM_RESID = 1  # residual-spectrum peaks tried per growth step
 COLD_EVERY = 2  # the cold start (FFT peaks alone) at every COLD_EVERY-th warm-up identification of an axis
 BG_MEMORY_S = 60.0  # memory of the share of time FFT-Kalman was ready (auto's background pace)
 BG_READY_SHARE = 0.25  # ... below which an unready axis that measures worse than AR(p) goes on the background pace
+PROBE_EVERY = 2  # see FftKalmanForecaster._identify (suspended axes)
 HELD_MIN_SAMPLES = 5  # an identification waits until the held-back span holds this many valid samples
 HELD_MAX_LEAD = 0.4  # ... starting within this fraction of the span from its beginning
 HELD_RETRY_S = 0.25  # ... and is retried this often until it does
@@ -215,6 +217,18 @@ class ErrorTracker:
         for w in self.windows[:-1]:
             w.items.clear()
             w.total = 0.0
+
+    def clear(self) -> None:
+        """Forget everything: pending forecasts and every window (a model that stops forecasting the axis)."""
+        self.reset()
+        self.pending.clear()
+        self.windows[-1].items.clear()
+        self.windows[-1].total = 0.0
+
+    def span_s(self, now_s: float) -> float:
+        """How far back the last window's scores reach (0 without any)."""
+        items = self.windows[-1].items
+        return now_s - items[0][0] if items else 0.0
 
 
 # ------------------------------------------------------------------------------------------------------------
@@ -421,16 +435,28 @@ class FftKalmanForecaster(_ForecasterBase):
     (``observation_noise_mode: measured``).
 
     Warm-up (not ready, and within ``warmup_s`` of the first observation or of losing a readiness that had
-    lasted at least ``warmup_s``): every
-    ``warmup_interval_s``, with the thorough search (a cold start from the FFT peaks besides the previous
-    frequencies when the warm-started model fails the held-back check, at every ``COLD_EVERY``-th warm-up
-    identification of the axis, the lower BIC wins; a mode split and a residual candidate per growth step,
-    frequencies that failed the held-back check re-fitted on the whole window).  Otherwise every
-    ``fft_interval_s`` with the cheap search (previous frequencies, one residual candidate, frequencies of the
-    held-back fit), and only every ``refine_every``-th time: in between, amplitudes, phases and offset are
-    re-fitted linearly for the current frequencies (held-back check included); on an axis
-    :class:`AutoForecaster` has put on the background pace (``throttled``) that search tries no new modes.
-    The cost stays bounded, also on a sea where the model never gets ready (broadband).
+    lasted at least ``warmup_s``): every ``warmup_interval_s``, with the thorough search (a cold start from
+    the FFT peaks besides the previous frequencies when the warm-started model fails the held-back check, at
+    every ``COLD_EVERY``-th warm-up identification of the axis, the lower BIC wins; a mode split and a residual
+    candidate per growth step, frequencies that failed the held-back check re-fitted on the whole window).
+    Otherwise every ``fft_interval_s`` with the cheap search (previous frequencies, one residual candidate,
+    frequencies of the held-back fit), and only every ``refine_every``-th time: in between, amplitudes, phases
+    and offset are re-fitted linearly for the current frequencies (held-back check included).  The cheap
+    search tries no new modes on an axis that is ready (its model passes both checks; when it fails one, the
+    search grows again).  The cost stays bounded, also on a sea where the model never gets ready (broadband).
+
+    Background pace (set by :class:`AutoForecaster` through ``throttled``, on a broadband sea where AR(p)
+    measures better): the cheap search tries no new modes, and during the warm-up the interval stays
+    ``warmup_interval_s`` but the search is the cheap one (a harsh-sea axis still unidentified at 20 s needs
+    the pace, not the thorough search: measured on 12 seeds).  Past the warm-up, an axis on the background
+    pace whose held-back check fails is **suspended**: its observer carries the offset only, its forecasts are
+    not scored, and auto forecasts it with AR(p); with both axes suspended the observer idles (its cost is
+    mostly per call, not per mode).  Its identifications go on at the steady pace from its last frequencies,
+    every ``PROBE_EVERY``-th nonlinear one from the FFT peaks alone (a sea that has turned regular is found,
+    which the broadband sea's frequencies would not let the fit reach); the first one that passes the
+    held-back check resumes the axis with the identified modes (fresh covariance blocks, scores restarted).
+    After a broadband sea turns into the harsh multi-sine, auto is ready on FFT-Kalman about one window
+    length later, as soon as FFT-Kalman alone is (tested).
 
     Each identification is also the **held-back check** of the readiness criterion: the modes are identified
     on the window *without* its last ``ready_holdback_s`` seconds; that model forecasts the held-back samples,
@@ -452,7 +478,8 @@ class FftKalmanForecaster(_ForecasterBase):
                                      reid_state=cfg.reid_state)
         self.next_id = [math.inf, math.inf]
         self.identified = [False, False]
-        self.throttled = [False, False]  # set by auto: steady searches try no new modes (background pace)
+        self.throttled = [False, False]  # set by auto: the background pace (class docstring)
+        self.suspended = [False, False]  # background: the axis' observer carries no modes (see _identify)
         self.holdback_nrmse = [math.inf, math.inf]
         self.last_modes: list = [None, None]
         self.n_identifications = 0
@@ -460,7 +487,7 @@ class FftKalmanForecaster(_ForecasterBase):
         self._cold_turn = [0, 0]
 
     def _model_usable(self, axis: int) -> bool:
-        return self.identified[axis]
+        return self.identified[axis] and not self.suspended[axis]
 
     def _extra_ready(self, axis: int) -> bool:
         ratio = self.cfg.ready_exit_ratio if self._axis_ready[axis] else 1.0
@@ -473,7 +500,11 @@ class FftKalmanForecaster(_ForecasterBase):
         cfg = self.cfg
         if self.n_updates == 1:
             self.next_id = [t + cfg.min_window_s, t + cfg.min_window_s + 1e-6]
-        accepted = self.observer.update(t, ys)
+        if self.suspended[0] and self.suspended[1]:
+            # no axis carries modes: the observer idles (a resumption's set_modes restarts it from the fit)
+            accepted = [y == y for y in ys]
+        else:
+            accepted = self.observer.update(t, ys)
         for i in range(2):
             if t >= self.next_id[i]:
                 self._identify(i, t)
@@ -482,8 +513,11 @@ class FftKalmanForecaster(_ForecasterBase):
 
     def _identify(self, i: int, t: float) -> None:
         cfg = self.cfg
-        warm = self._warming_up(t)
-        self.next_id[i] = t + (cfg.warmup_interval_s if warm else cfg.fft_interval_s)
+        warm_pace = self._warming_up(t)
+        self.next_id[i] = t + (cfg.warmup_interval_s if warm_pace else cfg.fft_interval_s)
+        # the thorough warm-up search, except on an axis auto has put on the background pace: that one keeps
+        # the warm-up's interval (a harsh-sea axis still unidentified at 20 s needs it) with the steady search
+        warm = warm_pace and not self.throttled[i]
         tw, v = self.buffer.window(t - cfg.window_s)
         y = v[i]
         cut = int(np.searchsorted(tw, t - cfg.ready_holdback_s, side="right"))
@@ -499,17 +533,24 @@ class FftKalmanForecaster(_ForecasterBase):
         if len(held) < HELD_MIN_SAMPLES or held[0] - scored_from > HELD_MAX_LEAD * span:
             self.next_id[i] = t + HELD_RETRY_S
             return
-        old_f = self.observer.freq_hz[i]
+        # the current frequencies (a suspended axis: those of its last identification)
+        old_f = self.last_modes[i].freq_hz if self.suspended[i] else self.observer.freq_hz[i]
         self._steady_ids[i] = 0 if warm else self._steady_ids[i] + 1
-        if not warm and len(old_f) and self._steady_ids[i] % cfg.refine_every != 0:
+        # a suspended axis forecasts nothing: every PROBE_EVERY-th of its nonlinear searches starts from the FFT
+        # peaks alone, so that a sea that has turned regular is found (the previous frequencies would hold the
+        # fit in the broadband sea's optimum)
+        probe = self.suspended[i] and self._steady_ids[i] % (PROBE_EVERY * cfg.refine_every) == 0
+        if not warm_pace and len(old_f) and self._steady_ids[i] % cfg.refine_every != 0:
             # cheap identification: amplitudes and phases for the current frequencies (linear least squares)
             hb = refit_modes(tw[:cut], y[:cut], old_f, fit_rate_hz=cfg.resample_rate_hz)
         else:
             kw = dict(fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate, max_modes=cfg.max_modes,
                       min_freq_hz=cfg.min_freq_hz, max_freq_hz=cfg.max_freq_hz,
                       split_candidates=WARM_SPLIT if warm else 0, residual_candidates=WARM_RESID if warm else 1,
-                      grow=warm or not self.throttled[i])  # background: refine the modes, try no new ones
-            hb = identify_modes(tw[:cut], y[:cut], prior_freq_hz=old_f, **kw)
+                      # no new modes tried on an axis that is ready (its model passes both checks; once it
+                      # fails one, the search grows again) or on the background pace
+                      grow=warm or probe or not (self._axis_ready[i] or self.throttled[i]))
+            hb = identify_modes(tw[:cut], y[:cut], prior_freq_hz=() if probe else old_f, **kw)
         t_cut = t - cfg.ready_holdback_s
         skip = int(np.searchsorted(tw, t_cut + 0.5 * cfg.ready_horizon_s, side="right"))
         std = self.clean_std(i)
@@ -540,15 +581,26 @@ class FftKalmanForecaster(_ForecasterBase):
             return
         if cfg.observation_noise_mode == "measured":
             self.observer.r[i] = max(modes.noise_var, cfg.observation_noise_floor_rad2)
-        changed = len(old_f) != len(modes.freq_hz) or (
+        self.identified[i] = True
+        self.last_modes[i] = modes
+        self.n_identifications += 1
+        if self.throttled[i] and not warm_pace and not score <= cfg.ready_nrmse:
+            # background pace past the warm-up, and the held-back check failed: the axis is suspended -- its
+            # observer carries the offset only (the filter's cost falls with its size), nothing is scored, and
+            # the identifications go on from the last frequencies until one passes the held-back check
+            if not self.suspended[i]:
+                self.suspended[i] = True
+                self.observer.set_modes(i, replace(modes, freq_hz=modes.freq_hz[:0], amp=modes.amp[:0],
+                                                   phase_rad=modes.phase_rad[:0]))
+                self.trackers[i].clear()
+            return
+        changed = self.suspended[i] or len(old_f) != len(modes.freq_hz) or (
             len(old_f) > 0 and float(np.max(np.abs(np.sort(old_f) - np.sort(modes.freq_hz)))) > cfg.mode_match_tol_hz)
+        self.suspended[i] = False
         self.observer.set_modes(i, modes)
         if changed:
             # forecasts made with the previous mode set say nothing about this one
             self.trackers[i].reset()
-        self.identified[i] = True
-        self.last_modes[i] = modes
-        self.n_identifications += 1
 
     def _warming_up(self, t: float) -> bool:
         """Warm-up: not ready, and within ``warmup_s`` of the first observation or of losing readiness."""
@@ -607,12 +659,18 @@ class AutoForecaster:
     - its readiness no longer counts for the choice (those spells forecast no better than AR(p): without this
       auto was 2.6 % worse than AR(p) at 1 s on the irregular bench sea, with it equal); it can still take
       over by measuring clearly better;
-    - if it is also not ready and measures worse than AR(p), its steady-pace nonlinear searches try no new
-      modes (the background pace; the warm-up pace is never withheld: on 12 harsh seeds that cost readiness).
+    - if it is also not ready and measures worse than AR(p), it is put on the background pace (see
+      :class:`FftKalmanForecaster`: cheaper searches, and past the warm-up the axis is suspended while its
+      held-back check fails; a suspended axis is always forecast with AR(p)).
+
+    FFT-Kalman takes over from AR(p) by measured error only when its comparison window reaches back at least
+    0.8 ``auto_window_s`` (a few seconds of scores after a resumption are no match for AR(p)'s full window:
+    without this rule, such takeovers after a resumption cost up to 30 % at 1 s on single irregular seeds).
 
     Conversely, AR(p) refits ``AR_BG_REFIT_FACTOR`` times less often on an axis where FFT-Kalman is ready and
     chosen.  Measured on 12 seeds × 180 s of each sea: same nRMSE and readiness on the harsh sea as without
-    these rules; on the irregular one auto equals AR(p) (1 s nRMSE 0.330 both; 0.332 without the rules).
+    these rules; on the irregular one auto equals AR(p) (1 s nRMSE 0.330 both; 0.332 without the rules) at
+    two thirds of the cost per update.
     """
 
     name = "auto"
@@ -686,13 +744,18 @@ class AutoForecaster:
         e_ar = [ar.recent_mse(0), ar.recent_mse(1)]
         choice = self.choice
         for i in range(2):
-            if fk_counts[i] != ar_ready[i]:
+            if fk.suspended[i]:
+                choice[i] = 1  # FFT-Kalman carries no modes on this axis
+            elif fk_counts[i] != ar_ready[i]:
                 # the ready one's measured error is within the readiness limit, the other's is not
                 choice[i] = 0 if fk_counts[i] else 1
             else:
                 # neither ready (a broadband sea, or warm-up): FFT-Kalman must be clearly better to take over
                 r_in = r if fk_counts[i] else cfg.auto_unready_ratio
-                if choice[i] == 1 and e_fk[i] < r_in * e_ar[i]:
+                # FFT-Kalman takes over by measured error only on a (nearly) full comparison window: a few
+                # seconds of scores after a resumption are no match for AR(p)'s auto_window_s
+                full = fk.trackers[i].span_s(t) >= 0.8 * cfg.auto_window_s
+                if choice[i] == 1 and full and e_fk[i] < r_in * e_ar[i]:
                     choice[i] = 0
                 elif choice[i] == 0 and e_ar[i] < r * e_fk[i]:
                     choice[i] = 1
@@ -716,7 +779,7 @@ class AutoForecaster:
             for i in range(2):
                 # background pace for an FFT-Kalman axis that is not ready, has rarely been ready, and measures
                 # worse than AR(p)
-                fk.throttled[i] = (not fk_ready[i] and self._fk_ready_w[i] < BG_READY_SHARE * self._elapsed_w
+                fk.throttled[i] = fk.suspended[i] or (not fk_ready[i] and self._fk_ready_w[i] < BG_READY_SHARE * self._elapsed_w
                                    and math.isfinite(e_fk[i]) and math.isfinite(e_ar[i]) and e_fk[i] > e_ar[i])
         if ready and not self._ready:
             self._ready_since = t
