@@ -79,6 +79,7 @@ PROBE_EVERY = 2  # see FftKalmanForecaster._identify (suspended axes)
 HELD_MIN_SAMPLES = 5  # an identification waits until the held-back span holds this many valid samples
 HELD_MAX_LEAD = 0.4  # ... starting within this fraction of the span from its beginning
 HELD_RETRY_S = 0.25  # ... and is retried this often until it does
+AR_BG_SCORE_EVERY = 2  # ... and scores at every 2nd score interval while it is the spare on both axes
 AR_BG_REFIT_FACTOR = 5.0  # AR(p) refits this much less often while FFT-Kalman is ready and chosen for the axis
 STD_REFRESH_S = 1.0  # signal and noise statistics of the readiness criterion refreshed this often
 NOISE_SAMPLES = 300  # the latest samples the measurement-noise estimate for the readiness scores uses
@@ -250,6 +251,7 @@ class _ForecasterBase(ABC):
         self.t_last: float | None = None
         self.t_first: float | None = None
         self._next_score_t = -math.inf
+        self.score_every = 1  # scores at every score_every-th score_interval_s (auto: AR(p) as the spare)
         self._next_std_t = -math.inf
         self.signal_std = np.full(2, math.nan)
         self.noise_var = [0.0, 0.0]
@@ -333,7 +335,7 @@ class _ForecasterBase(ABC):
         if t >= self._next_std_t:
             self._refresh_std(t)
         if t >= self._next_score_t:
-            self._next_score_t = t + self.cfg.score_interval_s
+            self._next_score_t = t + self.cfg.score_interval_s * self.score_every
             self._score_and_check(t)
 
     def forecast(self, t_s: float) -> DeckForecast:
@@ -435,15 +437,17 @@ class FftKalmanForecaster(_ForecasterBase):
     (``observation_noise_mode: measured``).
 
     Warm-up (not ready, and within ``warmup_s`` of the first observation or of losing a readiness that had
-    lasted at least ``warmup_s``): every ``warmup_interval_s``, with the thorough search (a cold start from
-    the FFT peaks besides the previous frequencies when the warm-started model fails the held-back check, at
-    every ``COLD_EVERY``-th warm-up identification of the axis, the lower BIC wins; a mode split and a residual
-    candidate per growth step, frequencies that failed the held-back check re-fitted on the whole window).
-    Otherwise every ``fft_interval_s`` with the cheap search (previous frequencies, one residual candidate,
-    frequencies of the held-back fit), and only every ``refine_every``-th time: in between, amplitudes, phases
-    and offset are re-fitted linearly for the current frequencies (held-back check included).  The cheap
-    search tries no new modes on an axis that is ready (its model passes both checks; when it fails one, the
-    search grows again).  The cost stays bounded, also on a sea where the model never gets ready (broadband).
+    lasted at least ``warmup_s``): every ``warmup_interval_s``; on an axis not ready yet with the thorough
+    search (a cold start from the FFT peaks besides the previous frequencies when the warm-started model fails
+    the held-back check, at every ``COLD_EVERY``-th warm-up identification of the axis, the lower BIC wins; a
+    mode split and a residual candidate per growth step, frequencies that failed the held-back check re-fitted
+    on the whole window), on a ready one with the cheap search below (24 harsh seeds: same nRMSE and
+    readiness, 4 % less cost).  Otherwise every ``fft_interval_s`` with the cheap search (previous
+    frequencies, one residual candidate, frequencies of the held-back fit), and only every ``refine_every``-th
+    time: in between, amplitudes, phases and offset are re-fitted linearly for the current frequencies
+    (held-back check included).  The cheap search tries no new modes on an axis that is ready (its model passes
+    both checks; when it fails one, the search grows again).  The cost stays bounded, also on a sea where the
+    model never gets ready (broadband).
 
     Background pace (set by :class:`AutoForecaster` through ``throttled``, on a broadband sea where AR(p)
     measures better): the cheap search tries no new modes, and during the warm-up the interval stays
@@ -515,9 +519,9 @@ class FftKalmanForecaster(_ForecasterBase):
         cfg = self.cfg
         warm_pace = self._warming_up(t)
         self.next_id[i] = t + (cfg.warmup_interval_s if warm_pace else cfg.fft_interval_s)
-        # the thorough warm-up search, except on an axis auto has put on the background pace: that one keeps
-        # the warm-up's interval (a harsh-sea axis still unidentified at 20 s needs it) with the steady search
-        warm = warm_pace and not self.throttled[i]
+        # the thorough warm-up search, except on an axis that is ready (its model passes both checks) or that
+        # auto has put on the background pace: those keep the warm-up's interval with the cheap search
+        warm = warm_pace and not (self._axis_ready[i] or self.throttled[i])
         tw, v = self.buffer.window(t - cfg.window_s)
         y = v[i]
         cut = int(np.searchsorted(tw, t - cfg.ready_holdback_s, side="right"))
@@ -668,7 +672,8 @@ class AutoForecaster:
     without this rule, such takeovers after a resumption cost up to 30 % at 1 s on single irregular seeds).
 
     Conversely, AR(p) refits ``AR_BG_REFIT_FACTOR`` times less often on an axis where FFT-Kalman is ready and
-    chosen.  Measured on 12 seeds × 180 s of each sea: same nRMSE and readiness on the harsh sea as without
+    chosen, and while that holds on both axes it scores at every ``AR_BG_SCORE_EVERY``-th score interval (its
+    readiness and error windows still hold 20 and 60 scores).  Measured on 12 seeds × 180 s of each sea: same nRMSE and readiness on the harsh sea as without
     these rules; on the irregular one auto equals AR(p) (1 s nRMSE 0.330 both; 0.332 without the rules) at
     two thirds of the cost per update.
     """
@@ -770,11 +775,13 @@ class AutoForecaster:
             for i in range(2):
                 self._fk_ready_w[i] = self._fk_ready_w[i] * decay + (dt if fk_ready[i] else 0.0)
         self._t_prev = t
+        spare = [choice[i] == 0 and fk_ready[i] for i in range(2)]
         for i in range(2):
             # AR(p) on the background pace while FFT-Kalman is ready and chosen for the axis (a spare: its
             # coefficients of a 60 s window hardly move in a few seconds)
-            bg = choice[i] == 0 and fk_ready[i]
-            ar.axes[i].refit_interval = cfg.ar_refit_interval_s * (AR_BG_REFIT_FACTOR if bg else 1.0)
+            ar.axes[i].refit_interval = cfg.ar_refit_interval_s * (AR_BG_REFIT_FACTOR if spare[i] else 1.0)
+        # ... and, while it is the spare on both axes, it scores at every AR_BG_SCORE_EVERY-th score interval
+        ar.score_every = AR_BG_SCORE_EVERY if AR_BG_SCORE_EVERY > 0 and spare[0] and spare[1] else 1
         if late:
             for i in range(2):
                 # background pace for an FFT-Kalman axis that is not ready, has rarely been ready, and measures
