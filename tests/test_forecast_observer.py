@@ -208,3 +208,34 @@ def test_point_mean_of_all_axes_equals_the_forecast():
     for tau in (0.0, 0.37, 1.0):
         expect = [float(obs.forecast(a, np.array([tau]), with_var=False)[0][0]) for a in range(2)]
         assert np.allclose(obs.mean_at(tau), expect, atol=1e-14)
+
+
+@pytest.mark.parametrize("reid_state", ["fit", "keep"])
+def test_re_identification_with_unchanged_frequencies_equals_the_full_mode_management(reid_state):
+    """A linear re-fit (same frequencies, same order) is written in place; the result is bit for bit what the
+    general mode management (manage_modes and a new layout) gives."""
+    rng = np.random.default_rng(5)
+    fast = DeckObserver(2, 1e-5, 1e-5, reid_state=reid_state)
+    full = DeckObserver(2, 1e-5, 1e-5, reid_state=reid_state)
+    for a, m in enumerate((4, 5)):
+        ms = modeset(np.sort(rng.uniform(0.05, 0.3, m)), rng.uniform(0.01, 0.1, m), rng.uniform(0, 6, m), 0.01)
+        fast.set_modes(a, ms)
+        full.set_modes(a, ms)
+    t = 0.0
+    for k in range(1200):
+        t += 1 / 30 + rng.uniform(-0.003, 0.003)
+        y = rng.normal(0, 0.05, 2)
+        fast.update(t, y)
+        full.update(t, y)
+        if k % 150 == 75:
+            a = k % 2
+            f = fast.freq_hz[a].copy()
+            ms = modeset(f, rng.uniform(0.01, 0.1, len(f)), rng.uniform(0, 6, len(f)), rng.normal(0, 0.01), t - 0.4)
+            counts = fast.set_modes(a, ms)
+            before = full.value(a)
+            expect = full._remodel(a, ms, full.t_s - ms.t_ref_s, 1.0)
+            full.jump[a] = before - float(full.h[a] @ full.x)
+            full.jump_t[a] = full.t_s
+            assert counts == expect == {"kept": len(f), "added": 0, "dropped": 0}
+            assert np.array_equal(fast.x, full.x) and np.array_equal(fast.p, full.p)
+            assert fast.jump[a] == full.jump[a]

@@ -363,8 +363,34 @@ class DeckObserver:
         if self.t_s is None or self.t_s < modes.t_ref_s:
             self.predict_to(modes.t_ref_s)
         lead = self.t_s - modes.t_ref_s
-        xs = [self.axis_state(b) for b in range(self.n_axes)]
         before = self.value(a)
+        old_f = self.freq_hz[a]
+        if len(old_f) and np.array_equal(old_f, modes.freq_hz):
+            # the same frequencies in the same order (a linear re-fit): manage_modes would keep every block of
+            # P as it is and (reid_state "fit") take the identified amplitudes, phases and offset -- the same
+            # numbers, written in place without a new layout
+            if self.reid_state == "fit":
+                x = self.x
+                sl = self.slices[a]
+                j = sl.start
+                for w, amp, ph0 in zip(self.omega_axis[a].tolist(), modes.amp.tolist(), modes.phase_rad.tolist()):
+                    ph = ph0 + w * lead
+                    x[j] = amp * math.sin(ph)
+                    x[j + 1] = w * amp * math.cos(ph)
+                    j += 2
+                x[sl.stop - 1] = modes.offset
+            counts = {"kept": len(old_f), "added": 0, "dropped": 0}
+        else:
+            counts = self._remodel(a, modes, lead, init_var_scale)
+        self.rejected[a] = 0
+        # the first identification replaces an offset-only estimate: nothing to be continuous with
+        self.jump[a] = before - float(self.h[a] @ self.x) if counts["kept"] + counts["dropped"] > 0 else 0.0
+        self.jump_t[a] = self.t_s
+        return counts
+
+    def _remodel(self, a: int, modes: ModeSet, lead: float, init_var_scale: float) -> dict[str, int]:
+        """:func:`manage_modes` for axis ``a`` and a new layout of the joint state."""
+        xs = [self.axis_state(b) for b in range(self.n_axes)]
         f, xa, pa, counts, _ = manage_modes(self.freq_hz[a], xs[a][0], xs[a][1], modes, lead, float(self.r[a]),
                                             self.match_tol_hz, self.reid_state, init_var_scale)
         xs[a] = (xa, pa)
@@ -375,10 +401,6 @@ class DeckObserver:
         for b, sl in enumerate(self.slices):
             pj[sl, sl] = xs[b][1]
         self._set_state(np.concatenate([x for x, _ in xs]), pj)
-        self.rejected[a] = 0
-        # the first identification replaces an offset-only estimate: nothing to be continuous with
-        self.jump[a] = before - float(self.h[a] @ self.x) if counts["kept"] + counts["dropped"] > 0 else 0.0
-        self.jump_t[a] = self.t_s
         return counts
 
     def mean_at(self, tau_s: float) -> list[float]:
