@@ -451,8 +451,10 @@ class FftKalmanForecaster(_ForecasterBase):
 
     Background pace (set by :class:`AutoForecaster` through ``throttled``, on a broadband sea where AR(p)
     measures better): the cheap search tries no new modes, and during the warm-up the interval stays
-    ``warmup_interval_s`` but the search is the cheap one (a harsh-sea axis still unidentified at 20 s needs
-    the pace, not the thorough search: measured on 12 seeds).  Past the warm-up, an axis on the background
+    ``warmup_interval_s`` but, while its last held-back check failed, the search is the cheap one (on 24 harsh
+    seeds an axis still unidentified at 20 s needed the pace, and the thorough search once its model passed
+    the held-back check: seed 19's pitch, 1 s nRMSE 0.079 with the cheap search, 0.032 with the thorough
+    one).  Past the warm-up, an axis on the background
     pace whose held-back check fails is **suspended**: its observer carries the offset only, its forecasts are
     not scored, and auto forecasts it with AR(p); with both axes suspended the observer idles (its cost is
     mostly per call, not per mode).  Its identifications go on at the steady pace from its last frequencies,
@@ -520,8 +522,10 @@ class FftKalmanForecaster(_ForecasterBase):
         warm_pace = self._warming_up(t)
         self.next_id[i] = t + (cfg.warmup_interval_s if warm_pace else cfg.fft_interval_s)
         # the thorough warm-up search, except on an axis that is ready (its model passes both checks) or that
-        # auto has put on the background pace: those keep the warm-up's interval with the cheap search
-        warm = warm_pace and not (self._axis_ready[i] or self.throttled[i])
+        # auto has put on the background pace while its last held-back check failed: those keep the warm-up's
+        # interval with the cheap search
+        warm = warm_pace and not (self._axis_ready[i]
+                                  or (self.throttled[i] and not self.holdback_nrmse[i] <= cfg.ready_nrmse))
         tw, v = self.buffer.window(t - cfg.window_s)
         y = v[i]
         cut = int(np.searchsorted(tw, t - cfg.ready_holdback_s, side="right"))
