@@ -79,8 +79,8 @@ PROBE_EVERY = 2  # see FftKalmanForecaster._identify (suspended axes)
 HELD_MIN_SAMPLES = 5  # an identification waits until the held-back span holds this many valid samples
 HELD_MAX_LEAD = 0.4  # ... starting within this fraction of the span from its beginning
 HELD_RETRY_S = 0.25  # ... and is retried this often until it does
-AR_BG_SCORE_EVERY = 2  # ... and scores at every 2nd score interval while it is the spare on both axes
 AR_BG_REFIT_FACTOR = 5.0  # AR(p) refits this much less often while FFT-Kalman is ready and chosen for the axis
+AR_BG_SCORE_EVERY = 2  # ... and scores at every 2nd score interval while it is the spare on both axes
 STD_REFRESH_S = 1.0  # signal and noise statistics of the readiness criterion refreshed this often
 NOISE_SAMPLES = 300  # the latest samples the measurement-noise estimate for the readiness scores uses
 
@@ -454,15 +454,14 @@ class FftKalmanForecaster(_ForecasterBase):
     ``warmup_interval_s`` but, while its last held-back check failed, the search is the cheap one (on 24 harsh
     seeds an axis still unidentified at 20 s needed the pace, and the thorough search once its model passed
     the held-back check: seed 19's pitch, 1 s nRMSE 0.079 with the cheap search, 0.032 with the thorough
-    one).  Past the warm-up, an axis on the background
-    pace whose held-back check fails is **suspended**: its observer carries the offset only, its forecasts are
-    not scored, and auto forecasts it with AR(p); with both axes suspended the observer idles (its cost is
-    mostly per call, not per mode).  Its identifications go on at the steady pace from its last frequencies,
-    every ``PROBE_EVERY``-th nonlinear one from the FFT peaks alone (a sea that has turned regular is found,
-    which the broadband sea's frequencies would not let the fit reach); the first one that passes the
-    held-back check resumes the axis with the identified modes (fresh covariance blocks, scores restarted).
-    After a broadband sea turns into the harsh multi-sine, auto is ready on FFT-Kalman about one window
-    length later, as soon as FFT-Kalman alone is (tested).
+    one).  Past the warm-up, an axis on the background pace whose held-back check fails is **suspended**: its
+    observer carries the offset only, its forecasts are not scored, and auto forecasts it with AR(p); with
+    both axes suspended the observer idles (its cost is mostly per call, not per mode).  Its identifications
+    go on at the steady pace from its last frequencies, every ``PROBE_EVERY``-th nonlinear one from the FFT
+    peaks alone (a sea that has turned regular is found, which the broadband sea's frequencies would not let
+    the fit reach); the first one that passes the held-back check resumes the axis with the identified modes
+    (fresh covariance blocks, scores restarted).  After a broadband sea turns into the harsh multi-sine, auto
+    is ready on FFT-Kalman about one window length later, no later than FFT-Kalman alone (tested).
 
     Each identification is also the **held-back check** of the readiness criterion: the modes are identified
     on the window *without* its last ``ready_holdback_s`` seconds; that model forecasts the held-back samples,
@@ -677,9 +676,9 @@ class AutoForecaster:
 
     Conversely, AR(p) refits ``AR_BG_REFIT_FACTOR`` times less often on an axis where FFT-Kalman is ready and
     chosen, and while that holds on both axes it scores at every ``AR_BG_SCORE_EVERY``-th score interval (its
-    readiness and error windows still hold 20 and 60 scores).  Measured on 12 seeds × 180 s of each sea: same nRMSE and readiness on the harsh sea as without
-    these rules; on the irregular one auto equals AR(p) (1 s nRMSE 0.330 both; 0.332 without the rules) at
-    two thirds of the cost per update.
+    readiness and error windows still hold 20 and 60 scores).  Measured on 12 seeds × 180 s of each sea: same
+    nRMSE and readiness on the harsh sea as without these rules; on the irregular one auto equals AR(p) (1 s
+    nRMSE 0.330 both; 0.332 without the rules) at two thirds of the cost per update.
     """
 
     name = "auto"
@@ -785,13 +784,15 @@ class AutoForecaster:
             # coefficients of a 60 s window hardly move in a few seconds)
             ar.axes[i].refit_interval = cfg.ar_refit_interval_s * (AR_BG_REFIT_FACTOR if spare[i] else 1.0)
         # ... and, while it is the spare on both axes, it scores at every AR_BG_SCORE_EVERY-th score interval
-        ar.score_every = AR_BG_SCORE_EVERY if AR_BG_SCORE_EVERY > 0 and spare[0] and spare[1] else 1
+        ar.score_every = AR_BG_SCORE_EVERY if spare[0] and spare[1] else 1
         if late:
             for i in range(2):
                 # background pace for an FFT-Kalman axis that is not ready, has rarely been ready, and measures
                 # worse than AR(p)
-                fk.throttled[i] = fk.suspended[i] or (not fk_ready[i] and self._fk_ready_w[i] < BG_READY_SHARE * self._elapsed_w
-                                   and math.isfinite(e_fk[i]) and math.isfinite(e_ar[i]) and e_fk[i] > e_ar[i])
+                # (a suspended axis stays on it until its held-back check passes)
+                rarely = self._fk_ready_w[i] < BG_READY_SHARE * self._elapsed_w
+                worse = math.isfinite(e_fk[i]) and math.isfinite(e_ar[i]) and e_fk[i] > e_ar[i]
+                fk.throttled[i] = fk.suspended[i] or (not fk_ready[i] and rarely and worse)
         if ready and not self._ready:
             self._ready_since = t
         if not ready:
