@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from companion.pipeline.modes import TWO_PI, ModeSet, state_amp_phase
+from companion.pipeline.modes import TWO_PI, ModeSet, mode_state, state_amp_phase
 
 
 def transition(omega_rad_s: np.ndarray, dt_s: float) -> np.ndarray:
@@ -124,9 +124,7 @@ def manage_modes(old_freq_hz: np.ndarray, x: np.ndarray, p: np.ndarray, modes: M
     for i in range(m):
         if match[i] >= 0 and reid_state == "keep":
             continue
-        ph = modes.phase_rad[i] + omega[i] * lead_s
-        xn[2 * i] = modes.amp[i] * math.sin(ph)
-        xn[2 * i + 1] = omega[i] * modes.amp[i] * math.cos(ph)
+        xn[2 * i], xn[2 * i + 1] = mode_state(modes.amp[i], modes.phase_rad[i] + omega[i] * lead_s, new_f[i])
         if match[i] < 0:
             pn[2 * i, 2 * i] = sigma2
             pn[2 * i + 1, 2 * i + 1] = omega[i] ** 2 * sigma2
@@ -373,10 +371,9 @@ class DeckObserver:
                 x = self.x
                 sl = self.slices[a]
                 j = sl.start
-                for w, amp, ph0 in zip(self.omega_axis[a].tolist(), modes.amp.tolist(), modes.phase_rad.tolist()):
-                    ph = ph0 + w * lead
-                    x[j] = amp * math.sin(ph)
-                    x[j + 1] = w * amp * math.cos(ph)
+                for w, f, amp, ph0 in zip(self.omega_axis[a].tolist(), old_f.tolist(), modes.amp.tolist(),
+                                          modes.phase_rad.tolist()):
+                    x[j], x[j + 1] = mode_state(amp, ph0 + w * lead, f)
                     j += 2
                 x[sl.stop - 1] = modes.offset
             counts = {"kept": len(old_f), "added": 0, "dropped": 0}
