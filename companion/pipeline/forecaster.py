@@ -752,9 +752,8 @@ class AutoForecaster:
         e_ar = [ar.recent_mse(0), ar.recent_mse(1)]
         choice = self.choice
         for i in range(2):
-            if fk.suspended[i]:
-                choice[i] = 1  # FFT-Kalman carries no modes on this axis
-            elif fk_counts[i] != ar_ready[i]:
+            # (a suspended FFT-Kalman axis is neither ready nor scored: its error is inf, AR(p) is chosen)
+            if fk_counts[i] != ar_ready[i]:
                 # the ready one's measured error is within the readiness limit, the other's is not
                 choice[i] = 0 if fk_counts[i] else 1
             else:
