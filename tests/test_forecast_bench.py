@@ -24,6 +24,7 @@ def test_bench_json_shape_with_a_real_record(tmp_path, capsys):
             assert set(entry["nrmse"]) == {"0.25", "0.5", "1.0"}
             assert all(v is None or v >= 0 for v in entry["nrmse"].values())
             assert entry["update_us"] > 0
+            assert 0 < entry["update_us_median"] <= entry["update_us_p99"]
             assert "ready_s" in entry
 
 

@@ -12,13 +12,14 @@ Each model (FFT-Kalman, AR(p), persistence, auto) replays the observations causa
 from ``--score-from-s`` (default 30 s) after the first observation, for all models alike; on the synthetic seas
 against the true deck motion (noise-free), on a real record against its later observations.  ``ready_s`` =
 time from the first observation until both axes are ready (null if never).  ``update_us`` = mean wall time per
-``update`` including the periodic re-identification, ``update_us_without_reid`` the mean over the updates that
+``update`` including the periodic re-identification (``update_us_median``, ``update_us_p99``: its median and
+99th percentile; the identifications are the tail), ``update_us_without_reid`` the mean over the updates that
 ran none, ``update_cpu_us`` the CPU (process) time per update, less inflated by a busy machine,
 ``identify_ms`` the extra cost of one re-identification (one axis), ``forecast_us`` the cost of one full
 ``forecast`` call (101 steps with variances).
 
 JSON: ``{"scenarios": {NAME: {MODEL: {"nrmse": {"0.25": .., "0.5": .., "1.0": ..}, "ready_s": ..,
-"update_us": .., "update_us_without_reid": .., "update_cpu_us": .., "forecast_us": .., "identify_ms": .., "nrmse_axes": {..}}}}}``
+"update_us": .., "update_us_median": .., "update_us_p99": .., "update_us_without_reid": .., "update_cpu_us": .., "forecast_us": .., "identify_ms": .., "nrmse_axes": {..}}}}}``
 (``nrmse`` of a model = root mean square of its roll and pitch nRMSE).
 """
 
@@ -96,6 +97,8 @@ def main(args: argparse.Namespace) -> int:
                 "nrmse_axes": {a: {horizon_key(h): res.nrmse[a][h] for h in HORIZONS_S} for a in ("roll", "pitch")},
                 "ready_s": ready_s,
                 "update_us": res.update_us_mean,
+                "update_us_median": res.update_us_median,
+                "update_us_p99": res.update_us_p99,
                 "update_us_without_reid": res.update_us_plain,
                 "update_cpu_us": res.update_cpu_us_mean,
                 "forecast_us": res.forecast_us_mean,
@@ -106,7 +109,8 @@ def main(args: argparse.Namespace) -> int:
                 figs = "  ".join(f"{h:g}s {_f(entry['nrmse'][horizon_key(h)])}" for h in HORIZONS_S)
                 axes = " ".join(f"{a[0]}:" + "/".join(_f(entry["nrmse_axes"][a][horizon_key(h)]) for h in HORIZONS_S)
                                 for a in ("roll", "pitch"))
-                idt = f" (CPU {entry['update_cpu_us']:.0f} µs"
+                idt = (f" (median {entry['update_us_median']:.0f} µs, p99 {entry['update_us_p99'] / 1e3:.2f} ms; "
+                       f"CPU {entry['update_cpu_us']:.0f} µs")
                 idt += ")" if entry["identify_ms"] is None else (f"; {entry['update_us_without_reid']:.0f} µs without "
                                                                 f"re-id; re-id {entry['identify_ms']:.1f} ms)")
                 rtxt = "never" if ready_s is None else f"{ready_s:.1f} s"

@@ -129,6 +129,8 @@ class ReplayResult:
     nrmse: dict[str, dict[float, float | None]]
     ready_s: dict[str, float | None]
     update_us_mean: float
+    update_us_median: float
+    update_us_p99: float
     update_us_max: float
     update_us_plain: float  # mean over the updates that ran no identification
     update_cpu_us_mean: float  # CPU time (process_time) per update: less sensitive to a busy machine
@@ -233,7 +235,8 @@ def replay(log: DeckLog, cfg: ForecastConfig, horizons_s: tuple[float, ...], mod
     return ReplayResult(
         model=name, horizons_s=tuple(horizons_s), nrmse=nrmse,
         ready_s={a: axis_ready_t[i] for i, a in enumerate(AXES)},
-        update_us_mean=float(upd.mean() * 1e6), update_us_max=float(upd.max() * 1e6),
+        update_us_mean=float(upd.mean() * 1e6), update_us_median=float(np.median(upd) * 1e6),
+        update_us_p99=float(np.percentile(upd, 99) * 1e6), update_us_max=float(upd.max() * 1e6),
         update_us_plain=float(plain.mean() * 1e6) if len(plain) else float("nan"),
         update_cpu_us_mean=float(cpu.mean() * 1e6),
         identifications=int(reid.sum()),
@@ -317,7 +320,8 @@ def main(args: argparse.Namespace) -> int:
         id_txt = (f"; {res.identifications} re-identifications ≈ {res.identify_us_mean / 1e3:.1f} ms each"
                   if res.identify_us_mean is not None else "")
         print(f"  cost: update {res.update_us_mean:.0f} µs mean incl. re-identification ({res.update_us_plain:.0f} µs "
-              f"without; max {res.update_us_max / 1e3:.1f} ms; CPU {res.update_cpu_us_mean:.0f} µs){id_txt}; "
+              f"without; median {res.update_us_median:.0f} µs, p99 {res.update_us_p99 / 1e3:.2f} ms, max "
+              f"{res.update_us_max / 1e3:.1f} ms; CPU {res.update_cpu_us_mean:.0f} µs){id_txt}; "
               f"forecast {res.forecast_us_mean:.0f} µs mean")
     return 0
 
