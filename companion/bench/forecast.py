@@ -19,7 +19,8 @@ ran none, ``update_cpu_us`` the CPU (process) time per update, less inflated by 
 ``forecast`` call (101 steps with variances).
 
 JSON: ``{"scenarios": {NAME: {MODEL: {"nrmse": {"0.25": .., "0.5": .., "1.0": ..}, "ready_s": ..,
-"update_us": .., "update_us_median": .., "update_us_p99": .., "update_us_without_reid": .., "update_cpu_us": .., "forecast_us": .., "identify_ms": .., "nrmse_axes": {..}}}}}``
+"update_us": .., "update_us_median": .., "update_us_p99": .., "update_us_without_reid": .., "update_cpu_us": ..,
+"forecast_us": .., "identify_ms": .., "nrmse_axes": {..}}}}}``
 (``nrmse`` of a model = root mean square of its roll and pitch nRMSE).
 """
 
