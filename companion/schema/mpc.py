@@ -91,6 +91,19 @@ class MpcConfig:
     setpoint_vertical_speed_max_m_s: float = 1.5
     setpoint_yaw_rate_max_rad_s: float = 1.0
 
+    # The vehicle's closed-loop answer to a velocity (or heading-rate) setpoint, per axis, as a first-order lag
+    # with dead time: v(t) follows K·v_sp(t − θ) with time constant τ, i.e. τ·v̇ + v = K·v_sp(t − θ).  Identified
+    # from a flight record with `companion identify` (defaults: PX4 SITL SIH quadrotor, default parameters).
+    xy_response_gain: float = 0.9
+    xy_response_time_constant_s: float = 0.65
+    xy_response_dead_time_s: float = 0.17
+    z_response_gain: float = 0.9
+    z_response_time_constant_s: float = 0.3
+    z_response_dead_time_s: float = 0.06
+    heading_response_gain: float = 0.96
+    heading_response_time_constant_s: float = 0.3
+    heading_response_dead_time_s: float = 0.12
+
     # "Standard MPC" baseline (paper §IV): J2 off, descends after a uniform random delay (seeded).
     standard_delay_min_s: float = 0.0
     standard_delay_max_s: float = 100.0
@@ -111,6 +124,7 @@ class MpcConfig:
             "landing_horizontal_speed_max_m_s", "solver_ftol_rel", "control_period_s",
             "setpoint_horizontal_speed_max_m_s", "setpoint_vertical_speed_max_m_s", "setpoint_yaw_rate_max_rad_s",
             "xy_input_rate_weight", "z_input_rate_weight", "heading_input_rate_weight",
+            "xy_response_gain", "z_response_gain", "heading_response_gain",
         )
         problems += [(k, "must be > 0") for k in positive if getattr(self, k) <= 0]
         non_negative = (
@@ -118,7 +132,9 @@ class MpcConfig:
             "z_position_weight", "z_velocity_weight", "z_acceleration_weight", "heading_position_weight",
             "heading_velocity_weight", "heading_acceleration_weight", "soft_velocity_weight",
             "soft_acceleration_weight", "landing_reference_below_deck_m", "hold_height_margin_m",
-            "standard_delay_min_s",
+            "standard_delay_min_s", "xy_response_time_constant_s", "xy_response_dead_time_s",
+            "z_response_time_constant_s", "z_response_dead_time_s", "heading_response_time_constant_s",
+            "heading_response_dead_time_s",
         )
         problems += [(k, "must be >= 0") for k in non_negative if getattr(self, k) < 0]
         if self.landing_gate_hysteresis < 1:
