@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "run": "run the landing daemon (what systemd starts)",
     "sim": "start the SITL stub and the daemon together and report the landing",
     "report": "touchdown figures and plots of a recorded run",
+    "identify": "fit the MPC's vehicle model (gain, time constant, dead time per axis) from a flight record",
 }
 BENCHES: dict[str, str] = {
     "forecast": "deck-motion forecaster accuracy and cost",
