@@ -92,14 +92,14 @@ mpc:
   setpoint_horizontal_speed_max_m_s: 2.0
   setpoint_vertical_speed_max_m_s: 1.5
   setpoint_yaw_rate_max_rad_s: 1.0
-  xy_response_gain: 0.9
-  xy_response_time_constant_s: 0.65
+  xy_response_gain: 0.83
+  xy_response_time_constant_s: 0.63
   xy_response_dead_time_s: 0.17
-  z_response_gain: 0.9
-  z_response_time_constant_s: 0.3
-  z_response_dead_time_s: 0.06
-  heading_response_gain: 0.96
-  heading_response_time_constant_s: 0.3
+  z_response_gain: 0.84
+  z_response_time_constant_s: 0.32
+  z_response_dead_time_s: 0.03
+  heading_response_gain: 0.95
+  heading_response_time_constant_s: 0.31
   heading_response_dead_time_s: 0.12
   standard_delay_min_s: 0.0
   standard_delay_max_s: 100.0

@@ -72,6 +72,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-height-m", type=float, default=1.0,
                         help="step-response CSV: segments flown below this height above the start are not used")
     parser.add_argument("--max-dead-time-s", type=float, default=0.6, help="dead-time search range (default 0.6)")
+    parser.add_argument("--window-s", type=float, default=None, metavar="S",
+                        help="fit only the first S seconds after each segment's start (the rise; the simulation "
+                             "still runs through the whole segment); default: the whole segment")
     parser.add_argument("--no-segments", action="store_true", help="skip the per-segment fits (faster)")
 
 
@@ -340,12 +343,27 @@ def print_table(fits: dict, out=sys.stdout) -> None:
                   f"{'own K':>6}{'tau_s':>7}{'theta_s':>8}{'R2':>7}", file=out)
             for s in f.segments:
                 own = (f"{_fmt(s.gain, '6.3f')}{_fmt(s.time_constant_s, '7.3f')}{_fmt(s.dead_time_s, '8.3f')}"
-                       f"{_fmt(s.r2_own, '7.3f')}") if s.gain is not None else "  (too little excitation alone)"
+                       f"{_fmt(s.r2_own, '7.3f')}") if s.gain is not None else f"  ({s.note or 'not fitted alone'})"
                 print(f"  {s.name:<16}{s.t_start_s:>8.1f}{s.t_end_s - s.t_start_s:>7.1f}{s.setpoint_range:>7.2f}"
                       f"{s.n_samples:>6d}{s.rmse:>9.4f}{_fmt(s.r2, '7.3f')}   {own}", file=out)
 
 
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
 def main(args: argparse.Namespace) -> int:
+    if args.window_s is not None and args.window_s <= 0:
+        print("identify: --window-s must be > 0", file=sys.stderr)
+        return 2
     axes = [a.strip() for a in args.axes.split(",") if a.strip()]
     bad = [a for a in axes if a not in AXES]
     if bad or not axes:
@@ -360,17 +378,18 @@ def main(args: argparse.Namespace) -> int:
     settings = {}
     for a in (*AXES, "xy"):
         step = DEFAULT_MIN_STEP[a] if args.min_step is None else args.min_step * (0.75 if a == "heading" else 1.0)
-        settings[a] = FitSettings(min_step=step, dead_time_max_s=args.max_dead_time_s, per_segment=not args.no_segments)
+        settings[a] = FitSettings(min_step=step, dead_time_max_s=args.max_dead_time_s, per_segment=not args.no_segments,
+                                  response_window_s=args.window_s)
     records = {a: r for a, r in records.items() if a in axes}
     fits = identify(records, settings)
     if not ("x" in axes or "y" in axes):
         fits.pop("xy", None)
     refused = {a: f for a, f in fits.items() if not isinstance(f, AxisFit)}
     if args.json:
-        print(json.dumps({"input": args.input, "format": fmt, "files": files, "notes": notes,
-                          "fits": {a: f.as_dict() for a, f in fits.items() if isinstance(f, AxisFit)},
-                          "refused": refused, "config": {"mpc": config_values(fits)},
-                          "xy_model": "x and y pooled into one least-squares fit"}, indent=2, default=float))
+        print(json.dumps(_jsonable({"input": args.input, "format": fmt, "files": files, "notes": notes,
+                                    "fits": {a: f.as_dict() for a, f in fits.items() if isinstance(f, AxisFit)},
+                                    "refused": refused, "config": {"mpc": config_values(fits)},
+                                    "xy_model": "x and y pooled into one least-squares fit"}), indent=2))
     else:
         print(f"companion identify: {args.input} ({fmt}: {', '.join(files)})")
         for n in notes:

@@ -25,9 +25,9 @@ the answer is continuous in θ), then linearly interpolated at the measurement t
 is linear in K and the v0's, which are solved exactly (variable projection).  θ is searched on a grid (a global
 search: the output-error cost is not convex in θ), τ by a bounded scalar minimisation at each θ
 (``scipy.optimize.minimize_scalar``), and the best point is polished by ``scipy.optimize.least_squares`` over
-(K, τ, θ, v0…) jointly with a soft-L1 loss whose scale is three times the measurement noise (estimated from the
-median absolute first difference), so rare glitches do not pull the fit while Gaussian noise is treated as in
-ordinary least squares.
+(K, τ, θ, v0…) jointly with a soft-L1 loss whose scale is three robust standard deviations of the grid fit's
+residuals (noise plus model error), so rare glitches do not pull the fit while the common residuals are treated
+as in ordinary least squares.  The measurement noise is estimated from the median absolute first difference.
 
 Fit quality: RMSE, R² (variance explained, 1 − SSE/SST over the samples used), the number of samples, of
 setpoint steps (jumps ≥ ``min_step``) and the setpoint range used, the noise estimate, standard errors of K, τ, θ
@@ -408,23 +408,22 @@ def _fit_windows(windows: list[_Window], st: FitSettings, label: str, unit: str,
             out.append(k * s + v * e - w.y)
         return np.concatenate(out)
 
-    scale = max(3.0 * noise, 1e-6)
+    # soft-L1 scale: three robust standard deviations of the grid fit's residuals (noise and model error), so
+    # only residuals far out of the common run (glitches) lose weight
+    r_grid = residuals(np.array(([k0] if free_k else []) + [tau0, theta0, *v0s]))
+    scale = max(3.0 * 1.4826 * float(np.median(np.abs(r_grid - np.median(r_grid)))), noise, 1e-6)
     head_lo, head_hi = [st.time_constant_min_s, 0.0], [st.time_constant_max_s, st.dead_time_max_s]
     if free_k:
         head_lo, head_hi = [1e-3] + head_lo, [1e3] + head_hi
     nh = len(head_lo)
     lo = np.array(head_lo + [-np.inf] * len(windows))
     hi = np.array(head_hi + [np.inf] * len(windows))
-    p_grid = np.array(([k0] if free_k else []) + [tau0, theta0, *v0s])
-    p0 = p_grid.copy()
+    p0 = np.array(([k0] if free_k else []) + [tau0, theta0, *v0s])
     p0[:nh] = np.clip(p0[:nh], lo[:nh] + 1e-9, hi[:nh] - 1e-9)
     sol = optimize.least_squares(residuals, p0, bounds=(lo, hi), loss="soft_l1", f_scale=scale, x_scale="jac",
                                  diff_step=1e-4)
-    p = sol.x
+    p = sol.x  # a descent from the grid point: its robust cost is never above the grid point's
     res = residuals(p)
-    if float(res @ res) > best[0] * (1 + 1e-9) + 1e-12:  # the robust loss may trade SSE; keep the better one
-        p = p_grid
-        res = residuals(p)
     stderr = [math.nan, math.nan, math.nan]
     try:
         J = sol.jac
@@ -435,7 +434,14 @@ def _fit_windows(windows: list[_Window], st: FitSettings, label: str, unit: str,
     except (np.linalg.LinAlgError, ValueError):
         pass
     k, tau, theta, v0 = unpack(p)
-    return float(k), float(tau), float(theta), [float(v) for v in v0], tuple(stderr), res, noise
+    if tau >= 0.99 * st.time_constant_max_s or tau <= 1.01 * st.time_constant_min_s:
+        raise NotIdentifiable(f"{label}: the time constant ran to its search bound ({tau:.3g} s, range "
+                              f"{st.time_constant_min_s:g}–{st.time_constant_max_s:g} s): not a first-order answer")
+    if theta >= st.dead_time_max_s - 1e-3:
+        raise NotIdentifiable(f"{label}: the dead time ran to its search bound ({theta:.3g} s): the record does not "
+                              f"show when the vehicle answers; fly clean steps (or raise the search range)")
+    return float(k), float(tau), float(max(theta, 0.0) if theta > 1e-6 else 0.0), [float(v) for v in v0], \
+        tuple(stderr), res, noise
 
 
 def _r2(res: np.ndarray, y: np.ndarray) -> float:
@@ -501,12 +507,6 @@ def fit_records(records: Sequence[AxisRecord], settings: FitSettings = FitSettin
         raise NotIdentifiable(f"{label}: the FOPDT explains only {100 * r2:.0f} % of the variance (RMSE {rmse:.3g} "
                               f"{unit}; needs ≥ {100 * st.min_r2:.0f} %): this record does not show a first-order "
                               f"answer to the setpoint (were the setpoints reaching the vehicle in OFFBOARD?)")
-    if tau >= 0.99 * st.time_constant_max_s or tau <= 1.01 * st.time_constant_min_s:
-        raise NotIdentifiable(f"{label}: the time constant ran to its search bound ({tau:.3g} s, range "
-                              f"{st.time_constant_min_s:g}–{st.time_constant_max_s:g} s): not a first-order answer")
-    if theta >= st.dead_time_max_s - 1e-3:
-        raise NotIdentifiable(f"{label}: the dead time ran to its search bound ({theta:.3g} s): the record does not "
-                              f"show when the vehicle answers; fly clean steps (or raise the search range)")
     warnings = []
     segs, i = [], 0
     own = {}

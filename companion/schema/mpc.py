@@ -94,14 +94,14 @@ class MpcConfig:
     # The vehicle's closed-loop answer to a velocity (or heading-rate) setpoint, per axis, as a first-order lag
     # with dead time: v(t) follows K·v_sp(t − θ) with time constant τ, i.e. τ·v̇ + v = K·v_sp(t − θ).  Identified
     # from a flight record with `companion identify` (defaults: PX4 SITL SIH quadrotor, default parameters).
-    xy_response_gain: float = 0.9
-    xy_response_time_constant_s: float = 0.65
+    xy_response_gain: float = 0.83
+    xy_response_time_constant_s: float = 0.63
     xy_response_dead_time_s: float = 0.17
-    z_response_gain: float = 0.9
-    z_response_time_constant_s: float = 0.3
-    z_response_dead_time_s: float = 0.06
-    heading_response_gain: float = 0.96
-    heading_response_time_constant_s: float = 0.3
+    z_response_gain: float = 0.84
+    z_response_time_constant_s: float = 0.32
+    z_response_dead_time_s: float = 0.03
+    heading_response_gain: float = 0.95
+    heading_response_time_constant_s: float = 0.31
     heading_response_dead_time_s: float = 0.12
 
     # "Standard MPC" baseline (paper §IV): J2 off, descends after a uniform random delay (seeded).
