@@ -13,10 +13,14 @@ the NED heading rate at small tilt).
 
 Method.  The data are cut into segments (windows of flight with their own name, e.g. one step and the time
 until the next step); an axis uses only the segments in which its setpoint moved by at least ``min_step``
-(steps at the segment's start count).  Each segment has its own free initial velocity ``v0`` (the state the
-previous, unused, flight left), so the model of a segment starting at ``t0`` is::
+(steps at the segment's start count).  Contiguous used segments form a run, simulated as one piece; each run
+has its own free initial velocity ``v0`` (the state the previous, unused, flight left), so the model of a run
+starting at ``t0`` is::
 
     v(t) = v0·exp(−(t − t0)/τ) + K·s(t; τ, θ),   s = the unit-gain zero-state answer to v_sp(· − θ)
+
+(a step back to zero alone says nothing about K: from a free initial state its answer is a pure decay; inside a
+run its initial state is the model's own, so it does).
 
 s is simulated on a uniform grid of ``grid_step_s`` with the exact discretisation of the lag for an input held
 over one grid step, the input of a step being the mean of the delayed ZOH setpoint over it (exact integral of a
@@ -33,7 +37,7 @@ Fit quality: RMSE, R² (variance explained, 1 − SSE/SST over the samples used)
 setpoint steps (jumps ≥ ``min_step``) and the setpoint range used, the noise estimate, standard errors of K, τ, θ
 from the polish's Jacobian (they assume white residuals, so model error makes them optimistic), and a breakdown
 per segment: the pooled model's RMSE/R² on each segment and, where the segment alone has enough excitation, its
-own FOPDT.
+own FOPDT (its own v0; for a segment whose setpoint is held at zero, K is fixed to the pooled fit's).
 
 What a FOPDT averages.  A multicopter under PX4's velocity PID does not answer with one lag: with drag, the
 proportional part gives a fast rise to a fraction of the command and the integral part a slow creep to the
