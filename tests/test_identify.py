@@ -70,6 +70,12 @@ def test_synthetic_fopdt_recovered(gain, tau, theta, noise):
     assert fit.r2 > 0.99
     assert fit.n_steps == 6
     assert abs(fit.noise_std - noise) < 0.3 * noise
+    # fitting only the first 2 s after each step tells the same
+    short = fit_axis(AxisRecord("x", ts, us, t, y, (Segment("flight", 1.0, 36.0),)),
+                     FitSettings(response_window_s=2.0, per_segment=False, creep=False))
+    assert short.n_samples < 0.5 * fit.n_samples
+    assert abs(short.gain - gain) < 0.015 * gain and abs(short.time_constant_s - tau) < 0.04 * tau
+    assert abs(short.dead_time_s - theta) < 0.01
     # the flight is cut at each step; every piece alone tells the same answer
     assert len(fit.segments) == 6
     for s in fit.segments:

@@ -66,9 +66,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the fits and the config section as JSON")
     parser.add_argument("--axes", default=",".join(AXES),
                         help="axes to identify, comma separated (default: x,y,z,heading)")
-    parser.add_argument("--min-step", type=float, default=None, metavar="V",
-                        help="smallest setpoint change that counts as excitation, m/s (yaw: rad/s ×0.75); "
-                             "default 0.2 m/s, 0.15 rad/s")
+    parser.add_argument("--min-step", type=float, default=DEFAULT_MIN_STEP["x"], metavar="V",
+                        help="smallest velocity setpoint change that counts as excitation, m/s (default %(default)s)")
+    parser.add_argument("--min-yaw-step", type=float, default=DEFAULT_MIN_STEP["heading"], metavar="R",
+                        help="smallest yaw-rate setpoint change that counts as excitation, rad/s "
+                             "(default %(default)s)")
     parser.add_argument("--min-height-m", type=float, default=1.0,
                         help="step-response CSV: segments flown below this height above the start are not used")
     parser.add_argument("--max-dead-time-s", type=float, default=0.6, help="dead-time search range (default 0.6)")
@@ -361,9 +363,11 @@ def _jsonable(x):
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.window_s is not None and args.window_s <= 0:
-        print("identify: --window-s must be > 0", file=sys.stderr)
-        return 2
+    for name, v in (("--window-s", args.window_s), ("--min-step", args.min_step), ("--min-yaw-step", args.min_yaw_step),
+                    ("--max-dead-time-s", args.max_dead_time_s)):
+        if v is not None and not v > 0:
+            print(f"identify: {name} must be > 0", file=sys.stderr)
+            return 2
     axes = [a.strip() for a in args.axes.split(",") if a.strip()]
     bad = [a for a in axes if a not in AXES]
     if bad or not axes:
@@ -377,7 +381,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     settings = {}
     for a in (*AXES, "xy"):
-        step = DEFAULT_MIN_STEP[a] if args.min_step is None else args.min_step * (0.75 if a == "heading" else 1.0)
+        step = args.min_yaw_step if a == "heading" else args.min_step
         settings[a] = FitSettings(min_step=step, dead_time_max_s=args.max_dead_time_s, per_segment=not args.no_segments,
                                   response_window_s=args.window_s)
     records = {a: r for a, r in records.items() if a in axes}

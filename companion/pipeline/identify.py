@@ -48,8 +48,8 @@ two-part model ``K·e^{−θs}[(1 − c)/(τ_f s + 1) + c/(τ_c s + 1)]`` (same 
 share c) and reports τ_f, τ_c, c, and its RMSE (:class:`CreepFit`); no config key uses it.
 
 Refusals (:class:`NotIdentifiable`, with a message saying what to fly): no segment in which the setpoint moved
-by ``min_step``, too few samples or seconds, a measured answer buried in the noise, or a fit that explains less
-than ``min_r2`` of the variance.
+by ``min_step``, too few samples or seconds, a measured answer buried in the noise, a time constant or dead time
+that runs to its search bound, or a fit that explains less than ``min_r2`` of the variance.
 
 Pure: numpy and scipy only, no I/O, no clock; timestamps come in as arguments.
 """
@@ -180,19 +180,19 @@ class AxisFit:
 class FitSettings:
     """Search ranges and acceptance limits of :func:`fit_axis` (s, axis units)."""
 
-    min_step: float = 0.2
-    dead_time_max_s: float = 0.6
-    dead_time_grid_step_s: float = 0.02
-    time_constant_min_s: float = 0.02
+    min_step: float = 0.2                 # smallest setpoint change that is excitation (axis unit)
+    dead_time_max_s: float = 0.6          # θ searched on [0, dead_time_max_s] ...
+    dead_time_grid_step_s: float = 0.02   # ... on this grid, then refined continuously
+    time_constant_min_s: float = 0.02     # τ search range
     time_constant_max_s: float = 10.0
-    grid_step_s: float = 0.002
-    min_segment_s: float = 1.0
-    response_window_s: float | None = None
-    min_samples: int = 40
-    min_duration_s: float = 2.0
-    min_r2: float = 0.8
-    per_segment: bool = True
-    creep: bool = True
+    grid_step_s: float = 0.002            # simulation grid
+    min_segment_s: float = 1.0            # shorter pieces of flight are not used
+    response_window_s: float | None = None  # fit only this long after each piece's start (None: all of it)
+    min_samples: int = 40                 # refuse below this many samples ...
+    min_duration_s: float = 2.0           # ... or seconds of excited flight
+    min_r2: float = 0.8                   # refuse a fit that explains less of the variance
+    per_segment: bool = True              # also fit each piece alone (the breakdown)
+    creep: bool = True                    # also fit the two-part model (information)
 
 
 # ---------------------------------------------------------------------------------------------------- the model
