@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import math
 from pathlib import Path
@@ -15,7 +14,7 @@ import yaml
 from companion import cli
 from companion.core import RECORD_COLUMNS
 from companion.pipeline.identify import (
-    AxisFit, AxisRecord, FitSettings, NotIdentifiable, Segment, fit_axis, identify,
+    AxisRecord, FitSettings, NotIdentifiable, Segment, fit_axis, identify,
 )
 from companion.schema.mpc import MpcConfig
 

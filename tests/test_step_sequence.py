@@ -3,11 +3,9 @@ flown through it."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
-import pytest
 
 from companion.pipeline.identify import AxisRecord, Segment, fit_axis
 from companion.pipeline.step_sequence import Step, StepSequence, commanded_displacement, setpoint_at
