@@ -239,7 +239,7 @@ class Daemon:
         await self.ap.request_rates()
         rates = await self.ap.measure_rates(self.cfg.autopilot.rate_measure_s)
         params = await self.ap.read_params(AUDIT_PARAMS)
-        self.audit = audit_parameters(params, rates, self.cfg.safety)
+        self.audit = audit_parameters(params, rates, self.cfg.safety, rc_present=getattr(self.ap, "rc_present", None))
         for f in self.audit.findings:
             self.event(f"preflight audit: {f}")
         if not self.audit.ok:

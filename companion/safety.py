@@ -9,8 +9,10 @@ Pure, synchronous pieces used by the per-tick core (:mod:`companion.core`):
 - :func:`battery_level` — ``ok`` / ``reserve`` / ``critical`` from the remaining charge fraction.
 - :class:`OffboardWatch` — the pilot or PX4 leaving OFFBOARD: stand down at once (latched), never re-engage
   without a new command.
-- :func:`audit_parameters` — preflight audit of FC parameters and measured stream rates: findings with severity
-  ``refuse`` or ``warn``.
+- :func:`predict_failsafes` — the action PX4 will take on offboard loss, RC loss and data-link loss, resolved
+  through PX4's own failsafe chain (RC present or not).
+- :func:`audit_parameters` — preflight audit of FC parameters, the predicted failsafes and measured stream rates:
+  findings with severity ``refuse`` or ``warn``, in words a pilot understands.
 
 And one thread-based piece the real-time orchestrator owns:
 
@@ -163,10 +165,144 @@ class OffboardWatch:
 
 
 # ---------------------------------------------------------------- preflight parameter audit
+#
+# PX4's failsafe chain, as its commander resolves it (src/modules/commander/failsafe/failsafe.cpp and framework.cpp,
+# PX4 main 2026; read with the search tool, modelled here, not copied):
+#
+# - Offboard loss (no SET_POSITION_TARGET_* for COM_OF_LOSS_T while in OFFBOARD) is a *mode fallback*
+#   (Failsafe::checkModeFallback): COM_OBL_RC_ACT gives the action; the manual modes it can name (0 Position,
+#   1 Altitude, 2 Stabilized) need manual control (RC or a MAVLink joystick): with none present the action becomes
+#   NAV_RCL_ACT's (Disabled → no action at all: PX4 stays in OFFBOARD on the last setpoint).  A mode fallback allows
+#   user takeover at once, so it is not delayed by COM_FAIL_ACT_T: it acts COM_OF_LOSS_T after the last setpoint.
+# - Manual-control (RC) loss (no input for COM_RC_LOSS_T) → NAV_RCL_ACT, unless COM_RC_IN_MODE is 4 (no manual
+#   control), the current mode is excepted by COM_RCL_EXCEPT (bit 0 Mission, bit 1 Hold/auto modes, bit 2
+#   Offboard), or there was no manual control at arming (then RC is optional until it has been seen once).
+# - Data-link (GCS) loss (no ground-station HEARTBEAT for COM_DL_LOSS_T; a companion's heartbeat is not a GCS) →
+#   NAV_DLL_ACT (0 Disabled), only when armed, not while landing, unless excepted by COM_DLL_EXCEPT (same bits).
+# - RC and data-link loss actions are "Auto" takeover actions: when COM_FAIL_ACT_T > 0.1 s, Return/Land are preceded
+#   by Hold for COM_FAIL_ACT_T (Hold, Disarm and Terminate are never delayed).
+# - An action whose mode cannot run falls through Position → Altitude → Stabilized → Hold → Return → Land → Descend
+#   → Terminate (framework.cpp getSelectedAction); Return needs a home position and a global position estimate.
 
-# COM_OBL_RC_ACT (PX4): action when offboard is lost and RC is available.
-OBL_RC_ACT_NAMES = {0: "Position", 1: "Altitude", 2: "Manual", 3: "Return", 4: "Land", 5: "Hold", 6: "Terminate",
+# COM_OBL_RC_ACT: offboard-loss action.
+OBL_RC_ACT_NAMES = {0: "Position", 1: "Altitude", 2: "Stabilized", 3: "Return", 4: "Land", 5: "Hold", 6: "Terminate",
                     7: "Disarm"}
+# NAV_RCL_ACT / NAV_DLL_ACT: link-loss action (7 exists for NAV_RCL_ACT only: Hold as a plain mode switch).
+LINK_LOSS_ACT_NAMES = {0: "none", 1: "Hold", 2: "Return", 3: "Land", 5: "Terminate", 6: "Disarm", 7: "none"}
+EXCEPT_OFFBOARD_BIT = 4
+RC_IN_MODE_DISABLED = 4
+
+# What each final action does, in a pilot's words, and the audit's verdict at sea.
+ACTION_WORDS: dict[str, tuple[str, str]] = {
+    "Position": ("ok", "Position mode: the pilot flies it with the sticks (centred sticks hold position)"),
+    "Altitude": ("ok", "Altitude mode: the pilot flies it; it drifts with the wind unless the pilot holds it"),
+    "Stabilized": ("warn", "Stabilized mode: the pilot must fly it by hand at once (no position or altitude hold)"),
+    "Hold": ("ok", "Hold: hovers where it is until someone takes over (or the battery failsafe acts)"),
+    "Return": ("refuse", "Return: flies to the launch point and lands there, which at sea is water (the boat has "
+                         "moved on)"),
+    "Land": ("warn", "Land: descends where it is, into the water unless it is still above the deck"),
+    "Terminate": ("refuse", "Terminate: motors off, the vehicle falls"),
+    "Disarm": ("refuse", "Disarm: motors off, the vehicle falls"),
+    "stale": ("refuse", "no failsafe at all: PX4 stays in OFFBOARD flying the last setpoint"),
+    "none": ("ok", "no action"),
+}
+
+
+@dataclass(frozen=True)
+class FailsafePrediction:
+    """What PX4 will do on one link loss, with or without RC.
+
+    ``trigger``: ``offboard``, ``rc`` or ``datalink``; ``rc_present``: manual control (RC or joystick) present at
+    arming and at the loss; ``action``: a key of :data:`ACTION_WORDS`; ``delay_s``: Hold before the action
+    (COM_FAIL_ACT_T); ``after_s``: how long after the link stopped the loss is declared; ``chain``: the steps of the
+    resolution in words; ``verdict``: ``ok``/``warn``/``refuse``."""
+
+    trigger: Literal["offboard", "rc", "datalink"]
+    rc_present: bool
+    action: str
+    delay_s: float
+    after_s: float | None
+    chain: tuple[str, ...]
+    verdict: Literal["ok", "warn", "refuse"]
+
+    def words(self) -> str:
+        what = {"offboard": "offboard loss", "rc": "RC loss", "datalink": "data-link loss"}[self.trigger]
+        steps = " → ".join((what,) + self.chain)
+        hold = f" (after Hold for {self.delay_s:g} s)" if self.delay_s > 0 else ""
+        return f"{steps}{hold}: {ACTION_WORDS[self.action][1]}"
+
+
+def _int(params: dict, name: str) -> int | None:
+    v = params.get(name)
+    return None if v is None or not math.isfinite(float(v)) else int(round(float(v)))
+
+
+def _link_action(value: int) -> str:
+    return {1: "Hold", 2: "Return", 3: "Land", 5: "Terminate", 6: "Disarm"}.get(value, "none")
+
+
+def _delay(action: str, params: dict) -> float:
+    t = params.get("COM_FAIL_ACT_T")
+    t = 0.0 if t is None or not math.isfinite(float(t)) else float(t)
+    return t if t > 0.1 and action in ("Return", "Land") else 0.0
+
+
+def predict_failsafes(params: dict[str, float | None], rc_present: bool) -> list[FailsafePrediction]:
+    """Resolve PX4's action on offboard loss, RC loss and data-link loss while the daemon flies in OFFBOARD
+    (see the comment above for the rules and their source).  Raises KeyError naming the first parameter the
+    resolution needs but ``params`` lacks."""
+    def need(name: str) -> int:
+        v = _int(params, name)
+        if v is None:
+            raise KeyError(name)
+        return v
+
+    out: list[FailsafePrediction] = []
+    # offboard loss
+    obl = need("COM_OBL_RC_ACT")
+    first = OBL_RC_ACT_NAMES.get(obl, "Position")  # unknown values take PX4's switch default (Position)
+    chain = [f"COM_OBL_RC_ACT {obl} ({first})"]
+    action = first
+    if first in ("Position", "Altitude", "Stabilized") and not rc_present:
+        rcl = need("NAV_RCL_ACT")
+        action = _link_action(rcl)
+        chain.append(f"{first} is impossible without RC")
+        chain.append(f"falls through to NAV_RCL_ACT {rcl} ({LINK_LOSS_ACT_NAMES.get(rcl, 'none')})")
+        if action == "none":
+            action = "stale"
+    t_loss = params.get("COM_OF_LOSS_T")
+    out.append(FailsafePrediction("offboard", rc_present, action, 0.0, t_loss, tuple(chain),
+                                  ACTION_WORDS[action][0]))
+    # RC loss
+    rcl = need("NAV_RCL_ACT")
+    rc_in = need("COM_RC_IN_MODE")
+    exc = need("COM_RCL_EXCEPT")
+    if not rc_present:
+        chain, action = ("no RC at arming: RC is optional until it has been seen once",), "none"
+    elif rc_in == RC_IN_MODE_DISABLED:
+        chain, action = ("COM_RC_IN_MODE 4: manual control disabled",), "none"
+    elif exc & EXCEPT_OFFBOARD_BIT:
+        chain, action = (f"COM_RCL_EXCEPT {exc}: ignored in OFFBOARD",), "none"
+    elif rcl == 7:
+        chain, action = ("NAV_RCL_ACT 7 (Hold as a mode switch)",), "Hold"
+    else:
+        action = _link_action(rcl)
+        chain = (f"NAV_RCL_ACT {rcl} ({LINK_LOSS_ACT_NAMES.get(rcl, 'none')})",)
+    out.append(FailsafePrediction("rc", rc_present, action, _delay(action, params), params.get("COM_RC_LOSS_T"),
+                                  chain, ACTION_WORDS[action][0]))
+    # data-link loss
+    dll = need("NAV_DLL_ACT")
+    dexc = _int(params, "COM_DLL_EXCEPT") or 0
+    if dll == 0:
+        chain, action = ("NAV_DLL_ACT 0 (disabled)",), "none"
+    elif dexc & EXCEPT_OFFBOARD_BIT:
+        chain, action = (f"COM_DLL_EXCEPT {dexc}: ignored in OFFBOARD",), "none"
+    else:
+        action = _link_action(dll)
+        chain = (f"NAV_DLL_ACT {dll} ({LINK_LOSS_ACT_NAMES.get(dll, 'none')})",)
+    out.append(FailsafePrediction("datalink", rc_present, action, _delay(action, params), params.get("COM_DL_LOSS_T"),
+                                  chain, ACTION_WORDS[action][0]))
+    return out
 
 
 @dataclass(frozen=True)
@@ -200,14 +336,24 @@ class AuditResult:
         return not self.refusals or self.policy == "warn"
 
 
-def audit_parameters(params: dict[str, float | None], rates_hz: dict[str, float], cfg: SafetyConfig) -> AuditResult:
+FIXES = {
+    "offboard": "set COM_OBL_RC_ACT 5 (Hold)",
+    "rc": "set NAV_RCL_ACT 1 (Hold) or COM_RCL_EXCEPT bit 2 (4: ignore RC loss in OFFBOARD)",
+    "datalink": "set NAV_DLL_ACT 0 (disabled) or 1 (Hold), or COM_DLL_EXCEPT bit 2 (4)",
+}
+
+
+def audit_parameters(params: dict[str, float | None], rates_hz: dict[str, float], cfg: SafetyConfig,
+                     rc_present: bool | None = None) -> AuditResult:
     """Audit FC parameters and the measured telemetry stream rates before the mission.
 
     - ``COM_OF_LOSS_T`` (s): offboard-loss timeout; missing or above offboard_loss_timeout_max_s → refuse
       (the vehicle would keep flying our last velocity that long), 0 → refuse.
-    - ``COM_OBL_RC_ACT``: offboard-loss action.  Return (3) is wrong at sea — the launch point is where the boat
-      *was* — refuse; Terminate (6) and Disarm (7) drop the vehicle → refuse; Land (4) lands in the water if the
-      boat has moved → warn; Position/Altitude/Manual (0-2) hand to the pilot → ok; Hold (5) → ok.
+    - The failsafe chain (:func:`predict_failsafes`) for offboard loss, RC loss and data-link loss, resolved for
+      ``rc_present`` (SYS_STATUS reports an RC receiver; None = unknown: both cases are binding).  Each predicted
+      action gets the verdict of :data:`ACTION_WORDS` (Return, Terminate, Disarm, staying in OFFBOARD → refuse; Land,
+      Stabilized → warn).  The case the vehicle is not in (RC connected later, or lost before arming) is reported
+      too, a refusal there only as a warning.  A parameter the chain needs that cannot be read → refuse.
     - ``COM_RC_OVERRIDE``: bit 1 (value 2) lets stick movement take over in offboard; unset → warn (the pilot then
       needs the mode switch to take over).
     - Stream rates (Hz): ``position``, ``attitude``, ``landed_state`` below their minimum → refuse (the controller
@@ -223,26 +369,25 @@ def audit_parameters(params: dict[str, float | None], rates_hz: dict[str, float]
                                      "stops flying a stale setpoint quickly"))
     else:
         findings.append(AuditFinding("ok", "COM_OF_LOSS_T", f"{t:g} s"))
-    a = params.get("COM_OBL_RC_ACT")
-    if a is None:
-        findings.append(AuditFinding("refuse", "COM_OBL_RC_ACT", "could not be read from the FC"))
-    else:
-        ai = int(round(a))
-        name = OBL_RC_ACT_NAMES.get(ai, f"unknown ({ai})")
-        if ai == 3:
-            findings.append(AuditFinding("refuse", "COM_OBL_RC_ACT",
-                                         "3 (Return): wrong at sea — Return flies to where the boat used to be; "
-                                         "set 5 (Hold) or 0 (Position)"))
-        elif ai in (6, 7):
-            findings.append(AuditFinding("refuse", "COM_OBL_RC_ACT", f"{ai} ({name}) drops the vehicle on offboard loss"))
-        elif ai == 4:
-            findings.append(AuditFinding("warn", "COM_OBL_RC_ACT",
-                                         "4 (Land): lands where the vehicle is, in the water if the boat moved; "
-                                         "prefer 5 (Hold)"))
-        elif ai in OBL_RC_ACT_NAMES:
-            findings.append(AuditFinding("ok", "COM_OBL_RC_ACT", f"{ai} ({name})"))
-        else:
-            findings.append(AuditFinding("refuse", "COM_OBL_RC_ACT", f"unknown value {ai}"))
+    cases = (True, False) if rc_present is None else (rc_present, not rc_present)
+    for i, rc in enumerate(cases):
+        binding = i == 0 or rc_present is None
+        label = ("with RC" if rc else "without RC") + ("" if binding else " (not the case now)")
+        try:
+            preds = predict_failsafes(params, rc)
+        except KeyError as exc:
+            findings.append(AuditFinding("refuse", f"failsafe {label}",
+                                         f"{exc.args[0]} could not be read from the FC: the failsafe PX4 will take "
+                                         "is unknown"))
+            continue
+        for p in preds:
+            if p.trigger == "datalink" and not binding:
+                continue  # the data-link chain does not depend on RC: reported once
+            sev = p.verdict if binding or p.verdict != "refuse" else "warn"
+            msg = p.words()
+            if p.verdict != "ok":
+                msg += f" — {FIXES[p.trigger]}"
+            findings.append(AuditFinding(sev, f"failsafe.{p.trigger} {label}", msg))
     o = params.get("COM_RC_OVERRIDE")
     if o is None:
         findings.append(AuditFinding("warn", "COM_RC_OVERRIDE", "could not be read from the FC"))

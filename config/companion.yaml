@@ -192,7 +192,6 @@ autopilot:
   connect_timeout_s: 30.0
   healthy_timeout_s: 30.0
   command_timeout_s: 3.0
-  heartbeat_rate_hz: 10.0
   position_rate_hz: 50.0
   attitude_rate_hz: 50.0
   landed_state_rate_hz: 10.0

@@ -348,6 +348,8 @@ class Px4Endpoint:
         t = w.t_s
         if kind == "HEARTBEAT":
             link.peer_heartbeat_t = t
+            if msg.type == mavlink.MAV_TYPE_GCS:
+                w.autopilot.on_gcs_heartbeat(t)   # the data link (NAV_DLL_ACT) counts ground stations only
             return
         if kind == "BAD_DATA":
             return
@@ -405,7 +407,7 @@ class Px4Endpoint:
         """MANUAL_CONTROL (joystick over the GCS link): RC becomes available; a stick moved by more than 30 %
         overrides OFFBOARD (COM_RC_OVERRIDE bit 1) or an auto mode (bit 0) into POSCTL, as PX4's RC override."""
         ap = self.world.autopilot
-        ap.rc_available = True
+        ap.on_joystick(self.world.t_s)
         moved = max(abs(msg.x), abs(msg.y), abs(msg.r), abs(msg.z - 500) * 2) > 300
         bits = int(ap.p("COM_RC_OVERRIDE"))
         auto = ap.mode in ("TAKEOFF", "HOLD", "MISSION", "RTL", "LAND", "PRECLAND")
@@ -429,7 +431,9 @@ class Px4Endpoint:
         t = w.t_s
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = ID_TO_NAME.get(int(p[0]))
-            if name is None or name in ("AUTOPILOT_VERSION", "STATUSTEXT", "TIMESYNC"):
+            if name == "HEARTBEAT":
+                result = mavlink.MAV_RESULT_DENIED   # PX4 sends HEARTBEAT at a fixed 1 Hz
+            elif name is None or name in ("AUTOPILOT_VERSION", "STATUSTEXT", "TIMESYNC"):
                 result = mavlink.MAV_RESULT_UNSUPPORTED
             else:
                 link.set_interval(name, p[1])

@@ -147,7 +147,7 @@ class LinkConfig:
     latency_s: float = 0.0
 
 
-EVENT_TYPES = ("pilot_takeover", "battery_low", "link_loss", "packet_loss", "latency", "tag_occlusion")
+EVENT_TYPES = ("pilot_takeover", "battery_low", "link_loss", "packet_loss", "latency", "tag_occlusion", "rc_loss")
 
 
 @dataclass(frozen=True)
@@ -156,6 +156,7 @@ class EventConfig:
 
     - ``pilot_takeover``: the pilot flips the mode switch to ``mode`` (default POSCTL); RC becomes available.
     - ``battery_low``: the battery jumps to ``remaining`` (fraction).
+    - ``rc_loss``: the RC link is lost (PX4's manual-control loss: NAV_RCL_ACT, see sitl.vehicle).
     - ``link_loss``: no MAVLink traffic either way for ``duration_s``.
     - ``packet_loss``: drop ``fraction`` of the packets for ``duration_s``.
     - ``latency``: add ``latency_s`` one-way for ``duration_s``.

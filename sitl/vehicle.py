@@ -8,10 +8,22 @@ What it mimics (DESIGN.md §6, PX4 v1.14+/main behaviour as a companion computer
   TAKEOFF 2 / LOITER 3 (“Hold”) / MISSION 4 / RTL 5 / LAND 6 / PRECLAND 9, ACRO 5, OFFBOARD 6, STABILIZED 7).
   The boot mode is Hold.  Pilot modes (POSCTL, ALTCTL, MANUAL, STABILIZED) need RC (available only after a
   ``pilot_takeover`` event) and fly as position hold with centred sticks.
-- OFFBOARD is accepted only after a setpoint stream at > 2 Hz (no gap > 0.5 s) has lasted
-  ``OFFBOARD_PRESTREAM_S`` (≈1 s); in OFFBOARD a gap longer than ``COM_OF_LOSS_T`` is an offboard loss: the
-  vehicle holds for ``COM_FAIL_ACT_T`` and then applies ``COM_OBL_RC_ACT`` (0 Position, 1 Altitude, 2 Manual
-  — without RC these fall back to Return, as PX4 does —, 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm).
+- OFFBOARD entry, as PX4's commander decides it (HealthAndArmingChecks offboardCheck: the offboard signal is
+  available while the last offboard setpoint is younger than ``COM_OF_LOSS_T``): one valid setpoint received before
+  the mode request is enough — MAVSDK's own pattern (set a setpoint, then ``offboard.start()`` at once) works, as on
+  a real PX4.  No setpoint, or none for ``COM_OF_LOSS_T`` → DENIED "no offboard signal".
+- The failsafe chain as PX4's commander resolves it (failsafe.cpp / framework.cpp; the same chain as
+  ``companion.safety.predict_failsafes``, documented in docs/failsafes.md):
+
+  * offboard loss (in OFFBOARD, no setpoint for ``COM_OF_LOSS_T``) is a mode fallback, acted on at once (no
+    ``COM_FAIL_ACT_T`` hold): ``COM_OBL_RC_ACT`` 0 Position, 1 Altitude, 2 Stabilized (these need manual control:
+    without RC the action becomes ``NAV_RCL_ACT``'s — 0/7: no failsafe, the vehicle stays in OFFBOARD on the last
+    setpoint), 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm;
+  * RC loss (``rc_loss`` event, RC seen since arming, ``COM_RC_IN_MODE`` ≠ 4, mode not excepted by
+    ``COM_RCL_EXCEPT``) → ``NAV_RCL_ACT`` (1 Hold, 2 Return, 3 Land, 5 Terminate, 6 Disarm, 7 Hold without failsafe);
+  * data-link loss (a ground station's HEARTBEAT, once seen, missing for ``COM_DL_LOSS_T`` while armed, not while
+    landing, mode not excepted by ``COM_DLL_EXCEPT``) → ``NAV_DLL_ACT`` (0 disabled, else as NAV_RCL_ACT);
+  * RC and data-link Return/Land are preceded by Hold for ``COM_FAIL_ACT_T`` (when > 0.1 s).
 - ``SET_POSITION_TARGET_LOCAL_NED`` in LOCAL_NED (1), LOCAL_OFFSET_NED (7), BODY_NED (8) and BODY_OFFSET_NED
   (9; body frames rotate by the current yaw only); type-mask bits (set = ignore) 1..4 position, 8..32 velocity,
   64..256 acceleration (feed-forward), 1024 yaw, 2048 yaw rate — e.g. 0x05C7 = velocity + yaw rate, 0x09C7 =
@@ -44,16 +56,21 @@ MODES: dict[str, tuple[int, int]] = {
     "RTL": (4, 5), "LAND": (4, 6), "PRECLAND": (4, 9), "ACRO": (5, 0), "OFFBOARD": (6, 0), "STABILIZED": (7, 0),
 }
 PILOT_MODES = ("MANUAL", "ALTCTL", "POSCTL", "STABILIZED", "ACRO")
-OFFBOARD_PRESTREAM_S = 1.0
-STREAM_MAX_GAP_S = 0.5  # > 2 Hz
+AUTO_MODES = ("TAKEOFF", "HOLD", "MISSION", "RTL", "LAND", "PRECLAND")
+STREAM_MAX_GAP_S = 0.5  # a gap that restarts the stream count (stream_start_s), for tools and tests
+# COM_OBL_RC_ACT → mode (None: needs manual control); NAV_RCL_ACT / NAV_DLL_ACT → action
+OBL_ACTION = {0: "POSCTL", 1: "ALTCTL", 2: "STABILIZED", 3: "RTL", 4: "LAND", 5: "HOLD", 6: "TERMINATE", 7: "DISARM"}
+LINK_ACTION = {1: "HOLD", 2: "RTL", 3: "LAND", 5: "TERMINATE", 6: "DISARM"}
+EXCEPT_BITS = {"MISSION": 1, "TAKEOFF": 2, "HOLD": 2, "RTL": 2, "LAND": 2, "PRECLAND": 2, "OFFBOARD": 4}
 
 INT32, REAL32 = 6, 9  # MAV_PARAM_TYPE
 # name: (default, type).  PX4 defaults except where noted in the module docstring.
 DEFAULT_PARAMS: dict[str, tuple[float, int]] = {
     "COM_OF_LOSS_T": (1.0, REAL32), "COM_OBL_RC_ACT": (0, INT32), "COM_RC_OVERRIDE": (1, INT32),
-    "COM_FAIL_ACT_T": (2.0, REAL32), "COM_DISARM_LAND": (2.0, REAL32), "COM_DISARM_PRFLT": (10.0, REAL32),
+    "COM_FAIL_ACT_T": (5.0, REAL32), "COM_DISARM_LAND": (2.0, REAL32), "COM_DISARM_PRFLT": (10.0, REAL32),
     "COM_LOW_BAT_ACT": (0, INT32), "COM_RCL_EXCEPT": (0, INT32), "COM_ARM_WO_GPS": (1, INT32),
-    "NAV_DLL_ACT": (0, INT32), "NAV_RCL_ACT": (2, INT32),
+    "NAV_DLL_ACT": (0, INT32), "NAV_RCL_ACT": (2, INT32), "COM_DLL_EXCEPT": (0, INT32), "COM_RC_IN_MODE": (3, INT32),
+    "COM_DL_LOSS_T": (10.0, REAL32), "COM_RC_LOSS_T": (0.5, REAL32),
     "BAT_LOW_THR": (0.15, REAL32), "BAT_CRIT_THR": (0.07, REAL32), "BAT_EMERGEN_THR": (0.05, REAL32),
     "MIS_TAKEOFF_ALT": (2.5, REAL32), "MPC_TKO_SPEED": (1.5, REAL32), "MPC_LAND_SPEED": (0.7, REAL32),
     "MPC_XY_CRUISE": (5.0, REAL32), "MPC_XY_VEL_MAX": (12.0, REAL32), "MPC_Z_VEL_MAX_UP": (3.0, REAL32),
@@ -123,6 +140,10 @@ class Autopilot:
         self.armed = False
         self.mode = "HOLD"
         self.rc_available = False
+        self._rc_optional = True        # no manual control at arming: RC loss is no failsafe until RC is seen
+        self.gcs_heartbeat_s: float | None = None
+        self._dl_latched = False        # data-link loss acted on; cleared when a GCS heartbeat returns
+        self.joystick_s: float | None = None  # last MANUAL_CONTROL (MAVLink joystick) time
         self.landed = True
         self.battery_remaining = 1.0
         self.messages: list[tuple[int, str]] = []   # (MAV_SEVERITY, text) for STATUSTEXT, drained by the endpoint
@@ -201,11 +222,61 @@ class Autopilot:
             self._rtl_phase = "climb"
 
     def stream_ok(self, t_s: float) -> bool:
-        """An offboard setpoint stream at > 2 Hz has lasted about a second (the OFFBOARD entry condition)."""
-        if self.stream_start_s is None or self.last_setpoint_s is None:
-            return False
-        return (t_s - self.last_setpoint_s) <= STREAM_MAX_GAP_S and \
-            (t_s - self.stream_start_s) >= OFFBOARD_PRESTREAM_S - 0.05
+        """The offboard signal is available: the last valid setpoint is younger than COM_OF_LOSS_T (PX4's
+        offboardCheck; this is both the OFFBOARD entry condition and, in OFFBOARD, the loss condition)."""
+        return self.last_setpoint_s is not None and (t_s - self.last_setpoint_s) <= self.p("COM_OF_LOSS_T")
+
+    def set_rc(self, t_s: float, available: bool) -> None:
+        """Manual control (RC or joystick) appears or disappears; losing it may be a failsafe (NAV_RCL_ACT)."""
+        was = self.rc_available
+        self.rc_available = bool(available)
+        if available:
+            self._rc_optional = False
+            return
+        if not was or not self.armed or self.landed or self._rc_optional:
+            return
+        if int(self.p("COM_RC_IN_MODE")) == 4 or int(self.p("COM_RCL_EXCEPT")) & EXCEPT_BITS.get(self.mode, 0):
+            return
+        act = int(self.p("NAV_RCL_ACT"))
+        self.say("Manual control lost", 3)
+        if act == 7:
+            self._set_mode(t_s, "HOLD")
+        elif act in LINK_ACTION:
+            self._start_failsafe(t_s, "rc_loss", LINK_ACTION[act], delayable=True)
+
+    def on_gcs_heartbeat(self, t_s: float) -> None:
+        """A ground station's HEARTBEAT (MAV_TYPE_GCS) arrived: the data link is up."""
+        self.gcs_heartbeat_s = t_s
+        self._dl_latched = False   # the condition cleared; the action taken stays until a mode change
+
+    def on_joystick(self, t_s: float) -> None:
+        """MANUAL_CONTROL from a MAVLink joystick: manual control present, lost after COM_RC_LOSS_T without it."""
+        self.joystick_s = t_s
+        if not self.rc_available:
+            self.set_rc(t_s, True)
+
+    def _start_failsafe(self, t_s: float, cause: str, action: str, delayable: bool) -> None:
+        """Take a failsafe action now, or (RC/data-link Return and Land) after Hold for COM_FAIL_ACT_T."""
+        self.failsafe = cause
+        self.say(f"Failsafe activated: {cause.replace('_', ' ')}", 3)
+        delay = float(self.p("COM_FAIL_ACT_T"))
+        if delayable and delay > 0.1 and action in ("RTL", "LAND"):
+            self._set_mode(t_s, "HOLD")
+            self._failsafe_action = action
+            self._failsafe_action_at = t_s + delay
+            return
+        self._failsafe_action, self._failsafe_action_at = None, None
+        self._apply_failsafe_action(t_s, action)
+
+    def _apply_failsafe_action(self, t_s: float, action: str) -> None:
+        if action == "TERMINATE":
+            self.disarm(t_s, force=True, reason="flight termination")
+        elif action == "DISARM":
+            self.disarm(t_s, force=True, reason="failsafe")
+        elif action == "STAY":
+            pass
+        else:
+            self._set_mode(t_s, action)
 
     # ------------------------------------------------------------------------------------------------ inputs
     def request_mode(self, t_s: float, mode: str, source: str = "mavlink") -> int:
@@ -213,7 +284,7 @@ class Autopilot:
         if mode not in MODES:
             return UNSUPPORTED
         if source == "rc":
-            self.rc_available = True
+            self.set_rc(t_s, True)
             self._clear_failsafe()
             self._set_mode(t_s, mode)
             return ACCEPTED
@@ -245,6 +316,10 @@ class Autopilot:
         if self.armed:
             return ACCEPTED
         if not force:
+            if int(self.p("NAV_DLL_ACT")) > 0 and (self.gcs_heartbeat_s is None
+                                                   or t_s - self.gcs_heartbeat_s > self.p("COM_DL_LOSS_T")):
+                self.say("Arming denied: no connection to the ground control station", 4)
+                return DENIED
             if not self.landed:
                 self.say("Arming denied: vehicle in air", 4)
                 return DENIED
@@ -257,6 +332,7 @@ class Autopilot:
             if self.mode == "OFFBOARD" and not self.stream_ok(t_s):
                 return DENIED
         self.armed = True
+        self._rc_optional = not self.rc_available
         self._armed_at = t_s
         self._airborne_since_arm = False
         self.say("Armed")
@@ -347,6 +423,8 @@ class Autopilot:
             self.stream_start_s = t_s
         self.last_setpoint_s = t_s
         self.setpoints_received += 1
+        if self.failsafe == "offboard_loss" and self.mode == "OFFBOARD":
+            self.failsafe = None   # signal back while PX4 stayed in OFFBOARD (no failsafe action was configured)
         return True
 
     def set_battery(self, remaining: float) -> None:
@@ -371,27 +449,28 @@ class Autopilot:
         return g
 
     def _check_offboard(self, t: float) -> None:
-        if self.mode == "OFFBOARD" and self.failsafe is None:
-            if self.last_setpoint_s is None or t - self.last_setpoint_s > self.p("COM_OF_LOSS_T"):
-                self.failsafe = "offboard_loss"
-                self.say("Failsafe: no offboard signal", 3)
-                act = int(self.p("COM_OBL_RC_ACT"))
-                action = {0: "POSCTL", 1: "ALTCTL", 2: "MANUAL", 3: "RTL", 4: "LAND", 5: "HOLD", 6: "TERMINATE",
-                          7: "DISARM"}.get(act, "HOLD")
-                if action in PILOT_MODES and not self.rc_available:
-                    action = "RTL"
-                self._set_mode(t, "HOLD")
-                self._failsafe_action = action
-                self._failsafe_action_at = t + max(0.0, self.p("COM_FAIL_ACT_T"))
+        if self.mode == "OFFBOARD" and self.failsafe is None and not self.stream_ok(t):
+            self.say("Failsafe: no offboard signal", 3)
+            action = OBL_ACTION.get(int(self.p("COM_OBL_RC_ACT")), "POSCTL")
+            if action in PILOT_MODES and not self.rc_available:
+                rcl = int(self.p("NAV_RCL_ACT"))
+                action = LINK_ACTION.get(rcl, "STAY")   # Disabled / 7: no failsafe, OFFBOARD on the last setpoint
+            self._start_failsafe(t, "offboard_loss", action, delayable=False)
+        if self.joystick_s is not None and self.rc_available and t - self.joystick_s > self.p("COM_RC_LOSS_T"):
+            self.joystick_s = None
+            self.set_rc(t, False)
+        if (self.armed and not self._dl_latched and self.gcs_heartbeat_s is not None
+                and t - self.gcs_heartbeat_s > self.p("COM_DL_LOSS_T")):
+            dll = int(self.p("NAV_DLL_ACT"))
+            excepted = int(self.p("COM_DLL_EXCEPT")) & EXCEPT_BITS.get(self.mode, 0)
+            self._dl_latched = True
+            if dll in LINK_ACTION and not excepted and self.mode not in ("LAND", "PRECLAND"):
+                self.say("No connection to the ground control station", 3)
+                self._start_failsafe(t, "datalink_loss", LINK_ACTION[dll], delayable=True)
         if self._failsafe_action_at is not None and t >= self._failsafe_action_at:
             action = self._failsafe_action
             self._failsafe_action_at = None
-            if action == "TERMINATE":
-                self.disarm(t, force=True, reason="flight termination")
-            elif action == "DISARM":
-                self.disarm(t, force=True, reason="offboard loss")
-            elif action != "HOLD":
-                self._set_mode(t, action)
+            self._apply_failsafe_action(t, action)
 
     def _check_battery(self, t: float) -> None:
         r = self.battery_remaining

@@ -276,6 +276,8 @@ class World:
         if ev.type == "pilot_takeover":
             self.autopilot.request_mode(t, ev.mode, source="rc")
             self.autopilot.say("Pilot took over (mode switch)", 4)
+        elif ev.type == "rc_loss":
+            self.autopilot.set_rc(t, False)
         elif ev.type == "battery_low":
             self.battery.set_remaining(ev.remaining)
             self.autopilot.battery_remaining = self.battery.remaining

@@ -7,12 +7,13 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from companion.adapters.autopilot import FakeAutopilot
 from companion.messages import Setpoint
 from companion.safety import (
-    Deadman, OffboardWatch, audit_parameters, battery_level, box_excess_m, box_filter, limit_setpoint,
+    Deadman, OffboardWatch, audit_parameters, battery_level, box_excess_m, box_filter, limit_setpoint, predict_failsafes,
 )
 from companion.schema.safety import SafetyConfig
 
@@ -73,23 +74,88 @@ def test_offboard_watch_latches_until_new_command():
     assert not w.update("HOLD", True) and not w.tripped
 
 
-def test_param_audit_refuses_return_at_sea_and_slow_streams():
-    good = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5, "COM_RC_OVERRIDE": 3}
-    rates = {"position": 50.0, "attitude": 50.0, "landed_state": 10.0}
-    assert audit_parameters(good, rates, CFG).ok and not audit_parameters(good, rates, CFG).refusals
-    rtl = audit_parameters({**good, "COM_OBL_RC_ACT": 3}, rates, CFG)
-    assert not rtl.ok and any("boat" in f.message for f in rtl.refusals)
-    slow = audit_parameters(good, {**rates, "position": 4.0}, CFG)
+# PX4's parameters as measured on PX4 SITL (main, 1.17-dev; COM_RC_IN_MODE 1 from its SITL start script).
+PX4_SITL = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0, "NAV_RCL_ACT": 2, "COM_RCL_EXCEPT": 0, "NAV_DLL_ACT": 0,
+            "COM_DL_LOSS_T": 10.0, "COM_RC_LOSS_T": 0.5, "COM_RC_IN_MODE": 1, "COM_FAIL_ACT_T": 5.0,
+            "COM_RC_OVERRIDE": 1, "COM_DLL_EXCEPT": 0}
+SEA = {**PX4_SITL, "COM_OBL_RC_ACT": 5, "COM_RC_OVERRIDE": 3}
+RATES = {"position": 50.0, "attitude": 50.0, "landed_state": 10.0}
+
+
+def by_name(result):
+    return {f.name: f for f in result.findings}
+
+
+def test_px4_defaults_without_rc_refuse_the_return_that_offboard_loss_falls_through_to():
+    r = audit_parameters(PX4_SITL, RATES, CFG, rc_present=False)
+    assert not r.ok
+    f = by_name(r)["failsafe.offboard without RC"]
+    assert f.severity == "refuse"
+    assert "Position is impossible without RC" in f.message and "NAV_RCL_ACT 2 (Return)" in f.message
+    assert "launch point" in f.message and "water" in f.message and "COM_OBL_RC_ACT 5" in f.message
+    assert by_name(r)["failsafe.rc without RC"].severity == "ok"          # RC optional when absent at arming
+    assert by_name(r)["failsafe.datalink without RC"].severity == "ok"    # NAV_DLL_ACT 0
+    assert by_name(r)["failsafe.rc with RC (not the case now)"].severity == "warn"
+
+
+def test_px4_defaults_with_rc_refuse_the_rc_loss_return():
+    r = audit_parameters(PX4_SITL, RATES, CFG, rc_present=True)
+    assert not r.ok
+    assert by_name(r)["failsafe.offboard with RC"].severity == "ok"       # Position: the pilot has it
+    f = by_name(r)["failsafe.rc with RC"]
+    assert f.severity == "refuse" and "after Hold for 5 s" in f.message and "Return" in f.message
+    assert [x.name for x in r.refusals] == ["failsafe.rc with RC"]
+
+
+def test_sea_setup_passes_with_and_without_rc():
+    for rc in (False, True, None):
+        r = audit_parameters({**SEA, "NAV_RCL_ACT": 1}, RATES, CFG, rc_present=rc)
+        assert r.ok and not r.refusals, [str(f) for f in r.refusals]
+    r = audit_parameters(SEA, RATES, CFG, rc_present=False)                # RC-loss Return only hypothetical
+    assert r.ok and any("with RC (not the case now)" in f.name for f in r.warnings)
+
+
+@pytest.mark.parametrize("changes, rc, trigger, action, delay_s", [
+    ({"COM_OBL_RC_ACT": 0, "NAV_RCL_ACT": 2}, False, "offboard", "Return", 0.0),
+    ({"COM_OBL_RC_ACT": 0, "NAV_RCL_ACT": 3}, False, "offboard", "Land", 0.0),
+    ({"COM_OBL_RC_ACT": 0, "NAV_RCL_ACT": 1}, False, "offboard", "Hold", 0.0),
+    ({"COM_OBL_RC_ACT": 0, "NAV_RCL_ACT": 0}, False, "offboard", "stale", 0.0),
+    ({"COM_OBL_RC_ACT": 1, "NAV_RCL_ACT": 2}, True, "offboard", "Altitude", 0.0),
+    ({"COM_OBL_RC_ACT": 2, "NAV_RCL_ACT": 2}, True, "offboard", "Stabilized", 0.0),
+    ({"COM_OBL_RC_ACT": 3}, True, "offboard", "Return", 0.0),
+    ({"COM_OBL_RC_ACT": 4}, False, "offboard", "Land", 0.0),
+    ({"COM_OBL_RC_ACT": 5}, False, "offboard", "Hold", 0.0),
+    ({"COM_OBL_RC_ACT": 6}, False, "offboard", "Terminate", 0.0),
+    ({"COM_OBL_RC_ACT": 7}, True, "offboard", "Disarm", 0.0),
+    ({"NAV_RCL_ACT": 2}, True, "rc", "Return", 5.0),
+    ({"NAV_RCL_ACT": 3, "COM_FAIL_ACT_T": 0.0}, True, "rc", "Land", 0.0),
+    ({"NAV_RCL_ACT": 2, "COM_RCL_EXCEPT": 4}, True, "rc", "none", 0.0),
+    ({"NAV_RCL_ACT": 2, "COM_RC_IN_MODE": 4}, True, "rc", "none", 0.0),
+    ({"NAV_RCL_ACT": 6}, True, "rc", "Disarm", 0.0),
+    ({"NAV_DLL_ACT": 2}, False, "datalink", "Return", 5.0),
+    ({"NAV_DLL_ACT": 1}, True, "datalink", "Hold", 0.0),
+    ({"NAV_DLL_ACT": 2, "COM_DLL_EXCEPT": 4}, False, "datalink", "none", 0.0),
+])
+def test_failsafe_chain_cases(changes, rc, trigger, action, delay_s):
+    p = next(x for x in predict_failsafes({**PX4_SITL, **changes}, rc) if x.trigger == trigger)
+    assert (p.action, p.delay_s) == (action, delay_s), p.words()
+
+
+def test_param_audit_rates_timeout_override_missing_and_policy():
+    good = {**SEA, "NAV_RCL_ACT": 1}
+    slow = audit_parameters(good, {**RATES, "position": 4.0}, CFG, rc_present=False)
     assert [f.name for f in slow.refusals] == ["rate.position"]
-    long_loss = audit_parameters({**good, "COM_OF_LOSS_T": 5.0}, rates, CFG)
+    long_loss = audit_parameters({**good, "COM_OF_LOSS_T": 5.0}, RATES, CFG, rc_present=False)
     assert [f.name for f in long_loss.refusals] == ["COM_OF_LOSS_T"]
-    no_override = audit_parameters({**good, "COM_RC_OVERRIDE": 1}, rates, CFG)
+    no_override = audit_parameters({**good, "COM_RC_OVERRIDE": 1}, RATES, CFG, rc_present=False)
     assert no_override.ok and [f.name for f in no_override.warnings] == ["COM_RC_OVERRIDE"]
-    land = audit_parameters({**good, "COM_OBL_RC_ACT": 4}, rates, CFG)
-    assert land.ok and land.warnings
-    missing = audit_parameters({}, rates, CFG)
-    assert {f.name for f in missing.refusals} == {"COM_OF_LOSS_T", "COM_OBL_RC_ACT"}
-    warn_policy = audit_parameters({**good, "COM_OBL_RC_ACT": 3}, rates, SafetyConfig(param_audit="warn"))
+    land = audit_parameters({**good, "COM_OBL_RC_ACT": 4}, RATES, CFG, rc_present=False)
+    assert land.ok and any("into the water" in f.message for f in land.warnings)
+    missing = audit_parameters({"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5}, RATES, CFG, rc_present=False)
+    assert not missing.ok and any("NAV_RCL_ACT could not be read" in f.message for f in missing.refusals)
+    rtl = audit_parameters({**good, "COM_OBL_RC_ACT": 3}, RATES, CFG, rc_present=False)
+    assert not rtl.ok and any("boat" in f.message for f in rtl.refusals)
+    warn_policy = audit_parameters({**good, "COM_OBL_RC_ACT": 3}, RATES, SafetyConfig(param_audit="warn"))
     assert warn_policy.ok and warn_policy.refusals
 
 

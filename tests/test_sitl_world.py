@@ -140,19 +140,16 @@ def test_yaw_rate_setpoint_is_tracked():
     assert math.remainder(w.vehicle_state.yaw_rad - y0, 2 * math.pi) > 0.7
 
 
-def test_offboard_needs_a_prior_stream():
+def test_offboard_entry_needs_an_offboard_signal_younger_than_com_of_loss_t():
+    """PX4's rule (commander offboardCheck): OFFBOARD can run while the last offboard setpoint is younger than
+    COM_OF_LOSS_T — one setpoint right before the request is enough (MAVSDK's own pattern)."""
     w = flying()
-    assert w.set_mode("OFFBOARD") == 2                 # nothing streamed: DENIED
+    assert w.set_mode("OFFBOARD") == 2                 # nothing received: DENIED, "no offboard signal"
     w.send_velocity_ned((0, 0, 0), 0)
-    assert w.set_mode("OFFBOARD") == 2                 # a single setpoint is not a stream
-    stream(w, 0.5)
-    assert w.set_mode("OFFBOARD") == 2                 # half a second is not enough
-    for _ in range(3):                                 # 1 Hz is not > 2 Hz: restarts the stream
-        w.send_velocity_ned((0, 0, 0), 0)
-        w.step(1.0)
+    w.step(1.2)                                        # older than COM_OF_LOSS_T (1 s)
     assert w.set_mode("OFFBOARD") == 2
-    stream(w, 1.1)
-    assert w.set_mode("OFFBOARD") == 0
+    w.send_velocity_ned((0, 0, 0), 0)
+    assert w.set_mode("OFFBOARD") == 0                 # a fresh setpoint: accepted at once
     assert w.vehicle_state.mode == "OFFBOARD"
 
 
@@ -162,22 +159,78 @@ def test_nan_setpoint_is_rejected():
     assert w.autopilot.setpoints_rejected == 1
 
 
-@pytest.mark.parametrize("action, expected", [(5, "HOLD"), (4, "LAND"), (3, "RTL"), (0, "RTL")])
-def test_offboard_loss_applies_com_obl_rc_act(action, expected):
+@pytest.mark.parametrize("action, rc, expected", [(5, False, "HOLD"), (4, False, "LAND"), (3, False, "RTL"),
+                                                 (0, False, "RTL"), (1, False, "RTL"), (0, True, "POSCTL"),
+                                                 (1, True, "ALTCTL")])
+def test_offboard_loss_resolves_like_px4(action, rc, expected):
+    """Offboard loss is PX4's mode fallback: COM_OBL_RC_ACT at once (no COM_FAIL_ACT_T hold); the manual modes need
+    RC, without it NAV_RCL_ACT (default 2, Return) decides."""
     w = flying()
     w.set_param("COM_OBL_RC_ACT", action)
-    w.set_param("COM_FAIL_ACT_T", 0.5)
-    stream(w, 1.2)
+    w.autopilot.rc_available = rc
+    stream(w, 0.3)
     assert w.set_mode("OFFBOARD") == 0
     stream(w, 1.0, vel=(0.5, 0, 0))
     t_stop = w.t_s
     w.run_until(t_stop + 0.9)
     assert w.vehicle_state.mode == "OFFBOARD"          # within COM_OF_LOSS_T = 1 s: still offboard
-    w.run_until(t_stop + 1.2)
-    assert w.vehicle_state.mode == "HOLD"              # loss detected: hold during COM_FAIL_ACT_T
-    w.run_until(t_stop + 1.8)
-    assert w.vehicle_state.mode == expected
+    w.run_until(t_stop + 1.1)
+    assert w.vehicle_state.mode == expected            # at once: a mode fallback is not delayed
     assert w.autopilot.failsafe == "offboard_loss"
+
+
+def test_offboard_loss_without_rc_and_nav_rcl_act_disabled_stays_in_offboard():
+    w = flying()
+    w.set_param("NAV_RCL_ACT", 0)
+    stream(w, 0.3)
+    assert w.set_mode("OFFBOARD") == 0
+    stream(w, 0.5, vel=(0.5, 0, 0))
+    w.run_until(w.t_s + 2.0)
+    assert w.vehicle_state.mode == "OFFBOARD" and w.autopilot.failsafe == "offboard_loss"
+    assert w.vehicle_state.velocity_ned_m_s[0] > 0.4   # still flying the last setpoint
+
+
+@pytest.mark.parametrize("rcl, except_bits, rc_at_arming, expected", [
+    (2, 0, True, "RTL"), (3, 0, True, "LAND"), (1, 0, True, "HOLD"), (2, 4, True, "OFFBOARD"),
+    (0, 0, True, "OFFBOARD"), (2, 0, False, "OFFBOARD")])
+def test_rc_loss_resolves_like_px4(rcl, except_bits, rc_at_arming, expected):
+    """RC loss: NAV_RCL_ACT after Hold for COM_FAIL_ACT_T; ignored in OFFBOARD with COM_RCL_EXCEPT bit 2, and no
+    failsafe at all when there was no RC at arming."""
+    w = World(CALM, seed=1)
+    w.set_param("NAV_RCL_ACT", rcl)
+    w.set_param("COM_RCL_EXCEPT", except_bits)
+    w.set_param("COM_FAIL_ACT_T", 0.5)
+    if rc_at_arming:
+        w.autopilot.set_rc(0.0, True)
+    assert w.arm() == 0 and w.takeoff(3.0) == 0
+    w.run_until(8.0)
+    stream(w, 0.3)
+    assert w.set_mode("OFFBOARD") == 0
+    w.inject("rc_loss")
+    t0 = w.t_s
+    t_end = t0 + 0.4
+    while w.t_s < t_end:
+        stream(w, 0.05)
+    assert w.vehicle_state.mode in ("HOLD", "OFFBOARD")  # during COM_FAIL_ACT_T: Hold (or nothing)
+    while w.t_s < t0 + 1.0:
+        stream(w, 0.05)
+    assert w.vehicle_state.mode == expected
+
+
+def test_datalink_loss_acts_only_with_nav_dll_act_and_a_ground_station_seen():
+    w = flying()
+    w.set_param("NAV_DLL_ACT", 2)
+    w.set_param("COM_DL_LOSS_T", 2.0)
+    w.set_param("COM_FAIL_ACT_T", 0.0)
+    stream(w, 0.3)
+    assert w.set_mode("OFFBOARD") == 0
+    stream(w, 3.0)
+    assert w.vehicle_state.mode == "OFFBOARD"          # no GCS ever seen: nothing to lose
+    w.autopilot.on_gcs_heartbeat(w.t_s)
+    stream(w, 1.5)
+    assert w.vehicle_state.mode == "OFFBOARD"
+    stream(w, 1.0)
+    assert w.vehicle_state.mode == "RTL" and w.autopilot.failsafe == "datalink_loss"
 
 
 def test_takeoff_land_landed_states_and_auto_disarm():

@@ -50,7 +50,92 @@ MSG_ID = {"HEARTBEAT": 0, "SYS_STATUS": 1, "ATTITUDE_QUATERNION": 31, "LOCAL_POS
 
 PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
 PX4_AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "HOLD", 4: "MISSION", 5: "RTL", 6: "LAND", 8: "FOLLOW", 9: "PRECLAND"}
-AUDIT_PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RC_OVERRIDE")
+# Every parameter PX4's failsafe chain reads on offboard, RC and data-link loss (companion.safety.predict_failsafes).
+AUDIT_PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RC_OVERRIDE", "NAV_RCL_ACT", "NAV_DLL_ACT", "COM_RCL_EXCEPT",
+                "COM_DLL_EXCEPT", "COM_RC_IN_MODE", "COM_FAIL_ACT_T", "COM_DL_LOSS_T", "COM_RC_LOSS_T")
+MAV_SYS_STATUS_SENSOR_RC_RECEIVER = 0x10000
+MAV_AUTOPILOT_INVALID = 8
+# MAV_TYPE values that are vehicles (an autopilot's own HEARTBEAT); everything else on the link — ground stations (6),
+# onboard controllers (18), gimbals (26), ADS-B (27), cameras (30), servos, batteries, parachutes, OSDs, IMUs, GPS,
+# winches, grippers, antenna trackers (5), generic (0) — is another component's and never the vehicle's state.
+VEHICLE_MAV_TYPES = frozenset({1, 2, 3, 4, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 19, 20, 21, 22, 23, 24, 25, 28, 29,
+                               35, 43, 45, 46, 47})
+# Messages that carry time_boot_ms and whose order the FC defines: an older or equal stamp than the last one accepted
+# is a duplicated or reordered datagram and is dropped (a jump back by more than REBOOT_JUMP_MS is an FC reboot).
+REBOOT_JUMP_MS = 2000
+
+
+def is_autopilot_heartbeat(mav_type: int, autopilot: int) -> bool:
+    """A HEARTBEAT that an autopilot sends about its vehicle: a vehicle MAV_TYPE and a real MAV_AUTOPILOT."""
+    return int(mav_type) in VEHICLE_MAV_TYPES and int(autopilot) != MAV_AUTOPILOT_INVALID
+
+
+class SourceFilter:
+    """Which MAVLink traffic is the vehicle's (DESIGN.md §6): a companion link also carries the HEARTBEATs and
+    telemetry of ground stations, cameras, gimbals and other companions, which PX4 forwards.
+
+    The autopilot is chosen once: the first HEARTBEAT from ``system_id`` with a vehicle ``type`` and a real
+    ``autopilot`` field fixes its component id.  After that a message is accepted only from (system_id, that
+    component); a HEARTBEAT from those ids that does not describe a vehicle (someone impersonating the autopilot) is
+    ignored too; before the choice nothing is accepted.  Time-stamped telemetry (``time_boot_ms``) older than or equal
+    to the last accepted of its kind is a duplicate or reordered datagram and is dropped.  Every ignored message is
+    counted by reason and source; :meth:`check` returns the first notice of each kind exactly once (for the event
+    log).  Thread-safe (MAVSDK calls back from its own thread)."""
+
+    def __init__(self, system_id: int = 1):
+        self.system_id = int(system_id)
+        self.component_id: int | None = None
+        self.ignored: dict[str, int] = {}
+        self._last_boot_ms: dict[str, int] = {}
+        self._noticed: set[str] = set()
+        self._lock = threading.Lock()
+
+    def _ignore(self, reason: str, key: str, notice: str) -> tuple[bool, str | None]:
+        self.ignored[reason] = self.ignored.get(reason, 0) + 1
+        if key in self._noticed:
+            return False, None
+        self._noticed.add(key)
+        return False, notice
+
+    def check(self, name: str, sysid: int, compid: int, fields: dict) -> tuple[bool, str | None]:
+        """(accept, notice): ``notice`` is a one-time event-log line for a new kind of ignored traffic (or the
+        choice of the autopilot)."""
+        with self._lock:
+            src = f"{sysid}/{compid}"
+            if sysid != self.system_id:
+                return self._ignore("other_system", f"sys:{sysid}",
+                                    f"autopilot: ignoring traffic of system {sysid} (component {compid}, first "
+                                    f"{name}); the vehicle is system {self.system_id}")
+            hb_ok = name == "HEARTBEAT" and is_autopilot_heartbeat(fields.get("type", 0),
+                                                                   fields.get("autopilot", MAV_AUTOPILOT_INVALID))
+            if self.component_id is None:
+                if hb_ok:
+                    self.component_id = int(compid)
+                    return True, (f"autopilot: system {sysid} component {compid} chosen (HEARTBEAT type "
+                                  f"{fields.get('type')}, autopilot {fields.get('autopilot')})")
+                return self._ignore("before_autopilot", f"pre:{src}:{name}" if name == "HEARTBEAT" else f"pre:{src}",
+                                    f"autopilot: ignoring {name} from {src} while waiting for the autopilot's "
+                                    "HEARTBEAT")
+            if compid != self.component_id:
+                return self._ignore("other_component", f"comp:{src}",
+                                    f"autopilot: ignoring component {compid} of system {sysid} (first {name}"
+                                    + (f", HEARTBEAT type {fields.get('type')}" if name == "HEARTBEAT" else "")
+                                    + f"): vehicle state comes only from component {self.component_id}")
+            if name == "HEARTBEAT" and not hb_ok:
+                return self._ignore("impersonating_heartbeat", f"imp:{src}",
+                                    f"autopilot: ignoring a HEARTBEAT with the autopilot's ids {src} but type "
+                                    f"{fields.get('type')}, autopilot {fields.get('autopilot')}: not a vehicle")
+            boot = fields.get("time_boot_ms")
+            if boot is not None:
+                boot = int(boot)
+                last = self._last_boot_ms.get(name)
+                if last is not None and last - REBOOT_JUMP_MS < boot <= last:
+                    return self._ignore("stale_or_duplicate", "stale",
+                                        f"autopilot: dropping duplicated or reordered telemetry ({name} "
+                                        f"time_boot_ms {boot} <= {last})")
+                self._last_boot_ms[name] = boot
+            return True, None
+
 
 
 def px4_mode_name(custom_mode: int) -> str:
@@ -202,6 +287,8 @@ class MavsdkAutopilot:
         self._boot_ms: int | None = None
         self._heartbeat_t: float | None = None
         self._send_lock = threading.Lock()
+        self.source_filter = SourceFilter()
+        self.rc_present: bool | None = None  # SYS_STATUS: RC receiver present and healthy (None before the first)
 
     # ------------------------------------------------------------------ connection
     async def connect(self) -> None:
@@ -219,6 +306,7 @@ class MavsdkAutopilot:
             raise AutopilotError(f"no autopilot on {self.cfg.connection_url} within {self.cfg.connect_timeout_s:g} s")
         self._system = system
         self.target_system = await system.get_system_id()
+        self.source_filter.system_id = self.target_system
         self._direct_async = MavlinkDirectAsync(system)
         self._direct = self._direct_async._plugin  # the synchronous plugin: callbacks and thread-safe sends
         self._offboard = OffboardAsync(system)
@@ -239,8 +327,9 @@ class MavsdkAutopilot:
         raise AutopilotError(f"vehicle not healthy within {timeout_s:g} s: no {', '.join(missing)}")
 
     async def request_rates(self) -> None:
-        for name, rate in (("HEARTBEAT", self.cfg.heartbeat_rate_hz),
-                           ("LOCAL_POSITION_NED", self.cfg.position_rate_hz),
+        """MAV_CMD_SET_MESSAGE_INTERVAL for the telemetry the daemon needs.  Not HEARTBEAT: PX4 sends it at a fixed
+        1 Hz and refuses other rates; mode changes are seen at once through the mode in every HEARTBEAT."""
+        for name, rate in (("LOCAL_POSITION_NED", self.cfg.position_rate_hz),
                            ("ATTITUDE_QUATERNION", self.cfg.attitude_rate_hz),
                            ("EXTENDED_SYS_STATE", self.cfg.landed_state_rate_hz),
                            ("SYS_STATUS", self.cfg.battery_rate_hz)):
@@ -271,14 +360,20 @@ class MavsdkAutopilot:
 
     # ------------------------------------------------------------------ telemetry callbacks (MAVSDK thread)
     def _on_message(self, msg, _user_data=None) -> None:
-        if msg.system_id != self.target_system or msg.component_id not in (self.target_component, 0):
-            return
         try:
             f = json.loads(msg.fields_json)
         except ValueError:
+            self.source_filter.ignored["undecodable"] = self.source_filter.ignored.get("undecodable", 0) + 1
             return
-        now = self.clock()
         name = msg.message_name
+        accept, notice = self.source_filter.check(name, int(msg.system_id), int(msg.component_id), f)
+        if notice:
+            self._on_event(notice)
+        if not accept:
+            return
+        if self.source_filter.component_id is not None:
+            self.target_component = self.source_filter.component_id
+        now = self.clock()
         self.rates.tick(name)
         boot_ms = f.get("time_boot_ms")
         t_meas = self.fc_clock.update(int(boot_ms), now) if boot_ms is not None else now
@@ -295,6 +390,9 @@ class MavsdkAutopilot:
                 rem = int(f.get("battery_remaining", -1))
                 if rem >= 0:
                     self._battery = rem / 100.0
+                rc = MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+                self.rc_present = bool(int(f.get("onboard_control_sensors_present", 0)) & rc
+                                       and int(f.get("onboard_control_sensors_health", 0)) & rc)
             elif name == "BATTERY_STATUS":
                 rem = int(f.get("battery_remaining", -1))
                 if rem >= 0:
@@ -432,9 +530,19 @@ class MavsdkAutopilot:
 
 @dataclass
 class FakeParams:
+    """PX4's defaults (SITL's COM_RC_IN_MODE 1) except offboard loss → Hold, as a vehicle set up for sea."""
+
     COM_OF_LOSS_T: float = 1.0
     COM_OBL_RC_ACT: float = 5.0
     COM_RC_OVERRIDE: float = 3.0
+    NAV_RCL_ACT: float = 2.0
+    NAV_DLL_ACT: float = 0.0
+    COM_RCL_EXCEPT: float = 0.0
+    COM_DLL_EXCEPT: float = 0.0
+    COM_RC_IN_MODE: float = 1.0
+    COM_FAIL_ACT_T: float = 5.0
+    COM_DL_LOSS_T: float = 10.0
+    COM_RC_LOSS_T: float = 0.5
 
 
 @dataclass
@@ -465,6 +573,7 @@ class FakeAutopilot:
     commands: list = field(default_factory=list)
     boot_ms_offset: int = 12345
     gear_height_m: float = 0.15
+    rc_present: bool | None = False
 
     def __post_init__(self) -> None:
         self.vehicle: Mailbox[VehicleState] = Mailbox("vehicle")

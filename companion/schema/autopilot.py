@@ -13,8 +13,7 @@ class AutopilotConfig:
     ``setpoint_method``: ``local_ned`` streams SET_POSITION_TARGET_LOCAL_NED (frame LOCAL_NED, type_mask 0x05C7)
     through MAVSDK's MavlinkDirect plugin; ``body_ned`` sends MAVSDK offboard body-frame velocity + yawspeed,
     the NED velocity rotated by the current yaw.  ``*_rate_hz`` are the telemetry rates requested with
-    MAV_CMD_SET_MESSAGE_INTERVAL (HEARTBEAT faster than PX4's 1 Hz so that a mode change — the pilot taking over — is
-    seen within a tick or two).  ``arm_in_daemon``: the mission may arm a vehicle resting on the deck.
+    MAV_CMD_SET_MESSAGE_INTERVAL (not HEARTBEAT: PX4 sends it at a fixed 1 Hz).  ``arm_in_daemon``: the mission may arm a vehicle resting on the deck.
     """
 
     connection_url: str = "udpin://0.0.0.0:14540"
@@ -22,7 +21,6 @@ class AutopilotConfig:
     connect_timeout_s: float = 30.0
     healthy_timeout_s: float = 30.0
     command_timeout_s: float = 3.0
-    heartbeat_rate_hz: float = 10.0
     position_rate_hz: float = 50.0
     attitude_rate_hz: float = 50.0
     landed_state_rate_hz: float = 10.0
@@ -33,5 +31,5 @@ class AutopilotConfig:
 
     def validate(self) -> list[tuple[str, str]]:
         return [(k, "must be > 0") for k in (
-            "connect_timeout_s", "healthy_timeout_s", "command_timeout_s", "heartbeat_rate_hz", "position_rate_hz", "attitude_rate_hz",
+            "connect_timeout_s", "healthy_timeout_s", "command_timeout_s", "position_rate_hz", "attitude_rate_hz",
             "landed_state_rate_hz", "battery_rate_hz", "rate_measure_s") if getattr(self, k) <= 0]

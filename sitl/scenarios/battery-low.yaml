@@ -5,6 +5,6 @@ seed: 0
 duration_s: 180
 sea: {model: paper-harsh, max_tilt_deg: 28.65}
 wind: {mean_m_s: 6.0, from_deg: 250, gust_std_m_s: 1.5}
-params: {COM_LOW_BAT_ACT: 3}
+params: {COM_LOW_BAT_ACT: 3, COM_OBL_RC_ACT: 5}
 events:
   - {t_s: 60.0, type: battery_low, remaining: 0.06}

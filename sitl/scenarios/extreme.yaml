@@ -13,3 +13,6 @@ wind: {mean_m_s: 10.0, from_deg: 300, gust_std_m_s: 3.0, gust_tau_s: 1.5, max_m_
 start: {on_deck: true, position_ned_m: [0.0, 0.0, 0.0], yaw_deg: 0}
 camera: {width_px: 1280, height_px: 720, fx_px: 900, fy_px: 900, cx_px: 639.5, cy_px: 359.5, fps: 30,
          jitter_s: 0.006, latency_s: 0.06, noise_std: 4.0, blur_px: 2.0, jpeg: true, jpeg_quality: 80}
+# Set up for sea: offboard loss -> Hold.  PX4's default (0, Position) resolves to Return without RC (the preflight
+# audit refuses it: the launch point is water).
+params: {COM_OBL_RC_ACT: 5}

@@ -6,3 +6,6 @@ duration_s: 600
 sea: {model: irregular, heave_scale: 0.3}
 wind: {mean_m_s: 5.0, from_deg: 200, gust_std_m_s: 1.0, gust_tau_s: 2.5}
 start: {on_deck: true, position_ned_m: [0.0, 0.0, 0.0], yaw_deg: 0}
+# Set up for sea: offboard loss -> Hold.  PX4's default (0, Position) resolves to Return without RC (the preflight
+# audit refuses it: the launch point is water).
+params: {COM_OBL_RC_ACT: 5}

@@ -5,6 +5,9 @@ seed: 0
 duration_s: 180
 sea: {model: paper-harsh, max_tilt_deg: 28.65}
 wind: {mean_m_s: 6.0, from_deg: 250, gust_std_m_s: 1.5}
+# Set up for sea: offboard loss -> Hold.  PX4's default (0, Position) resolves to Return without RC (the preflight
+# audit refuses it: the launch point is water).
+params: {COM_OBL_RC_ACT: 5}
 events:
   - {t_s: 40.0, type: tag_occlusion, duration_s: 8.0, fraction: 1.0}
   - {t_s: 70.0, type: tag_occlusion, duration_s: 5.0, fraction: 0.6}
