@@ -92,7 +92,8 @@ def decode_param_value(wire: float, ptype: int) -> float:
 class UdpLink:
     """One MAVLink UDP link with its own sequence numbers, parser, stream intervals and impairments."""
 
-    def __init__(self, url: str, name: str, rates_hz: dict[str, float], rng):
+    def __init__(self, url: str, name: str, rates_hz: dict[str, float], rng, src_system: int = None,
+                 src_component: int = None):
         self.url = url
         self.name = name
         self.mode, host, port = parse_udp_url(url)
@@ -106,7 +107,8 @@ class UdpLink:
             self.remote = (host, port)
         self.sock.setblocking(False)
         self.local_port = self.sock.getsockname()[1]
-        self.mav = mavlink.MAVLink(None, srcSystem=SYS_ID, srcComponent=COMP_ID)
+        self.mav = mavlink.MAVLink(None, srcSystem=SYS_ID if src_system is None else src_system,
+                                   srcComponent=COMP_ID if src_component is None else src_component)
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
         self.default_rates = dict(rates_hz)

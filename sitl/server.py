@@ -43,16 +43,32 @@ from sitl.scenario import Scenario
 from sitl.world import World
 
 
-class ExternalFollower:
-    """Follows an external autopilot's pose over MAVLink (LOCAL_POSITION_NED, ATTITUDE, HEARTBEAT)."""
+# The stub's own component id on an external autopilot's network: a companion (MAV_COMP_ID_ONBOARD_COMPUTER4) of the
+# vehicle's system, never the autopilot's ids (1/1), so that no one takes its HEARTBEAT for the vehicle's.
+EXTERNAL_COMP_ID = 196
+VEHICLE_MAV_TYPES = frozenset({1, 2, 3, 4, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 19, 20, 21, 22, 23, 24, 25, 28, 29,
+                               35, 43, 45, 46, 47})
 
-    def __init__(self, world: World, url: str):
+
+class ExternalFollower:
+    """Follows an external autopilot's pose over MAVLink (LOCAL_POSITION_NED, ATTITUDE, HEARTBEAT).
+
+    The autopilot is the first source whose HEARTBEAT has a vehicle ``type`` and a real ``autopilot`` field; pose and
+    mode are taken only from its (system, component) — PX4 forwards other components' traffic (the daemon's
+    HEARTBEAT, cameras, ground stations) on the same link.  The follower announces itself with its own HEARTBEAT at
+    1 Hz as MAV_TYPE_ONBOARD_CONTROLLER / MAV_AUTOPILOT_INVALID from (system, ``EXTERNAL_COMP_ID``): the first packet
+    reaching PX4's GCS port (18570) decides where PX4 sends its GCS stream."""
+
+    def __init__(self, world: World, url: str, system_id: int = 1):
         self.world = world
-        self.link = UdpLink(url, "external", {"HEARTBEAT": 1.0}, world.link_rng())
+        self.link = UdpLink(url, "external", {"HEARTBEAT": 1.0}, world.link_rng(), src_system=system_id,
+                            src_component=EXTERNAL_COMP_ID)
         self.attitude = (0.0, 0.0, 0.0)
         self.armed = False
         self.mode = "EXTERNAL"
         self.poses = 0
+        self.source: tuple[int, int] | None = None
+        self.ignored = 0
         self._hb_due = 0.0
 
     @property
@@ -63,7 +79,18 @@ class ExternalFollower:
         w = self.world
         for msg in self.link.receive(w.t_s):
             kind = msg.get_type()
-            if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            if kind == "BAD_DATA":
+                continue
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            if self.source is None and kind == "HEARTBEAT" and msg.type in VEHICLE_MAV_TYPES and msg.autopilot != 8:
+                self.source = src
+            if src != self.source:
+                self.ignored += 1
+                continue
+            if kind == "HEARTBEAT":
+                if msg.type not in VEHICLE_MAV_TYPES or msg.autopilot == 8:
+                    self.ignored += 1      # someone else with the autopilot's ids
+                    continue
                 self.armed = bool(msg.base_mode & 128)
                 self.mode = mode_name(msg.custom_mode)
             elif kind == "ATTITUDE":
@@ -118,6 +145,10 @@ class SitlServer:
         self._thread: threading.Thread | None = None
         self.t0_mono: float | None = None
         self.error: BaseException | None = None
+
+    def request_stop(self) -> None:
+        """Stop the serving loop (safe from a signal handler or another thread); :meth:`run` returns."""
+        self._stop.set()
 
     # ------------------------------------------------------------------------------------------------ ports
     @property
@@ -213,17 +244,37 @@ class SitlServer:
                     reply = {"ok": False, "error": "expected event, param or query"}
             except (ValueError, TypeError, KeyError) as exc:
                 reply = {"ok": False, "error": str(exc)}
-            self.control.sendto(json.dumps(reply).encode(), addr)
+            try:
+                self.control.sendto(self._reply_bytes(reply), addr)
+            except OSError:
+                pass  # the asker went away; the server keeps serving
+
+    # A control reply must fit one UDP datagram (65507 bytes on loopback); touchdown records beyond these are counted.
+    STATE_TOUCHDOWNS_FIRST = 1
+    STATE_TOUCHDOWNS_LAST = 8
+    REPLY_MAX_BYTES = 60000
 
     def state_dict(self) -> dict:
+        """Vehicle, deck and touchdown state.  ``touchdowns``: the first and the last few records (one record per
+        contact; a bounded summary, ``touchdowns_total`` counts them all)."""
         w = self.world
         v, d = w.vehicle_state, w.deck_state
+        tds = w.touchdowns
+        if len(tds) > self.STATE_TOUCHDOWNS_FIRST + self.STATE_TOUCHDOWNS_LAST:
+            tds = tds[:self.STATE_TOUCHDOWNS_FIRST] + tds[-self.STATE_TOUCHDOWNS_LAST:]
         return {"t_s": w.t_s, "position_ned_m": list(v.position_ned_m), "velocity_ned_m_s": list(v.velocity_ned_m_s),
                 "roll_rad": v.roll_rad, "pitch_rad": v.pitch_rad, "yaw_rad": v.yaw_rad, "mode": v.mode,
                 "armed": v.armed, "landed_state": v.landed_state, "battery": v.battery_remaining,
                 "deck": {"roll_rad": d.roll_rad, "pitch_rad": d.pitch_rad, "heave_m": d.heave_m,
                          "centre_ned_m": list(map(float, d.centre_ned_m)), "tilt_rad": d.tilt_rad},
-                "touchdowns": [r.as_dict() for r in w.touchdowns], "crashed": w.crashed, "ditched": w.ditched}
+                "touchdowns": [r.as_dict() for r in tds], "touchdowns_total": len(w.touchdowns),
+                "crashed": w.crashed, "ditched": w.ditched}
+
+    def _reply_bytes(self, reply: dict) -> bytes:
+        data = json.dumps(reply).encode()
+        if len(data) > self.REPLY_MAX_BYTES:  # never crash the server on a reply: say it did not fit
+            data = json.dumps({"ok": False, "error": f"reply of {len(data)} bytes does not fit a datagram"}).encode()
+        return data
 
     # ------------------------------------------------------------------------------------------------ loop
     def sim_to_mono(self, t_sim_s: float) -> float:

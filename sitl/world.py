@@ -247,6 +247,9 @@ class World:
         self.event_log.append((rec.t_s, f"touchdown tilt {rec.deck_tilt_deg:.1f} deg sink {rec.sink_speed_m_s:.2f} m/s "
                                         f"offset {rec.offset_m:.2f} m {'ok' if rec.success else 'FAILED'}"))
         if self.external:
+            # No attachment in external mode (the external autopilot owns the pose): one record per contact, the
+            # next one only after the gear has been above ARM_HEIGHT_M again.
+            self.contact.armed_for_touchdown = False
             return
         self.contact.attach(d, self.airframe.pos, self.airframe.yaw)
         self._apply_attached(d, 0.0)

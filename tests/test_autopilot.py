@@ -13,7 +13,7 @@ import math
 import pytest
 
 from companion.adapters.autopilot import (
-    FcClock, MavsdkAutopilot, ned_to_body_yaw, px4_custom_mode, px4_mode_name, TYPE_MASK_VELOCITY_YAW_RATE,
+    AUDIT_PARAMS, FcClock, MavsdkAutopilot, ned_to_body_yaw, px4_custom_mode, px4_mode_name, TYPE_MASK_VELOCITY_YAW_RATE,
 )
 from companion.config import CompanionConfig
 from companion.messages import Setpoint
@@ -93,8 +93,9 @@ def test_mavsdk_adapter_flies_the_sitl(sitl, method):
     rates, params, start, end, mode_offboard, mode_pilot, thrust = asyncio.run(main())
     assert 0.05 < thrust < 1.0, thrust  # VFR_HUD throttle while flying
     assert rates["position"] >= 30 and rates["attitude"] >= 30 and rates["landed_state"] >= 5  # asked: 50, 50, 10
-    assert rates["heartbeat"] >= 5, "HEARTBEAT rate request (fast mode-change detection) not honoured"
-    assert set(params) == {"COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RC_OVERRIDE"} and params["COM_OF_LOSS_T"] == 1.0
+    assert 0.5 <= rates["heartbeat"] <= 2.0, rates        # PX4's fixed 1 Hz: not asked for more
+    assert set(params) == set(AUDIT_PARAMS) and params["COM_OF_LOSS_T"] == 1.0
+    assert all(v is not None for v in params.values()), params
     assert mode_offboard == "OFFBOARD" and mode_pilot == "POSCTL"
     # Tracked ~1 m/s east, climbing, turning at 0.5 rad/s, for 3 s.
     assert end.position_ned_m[1] - start.position_ned_m[1] > 2.0

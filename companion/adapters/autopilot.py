@@ -86,6 +86,7 @@ class SourceFilter:
         self.system_id = int(system_id)
         self.component_id: int | None = None
         self.ignored: dict[str, int] = {}
+        self.other_systems: set[int] = set()
         self._last_boot_ms: dict[str, int] = {}
         self._noticed: set[str] = set()
         self._lock = threading.Lock()
@@ -96,6 +97,16 @@ class SourceFilter:
             return False, None
         self._noticed.add(key)
         return False, notice
+
+    def note_system(self, sysid: int) -> str | None:
+        """MAVSDK discovered a system on the link (it keeps each system's traffic apart, so messages of other
+        systems never reach :meth:`check`): returns a one-time notice for a system that is not the vehicle's."""
+        with self._lock:
+            if sysid == self.system_id or sysid in self.other_systems:
+                return None
+            self.other_systems.add(int(sysid))
+            return (f"autopilot: ignoring system {sysid} on the link (its traffic never reaches the vehicle state; "
+                    f"the vehicle is system {self.system_id})")
 
     def check(self, name: str, sysid: int, compid: int, fields: dict) -> tuple[bool, str | None]:
         """(accept, notice): ``notice`` is a one-time event-log line for a new kind of ignored traffic (or the
@@ -314,6 +325,9 @@ class MavsdkAutopilot:
         for name in ("HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "EXTENDED_SYS_STATE", "SYS_STATUS",
                      "BATTERY_STATUS", "VFR_HUD"):
             self._subs.append(self._direct.subscribe_message(name, self._on_message))
+        raw = self._mavsdk._mavsdk  # the synchronous binding: its callback runs on MAVSDK's user-callback thread
+        self._new_system_sub = raw.subscribe_on_new_system(lambda _ud=None: self._on_new_system())
+        self._on_new_system()
         self._on_event(f"autopilot: connected to system {self.target_system} on {self.cfg.connection_url}")
 
     async def wait_healthy(self, timeout_s: float) -> None:
@@ -359,6 +373,16 @@ class MavsdkAutopilot:
         return out
 
     # ------------------------------------------------------------------ telemetry callbacks (MAVSDK thread)
+    def _on_new_system(self) -> None:
+        try:
+            ids = [int(s.get_system_id()) for s in self._mavsdk._mavsdk.get_systems()]
+        except Exception:
+            return
+        for sid in ids:
+            notice = self.source_filter.note_system(sid)
+            if notice:
+                self._on_event(notice)
+
     def _on_message(self, msg, _user_data=None) -> None:
         try:
             f = json.loads(msg.fields_json)

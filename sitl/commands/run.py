@@ -5,13 +5,15 @@
                        [--control-port N] [--external udpin://0.0.0.0:14560] [--duration-s S]
 
 Prints one line ``companion-sitl ready {json}`` (ports actually bound, camera intrinsics) when serving, and a
-``companion-sitl done {json}`` line (touchdown records) when it stops.  Bad arguments exit with code 2.
+``companion-sitl done {json}`` line (touchdown records, one per contact) when it stops — on SIGINT, SIGTERM or
+``--duration-s``.  Bad arguments exit with code 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 
 from sitl.mavlink_px4 import parse_udp_url
@@ -66,6 +68,9 @@ def main(args: argparse.Namespace) -> int:
     info = srv.info()
     info["calibration_file"] = args.calib_out
     print("companion-sitl ready " + json.dumps(info), flush=True)
+    # SIGTERM (what a supervisor or `kill` sends; a background process of a non-interactive shell ignores SIGINT)
+    # ends the serving loop like SIGINT: the done line is printed either way.
+    signal.signal(signal.SIGTERM, lambda _sig, _frame: srv.request_stop())
     try:
         srv.run()
     except KeyboardInterrupt:
@@ -76,6 +81,7 @@ def main(args: argparse.Namespace) -> int:
             "render_ms_mean": round(1e3 * srv.render_time_s / srv.frames_rendered, 3) if srv.frames_rendered else None,
             "camera_frames_sent": srv.camera_server.sent_frames if srv.camera_server else 0,
             "camera_frames_dropped": srv.camera_server.dropped_frames if srv.camera_server else 0,
-            "touchdowns": [r.as_dict() for r in srv.world.touchdowns], "crashed": srv.world.crashed}
+            "touchdowns": [r.as_dict() for r in srv.world.touchdowns[:50]],
+            "touchdowns_total": len(srv.world.touchdowns), "crashed": srv.world.crashed}
     print("companion-sitl done " + json.dumps(done), flush=True)
     return 0
