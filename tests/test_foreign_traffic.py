@@ -194,7 +194,7 @@ def test_duplicated_and_reordered_packets_are_dropped(link):
     m = mavlink.MAVLink(None)
     before = link.ignored("stale_or_duplicate")
     for k in range(20):
-        last = link.ap._boot_ms or 0
+        last = link.ap.source_filter._last_boot_ms["LOCAL_POSITION_NED"]   # the last position accepted
         boot = last if k % 2 == 0 else max(0, last - 400)       # duplicate of the latest stamp / 0.4 s old
         link.send(1, 1, m.local_position_ned_encode(boot, 100.0, 100.0, -50.0, 5.0, 5.0, 0.0))
     link.wait(lambda: link.ignored("stale_or_duplicate") >= before + 20, "20 stale/duplicate packets")
