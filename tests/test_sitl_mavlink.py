@@ -15,7 +15,7 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.info import InfoAsync
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityNedYaw
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 from pymavlink.dialects.v20 import common as mavlink
@@ -103,12 +103,15 @@ def test_mavsdk_connects_arms_takes_off_offboard_step_loss_and_lands():
             pos = await tel.position_velocity_ned()
             assert pos.position.down_m == pytest.approx(-3.0 + srv.world.autopilot.home_ned_m[2], abs=0.3)
 
-            # OFFBOARD is refused without a prior setpoint stream, accepted with one.
-            await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-            with pytest.raises(OffboardError) as exc:
+            # MAVSDK's own pattern — set a setpoint, start at once — switches PX4 into OFFBOARD (PX4's entry rule:
+            # an offboard setpoint younger than COM_OF_LOSS_T), every time; stop hands back into Hold.
+            for _ in range(3):
+                await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
                 await off.start()
-            assert "DENIED" in str(exc.value)
-            await asyncio.sleep(1.3)                                   # MAVSDK streams at 20 Hz meanwhile
+                await until(tel.subscribe_flight_mode, lambda m: m == FlightMode.OFFBOARD, 3.0)
+                await off.stop()
+                await until(tel.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 3.0)
+            await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
             await off.start()
             await until(tel.subscribe_flight_mode, lambda m: m == FlightMode.OFFBOARD, 3.0)
 
@@ -162,7 +165,8 @@ def _setpoint_json(vx: float, vy: float, vz: float, yaw_rate: float) -> str:
 
 def test_mavlink_direct_stream_local_ned_and_fallback_after_com_of_loss_t():
     """DESIGN.md §6: SET_POSITION_TARGET_LOCAL_NED (frame 1, mask 0x05C7) via MavlinkDirect at 20 Hz, then
-    DO_SET_MODE (1, 6); the stream stops → after COM_OF_LOSS_T the COM_OBL_RC_ACT action (here: Hold)."""
+    DO_SET_MODE (1, 6); the stream stops → after COM_OF_LOSS_T the COM_OBL_RC_ACT action (here: Hold).  Without
+    any setpoint the mode request is DENIED (no offboard signal)."""
     srv = server()
 
     async def scenario():

@@ -67,10 +67,10 @@ def main(args: argparse.Namespace) -> int:
         srv.world.camera().write_calibration(args.calib_out)
     info = srv.info()
     info["calibration_file"] = args.calib_out
-    print("companion-sitl ready " + json.dumps(info), flush=True)
     # SIGTERM (what a supervisor or `kill` sends; a background process of a non-interactive shell ignores SIGINT)
     # ends the serving loop like SIGINT: the done line is printed either way.
     signal.signal(signal.SIGTERM, lambda _sig, _frame: srv.request_stop())
+    print("companion-sitl ready " + json.dumps(info), flush=True)
     try:
         srv.run()
     except KeyboardInterrupt:
