@@ -42,9 +42,10 @@ ONBOARD_RATES_HZ = {
     "LOCAL_POSITION_NED": 30.0, "ODOMETRY": 30.0, "GLOBAL_POSITION_INT": 50.0, "GPS_RAW_INT": 5.0,
     "BATTERY_STATUS": 0.5, "HOME_POSITION": 0.5, "VFR_HUD": 10.0, "ALTITUDE": 10.0,
 }
+# PX4 SITL's GCS link as measured (PX4 main): LOCAL_POSITION_NED and ATTITUDE at 50 Hz.
 NORMAL_RATES_HZ = {
-    "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 20.0, "ATTITUDE_QUATERNION": 10.0,
-    "LOCAL_POSITION_NED": 10.0, "GLOBAL_POSITION_INT": 5.0, "GPS_RAW_INT": 1.0, "BATTERY_STATUS": 0.5,
+    "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 50.0, "ATTITUDE_QUATERNION": 10.0,
+    "LOCAL_POSITION_NED": 50.0, "GLOBAL_POSITION_INT": 5.0, "GPS_RAW_INT": 1.0, "BATTERY_STATUS": 0.5,
     "HOME_POSITION": 0.5, "VFR_HUD": 4.0, "ALTITUDE": 1.0,
 }
 MSG_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in
@@ -155,6 +156,17 @@ class UdpLink:
         else:
             self._sendto(buf)
 
+    def send_raw(self, buf: bytes, t_s: float) -> None:
+        """Send an already packed frame (forwarding another component's message), impairments applied."""
+        if self._drop():
+            self.dropped += 1
+            return
+        if self.latency_s > 0:
+            self._seq += 1
+            heapq.heappush(self._delayed, (t_s + self.latency_s, self._seq, "tx", bytes(buf), None))
+        else:
+            self._sendto(bytes(buf))
+
     def _sendto(self, buf: bytes) -> None:
         if self.remote is None:
             return
@@ -211,8 +223,10 @@ class Px4Endpoint:
     """PX4-like MAVLink server of a world over one or more UDP links (see the module docstring)."""
 
     def __init__(self, world, companion_url: str = "udpout://127.0.0.1:14540",
-                 gcs_url: str | None = "udpout://127.0.0.1:14550"):
+                 gcs_url: str | None = "udpout://127.0.0.1:14550", forward: bool = True):
         self.world = world
+        self.forward = forward
+        self.forwarded = 0
         rng = world.link_rng()
         self.links = [UdpLink(companion_url, "companion", ONBOARD_RATES_HZ, rng)]
         if gcs_url:
@@ -344,10 +358,26 @@ class Px4Endpoint:
         tc = getattr(msg, "target_component", 0)
         return ts in (0, SYS_ID) and tc in (0, COMP_ID)
 
+    def _forward(self, link: UdpLink, msg) -> None:
+        """PX4's MAVLink forwarding (its SITL links run with -f): what another component sends on one link and is
+        not addressed to the autopilot alone goes out on the other links too — so the companion link carries the
+        ground station's, the cameras' and other companions' HEARTBEATs."""
+        ts = getattr(msg, "target_system", None)
+        tc = getattr(msg, "target_component", None)
+        if ts == SYS_ID and tc in (COMP_ID, None):
+            return
+        buf = msg.get_msgbuf()
+        for other in self.links:
+            if other is not link:
+                other.send_raw(buf, self.world.t_s)
+                self.forwarded += 1
+
     def handle(self, link: UdpLink, msg) -> None:
         kind = msg.get_type()
         w = self.world
         t = w.t_s
+        if self.forward and kind != "BAD_DATA" and len(self.links) > 1:
+            self._forward(link, msg)
         if kind == "HEARTBEAT":
             link.peer_heartbeat_t = t
             if msg.type == mavlink.MAV_TYPE_GCS:

@@ -47,6 +47,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration-s", type=float, default=300.0, help="with --lockstep: simulated time limit")
     parser.add_argument("--seeds", type=int, default=0,
                         help="with --lockstep: a campaign over seeds 1..N, printing landing statistics (DESIGN.md §7)")
+    from companion.commands import sim_external
+
+    sim_external.configure(parser)
 
 
 # ---------------------------------------------------------------------------------------------------- lockstep
@@ -394,6 +397,10 @@ def main(args: argparse.Namespace) -> int:
         return 2
     record_dir = args.record_dir or base.recorder.directory
     Path(record_dir).mkdir(parents=True, exist_ok=True)
+    if getattr(args, "external", None):
+        from companion.commands import sim_external
+
+        return sim_external.main(args, base, record_dir)
     if args.lockstep and args.seeds > 0:
         return _campaign(base, args, record_dir)
     if args.lockstep:

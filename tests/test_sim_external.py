@@ -1,0 +1,69 @@
+"""`companion sim --external URL` without PX4: a second SITL stub in normal mode plays the autopilot (PX4's role), its
+GCS link sending to the port the external follower listens on — as PX4 SITL sends its GCS stream to 14550 — and
+its companion link serving the daemon.  The stub forwards other components' traffic between its links like PX4, so the
+follower's own HEARTBEAT (system 1, component 196) reaches the daemon, which must ignore it and say so once.
+
+The external stub's deck is placed at the autopilot-stub's resting height of the vehicle's centre of mass (PX4's local
+z of a landed vehicle is about 0; the stub's is −gear height), so that its touchdown scoring sees the contact."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from companion.recorder import read_events
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(420)]
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_sim_external_lands_against_a_stub_playing_the_autopilot(tmp_path):
+    follower_port = free_udp_port()
+    autopilot = subprocess.Popen(
+        [sys.executable, "-m", "sitl.cli", "run", "--scenario", "calm", "--mavlink", "udpin://127.0.0.1:0",
+         "--gcs", f"udpout://127.0.0.1:{follower_port}", "--no-camera"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        line = autopilot.stdout.readline()
+        assert line.startswith("companion-sitl ready "), line
+        ap_port = json.loads(line.split(" ", 2)[2])["mavlink_local_ports"][0]
+        calm = yaml.safe_load((ROOT / "sitl" / "scenarios" / "calm.yaml").read_text())
+        calm["name"] = "calm-external"
+        calm["deck"] = {**calm.get("deck", {}), "position_ned_m": [0.0, 0.0, -0.15]}   # the CoM at rest
+        scen = tmp_path / "calm-external.yaml"
+        scen.write_text(yaml.safe_dump(calm))
+        p = subprocess.run([sys.executable, "-m", "companion", "sim", "--external", f"udpin://127.0.0.1:{follower_port}",
+                            "--daemon-url", f"udpout://127.0.0.1:{ap_port}", "--scenario", str(scen), "--json",
+                            "--no-plots", "--record-dir", str(tmp_path / "runs"), "--timeout-s", "300"],
+                           capture_output=True, text=True, cwd=ROOT, timeout=400)
+    finally:
+        autopilot.terminate()
+        ap_out, _ = autopilot.communicate(timeout=20)
+    assert p.stdout.strip(), p.stderr[-3000:]
+    report = json.loads(p.stdout)
+    assert report["mode"] == "external" and report["landed"] is True, json.dumps(report, indent=1)
+    td = report["touchdown"]
+    assert td["success"] and td["offset_m"] < 0.6 and td["tilt_deg"] < 20.0
+    assert {"ALIGN", "LAND", "TOUCHDOWN"} <= set(report["phases"])
+    assert p.returncode == 0
+    events = [e for _, e in read_events(Path(report["run_dir"]))]
+    assert sum("ignoring component 196 of system 1" in e for e in events) == 1, events
+    assert not any("STAND_DOWN" in e for e in events)
+    assert not any("not accepted" in e for e in events)            # no SET_MESSAGE_INTERVAL HEARTBEAT noise
+    # The autopilot stub itself saw the landing on its deck; its done line came on SIGTERM.
+    done = [ln for ln in ap_out.splitlines() if ln.startswith("companion-sitl done ")]
+    assert len(done) == 1 and json.loads(done[0].split(" ", 2)[2])["touchdowns"]
