@@ -14,7 +14,8 @@
 The real-time server (:mod:`sitl.server`) steps the same World against the wall clock and feeds it from MAVLink.
 ``World(..., external=True)`` is the external-autopilot mode: no vehicle physics, the pose comes from
 :meth:`World.set_external_pose` (e.g. PX4 SITL's own SIH over MAVLink), the deck surface is at the external
-autopilot's ground level (z = 0 of its local frame) and only touchdown is scored.
+autopilot's ground level (one gear height below z = 0 of its local frame, where a landed PX4 reports its body
+origin) and only touchdown is scored.
 
 Frames: world = PX4 local NED (m), body FRD, ZYX Euler (rad).  This module never imports ``companion``.
 """
@@ -87,12 +88,19 @@ class World:
         s = sc.sea
         self.sea = scenario_sea(s.model, sc.seed, s.max_tilt_deg, s.heave_scale, s.drift.period_s,
                                 s.drift.freq_fraction, s.drift.amp_fraction)
-        self.deck = Deck(sc.deck, self.sea)
+        deck_cfg = sc.deck
+        if external:
+            # An external autopilot reports its body origin at z ≈ 0 of its local frame when landed (PX4's EKF origin
+            # is where it booted on the ground): the ground its gear stands on, where the deck goes, is one gear
+            # height below that.
+            p = deck_cfg.position_ned_m
+            deck_cfg = replace(deck_cfg, position_ned_m=(p[0], p[1], p[2] + sc.vehicle.gear_height_m))
+        self.deck = Deck(deck_cfg, self.sea)
         self.wind = Wind(sc.wind, np.random.default_rng(wind_ss))
         self.params = {k: v for k, (v, _) in DEFAULT_PARAMS.items()}
         self.params["MPC_TILTMAX_AIR"] = sc.vehicle.tilt_max_deg
         self.params.update(sc.params)
-        self.contact = GearContact(sc.vehicle, self.deck, gear_height_m=0.0 if external else None)
+        self.contact = GearContact(sc.vehicle, self.deck)
         self.battery = Battery(sc.vehicle)
         self.controller = VelocityController(sc.vehicle, math.radians(self.params["MPC_TILTMAX_AIR"]))
         st = sc.start

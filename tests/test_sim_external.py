@@ -3,8 +3,8 @@ GCS link sending to the port the external follower listens on — as PX4 SITL se
 its companion link serving the daemon.  The stub forwards other components' traffic between its links like PX4, so the
 follower's own HEARTBEAT (system 1, component 196) reaches the daemon, which must ignore it and say so once.
 
-The external stub's deck is placed at the autopilot-stub's resting height of the vehicle's centre of mass (PX4's local
-z of a landed vehicle is about 0; the stub's is −gear height), so that its touchdown scoring sees the contact."""
+A landed PX4 reports z ≈ 0, the autopilot stub −gear height (its deck is at 0): the external scenario's deck is moved
+up by a gear height so that both stubs' decks are the same plane."""
 
 from __future__ import annotations
 
@@ -31,21 +31,32 @@ def free_udp_port() -> int:
     return port
 
 
+def scenario_file(tmp: Path, name: str, deck_z_m: float) -> Path:
+    """The calm scenario without heave (the two stubs' seas run on clocks started seconds apart: without heave their
+    decks stay at the same height), the pad centre at ``deck_z_m``."""
+    calm = yaml.safe_load((ROOT / "sitl" / "scenarios" / "calm.yaml").read_text())
+    calm["name"] = name
+    calm["sea"] = {**calm["sea"], "heave_scale": 0.0}
+    calm["deck"] = {**calm.get("deck", {}), "position_ned_m": [0.0, 0.0, deck_z_m]}
+    path = tmp / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(calm))
+    return path
+
+
 def test_sim_external_lands_against_a_stub_playing_the_autopilot(tmp_path):
     follower_port = free_udp_port()
     autopilot = subprocess.Popen(
-        [sys.executable, "-m", "sitl.cli", "run", "--scenario", "calm", "--mavlink", "udpin://127.0.0.1:0",
+        [sys.executable, "-m", "sitl.cli", "run", "--scenario", str(scenario_file(tmp_path, "autopilot", 0.0)),
+         "--mavlink", "udpin://127.0.0.1:0",
          "--gcs", f"udpout://127.0.0.1:{follower_port}", "--no-camera"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
         line = autopilot.stdout.readline()
         assert line.startswith("companion-sitl ready "), line
         ap_port = json.loads(line.split(" ", 2)[2])["mavlink_local_ports"][0]
-        calm = yaml.safe_load((ROOT / "sitl" / "scenarios" / "calm.yaml").read_text())
-        calm["name"] = "calm-external"
-        calm["deck"] = {**calm.get("deck", {}), "position_ned_m": [0.0, 0.0, -0.15]}   # the CoM at rest
-        scen = tmp_path / "calm-external.yaml"
-        scen.write_text(yaml.safe_dump(calm))
+        # The external stub puts its deck one gear height below the deck position (a landed PX4 reports z ≈ 0); the
+        # autopilot stub's body origin rests one gear height above its deck at 0: the same plane.
+        scen = scenario_file(tmp_path, "calm-external", -0.15)
         p = subprocess.run([sys.executable, "-m", "companion", "sim", "--external", f"udpin://127.0.0.1:{follower_port}",
                             "--daemon-url", f"udpout://127.0.0.1:{ap_port}", "--scenario", str(scen), "--json",
                             "--no-plots", "--record-dir", str(tmp_path / "runs"), "--timeout-s", "300"],
@@ -64,6 +75,10 @@ def test_sim_external_lands_against_a_stub_playing_the_autopilot(tmp_path):
     assert sum("ignoring component 196 of system 1" in e for e in events) == 1, events
     assert not any("STAND_DOWN" in e for e in events)
     assert not any("not accepted" in e for e in events)            # no SET_MESSAGE_INTERVAL HEARTBEAT noise
-    # The autopilot stub itself saw the landing on its deck; its done line came on SIGTERM.
+    # The autopilot stub itself saw one landing on its own deck, where the external stub scored it; its done line came
+    # on SIGTERM.
     done = [ln for ln in ap_out.splitlines() if ln.startswith("companion-sitl done ")]
-    assert len(done) == 1 and json.loads(done[0].split(" ", 2)[2])["touchdowns"]
+    assert len(done) == 1, ap_out
+    ap_done = json.loads(done[0].split(" ", 2)[2])
+    assert len(ap_done["touchdowns"]) == 1 and not ap_done["crashed"], ap_done
+    assert abs(ap_done["touchdowns"][0]["offset_m"] - td["offset_m"]) < 0.1, (ap_done, td)

@@ -51,7 +51,8 @@ def test_external_autopilot_pose_is_followed_and_touchdown_scored():
         v = srv.world.vehicle_state
         assert v.mode == "OFFBOARD" and v.armed
         assert v.yaw_rad == pytest.approx(0.3)
-        assert abs(srv.world.deck_state.centre_ned_m[2]) < 0.1     # deck at the external autopilot's ground level
+        # the deck at the external autopilot's ground level: one gear height below its landed body origin (z = 0)
+        assert abs(srv.world.deck_state.centre_ned_m[2] - sc.vehicle.gear_height_m) < 0.1
         seq, t_cap, img = read_frame(cam)
         assert img.shape == (sc.camera.height_px, sc.camera.width_px)
         hb_seen = False

@@ -5,8 +5,8 @@ Three parties on loopback:
 
 - the external autopilot (e.g. PX4 SITL with SIH, ``make px4_sitl sihsim_quadx``): it flies the vehicle;
 - ``companion-sitl run --external URL``: follows the vehicle pose from the autopilot's GCS stream (LOCAL_POSITION_NED +
-  ATTITUDE), renders the camera at it over the scenario's rolling deck (placed at the autopilot's ground level, z = 0
-  of its local frame) and scores the touchdown;
+  ATTITUDE), renders the camera at it over the scenario's rolling deck (placed at the autopilot's ground level: one gear
+  height below z = 0 of its local frame, where a landed PX4 reports its body origin) and scores the touchdown;
 - ``companion run``: the daemon, connected to the autopilot's offboard/API link (``--daemon-url``), with the camera
   stream, calibration and pad layout of the stub.
 
