@@ -195,10 +195,25 @@ class World:
                 rec = self.contact.check(t1, d1, af.pos, af.vel, R)
                 if rec is not None:
                     self._on_touchdown(rec, d1)
+                elif not self.contact.armed_for_touchdown and not self.crashed:
+                    self._recontact(d1, R)
         self.battery.step(h, af.thrust / 9.80665, ap.armed)
         ap.battery_remaining = self.battery.remaining
         self.t_s = t1
         self._deck_now = d1
+
+    def _recontact(self, d: DeckState, R) -> None:
+        """Back on the deck before the gear has been ARM_HEIGHT_M above it (a hop or a bounce after touchdown): the
+        same contact goes on — rest on the deck again, no new touchdown record — instead of falling through it.  Only
+        while moving into the deck, so that a lift-off is not caught back."""
+        af = self.airframe
+        if self.contact.min_foot_height(d, af.pos, R) > 0.0:
+            return
+        v_deck = self.deck.point_velocity(d.t_s, af.pos)
+        if float(d.normal_down @ (np.asarray(af.vel, float) - v_deck)) <= 0.0:
+            return
+        self.contact.attach(d, af.pos, af.yaw)
+        self._apply_attached(d, 0.0)
 
     def _ditch(self, t: float) -> None:
         """The vehicle came down beside the deck, into the water: a crash (disarmed, floating)."""

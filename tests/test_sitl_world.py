@@ -434,3 +434,23 @@ def _land_detect_delay(name: str, seed: int) -> float:
 def test_land_detector_needs_a_quiet_second_and_a_rough_deck_delays_it():
     assert _land_detect_delay("calm", 0) == pytest.approx(1.0, abs=0.05)    # LNDMC_TRIG_TIME
     assert _land_detect_delay("extreme", 3) > 2.0                           # deck motion above LNDMC_* limits
+
+
+def test_a_hop_after_touchdown_rests_on_the_deck_again_without_a_new_record():
+    """After touchdown the gear must be ARM_HEIGHT_M above the deck before a new touchdown counts; coming back down
+    sooner (a hop, or a disarm just after a small lift-off) continues the same contact instead of falling through the
+    deck into the water."""
+    w = flying()
+    stream(w, 0.3)
+    assert w.set_mode("OFFBOARD") == 0
+    while not w.contact.attached:
+        stream(w, 0.05, vel=(0.0, 0.0, 0.5))
+        assert w.t_s < 60.0
+    assert len(w.touchdowns) == 1
+    stream(w, 0.15, vel=(0.0, 0.0, -1.0))                # a hop: lifts off a few centimetres
+    assert not w.contact.attached
+    assert w.deck_state.height_above(w.vehicle_state.position_ned_m) < 0.3 + 0.15
+    w.disarm(force=True)                                 # motors off: it drops back
+    w.run_until(w.t_s + 2.0)
+    assert w.contact.attached and not w.ditched and not w.crashed
+    assert len(w.touchdowns) == 1
