@@ -204,9 +204,8 @@ def test_duplicated_and_reordered_packets_are_dropped(link):
 
 def test_source_filter_rules_without_a_network():
     f = SourceFilter(1)
-    ok, note = f.check("LOCAL_POSITION_NED", 1, 1, {"time_boot_ms": 5})         # before any HEARTBEAT
-    assert not ok and "while waiting for the autopilot's HEARTBEAT" in note
-    assert f.check("LOCAL_POSITION_NED", 1, 1, {"time_boot_ms": 6}) == (False, None)  # reported once
+    assert f.check("LOCAL_POSITION_NED", 1, 1, {"time_boot_ms": 5}) == (False, None)  # before any HEARTBEAT:
+    assert f.check("LOCAL_POSITION_NED", 1, 1, {"time_boot_ms": 6}) == (False, None)  # counted, not reported
     assert f.component_id is None
     assert f.check("HEARTBEAT", 1, 1, {"type": 18, "autopilot": 8})[0] is False     # not a vehicle: not chosen
     ok, note = f.check("HEARTBEAT", 1, 1, {"type": 2, "autopilot": 12})

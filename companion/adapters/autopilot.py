@@ -77,7 +77,7 @@ class SourceFilter:
     The autopilot is chosen once: the first HEARTBEAT from ``system_id`` with a vehicle ``type`` and a real
     ``autopilot`` field fixes its component id.  After that a message is accepted only from (system_id, that
     component); a HEARTBEAT from those ids that does not describe a vehicle (someone impersonating the autopilot) is
-    ignored too; before the choice nothing is accepted.  Time-stamped telemetry (``time_boot_ms``) older than or equal
+    ignored too; before the choice nothing is accepted (counted, not reported: normal at start).  Time-stamped telemetry (``time_boot_ms``) older than or equal
     to the last accepted of its kind is a duplicate or reordered datagram and is dropped.  Every ignored message is
     counted by reason and source; :meth:`check` returns the first notice of each kind exactly once (for the event
     log).  Thread-safe (MAVSDK calls back from its own thread)."""
@@ -124,9 +124,10 @@ class SourceFilter:
                     self.component_id = int(compid)
                     return True, (f"autopilot: system {sysid} component {compid} chosen (HEARTBEAT type "
                                   f"{fields.get('type')}, autopilot {fields.get('autopilot')})")
-                return self._ignore("before_autopilot", f"pre:{src}:{name}" if name == "HEARTBEAT" else f"pre:{src}",
-                                    f"autopilot: ignoring {name} from {src} while waiting for the autopilot's "
-                                    "HEARTBEAT")
+                # Telemetry arriving before the autopilot's first HEARTBEAT (up to 1 s at PX4's 1 Hz) is normal at
+                # start: counted, not reported (what the event log calls a problem should be one).
+                self.ignored["before_autopilot"] = self.ignored.get("before_autopilot", 0) + 1
+                return False, None
             if compid != self.component_id:
                 return self._ignore("other_component", f"comp:{src}",
                                     f"autopilot: ignoring component {compid} of system {sysid} (first {name}"
