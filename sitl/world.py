@@ -419,13 +419,16 @@ class World:
         """External-autopilot mode: the vehicle pose reported by the external autopilot, now (its local NED,
         deck at its ground level); checks touchdown and returns a new record if the gear just met the deck."""
         af = self.airframe
+        approach_vel = list(af.vel)   # the velocity reported before this pose: the approach, for the sink speed
         af.pos = [float(v) for v in position_ned_m]
         af.vel = [float(v) for v in velocity_ned_m_s]
         af.roll, af.pitch, af.yaw = float(roll_rad), float(pitch_rad), float(yaw_rad)
         self.autopilot.armed = armed
         self._external_mode = mode
         d = self.deck.state(self.t_s)
-        rec = self.contact.check(self.t_s, d, af.pos, af.vel, rotation_matrix(af.roll, af.pitch, af.yaw))
+        # The first pose at or below the deck plane comes after the external vehicle met its own ground, whose contact
+        # has already stopped it: the sink speed is that of the last pose above the deck.
+        rec = self.contact.check(self.t_s, d, af.pos, approach_vel, rotation_matrix(af.roll, af.pitch, af.yaw))
         if rec is not None:
             self._on_touchdown(rec, d)
         return rec

@@ -69,6 +69,7 @@ def test_sim_external_lands_against_a_stub_playing_the_autopilot(tmp_path):
     assert report["mode"] == "external" and report["landed"] is True, json.dumps(report, indent=1)
     td = report["touchdown"]
     assert td["success"] and td["offset_m"] < 0.6 and td["tilt_deg"] < 20.0
+    assert td["sink_m_s"] > 0.05                                   # the approach, not the already stopped vehicle
     assert {"ALIGN", "LAND", "TOUCHDOWN"} <= set(report["phases"])
     assert p.returncode == 0
     events = [e for _, e in read_events(Path(report["run_dir"]))]
