@@ -14,7 +14,8 @@
 The real-time server (:mod:`sitl.server`) steps the same World against the wall clock and feeds it from MAVLink.
 ``World(..., external=True)`` is the external-autopilot mode: no vehicle physics, the pose comes from
 :meth:`World.set_external_pose` (e.g. PX4 SITL's own SIH over MAVLink), the deck surface is at the external
-autopilot's ground level (z = 0 of its local frame) and only touchdown is scored.
+autopilot's ground level (one gear height below z = 0 of its local frame, where a landed PX4 reports its body
+origin) and only touchdown is scored.
 
 Frames: world = PX4 local NED (m), body FRD, ZYX Euler (rad).  This module never imports ``companion``.
 """
@@ -87,12 +88,19 @@ class World:
         s = sc.sea
         self.sea = scenario_sea(s.model, sc.seed, s.max_tilt_deg, s.heave_scale, s.drift.period_s,
                                 s.drift.freq_fraction, s.drift.amp_fraction)
-        self.deck = Deck(sc.deck, self.sea)
+        deck_cfg = sc.deck
+        if external:
+            # An external autopilot reports its body origin at z ≈ 0 of its local frame when landed (PX4's EKF origin
+            # is where it booted on the ground): the ground its gear stands on, where the deck goes, is one gear
+            # height below that.
+            p = deck_cfg.position_ned_m
+            deck_cfg = replace(deck_cfg, position_ned_m=(p[0], p[1], p[2] + sc.vehicle.gear_height_m))
+        self.deck = Deck(deck_cfg, self.sea)
         self.wind = Wind(sc.wind, np.random.default_rng(wind_ss))
         self.params = {k: v for k, (v, _) in DEFAULT_PARAMS.items()}
         self.params["MPC_TILTMAX_AIR"] = sc.vehicle.tilt_max_deg
         self.params.update(sc.params)
-        self.contact = GearContact(sc.vehicle, self.deck, gear_height_m=0.0 if external else None)
+        self.contact = GearContact(sc.vehicle, self.deck)
         self.battery = Battery(sc.vehicle)
         self.controller = VelocityController(sc.vehicle, math.radians(self.params["MPC_TILTMAX_AIR"]))
         st = sc.start
@@ -187,10 +195,25 @@ class World:
                 rec = self.contact.check(t1, d1, af.pos, af.vel, R)
                 if rec is not None:
                     self._on_touchdown(rec, d1)
+                elif not self.contact.armed_for_touchdown and not self.crashed:
+                    self._recontact(d1, R)
         self.battery.step(h, af.thrust / 9.80665, ap.armed)
         ap.battery_remaining = self.battery.remaining
         self.t_s = t1
         self._deck_now = d1
+
+    def _recontact(self, d: DeckState, R) -> None:
+        """Back on the deck before the gear has been ARM_HEIGHT_M above it (a hop or a bounce after touchdown): the
+        same contact goes on — rest on the deck again, no new touchdown record — instead of falling through it.  Only
+        while moving into the deck, so that a lift-off is not caught back."""
+        af = self.airframe
+        if self.contact.min_foot_height(d, af.pos, R) > 0.0:
+            return
+        v_deck = self.deck.point_velocity(d.t_s, af.pos)
+        if float(d.normal_down @ (np.asarray(af.vel, float) - v_deck)) <= 0.0:
+            return
+        self.contact.attach(d, af.pos, af.yaw)
+        self._apply_attached(d, 0.0)
 
     def _ditch(self, t: float) -> None:
         """The vehicle came down beside the deck, into the water: a crash (disarmed, floating)."""
@@ -247,6 +270,9 @@ class World:
         self.event_log.append((rec.t_s, f"touchdown tilt {rec.deck_tilt_deg:.1f} deg sink {rec.sink_speed_m_s:.2f} m/s "
                                         f"offset {rec.offset_m:.2f} m {'ok' if rec.success else 'FAILED'}"))
         if self.external:
+            # No attachment in external mode (the external autopilot owns the pose): one record per contact, the
+            # next one only after the gear has been above ARM_HEIGHT_M again.
+            self.contact.armed_for_touchdown = False
             return
         self.contact.attach(d, self.airframe.pos, self.airframe.yaw)
         self._apply_attached(d, 0.0)
@@ -276,6 +302,8 @@ class World:
         if ev.type == "pilot_takeover":
             self.autopilot.request_mode(t, ev.mode, source="rc")
             self.autopilot.say("Pilot took over (mode switch)", 4)
+        elif ev.type == "rc_loss":
+            self.autopilot.set_rc(t, False)
         elif ev.type == "battery_low":
             self.battery.set_remaining(ev.remaining)
             self.autopilot.battery_remaining = self.battery.remaining
@@ -391,13 +419,16 @@ class World:
         """External-autopilot mode: the vehicle pose reported by the external autopilot, now (its local NED,
         deck at its ground level); checks touchdown and returns a new record if the gear just met the deck."""
         af = self.airframe
+        approach_vel = list(af.vel)   # the velocity reported before this pose: the approach, for the sink speed
         af.pos = [float(v) for v in position_ned_m]
         af.vel = [float(v) for v in velocity_ned_m_s]
         af.roll, af.pitch, af.yaw = float(roll_rad), float(pitch_rad), float(yaw_rad)
         self.autopilot.armed = armed
         self._external_mode = mode
         d = self.deck.state(self.t_s)
-        rec = self.contact.check(self.t_s, d, af.pos, af.vel, rotation_matrix(af.roll, af.pitch, af.yaw))
+        # The first pose at or below the deck plane comes after the external vehicle met its own ground, whose contact
+        # has already stopped it: the sink speed is that of the last pose above the deck.
+        rec = self.contact.check(self.t_s, d, af.pos, approach_vel, rotation_matrix(af.roll, af.pitch, af.yaw))
         if rec is not None:
             self._on_touchdown(rec, d)
         return rec
