@@ -31,6 +31,7 @@ import numpy as np
 from companion.messages import DeckForecast, DeckObservation, DeckPose, FlightControllerStatus, Setpoint, VehicleState
 from companion.mission import PHASE_CODES, Mission, MissionInputs, Phase
 from companion.safety import box_filter, limit_setpoint
+from companion.vehicle_port import Action
 
 #: Vehicle state older than this (s) is not used: the mission holds / sends nothing, the deadman and PX4 act.
 VEHICLE_MAX_AGE_S = 0.5
@@ -85,7 +86,7 @@ class CoreOutputs:
     one flight-record row."""
 
     setpoint: Setpoint | None
-    actions: tuple[str, ...]
+    actions: tuple[Action, ...]
     phase: str
     events: tuple[str, ...]
     record: dict[str, Any] = field(default_factory=dict)
@@ -132,12 +133,15 @@ class Core:
             self._solve_takes_t = False
 
     @classmethod
-    def from_config(cls, cfg, autostart: bool = False, clock_for_solve=None) -> "Core":
-        """Build with the configured forecaster (``make_forecaster``) and controller (``make_controller``)."""
+    def from_config(cls, cfg, autostart: bool = False, clock_for_solve=None, forecaster: Forecaster | None = None) -> "Core":
+        """Build with the configured controller (``make_controller``) and ``forecaster`` (default: the configured
+        one, ``make_forecaster``; the loops pass a :mod:`companion.forecast_driver` driver)."""
         from companion.pipeline.forecaster import make_forecaster
         from companion.pipeline.mpc import DeckTilt, MpcReference, make_controller
 
-        return cls(cfg, make_forecaster(cfg.forecast), make_controller(cfg.mpc), autostart=autostart,
+        if forecaster is None:
+            forecaster = make_forecaster(cfg.forecast)
+        return cls(cfg, forecaster, make_controller(cfg.mpc), autostart=autostart,
                    mpc_reference_cls=MpcReference, deck_tilt_cls=DeckTilt, clock_for_solve=clock_for_solve)
 
     # ------------------------------------------------------------------
@@ -231,7 +235,8 @@ class Core:
                 sp, flags = box.setpoint, flags + box.flags
 
         record = self._record(t_s, vehicle, inputs.fc, pose, new_obs, decision, forecast, ready, sp, flags, mpc_row)
-        return CoreOutputs(sp, decision.actions, decision.phase.value, tuple(events), record, forecast)
+        return CoreOutputs(sp, tuple(Action(a) for a in decision.actions), decision.phase.value, tuple(events), record,
+                           forecast)
 
     def _solve(self, vehicle: VehicleState, decision, forecast: DeckForecast | None, t_s: float):
         events: list[str] = []
@@ -309,7 +314,7 @@ class Core:
             row.update(sp_vx_m_s=_num(sp.velocity_ned_m_s[0]), sp_vy_m_s=_num(sp.velocity_ned_m_s[1]),
                        sp_vz_m_s=_num(sp.velocity_ned_m_s[2]), sp_yaw_rate_rad_s=_num(sp.yaw_rate_rad_s))
         row["safety_flags"] = "|".join(flags)
-        row["actions"] = "|".join(decision.actions)
+        row["actions"] = "|".join(Action(a).value for a in decision.actions)
         row["tick_late_ms"] = round(self.tick_late_ms, 3)
         row["tick_overruns"] = self.tick_overruns
         return row

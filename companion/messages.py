@@ -14,6 +14,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+def deck_tilt_rad(roll_rad, pitch_rad):
+    """Angle between the pad normal and the vertical for pad roll b4 and pitch b5 (ZYX, radians; DESIGN.md §2).
+
+    The pad normal in NED is the third column of R = Rz(ψ) Ry(b5) Rx(b4):
+    n = (·, ·, cos b5 cos b4) with a horizontal part of length ‖(sin b5 cos b4, sin b4)‖ (independent of ψ), so
+    tilt = atan2(‖(sin b5 cos b4, sin b4)‖, cos b5 cos b4) — the same angle as arccos(cos b4 cos b5), without the
+    loss of precision of arccos near zero tilt (where landings happen).  Scalars give a float, arrays an array."""
+    r = np.asarray(roll_rad, dtype=float)
+    p = np.asarray(pitch_rad, dtype=float)
+    cr = np.cos(r)
+    tilt = np.arctan2(np.hypot(np.sin(p) * cr, np.sin(r)), np.cos(p) * cr)
+    return float(tilt) if tilt.ndim == 0 else tilt
+
+
 @dataclass(frozen=True)
 class DeckObservation:
     """One observation of the deck attitude: roll b4 and pitch b5 of the pad relative to the world horizontal.
@@ -52,8 +66,8 @@ class DeckForecast:
 
     @property
     def tilt_rad(self) -> np.ndarray:
-        """Angle between the pad normal and the vertical: arccos(cos b4 · cos b5) (DESIGN.md §2)."""
-        return np.arccos(np.clip(np.cos(self.roll_rad) * np.cos(self.pitch_rad), -1.0, 1.0))
+        """Angle between the pad normal and the vertical per step (:func:`deck_tilt_rad`)."""
+        return deck_tilt_rad(self.roll_rad, self.pitch_rad)
 
 
 @dataclass(frozen=True)
@@ -92,7 +106,7 @@ class DeckPose:
     """Pose of the pad in the world (NED) at the capture time ``t_s`` of the frame it was measured in.
 
     Position of the pad centre in metres; roll/pitch/yaw (ZYX) of the pad frame relative to NED in radians;
-    ``tilt_rad`` = arccos(cos roll · cos pitch).  ``sigma_*`` are 1-σ uncertainties.
+    ``tilt_rad`` = :func:`deck_tilt_rad` (roll, pitch).  ``sigma_*`` are 1-σ uncertainties.
     """
 
     t_s: float

@@ -3,8 +3,8 @@
 Deck kinematics (world NED): the pad frame (x forward along the boat heading, y right, z down) has rotation
 R_deck(t) = Rz(heading) · Ry(b5(t)) · Rx(b4(t)) (roll b4, pitch b5 from the sea) about a pivot
 ``pivot_depth_m`` below the pad centre; the pivot heaves: p_pivot(t) = p_mean + (0, 0, heave(t) + d).
-Pad centre c(t) = p_pivot(t) + R_deck(t) · (0, 0, −d).  Tilt = arccos(cos b4 · cos b5) (angle between the pad
-normal and the vertical).
+Pad centre c(t) = p_pivot(t) + R_deck(t) · (0, 0, −d).  Tilt = angle between the pad normal and the vertical,
+atan2(‖(sin b5 cos b4, sin b4)‖, cos b5 cos b4) (= arccos(cos b4 · cos b5), precise near zero).
 
 Landing gear: four feet at body FRD (±s, ±s, h); only feet over the deck surface (a ``deck_size_m`` square
 around the pad centre, in the pad frame) can touch it.  A foot's height above the deck plane is
@@ -51,7 +51,10 @@ class DeckState:
 
     @property
     def tilt_rad(self) -> float:
-        return math.acos(max(-1.0, min(1.0, math.cos(self.roll_rad) * math.cos(self.pitch_rad))))
+        # Pad normal vs vertical, atan2 form (acos(cos b4 cos b5) loses precision near zero tilt); same formula as
+        # companion.messages.deck_tilt_rad (sitl does not import companion).
+        cr = math.cos(self.roll_rad)
+        return math.atan2(math.hypot(math.sin(self.pitch_rad) * cr, math.sin(self.roll_rad)), math.cos(self.pitch_rad) * cr)
 
     @property
     def normal_down(self) -> np.ndarray:
