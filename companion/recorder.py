@@ -10,13 +10,16 @@ Layout of ``<recorder.directory>/<UTC time>-<name>/``:
 - ``config.yaml`` — the configuration the run used; ``meta.json`` — command line, versions, clock origin.
 - ``summary.json`` — written at the end (phases, touchdown, counters); absent after a crash.
 - ``telemetry.csv`` — every vehicle state the FC sent (``t_s, fc_time_boot_ms, x_m, y_m, z_m, vx_m_s, vy_m_s,
-  vz_m_s, qw, qx, qy, qz``, NED, body FRD → NED quaternion): the telemetry file ``companion dry-run`` reads.
-- optional camera recording (``recorder.record_camera``): ``camera/<t_capture_s>.jpg`` — one JPEG per recorded frame
-  named by its capture time (daemon monotonic seconds), which ``companion dry-run``'s image-directory source uses as
-  the frame time — and ``camera/frames.csv`` (``seq, t_capture_s, file``).  Replay a flight with
-  ``companion dry-run --video RUN/camera --telemetry RUN/telemetry.csv --telemetry-offset-s 0``.  Frames are
-  encoded on a writer thread behind a bounded queue: when the disk cannot keep up frames are dropped (counted in
-  ``camera_dropped``), the capture thread is never delayed.
+  vz_m_s, qw, qx, qy, qz, ax_m_s2, ay_m_s2, az_m_s2, yaw_rate_rad_s``, NED, body FRD → NED quaternion; 10
+  significant digits): the telemetry file ``companion dry-run`` reads.
+- optional camera recording (``recorder.record_camera``): ``camera/<t_capture_s>.jpg`` — one image per recorded
+  frame named by its capture time (daemon monotonic seconds, zero-padded so that name order is time order), which
+  ``companion dry-run``'s image-directory source uses as the frame time — and ``camera/frames.csv`` (``seq,
+  t_capture_s, file, t_received_s``: when the frame reached the companion).  Replay a flight with
+  ``companion dry-run --flight RUN`` (or ``--video RUN/camera --telemetry RUN/telemetry.csv --telemetry-offset-s
+  0``).  Frames are encoded on a writer thread behind a bounded queue: when the disk cannot keep up frames are
+  dropped (counted in ``camera_dropped``), the capture thread is never delayed — except with ``block=True``
+  (lockstep simulation: nothing is real-time, nothing may be dropped); ``lossless=True`` writes PNG.
 
 Crash safety: rows and events are written through line-buffered files, and a flush + ``os.fsync`` happens whenever
 ``flush_interval_s`` (≤ 0.1 s) has passed since the last one, so a kill -9 or power cut loses at most the last
@@ -38,6 +41,9 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from companion.core import RECORD_COLUMNS
+
+TELEMETRY_COLUMNS = ("t_s", "fc_time_boot_ms", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "qw", "qx", "qy",
+                     "qz", "ax_m_s2", "ay_m_s2", "az_m_s2", "yaw_rate_rad_s")
 
 
 def _utc_stamp() -> str:
@@ -65,7 +71,7 @@ class Recorder:
         self._writer.writeheader()
         self._events = open(self.dir / "events.log", "w", encoding="utf-8", buffering=1)
         self._telemetry = open(self.dir / "telemetry.csv", "w", encoding="utf-8", buffering=1)
-        self._telemetry.write("t_s,fc_time_boot_ms,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,qw,qx,qy,qz\n")
+        self._telemetry.write(",".join(TELEMETRY_COLUMNS) + "\n")
         self._frames = None
         self._cam_dir: Path | None = None
         self._cam_queue = None
@@ -105,13 +111,14 @@ class Recorder:
         with self._lock:
             if self._closed:
                 return
-            p, v, q = state.position_ned_m, state.velocity_ned_m_s, state.attitude_q
             boot = "" if state.fc_time_boot_ms is None else state.fc_time_boot_ms
-            self._telemetry.write(f"{state.t_s:.6f},{boot},{p[0]:.5f},{p[1]:.5f},{p[2]:.5f},{v[0]:.5f},{v[1]:.5f},"
-                                  f"{v[2]:.5f},{q[0]:.7f},{q[1]:.7f},{q[2]:.7f},{q[3]:.7f}\n")
+            nums = (*state.position_ned_m, *state.velocity_ned_m_s, *state.attitude_q, *state.acceleration_ned_m_s2,
+                    state.yaw_rate_rad_s)
+            self._telemetry.write(f"{state.t_s:.6f},{boot}," + ",".join(f"{float(x):.10g}" for x in nums) + "\n")
             self._maybe_sync_locked()
 
-    def start_camera(self, queue_frames: int = 8, jpeg_quality: int = 90) -> None:
+    def start_camera(self, queue_frames: int = 8, jpeg_quality: int = 90, lossless: bool = False,
+                     block: bool = False) -> None:
         """Start recording camera frames (see the module docstring)."""
         import queue
 
@@ -121,20 +128,27 @@ class Recorder:
             self._cam_dir = self.dir / "camera"
             self._cam_dir.mkdir()
             self._frames = open(self._cam_dir / "frames.csv", "w", encoding="utf-8", buffering=1)
-            self._frames.write("seq,t_capture_s,file\n")
+            self._frames.write("seq,t_capture_s,file,t_received_s\n")
             self._cam_queue = queue.Queue(maxsize=queue_frames)
             self._jpeg_quality = int(jpeg_quality)
+            self._cam_suffix = ".png" if lossless else ".jpg"
+            self._cam_block = bool(block)
             self._cam_thread = threading.Thread(target=self._camera_writer, name="recorder-camera", daemon=True)
             self._cam_thread.start()
 
-    def frame(self, seq: int, t_capture_s: float, image) -> None:
-        """Queue one frame for recording (never blocks; dropped and counted when the writer is behind)."""
+    def frame(self, seq: int, t_capture_s: float, image, t_received_s: float | None = None) -> None:
+        """Queue one frame for recording (never blocks unless ``block``: dropped and counted when the writer is
+        behind).  ``t_received_s``: when it reached the companion (default: now, on the recorder's clock)."""
         import queue
 
         if self._cam_queue is None or self._closed:
             return
+        item = (seq, t_capture_s, image, self._clock() if t_received_s is None else t_received_s)
+        if self._cam_block:
+            self._cam_queue.put(item)
+            return
         try:
-            self._cam_queue.put_nowait((seq, t_capture_s, image))
+            self._cam_queue.put_nowait(item)
         except queue.Full:
             self.camera_dropped += 1
 
@@ -145,9 +159,10 @@ class Recorder:
             item = self._cam_queue.get()
             if item is None:
                 return
-            seq, t_cap, image = item
-            name = f"{t_cap:.6f}.jpg"
-            ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self._jpeg_quality])
+            seq, t_cap, image, t_recv = item
+            name = f"{t_cap:015.6f}{self._cam_suffix}"
+            params = [cv2.IMWRITE_JPEG_QUALITY, self._jpeg_quality] if self._cam_suffix == ".jpg" else []
+            ok, buf = cv2.imencode(self._cam_suffix, image, params)
             if not ok:
                 self.camera_dropped += 1
                 continue
@@ -157,7 +172,7 @@ class Recorder:
             with self._lock:
                 if self._closed:
                     return
-                self._frames.write(f"{seq},{t_cap:.6f},{name}\n")
+                self._frames.write(f"{seq},{t_cap:.6f},{name},{t_recv:.6f}\n")
                 self.camera_frames += 1
                 self._maybe_sync_locked()
 
@@ -270,6 +285,22 @@ def read_events(run_dir: str | Path) -> list[tuple[float, str]]:
             try:
                 out.append((float(parts[0]), parts[2]))
             except ValueError:
+                continue
+    return out
+
+
+def read_camera_index(run_dir: str | Path) -> list[tuple[int, float, str, float]]:
+    """``camera/frames.csv`` of a run: (seq, t_capture_s, file name, t_received_s) in recording order (a file
+    without ``t_received_s`` — older records — gives the capture time).  A torn last line is skipped."""
+    out = []
+    path = Path(run_dir) / "camera" / "frames.csv"
+    with open(path, newline="", encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            try:
+                t_cap = float(row["t_capture_s"])
+                t_recv = float(row["t_received_s"]) if row.get("t_received_s") else t_cap
+                out.append((int(row["seq"]), t_cap, row["file"], t_recv))
+            except (KeyError, TypeError, ValueError):
                 continue
     return out
 

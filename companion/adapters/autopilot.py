@@ -38,6 +38,7 @@ import numpy as np
 
 from companion.mailbox import Mailbox
 from companion.messages import FlightControllerStatus, Setpoint, VehicleState
+from companion.vehicle_port import Action, ActionResult, VehicleSnapshot
 
 TYPE_MASK_VELOCITY_YAW_RATE = 0x05C7
 MAV_FRAME_LOCAL_NED = 1
@@ -45,6 +46,9 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 FORCE_DISARM_MAGIC = 21196
+MAV_RESULT_ACCEPTED = 0
+#: DO_SET_MODE param1 (base mode): MAV_MODE_FLAG_CUSTOM_MODE_ENABLED — param2/param3 are PX4's main/sub mode.
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MSG_ID = {"HEARTBEAT": 0, "SYS_STATUS": 1, "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32,
           "BATTERY_STATUS": 147, "EXTENDED_SYS_STATE": 245}
 
@@ -346,25 +350,56 @@ class MavsdkAutopilot:
             result = int(json.loads(ack.fields_json).get("result", -1))
         except (ValueError, AttributeError):
             return False
-        return result == 0
+        return result == MAV_RESULT_ACCEPTED
 
-    def _command_blocking(self, command: int, *params: float) -> bool:
+    def _command_blocking(self, command: int, *params: float) -> tuple[bool, str]:
+        """COMMAND_LONG and wait for its COMMAND_ACK on the calling thread: (accepted, MAV_RESULT or error)."""
         try:
             ack = self._direct.send_command(self._command_msg(command, *params))
-            return int(json.loads(ack.fields_json).get("result", -1)) == 0
+            result = int(json.loads(ack.fields_json).get("result", -1))
         except Exception as exc:
             self._on_event(f"autopilot: command {command} failed: {exc!r}")
-            return False
+            return False, repr(exc)
+        return result == MAV_RESULT_ACCEPTED, f"MAV_RESULT {result}"
 
+    @staticmethod
+    def _action_command(action: Action, force: bool) -> tuple[int, tuple[float, ...]]:
+        """The COMMAND_LONG (command, params) of an action."""
+        if action is Action.ARM:
+            return MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)
+        if action is Action.DISARM:
+            return MAV_CMD_COMPONENT_ARM_DISARM, (0.0, FORCE_DISARM_MAGIC if force else 0.0)
+        main, sub = px4_custom_mode("OFFBOARD" if action is Action.START_OFFBOARD else "HOLD")
+        return MAV_CMD_DO_SET_MODE, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+
+    # ------------------------------------------------------------------ the vehicle port (companion.vehicle_port)
+    def snapshot(self) -> VehicleSnapshot:
+        v, s = self.vehicle.get(), self.status.get()
+        return VehicleSnapshot(v.value if v else None, s.value if s else None)
+
+    def apply_setpoint(self, sp: Setpoint) -> None:
+        self.send_setpoint_threadsafe(sp)
+
+    def perform(self, action: Action, force: bool = False) -> ActionResult:
+        """Blocks until PX4's COMMAND_ACK (or MAVSDK's timeout): call it off the event loop."""
+        action = Action(action)
+        if action is Action.HAND_BACK and self.cfg.setpoint_method == "body_ned" and self._offboard is not None:
+            try:
+                self._offboard._plugin.stop()  # MAVSDK stops re-sending its body-frame setpoint
+            except Exception as exc:
+                self._on_event(f"autopilot: offboard stop failed: {exc!r}")
+        ok, detail = self._command_blocking(*self._cmd(action, force))
+        return ActionResult(action, ok, detail)
+
+    # ------------------------------------------------------------------ asyncio façade (preflight, shutdown)
     async def arm(self) -> bool:
-        return await self._command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        return await self._command(*self._cmd(Action.ARM))
 
     async def disarm(self, force: bool = False) -> bool:
-        return await self._command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_DISARM_MAGIC if force else 0.0)
+        return await self._command(*self._cmd(Action.DISARM, force))
 
     async def start_offboard(self) -> bool:
-        main, sub = px4_custom_mode("OFFBOARD")
-        return await self._command(MAV_CMD_DO_SET_MODE, 1.0, main, sub)
+        return await self._command(*self._cmd(Action.START_OFFBOARD))
 
     async def hold(self) -> bool:
         """Offboard stop into PX4 Hold (AUTO.LOITER)."""
@@ -373,12 +408,14 @@ class MavsdkAutopilot:
                 await asyncio.wait_for(self._offboard.stop(), self.cfg.command_timeout_s)
             except Exception:
                 pass
-        main, sub = px4_custom_mode("HOLD")
-        return await self._command(MAV_CMD_DO_SET_MODE, 1.0, main, sub)
+        return await self._command(*self._cmd(Action.HAND_BACK))
+
+    def _cmd(self, action: Action, force: bool = False) -> tuple[float, ...]:
+        command, params = self._action_command(action, force)
+        return (command, *params)
 
     def hold_threadsafe(self) -> None:
-        main, sub = px4_custom_mode("HOLD")
-        self._command_blocking(MAV_CMD_DO_SET_MODE, 1.0, main, sub)
+        self._command_blocking(*self._cmd(Action.HAND_BACK))
 
     # ------------------------------------------------------------------ setpoints
     def _setpoint_msg(self, sp: Setpoint):
@@ -526,7 +563,11 @@ class FakeAutopilot:
             self.mode = mode
         self.publish()
 
-    # ---- the port, synchronous forms (lockstep)
+    # ---- the vehicle port (companion.vehicle_port), synchronous
+    def snapshot(self) -> VehicleSnapshot:
+        v, s = self.vehicle.get(), self.status.get()
+        return VehicleSnapshot(v.value if v else None, s.value if s else None)
+
     def apply_setpoint(self, sp: Setpoint) -> None:
         if not sp.is_finite():
             raise ValueError("non-finite setpoint reached the autopilot")
@@ -536,30 +577,35 @@ class FakeAutopilot:
             self._sp_times = [t for t in self._sp_times if self.t_s - t <= 1.0]
             self.sent.append(self._sp)
 
-    def do_action(self, action: str, force_disarm: bool = True) -> bool:
+    def perform(self, action: Action, force: bool = False) -> ActionResult:
+        action = Action(action)
         with self._lock:
             self.commands.append((self.t_s, action))
-            if action == "arm":
-                if self.refuse_arm:
-                    return False
-                self.armed = True
-                ok = True
-            elif action == "disarm":
-                ok = bool(force_disarm or self.landed_state == 1)
+            detail = ""
+            if action is Action.ARM:
+                ok = not self.refuse_arm
+                if ok:
+                    self.armed = True
+                else:
+                    detail = "arming refused"
+            elif action is Action.DISARM:
+                ok = bool(force or self.landed_state == 1)
                 if ok:
                     self.armed = False
-            elif action == "start_offboard":
-                streamed = len(self._sp_times) >= 3 and self._sp_times and self.t_s - self._sp_times[0] >= 0.8
+                else:
+                    detail = "disarm refused: in air"
+            elif action is Action.START_OFFBOARD:
+                streamed = len(self._sp_times) >= 3 and self.t_s - self._sp_times[0] >= 0.8
                 ok = bool(self.armed and streamed)
                 if ok:
                     self.mode = "OFFBOARD"
-            elif action in ("hand_back", "hold"):
+                else:
+                    detail = "offboard refused: " + ("not armed" if not self.armed else "no setpoint stream")
+            else:  # HAND_BACK
                 self.mode = "HOLD"
                 ok = True
-            else:
-                raise ValueError(f"unknown action {action!r}")
         self.publish()
-        return ok
+        return ActionResult(action, ok, detail)
 
     # ---- the port, async forms (the orchestrator)
     async def connect(self) -> None:
@@ -578,16 +624,16 @@ class FakeAutopilot:
         return {n: getattr(self.params, n, None) for n in names}
 
     async def arm(self) -> bool:
-        return self.do_action("arm")
+        return self.perform(Action.ARM).accepted
 
     async def disarm(self, force: bool = False) -> bool:
-        return self.do_action("disarm", force)
+        return self.perform(Action.DISARM, force).accepted
 
     async def start_offboard(self) -> bool:
-        return self.do_action("start_offboard")
+        return self.perform(Action.START_OFFBOARD).accepted
 
     async def hold(self) -> bool:
-        return self.do_action("hold")
+        return self.perform(Action.HAND_BACK).accepted
 
     async def send_setpoint(self, sp: Setpoint) -> None:
         self.apply_setpoint(sp)
@@ -596,7 +642,7 @@ class FakeAutopilot:
         self.apply_setpoint(sp)
 
     def hold_threadsafe(self) -> None:
-        self.do_action("hold")
+        self.perform(Action.HAND_BACK)
 
     async def close(self) -> None:
         return None

@@ -8,8 +8,10 @@ offset from the pad centre) is fetched over its control channel and combined wit
 (phases, time since the forecast was ready) into the landing report; plots go into the run directory
 (``companion report RUN_DIR`` regenerates them).
 
-JSON (``--json``): ``{"landed": bool, "touchdown": {"tilt_deg", "sink_m_s", "offset_m", "time_since_ready_s"},
-"phases": {phase: seconds}, "run_dir": ..., ...}``.
+``--lockstep`` runs the same tick (:class:`companion.runner.TickRunner`) against the SITL world in-process on the
+simulation clock instead.  JSON (``--json``): the landing report of :func:`companion.runner.landing_report`, the same
+shape for both (``{"landed": bool, "touchdown": {"tilt_deg", "sink_m_s", "offset_m", "time_since_ready_s", ...},
+"phases": {phase: seconds}, "run_dir": ..., "loop": {...}}``).
 """
 
 from __future__ import annotations
@@ -17,7 +19,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import os
 import signal
 import socket
@@ -29,6 +30,7 @@ import time
 from pathlib import Path
 
 from companion.config import ConfigError, default_config_path, load_config, to_plain
+from companion.runner import format_report, landing_report
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -53,120 +55,124 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run_lockstep(base_cfg, scenario: str, seed: int | None = None, duration_s: float = 300.0,
-                 camera: bool = True, record_dir: str | None = None, noise_rad: float = 0.005) -> dict:
-    """The per-tick :class:`companion.core.Core` (real forecaster and MPC) against :class:`sitl.world.World` on the
-    simulation clock: telemetry from the world's true state, setpoints and actions straight into the world, deck poses
-    from the rendered camera through the vision pipeline (``camera``) or from the true deck plus Gaussian noise.
-    Returns the landing report (same shape as the real-time one)."""
+                 camera: bool = True, record_dir: str | None = None, noise_rad: float = 0.005,
+                 record_camera: bool = False) -> dict:
+    """The daemon's tick (:class:`companion.runner.TickRunner`: real forecaster driven inline, real MPC, mission,
+    safety filter) against :class:`sitl.world.World` through :class:`companion.adapters.sitl_world.WorldPort`, on
+    the simulation clock: one tick every 1/control_rate_hz; deck poses from the rendered camera through the vision
+    pipeline (``camera``; each frame analysed at the first tick after it is delivered, capture + latency) or from the
+    true deck plus Gaussian noise (``noise_rad``).  With ``record_dir`` the run is recorded like a daemon run
+    (ticks, events, telemetry of every tick, config, calibration; ``record_camera``: every frame, lossless, for
+    ``companion dry-run --flight``).  Returns the landing report (:func:`companion.runner.landing_report`)."""
     import numpy as np
 
-    from companion.core import Core, CoreInputs
-    from companion.messages import DeckPose, FlightControllerStatus, VehicleState
+    from companion.adapters.calibration import Calibration
+    from companion.adapters.sitl_world import WorldPort
+    from companion.core import Core
+    from companion.forecast_driver import InlineForecaster
+    from companion.messages import DeckPose, deck_tilt_rad
+    from companion.pipeline.forecaster import make_forecaster
+    from companion.runner import TickInputs, TickRunner, landing_report
     from sitl.world import World
 
     world = World(scenario, seed=seed)
-    sc = world.scenario
-    tags = tuple((t[0], t[1], t[2], t[3]) for t in sc.deck.tags)
-    from companion.schema.vision import TagSpec
+    intr = world.camera().intrinsics()
+    rec = None
+    calibration_file = None
+    if record_dir:
+        from companion.adapters.calibration import write_opencv_calibration
+        from companion.recorder import Recorder
 
-    cfg = dataclasses.replace(
-        base_cfg, vision=dataclasses.replace(base_cfg.vision, pad_tags=tuple(TagSpec(int(i), float(sz), float(x), float(y))
-                                                                           for i, sz, x, y in tags)),
-        camera=dataclasses.replace(base_cfg.camera, width_px=sc.camera.width_px, height_px=sc.camera.height_px,
-                                   fps=sc.camera.fps, extrinsic_translation_m=tuple(sc.camera.extrinsic_translation_m),
-                                   extrinsic_rpy_deg=tuple(sc.camera.extrinsic_rpy_deg)))
-    core = Core.from_config(cfg, autostart=True)
+        rec = Recorder(record_dir, f"lockstep-{scenario}")
+        calibration_file = str(rec.dir / "camera.yaml")
+        write_opencv_calibration(calibration_file, _intrinsic_matrix(intr), np.zeros(5), intr["width_px"],
+                                 intr["height_px"])
+    cfg = sitl_config(base_cfg, intr, calibration_file=calibration_file)
+    if rec is not None:
+        import yaml
+
+        rec.write_config(yaml.safe_dump(to_plain(cfg), sort_keys=False))
+        rec.write_meta({"scenario": scenario, "seed": world.seed, "mode": "lockstep", "camera": camera})
+    core = Core.from_config(cfg, autostart=True, clock_for_solve=time.perf_counter,
+                            forecaster=InlineForecaster(make_forecaster, cfg.forecast))
+    port = WorldPort(world)
+    runner = TickRunner(cfg, core, port, rec, record_telemetry=True, max_duration_s=None)
     rng = np.random.default_rng(0 if seed is None else seed)
     vision = None
     if camera:
         from companion.adapters.camera import Frame
-        from companion.pipeline.detect import DetectorSettings, make_backend
-        from companion.pipeline.geometry import Extrinsics
-        from companion.pipeline.pose import PadTracker
-        from companion.vision_worker import VehicleHistory, analyse_frame
+        from companion.deck_frames import FrameAnalyser
 
-        c = sc.camera
-        K = np.array([[c.fx_px, 0.0, c.cx_px], [0.0, c.fy_px, c.cy_px], [0.0, 0.0, 1.0]])
-        history = VehicleHistory()
-        vision = (make_backend(DetectorSettings.from_config(cfg.vision)),
-                  PadTracker.from_config(cfg.vision, K, np.zeros(5)),
-                  Extrinsics.from_config(cfg.camera.extrinsic_translation_m, cfg.camera.extrinsic_rpy_deg), history,
-                  Frame, analyse_frame)
+        vision = FrameAnalyser(cfg, Calibration(_intrinsic_matrix(intr), np.zeros(5), intr["width_px"],
+                                                intr["height_px"], "sitl"))
         world.enable_camera(True)
-    rec = None
-    if record_dir:
-        from companion.recorder import Recorder
-
-        rec = Recorder(record_dir, f"lockstep-{scenario}")
+        if rec is not None and record_camera:
+            rec.start_camera(lossless=True, block=True)
     period = 1.0 / cfg.mission.control_rate_hz
     next_frame = 0.0
-    pending: list = []
-    phase_t: dict[str, float] = {}
-    last_phase, last_t = None, 0.0
     while world.t_s < duration_s:
         world.step(period)
         t = world.t_s
-        v = world.vehicle_state
-        vs = VehicleState(t, v.position_ned_m, v.velocity_ned_m_s, v.acceleration_ned_m_s2, v.quaternion,
-                          v.body_rates_rad_s[2], int(t * 1000))
-        fc = FlightControllerStatus(t, v.armed, v.mode, v.landed_state, v.battery_remaining, True,
-                                    float(v.thrust_ratio), int(t * 1000))
+        poses: list = []
         if vision is not None:
-            backend, tracker, extr, history, Frame, analyse = vision
-            history.append(vs)
+            snap = port.snapshot()
+            vision.history.append(snap.vehicle)
             for t_cap, seq, img in world.camera_frames():
-                _, deck, _ = analyse(tracker, backend, Frame(t_capture_s=t_cap, seq=seq, image=img), extr,
-                                     history.at(t_cap))
+                if rec is not None and record_camera:
+                    rec.frame(seq, t_cap, img, t_received_s=t)
+                _, deck, _ = vision.analyse(Frame(t_capture_s=t_cap, seq=seq, image=img))
                 if deck is not None:
-                    pending.append(deck)
+                    poses.append(deck)
         else:
             while next_frame <= t:
                 d = world.deck_state
                 r = d.roll_rad + rng.normal(0.0, noise_rad)
                 p = d.pitch_rad + rng.normal(0.0, noise_rad)
-                pending.append(DeckPose(t, tuple(float(x) for x in d.centre_ned_m), r, p, 0.0,
-                                        math.acos(max(-1.0, min(1.0, math.cos(r) * math.cos(p))))))
-                next_frame += 1.0 / sc.camera.fps
-        out = core.step(CoreInputs(vs, fc, tuple(pending)), t)
-        pending = []
-        if out.setpoint is not None:
-            world.send_velocity_ned(out.setpoint.velocity_ned_m_s, out.setpoint.yaw_rate_rad_s)
-        for a in out.actions:
-            if a == "arm":
-                world.arm()
-            elif a == "start_offboard":
-                world.set_mode("OFFBOARD")
-            elif a == "disarm":
-                world.disarm(force=cfg.autopilot.force_disarm_on_touchdown)
-            elif a == "hand_back":
-                world.hold()
-        if rec is not None:
-            rec.row(out.record)
-            for e in out.events:
-                rec.event(t, e)
-        if last_phase is not None:
-            phase_t[last_phase] = phase_t.get(last_phase, 0.0) + (t - last_t)
-        last_phase, last_t = out.phase, t
-        if core.phase.value in ("DONE", "HANDED_BACK", "FAILED", "STAND_DOWN"):
+                poses.append(DeckPose(t, tuple(float(x) for x in d.centre_ned_m), r, p, 0.0, deck_tilt_rad(r, p)))
+                next_frame += 1.0 / intr["fps"]
+        runner.tick(TickInputs(t, tuple(poses)))
+        if runner.exit_reason(t, stand_down_final=True) is not None:
             break
-    tds = [r.as_dict() for r in world.touchdowns]
-    td_core = core.touchdown_summary() or {}
-    report = {"scenario": scenario, "mode": "lockstep", "camera": camera, "landed": core.phase.value == "DONE" and bool(tds),
-              "final_phase": core.phase.value, "attempts": core.mission.attempt, "sim_time_s": round(world.t_s, 2),
-              "phases": {k: round(x, 2) for k, x in phase_t.items()}, "touchdown": None,
-              "run_dir": str(rec.dir) if rec is not None else None,
-              "loop": {"ticks": core.ticks, "overruns": 0, "late_max_ms": 0.0, "deadman_trips": 0,
-                       "mpc_fallbacks": core.mpc_fallbacks}}
-    if tds:
-        td = tds[0]
-        since = td_core.get("time_since_ready_s")
-        report["touchdown"] = {"tilt_deg": td["deck_tilt_deg"], "sink_m_s": td["sink_speed_m_s"], "offset_m": td["offset_m"],
-                               "time_since_ready_s": since if since is not None and math.isfinite(since) else None,
-                               "success": td["success"]}
+    summary = runner.summary()
+    report = landing_report(summary, [r.as_dict() for r in world.touchdowns], scenario, "lockstep",
+                            str(rec.dir) if rec is not None else None)
+    report["camera"] = camera
+    report["sim_time_s"] = round(world.t_s, 2)
     if rec is not None:
-        rec.write_summary(report)
+        rec.write_summary(summary)
+        (rec.dir / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
         rec.close()
     return report
+
+
+def _intrinsic_matrix(intr: dict):
+    import numpy as np
+
+    return np.array([[intr["fx_px"], 0.0, intr["cx_px"]], [0.0, intr["fy_px"], intr["cy_px"]], [0.0, 0.0, 1.0]])
+
+
+def sitl_config(base, camera: dict, *, calibration_file: str | None = None, connection_url: str | None = None,
+                camera_port: int | None = None, record_dir: str | None = None):
+    """The one scenario → daemon-config patch: the SITL camera (``camera``: the stub's ``intrinsics()`` dict — size,
+    fps, extrinsics, pad tags), its calibration file, and for a real-time run the MAVLink URL, the camera stream
+    port and the record directory; the mission starts on its own (``autostart``)."""
+    from companion.schema.vision import TagSpec
+
+    tags = tuple(TagSpec(id=int(t[0]), size_m=float(t[1]), x_m=float(t[2]), y_m=float(t[3])) for t in camera["tags"])
+    cam = dataclasses.replace(base.camera, width_px=int(camera["width_px"]), height_px=int(camera["height_px"]),
+                              fps=float(camera["fps"]), extrinsic_translation_m=tuple(camera["extrinsic_translation_m"]),
+                              extrinsic_rpy_deg=tuple(camera["extrinsic_rpy_deg"]))
+    if calibration_file is not None:
+        cam = dataclasses.replace(cam, calibration_file=calibration_file)
+    if camera_port is not None:
+        cam = dataclasses.replace(cam, source="sitl", sitl_host="127.0.0.1", sitl_port=int(camera_port))
+    cfg = dataclasses.replace(base, camera=cam, vision=dataclasses.replace(base.vision, pad_tags=tags),
+                              mission=dataclasses.replace(base.mission, autostart=True))
+    if connection_url is not None:
+        cfg = dataclasses.replace(cfg, autopilot=dataclasses.replace(cfg.autopilot, connection_url=connection_url))
+    if record_dir is not None:
+        cfg = dataclasses.replace(cfg, recorder=dataclasses.replace(cfg.recorder, directory=record_dir))
+    return cfg
 
 
 # ---------------------------------------------------------------------------------------------------- SITL process
@@ -237,23 +243,10 @@ class SitlProcess:
 
 
 def daemon_config_for(base, sitl: SitlProcess, record_dir: str):
-    """The daemon config for a SITL run: its MAVLink port, camera stream, calibration and pad layout."""
-    from companion.schema.vision import TagSpec
-
-    cam = sitl.info["camera"]
-    tags = tuple(TagSpec(id=int(t[0]), size_m=float(t[1]), x_m=float(t[2]), y_m=float(t[3])) for t in cam["tags"])
-    return dataclasses.replace(
-        base,
-        autopilot=dataclasses.replace(base.autopilot, connection_url=f"udpout://127.0.0.1:{sitl.mavlink_port}"),
-        camera=dataclasses.replace(base.camera, source="sitl", sitl_host="127.0.0.1", sitl_port=int(sitl.info["camera_port"]),
-                                   calibration_file=sitl.calibration_file, width_px=int(cam["width_px"]),
-                                   height_px=int(cam["height_px"]), fps=float(cam["fps"]),
-                                   extrinsic_translation_m=tuple(cam["extrinsic_translation_m"]),
-                                   extrinsic_rpy_deg=tuple(cam["extrinsic_rpy_deg"])),
-        vision=dataclasses.replace(base.vision, pad_tags=tags),
-        recorder=dataclasses.replace(base.recorder, directory=record_dir),
-        mission=dataclasses.replace(base.mission, autostart=True),
-    )
+    """The daemon config for a real-time SITL run (:func:`sitl_config` with the processes' ports)."""
+    return sitl_config(base, sitl.info["camera"], calibration_file=sitl.calibration_file,
+                       connection_url=f"udpout://127.0.0.1:{sitl.mavlink_port}", camera_port=int(sitl.info["camera_port"]),
+                       record_dir=record_dir)
 
 
 def write_config(cfg, path: Path) -> None:
@@ -290,47 +283,6 @@ def finish_daemon(p: subprocess.Popen, timeout_s: float) -> tuple[int, dict]:
 
 
 # ---------------------------------------------------------------------------------------------------- the report
-
-
-def landing_report(run_dir: Path, touchdowns: list[dict], scenario: str) -> dict:
-    """Combine the SITL's touchdown record (ground truth) with the daemon's summary into the landing report."""
-    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
-    td_daemon = summary.get("touchdown") or {}
-    landed = summary.get("final_phase") == "DONE" and bool(touchdowns)
-    report: dict = {"scenario": scenario, "landed": landed, "run_dir": str(run_dir),
-                    "final_phase": summary.get("final_phase"), "phases": summary.get("phase_durations_s", {}),
-                    "attempts": summary.get("attempts"), "touchdown": None,
-                    "loop": {k: summary.get(k) for k in ("ticks", "overruns", "late_max_ms", "step_ms_max",
-                                                         "deadman_trips", "mpc_fallbacks")}}
-    if touchdowns:
-        td = touchdowns[0]
-        since = td_daemon.get("time_since_ready_s")
-        report["touchdown"] = {
-            "tilt_deg": td["deck_tilt_deg"], "sink_m_s": td["sink_speed_m_s"], "offset_m": td["offset_m"],
-            "time_since_ready_s": since if since is None or math.isfinite(since) else None,
-            "success": td["success"], "vehicle_deck_angle_deg": td.get("vehicle_deck_angle_deg"),
-            "detected_by_daemon": td_daemon.get("reason"),
-        }
-    return report
-
-
-def format_report(r: dict) -> str:
-    lines = [f"landing report — scenario {r['scenario']}: {'LANDED' if r['landed'] else 'NOT LANDED'} "
-             f"(final phase {r['final_phase']}, attempts {r['attempts']})"]
-    td = r.get("touchdown")
-    if td:
-        since = td["time_since_ready_s"]
-        lines.append(f"  touchdown: deck tilt {td['tilt_deg']:.2f} deg ({'< 20 deg: success' if td['success'] else '>= 20 deg'}), "
-                     f"sink {td['sink_m_s']:.2f} m/s, offset {td['offset_m']:.3f} m, "
-                     f"{'%.1f s' % since if since is not None else 'n/a'} after the forecast was ready")
-    phases = r.get("phases") or {}
-    if phases:
-        lines.append("  phases: " + ", ".join(f"{k} {v:.1f} s" for k, v in phases.items()))
-    loop = r.get("loop") or {}
-    lines.append(f"  control loop: {loop.get('ticks')} ticks, {loop.get('overruns')} overruns, "
-                 f"max late {loop.get('late_max_ms')} ms, deadman trips {loop.get('deadman_trips')}")
-    lines.append(f"  record: {r['run_dir']}")
-    return "\n".join(lines)
 
 
 def campaign_stats(reports: list[dict]) -> dict:
@@ -431,7 +383,8 @@ def main(args: argparse.Namespace) -> int:
         print(f"companion sim: the daemon exited with code {code} without a run record (see {work})", file=sys.stderr)
         return 1
     run_dir = Path(result["run_dir"])
-    report = landing_report(run_dir, touchdowns, args.scenario)
+    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
+    report = landing_report(summary, touchdowns, args.scenario, "realtime", str(run_dir))
     report["daemon_exit_code"] = code
     (run_dir / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
     if not args.no_plots:
