@@ -7,10 +7,14 @@ Threads and tasks:
   pose lands in a bounded log (the forecaster must see each one) and a mailbox.
 - The asyncio event loop runs the 20 Hz control loop on *absolute* deadlines ``t_k = t_0 + k/rate``: a late tick
   is counted as an overrun and the loop skips to the next future deadline (never a burst of catch-up ticks, never
-  drift).  Each tick hands the inputs to :meth:`companion.core.Core.step` on a single dedicated worker thread (the
-  MPC solve must not freeze the loop), sends the setpoint, performs actions as tasks, kicks the deadman, writes the
-  flight-record row and — only if the tick was healthy — pets the systemd watchdog.
-- The deadman thread (:class:`companion.safety.Deadman`) watches the setpoints the loop produces.
+  drift).  Each tick runs :meth:`companion.runner.TickRunner.tick` (snapshot, pose intake, ``Core.step``, setpoint,
+  record row — the same tick as the lockstep simulation and the dry-run) on a single dedicated worker thread (the
+  MPC solve must not freeze the loop); the runner performs the mission's actions on their own worker thread (an
+  ACK may take seconds); the loop then kicks or disarms the deadman and — only if the tick was healthy — pets the
+  systemd watchdog.  The exit rule is the runner's.
+- The forecaster runs on its own thread (:class:`companion.forecast_driver.ThreadedForecaster`).
+- The deadman thread (:class:`companion.safety.Deadman`) watches the setpoints the loop produces; when it acts it
+  uses the vehicle port directly (zero setpoint, hand-back), independently of the loop it is guarding.
 - A 10 Hz task fsyncs the record so that even an idle loop loses at most 100 ms on kill -9.
 
 Signals: SIGTERM/SIGINT → graceful stop (if we were flying: zero velocity, offboard stop into Hold; flush and close
@@ -24,7 +28,6 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import dataclasses
-import math
 import os
 import signal
 import sys
@@ -33,95 +36,19 @@ from typing import Any, Callable, Protocol
 
 from companion.adapters.autopilot import AUDIT_PARAMS
 from companion.adapters.systemd_notify import Notifier
-from companion.core import Core, CoreInputs
+from companion.core import Core
+from companion.forecast_driver import ThreadedForecaster
 from companion.mailbox import BoundedLog, Mailbox
 from companion.messages import DeckPose, Setpoint
-from companion.mission import ENGAGED, TERMINAL, Phase
+from companion.mission import ENGAGED, Phase
 from companion.recorder import Recorder
+from companion.runner import TickInputs, TickRunner
 from companion.safety import AuditResult, Deadman, audit_parameters
+from companion.vehicle_port import Action
 
-ZERO = Setpoint(0.0, (0.0, 0.0, 0.0), 0.0)
+#: A vehicle state older than this (s) makes the tick unhealthy (no watchdog pet).
+HEALTHY_VEHICLE_AGE_S = 0.5
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_REFUSED = 0, 1, 2, 3
-
-
-class ThreadedForecaster:
-    """Runs a :class:`DeckForecaster` on its own worker thread so that mode re-identification (tens of ms, more on a
-    loaded CPU) never delays a control tick.
-
-    Same protocol as the forecaster: :meth:`update` only queues the observation (bounded: oldest dropped and
-    counted); the thread feeds every observation to the wrapped forecaster and after each batch computes a forecast
-    from the newest observation time with ``extra_horizon_s`` more horizon than configured, so that the core, which
-    resamples it at its own tick time (``DeckTilt.from_forecast(f, t_s)``), still has the full configured horizon.
-    :meth:`forecast` returns that latest forecast (its ``t0_s`` tells its age; the core rejects stale ones)."""
-
-    def __init__(self, make, forecast_cfg, extra_horizon_s: float = 0.5, capacity: int = 1024,
-                 clock: Callable[[], float] = time.monotonic, refresh_s: float = 0.1):
-        import threading
-
-        self._clock = clock
-        self._refresh_s = refresh_s
-
-        self.inner = make(dataclasses.replace(forecast_cfg, horizon_s=forecast_cfg.horizon_s + extra_horizon_s))
-        self._queue: BoundedLog = BoundedLog(capacity, "forecaster_in")
-        self._latest: Mailbox = Mailbox("forecast")
-        self._wake = threading.Event()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="forecaster", daemon=True)
-        self._ready = False
-        self._model = getattr(self.inner, "model_name", "")
-        self.errors = 0
-        self.last_error = ""
-        self._thread.start()
-
-    @property
-    def dropped(self) -> int:
-        return self._queue.dropped
-
-    def update(self, obs) -> None:
-        self._queue.push(obs)
-        self._wake.set()
-
-    def forecast(self, t_s: float):
-        letter = self._latest.get()
-        if letter is None:
-            raise LookupError("no forecast computed yet")
-        return letter.value
-
-    @property
-    def ready(self) -> bool:
-        return self._ready
-
-    @property
-    def model_name(self) -> str:
-        return self._model
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self._wake.wait(self._refresh_s)
-            self._wake.clear()
-            batch = self._queue.drain()
-            last = self._latest.get()
-            if not batch:
-                # No new observation (tag hidden, camera gap): keep extrapolating from the model (the forecaster's
-                # forecast(t) may be asked past its last observation), so that short gaps do not starve J2.
-                if last is None or self._clock() - last.t_s < self._refresh_s:
-                    continue
-            try:
-                for obs in batch:
-                    self.inner.update(obs)
-                t0 = batch[-1].t_s if batch else self._clock()
-                f = self.inner.forecast(t0)
-                self._ready = bool(self.inner.ready)
-                self._model = getattr(self.inner, "model_name", self._model)
-                self._latest.put(f, t0)
-            except Exception as exc:  # a forecaster bug must not kill the thread; counted and recorded
-                self.errors += 1
-                self.last_error = repr(exc)
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._wake.set()
-        self._thread.join(2.0)
 
 
 class DeckSource(Protocol):
@@ -133,13 +60,12 @@ class DeckSource(Protocol):
 
 @dataclasses.dataclass
 class LoopStats:
+    """Real-time counters of the loop (the per-tick ones — ticks, setpoints — are copied from the runner)."""
+
     ticks: int = 0
     overruns: int = 0
-    late_max_ms: float = 0.0
-    step_ms_max: float = 0.0
     watchdog_pets: int = 0
     setpoints_sent: int = 0
-    send_errors: int = 0
 
 
 class Daemon:
@@ -157,18 +83,15 @@ class Daemon:
         self.clock = clock
         if core is None:
             from companion.pipeline.forecaster import make_forecaster
-            from companion.pipeline.mpc import DeckTilt, MpcReference, make_controller
 
-            self.threaded_forecaster = ThreadedForecaster(make_forecaster, cfg.forecast)
-            core = Core(cfg, self.threaded_forecaster, make_controller(cfg.mpc), autostart=autostart,
-                        mpc_reference_cls=MpcReference, deck_tilt_cls=DeckTilt, clock_for_solve=time.perf_counter)
+            self.threaded_forecaster = ThreadedForecaster(make_forecaster, cfg.forecast, clock=clock)
+            core = Core.from_config(cfg, autostart=autostart, clock_for_solve=time.perf_counter,
+                                    forecaster=self.threaded_forecaster)
         else:
             self.threaded_forecaster = None
         self.core = core
         self.allow_fault_injection = allow_fault_injection
         self.fault_stall_s = fault_stall_s
-        self.linger_s = linger_s
-        self.max_duration_s = max_duration_s
         self._log = log or (lambda m: print(m, file=sys.stderr, flush=True))
         self.deck_log: BoundedLog[DeckPose] = BoundedLog(512, "deck_poses")
         self.deck_latest: Mailbox[DeckPose] = Mailbox("deck_pose")
@@ -179,6 +102,11 @@ class Daemon:
         self._stall_pending = False
         self._tasks: set[asyncio.Task] = set()
         self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="core")
+        self._action_executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="action")
+        # Telemetry is recorded by the adapter's listener (every sample), not per tick.
+        self.runner = TickRunner(cfg, core, autopilot, recorder, on_event=lambda _t, m: self.event(m),
+                                 action_executor=self._action_executor, linger_s=linger_s,
+                                 max_duration_s=max_duration_s)
         self._last_phase = ""
         self.deadman = Deadman(cfg.safety, self._deadman_zero, self._deadman_hold, clock=clock,
                                on_event=lambda m: self.event(m))
@@ -202,10 +130,11 @@ class Daemon:
             self._stop.set()
 
     def _deadman_zero(self) -> None:
-        self.ap.send_setpoint_threadsafe(Setpoint(self.clock(), (0.0, 0.0, 0.0), 0.0))
+        self.ap.apply_setpoint(Setpoint(self.clock(), (0.0, 0.0, 0.0), 0.0))
 
     def _deadman_hold(self) -> None:
-        self.ap.hold_threadsafe()
+        res = self.ap.perform(Action.HAND_BACK)
+        self.event(f"deadman hand-back: {'accepted' if res.accepted else 'NOT accepted'} {res.detail}".rstrip())
 
     def _install_signals(self, loop: asyncio.AbstractEventLoop) -> None:
         def on_usr1():
@@ -299,7 +228,6 @@ class Daemon:
         period = 1.0 / self.cfg.mission.control_rate_hz
         t0 = self.clock()
         k = 0
-        terminal_since: float | None = None
         while not self._stop.is_set():
             k += 1
             deadline = t0 + k * period
@@ -318,7 +246,6 @@ class Daemon:
                 k += skipped
                 deadline = t0 + k * period
                 late = now - deadline
-            self.stats.late_max_ms = max(self.stats.late_max_ms, late * 1e3)
             if self._stall_pending:
                 self._stall_pending = False
                 self.event(f"FAULT INJECTION: control loop stalls for {self.fault_stall_s:g} s")
@@ -331,90 +258,51 @@ class Daemon:
             if phase.value != self._last_phase:
                 self.notifier.status(f"phase {phase.value}")
                 self._last_phase = phase.value
-            if phase in TERMINAL or (phase == Phase.STAND_DOWN and self.deadman.state == "handed_back"):
-                terminal_since = terminal_since or now
-                if now - terminal_since >= self.linger_s:
-                    self.exit_reason = f"mission ended in {phase.value}"
-                    break
-            else:
-                terminal_since = None
-            if self.max_duration_s is not None and now - t0 > self.max_duration_s:
-                self.request_stop(f"max duration {self.max_duration_s:g} s reached")
+            ex = self.runner.exit_reason(now, stand_down_final=self.deadman.state == "handed_back")
+            if ex is not None and ex.mission_over:
+                self.exit_reason = ex.reason
+                break
+            if ex is not None:
+                self.request_stop(ex.reason)
         phase = self.core.phase
         return EXIT_OK if phase in (Phase.DONE, Phase.STAND_DOWN, Phase.HANDED_BACK, Phase.IDLE) or self._stop.is_set() \
             else EXIT_FAILED
 
     async def _tick(self, now: float, late_s: float) -> bool:
-        self.stats.ticks += 1
-        vehicle = self.ap.vehicle.get()
-        status = self.ap.status.get()
         poses = tuple(self.deck_log.drain())
         cmd = self._commands.pop(0) if self._commands else None
         if cmd == "start" and self.deadman.tripped:
             self.event("operator start command: the deadman is re-armed")
             self.deadman.reset()
-        inputs = CoreInputs(vehicle.value if vehicle else None, status.value if status else None, poses, cmd,
-                            self.deadman.tripped, self.audit.ok if self.audit else False)
-        self.core.tick_late_ms = late_s * 1e3
-        self.core.tick_overruns = self.stats.overruns
-        t_step = time.perf_counter()
-        out = await asyncio.get_running_loop().run_in_executor(self._executor, self.core.step, inputs, now)
-        self.stats.step_ms_max = max(self.stats.step_ms_max, (time.perf_counter() - t_step) * 1e3)
-        for e in out.events:
-            self.event(e)
-        sent = False
-        if out.setpoint is not None and not self.deadman.tripped:
-            try:
-                await self.ap.send_setpoint(out.setpoint)
-                self.stats.setpoints_sent += 1
-                sent = True
-                self.deadman.kick()
-            except Exception as exc:
-                self.stats.send_errors += 1
-                self.event(f"setpoint send failed: {exc!r}")
+        inputs = TickInputs(now, poses, cmd, self.deadman.tripped, self.audit.ok if self.audit else False, late_s,
+                            self.stats.overruns)
+        res = await asyncio.get_running_loop().run_in_executor(self._executor, self.runner.tick, inputs)
+        self.stats.ticks, self.stats.setpoints_sent = self.runner.ticks, self.runner.setpoints_sent
+        out = res.output
+        if res.sent:
+            self.deadman.kick()
         elif out.setpoint is None:
-            self.deadman.disarm()
-        for a in out.actions:
-            self._spawn(self._action(a))
-        if self.rec is not None:
-            self.rec.row(out.record)
-        fresh = vehicle is not None and (now - vehicle.t_s) < 0.5
+            self.deadman.disarm()  # nothing to guard: the mission itself stopped streaming
+        if Action.HAND_BACK in out.actions:
+            self.deadman.disarm()  # the hand-back (zero velocity, Hold) is on its way: no deadman trip on the gap
+        v = res.snapshot.vehicle
+        fresh = v is not None and (now - v.t_s) < HEALTHY_VEHICLE_AGE_S
         return bool(fresh and late_s < 1.0 / self.cfg.mission.control_rate_hz and not self.deadman.tripped
-                    and (sent or out.setpoint is None))
-
-    async def _action(self, action: str) -> None:
-        self.event(f"action: {action}")
-        try:
-            if action == "arm":
-                ok = await self.ap.arm()
-            elif action == "disarm":
-                ok = await self.ap.disarm(force=self.cfg.autopilot.force_disarm_on_touchdown)
-            elif action == "start_offboard":
-                ok = await self.ap.start_offboard()
-            elif action == "hand_back":
-                self.deadman.disarm()
-                try:
-                    await self.ap.send_setpoint(Setpoint(self.clock(), (0.0, 0.0, 0.0), 0.0))
-                except Exception:
-                    pass
-                ok = await self.ap.hold()
-            else:
-                self.event(f"unknown action {action!r}")
-                return
-        except Exception as exc:
-            ok = False
-            self.event(f"action {action} raised {exc!r}")
-        self.event(f"action {action}: {'accepted' if ok else 'NOT accepted'}")
+                    and (res.sent or out.setpoint is None))
 
     async def _shutdown(self) -> None:
         phase = self.core.phase
         flying = phase in ENGAGED and phase != Phase.TOUCHDOWN and not self.deadman.tripped
+        loop = asyncio.get_running_loop()
         if flying:
             self.event(f"shutdown in {phase.value}: zero velocity, offboard stop into Hold")
             self.deadman.disarm()
             try:
-                await self.ap.send_setpoint(Setpoint(self.clock(), (0.0, 0.0, 0.0), 0.0))
-                await asyncio.wait_for(self.ap.hold(), self.cfg.autopilot.command_timeout_s + 1.0)
+                res = await asyncio.wait_for(
+                    loop.run_in_executor(self._action_executor, self.runner.perform, Action.HAND_BACK, self.clock()),
+                    self.cfg.autopilot.command_timeout_s + 1.0)
+                if not res.accepted:
+                    self.event("hold on shutdown not accepted (PX4 offboard-loss failsafe will act)")
             except Exception as exc:
                 self.event(f"hold on shutdown failed: {exc!r} (PX4 offboard-loss failsafe will act)")
         self._stop.set()
@@ -424,6 +312,11 @@ class Daemon:
                     await asyncio.wait_for(asyncio.shield(t), 2.0)
                 except Exception:
                     t.cancel()
+        for f in list(self.runner.pending_actions):
+            try:
+                await asyncio.wait_for(asyncio.wrap_future(f), self.cfg.autopilot.command_timeout_s + 1.0)
+            except Exception as exc:
+                self.event(f"action still pending at shutdown: {exc!r}")
         self.deadman.stop()
         if self.deck_source is not None:
             try:
@@ -431,6 +324,7 @@ class Daemon:
             except Exception as exc:
                 self.event(f"deck source stop failed: {exc!r}")
         self._executor.shutdown(wait=False)
+        self._action_executor.shutdown(wait=False)
         if self.threaded_forecaster is not None:
             self.threaded_forecaster.stop()
         if self.rec is not None:
@@ -443,27 +337,12 @@ class Daemon:
             pass
 
     def summary(self) -> dict[str, Any]:
-        phases: dict[str, float] = {}
-        log = self.core.mission.phase_log
-        for (t, p), nxt in zip(log, log[1:] + [(self.clock(), "")]):
-            phases[p] = phases.get(p, 0.0) + max(0.0, nxt[0] - t)
-        return {
-            "final_phase": self.core.phase.value,
-            "phase_log": [[round(t, 3), p] for t, p in log],
-            "phase_durations_s": {k: round(v, 3) for k, v in phases.items()},
-            "touchdown": self.core.touchdown_summary(),
-            "attempts": self.core.mission.attempt,
-            "ticks": self.stats.ticks, "overruns": self.stats.overruns,
-            "late_max_ms": round(self.stats.late_max_ms, 3), "step_ms_max": round(self.stats.step_ms_max, 3),
-            "setpoints_sent": self.stats.setpoints_sent, "watchdog_pets": self.stats.watchdog_pets,
-            "deadman_state": self.deadman.state, "deadman_trips": self.deadman.trips,
-            "deck_poses": self.core.observations, "deck_poses_dropped": self.deck_log.dropped,
-            "mpc_fallbacks": self.core.mpc_fallbacks,
-            "forecaster_errors": self.threaded_forecaster.errors if self.threaded_forecaster else 0,
-            "forecaster_dropped": self.threaded_forecaster.dropped if self.threaded_forecaster else 0,
-            "audit": [str(f) for f in self.audit.findings] if self.audit else [],
-            "exit_reason": self.exit_reason,
-        }
+        """The runner's summary plus the real-time counters."""
+        return {**self.runner.summary(),
+                "watchdog_pets": self.stats.watchdog_pets, "deadman_state": self.deadman.state,
+                "deadman_trips": self.deadman.trips, "deck_poses_dropped": self.deck_log.dropped,
+                "audit": [str(f) for f in self.audit.findings] if self.audit else [],
+                "exit_reason": self.exit_reason}
 
 
 class RecordingSource:

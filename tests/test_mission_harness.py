@@ -1,4 +1,5 @@
-"""Lockstep harness for the mission/safety/core unit tests: Core + FakeAutopilot + a synthetic deck and camera.
+"""Lockstep harness for the mission/safety/core unit tests: the daemon's tick (companion.runner.TickRunner) over
+FakeAutopilot as the vehicle port, with a synthetic deck and camera.
 
 Test doubles (documented, deterministic):
 - ``OracleForecaster``: forecasts the true multi-sine deck (sitl.sea) and becomes ready after ``ready_after_n``
@@ -10,15 +11,15 @@ Test doubles (documented, deterministic):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from companion.adapters.autopilot import FakeAutopilot
 from companion.config import CompanionConfig
-from companion.core import Core, CoreInputs
-from companion.messages import DeckForecast, DeckPose
+from companion.core import Core
+from companion.messages import DeckForecast, DeckPose, deck_tilt_rad
+from companion.runner import TickInputs, TickRunner
 from sitl.sea import paper_harsh
 
 
@@ -104,6 +105,7 @@ class Harness:
     start_z_m: float = 0.0
 
     def __post_init__(self):
+        self.events: list[tuple[float, str]] = []
         self.sea = paper_harsh(self.seed)
         self.fc = FakeAutopilot(deck_z_fn=lambda t: self.deck_z_m)
         self.fc.position_ned_m = np.array([0.0, 0.0, self.start_z_m])
@@ -111,8 +113,8 @@ class Harness:
         self.forecaster = OracleForecaster(self.sea, self.ready_after_n, lose_at_s=self.lose_forecast_at_s)
         self.controller = self.controller or PController()
         self.core = Core(self.cfg, self.forecaster, self.controller, autostart=True)
+        self.runner = TickRunner(self.cfg, self.core, self.fc, on_event=lambda t, e: self.events.append((t, e)))
         self.outputs = []
-        self.events: list[tuple[float, str]] = []
         self._next_frame = 0.0
         self._next_tick = 0.0
         self._pending: list[DeckPose] = []
@@ -125,8 +127,7 @@ class Harness:
     def deck_pose(self, t: float) -> DeckPose:
         m = self.sea.sample(np.array([t]))
         r, p = float(m.roll_rad[0]), float(m.pitch_rad[0])
-        tilt = math.acos(max(-1.0, min(1.0, math.cos(r) * math.cos(p))))
-        return DeckPose(t, (self.pad_xy_m[0], self.pad_xy_m[1], self.deck_z_m), r, p, 0.0, tilt)
+        return DeckPose(t, (self.pad_xy_m[0], self.pad_xy_m[1], self.deck_z_m), r, p, 0.0, deck_tilt_rad(r, p))
 
     def run(self, duration_s: float, until_phase: str | None = None, on_tick=None):
         steps = int(round(duration_s / self.sim_dt_s))
@@ -140,20 +141,12 @@ class Harness:
                     self._pending.append(self.deck_pose(t))
             if t + 1e-9 >= self._next_tick:
                 self._next_tick += 1.0 / self.control_hz
-                v = self.fc.vehicle.get().value
-                s = self.fc.status.get().value
                 cmd = None
                 for tc in list(self.commands):
                     if t >= tc:
                         cmd = self.commands.pop(tc)
-                out = self.core.step(CoreInputs(v, s, tuple(self._pending), cmd), t)
+                out = self.runner.tick(TickInputs(t, tuple(self._pending), cmd)).output
                 self._pending = []
-                for e in out.events:
-                    self.events.append((t, e))
-                if out.setpoint is not None:
-                    self.fc.apply_setpoint(out.setpoint)
-                for a in out.actions:
-                    self.fc.do_action(a)
                 self.outputs.append((t, out))
                 if on_tick is not None:
                     on_tick(self, out)

@@ -1,4 +1,4 @@
-"""The autopilot port: one interface, two implementations (DESIGN.md §6).
+"""The autopilot adapters: the vehicle port (:mod:`companion.vehicle_port`) for PX4 and for tests (DESIGN.md §6).
 
 - :class:`MavsdkAutopilot` — PX4 over MAVLink through MAVSDK 4 (``mavsdk.asyncio``).  MAVSDK is configured as a
   companion computer, so it sends our own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) once a second.  Telemetry is read
@@ -13,9 +13,12 @@
     (forward = cos ψ vN + sin ψ vE, right = −sin ψ vN + cos ψ vE, down = vD) and yawspeed in deg/s.  MAVSDK re-sends
     it every 50 ms from its own thread, which is exactly why the deadman exists.
 
-  Commands go as COMMAND_LONG through MavlinkDirect ``send_command`` (waits for the COMMAND_ACK): arm/disarm
-  MAV_CMD_COMPONENT_ARM_DISARM (400, param2 21196 forces), MAV_CMD_DO_SET_MODE (176, param1 1 = custom mode;
-  OFFBOARD main 6; Hold = AUTO 4 / LOITER 3).  Parameters are read with the Param plugin.
+  Actions (:meth:`MavsdkAutopilot.perform`, synchronous: it blocks for the COMMAND_ACK, so the daemon calls it on a
+  worker thread) go as COMMAND_LONG through MavlinkDirect ``send_command``: arm/disarm
+  MAV_CMD_COMPONENT_ARM_DISARM (400, param2 21196 forces), MAV_CMD_DO_SET_MODE (176, param1
+  MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; OFFBOARD main 6; Hold = AUTO 4 / LOITER 3).  The asyncio façade (connect,
+  health, rates, parameters; the same actions awaitable) serves the preflight.  Parameters are read with the
+  Param plugin.
 - :class:`FakeAutopilot` — an in-process PX4-like vehicle for unit tests: first-order velocity tracking, arming,
   the offboard entry rule (setpoints at > 2 Hz for about 1 s), offboard loss after COM_OF_LOSS_T into the
   COM_OBL_RC_ACT mode, landed state on a deck plane, battery drain, and a pilot who can take over.
@@ -38,7 +41,7 @@ import numpy as np
 
 from companion.mailbox import Mailbox
 from companion.messages import FlightControllerStatus, Setpoint, VehicleState
-from companion.vehicle_port import Action, ActionResult, VehicleSnapshot
+from companion.vehicle_port import Action, ActionResult, VehiclePort, VehicleSnapshot
 
 TYPE_MASK_VELOCITY_YAW_RATE = 0x05C7
 MAV_FRAME_LOCAL_NED = 1
@@ -143,8 +146,10 @@ class RateMeter:
             return dict(self._counts)
 
 
-class Autopilot(Protocol):
-    """The port the orchestrator uses.  Telemetry lands in ``vehicle`` and ``status`` mailboxes."""
+class Autopilot(VehiclePort, Protocol):
+    """What the daemon needs of an autopilot: the synchronous vehicle port (:mod:`companion.vehicle_port`: snapshot,
+    setpoint, actions — used by the tick runner and the deadman from worker threads) plus the asyncio preflight
+    (connect, health, stream rates, parameters).  Telemetry lands in ``vehicle`` and ``status`` mailboxes."""
 
     vehicle: Mailbox[VehicleState]
     status: Mailbox[FlightControllerStatus]
@@ -155,13 +160,6 @@ class Autopilot(Protocol):
     async def request_rates(self) -> None: ...
     async def measure_rates(self, duration_s: float) -> dict[str, float]: ...
     async def read_params(self, names: tuple[str, ...]) -> dict[str, float | None]: ...
-    async def arm(self) -> bool: ...
-    async def disarm(self, force: bool = False) -> bool: ...
-    async def start_offboard(self) -> bool: ...
-    async def hold(self) -> bool: ...
-    async def send_setpoint(self, sp: Setpoint) -> None: ...
-    def send_setpoint_threadsafe(self, sp: Setpoint) -> None: ...
-    def hold_threadsafe(self) -> None: ...
     async def close(self) -> None: ...
 
 
@@ -414,8 +412,6 @@ class MavsdkAutopilot:
         command, params = self._action_command(action, force)
         return (command, *params)
 
-    def hold_threadsafe(self) -> None:
-        self._command_blocking(*self._cmd(Action.HAND_BACK))
 
     # ------------------------------------------------------------------ setpoints
     def _setpoint_msg(self, sp: Setpoint):
@@ -622,21 +618,6 @@ class FakeAutopilot:
 
     async def read_params(self, names: tuple[str, ...] = AUDIT_PARAMS) -> dict[str, float | None]:
         return {n: getattr(self.params, n, None) for n in names}
-
-    async def arm(self) -> bool:
-        return self.perform(Action.ARM).accepted
-
-    async def disarm(self, force: bool = False) -> bool:
-        return self.perform(Action.DISARM, force).accepted
-
-    async def start_offboard(self) -> bool:
-        return self.perform(Action.START_OFFBOARD).accepted
-
-    async def hold(self) -> bool:
-        return self.perform(Action.HAND_BACK).accepted
-
-    async def send_setpoint(self, sp: Setpoint) -> None:
-        self.apply_setpoint(sp)
 
     def send_setpoint_threadsafe(self, sp: Setpoint) -> None:
         self.apply_setpoint(sp)
