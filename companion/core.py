@@ -42,7 +42,7 @@ FORECAST_MAX_AGE_S = 0.5
 RECORD_COLUMNS: tuple[str, ...] = (
     "t_s", "fc_time_boot_ms", "phase", "phase_code", "attempt",
     "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "yaw_rad", "yaw_rate_rad_s",
-    "fc_armed", "fc_mode", "fc_landed_state", "battery_fraction",
+    "fc_armed", "fc_mode", "fc_landed_state", "battery_fraction", "fc_thrust_fraction",
     "deck_t_s", "deck_age_s", "deck_x_m", "deck_y_m", "deck_z_m", "deck_roll_rad", "deck_pitch_rad", "deck_tilt_rad",
     "deck_obs_new", "height_above_deck_m",
     "forecast_ready", "forecast_model", "forecast_tilt_now_rad", "forecast_tilt_min_rad", "forecast_tilt_1s_rad",
@@ -286,7 +286,7 @@ class Core:
                        yaw_rad=_num(vehicle.yaw_rad), yaw_rate_rad_s=_num(vehicle.yaw_rate_rad_s))
         if fc is not None:
             row.update(fc_armed=int(fc.armed), fc_mode=fc.flight_mode, fc_landed_state=fc.landed_state,
-                       battery_fraction=_num(fc.battery_fraction))
+                       battery_fraction=_num(fc.battery_fraction), fc_thrust_fraction=_num(fc.thrust_fraction))
             if row["fc_time_boot_ms"] == "" and fc.fc_time_boot_ms is not None:
                 row["fc_time_boot_ms"] = fc.fc_time_boot_ms
         if pose is not None:

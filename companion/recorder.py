@@ -54,14 +54,20 @@ class Recorder:
     """Writes one run directory.  Thread-safe (the control loop writes rows, other threads write events/frames)."""
 
     def __init__(self, root: str | Path, name: str = "run", flush_interval_s: float = 0.1,
-                 columns: Iterable[str] = RECORD_COLUMNS, clock=time.monotonic):
-        stamp = _utc_stamp()
-        self.dir = Path(root) / f"{stamp}-{name}"
-        suffix = 1
-        while self.dir.exists():
-            suffix += 1
-            self.dir = Path(root) / f"{stamp}-{name}-{suffix}"
-        self.dir.mkdir(parents=True)
+                 columns: Iterable[str] = RECORD_COLUMNS, clock=time.monotonic, exact_dir: bool = False):
+        """``exact_dir``: write into ``root`` itself (created if needed; ``companion dry-run --output``) instead of
+        a new ``<UTC time>-<name>`` directory under it."""
+        if exact_dir:
+            self.dir = Path(root)
+            self.dir.mkdir(parents=True, exist_ok=True)
+        else:
+            stamp = _utc_stamp()
+            self.dir = Path(root) / f"{stamp}-{name}"
+            suffix = 1
+            while self.dir.exists():
+                suffix += 1
+                self.dir = Path(root) / f"{stamp}-{name}-{suffix}"
+            self.dir.mkdir(parents=True)
         self.flush_interval_s = flush_interval_s
         self.columns = tuple(columns)
         self._clock = clock

@@ -12,6 +12,7 @@ import pytest
 
 from companion.adapters.calibration import write_opencv_calibration
 from companion.cli import main as cli
+from companion.recorder import read_ticks
 from companion.pipeline.geometry import matrix_to_quat, rpy_to_matrix
 from companion.schema.vision import DEFAULT_PAD
 from sitl.render import R_DOWN_CAM, Degradations, Tag, camera_from_pad, render_pad
@@ -75,8 +76,15 @@ def test_dry_run_json_csv_and_report(video, tmp_path, capsys):
     for key in ("forecast_tilt_0.25s_rad", "forecast_tilt_1s_rad", "setpoint_vn_m_s", "setpoint_yaw_rate_rad_s",
                 "tag_ids", "reprojection_error_px"):
         assert key in rows[0]
-    assert all(r["setpoint_vd_m_s"] != "" for r in rows)  # the MPC answered on every frame
-    assert all(np.isfinite(float(r["setpoint_vd_m_s"])) for r in rows)
+    # The daemon's own tick ran: the mission's gates (arming, pre-stream, offboard entry acknowledged by the replay
+    # port), then the MPC toward the pad; from the first setpoint on, every frame carries a finite one.
+    first = next(i for i, r in enumerate(rows) if r["setpoint_vd_m_s"] != "")
+    assert first < 10 and all(np.isfinite(float(r["setpoint_vd_m_s"])) for r in rows[first:])
+    ticks = read_ticks(out)
+    assert {"PRESTREAM", "ENGAGING", "ALIGN"} <= set(ticks["phase"]) and "start_offboard" in ticks["actions"]
+    mpc = [i for i, p in enumerate(ticks["phase"]) if p == "ALIGN"]
+    assert all(ticks["mpc_status"][i] != "" and ticks["sp_sent"][i] == 1 for i in mpc)
+    assert summary["setpoints"] == sum(ticks["sp_sent"]) and summary["ticks"] == len(ticks["t_s"])
     assert (out / "report.png").stat().st_size > 10_000
 
 

@@ -92,8 +92,9 @@ def test_camera_and_telemetry_recording_replays_in_dry_run(tmp_path):
     r.telemetry(VehicleState(101.0, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0)))
     r.close()
     lines = (r.dir / "camera" / "frames.csv").read_text().splitlines()
-    assert lines[0] == "seq,t_capture_s,file" and len(lines) == 7 and r.camera_dropped == 0
-    assert sorted(p.name for p in (r.dir / "camera").glob("*.jpg"))[0] == "100.000000.jpg"
+    assert lines[0] == "seq,t_capture_s,file,t_received_s" and len(lines) == 7 and r.camera_dropped == 0
+    # Zero-padded capture times: name order is time order (9.9 s sorts before 10.0 s).
+    assert sorted(p.name for p in (r.dir / "camera").glob("*.jpg"))[0] == "00000100.000000.jpg"
     calib = tmp_path / "cam.yaml"
     write_opencv_calibration(calib, K, np.zeros(5), 640, 480)
     out = subprocess.run([sys.executable, "-m", "companion", "dry-run", "--video", str(r.dir / "camera"), "--calib",
