@@ -120,7 +120,7 @@ class Recorder:
             boot = "" if state.fc_time_boot_ms is None else state.fc_time_boot_ms
             nums = (*state.position_ned_m, *state.velocity_ned_m_s, *state.attitude_q, *state.acceleration_ned_m_s2,
                     state.yaw_rate_rad_s)
-            self._telemetry.write(f"{state.t_s:.6f},{boot}," + ",".join(f"{float(x):.10g}" for x in nums) + "\n")
+            self._telemetry.write(f"{state.t_s:.9f},{boot}," + ",".join(f"{float(x):.10g}" for x in nums) + "\n")
             self._maybe_sync_locked()
 
     def start_camera(self, queue_frames: int = 8, jpeg_quality: int = 90, lossless: bool = False,
@@ -178,7 +178,7 @@ class Recorder:
             with self._lock:
                 if self._closed:
                     return
-                self._frames.write(f"{seq},{t_cap:.6f},{name},{t_recv:.6f}\n")
+                self._frames.write(f"{seq},{t_cap!r},{name},{t_recv!r}\n")  # exact: the replay feeds these times
                 self.camera_frames += 1
                 self._maybe_sync_locked()
 

@@ -110,9 +110,13 @@ def run_lockstep(base_cfg, scenario: str, seed: int | None = None, duration_s: f
             rec.start_camera(lossless=True, block=True)
     period = 1.0 / cfg.mission.control_rate_hz
     next_frame = 0.0
+    k = 0
     while world.t_s < duration_s:
-        world.step(period)
-        t = world.t_s
+        k += 1
+        world.step(k * period - world.t_s)
+        # The tick time on the exact 1/rate grid (the world's clock accumulates float steps; 1e-6 s apart): the
+        # recorded tick times then replay exactly (companion dry-run --flight).
+        t = round(k * period, 6)
         poses: list = []
         if vision is not None:
             snap = port.snapshot()

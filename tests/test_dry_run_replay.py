@@ -1,0 +1,67 @@
+"""`companion dry-run --flight` over a recorded SITL flight gives the setpoints that flight sent, tick by tick.
+
+The flight: `companion sim --lockstep` in paper-harsh (seed 0) with the rendered camera, recorded with every camera
+frame (lossless), for 22 s of simulated time — take-off gates, search, align, the wait for the forecast and the start
+of the descent with J2 on.  The dry-run replays the record through the same tick (TickRunner, mission, forecaster
+driver, MPC-NE, safety filter) against the replay port.  Both are deterministic, so the setpoints agree to the
+record's printing precision (6 decimals: 1e-6 m/s, 1e-6 rad/s), the phases and actions exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.config import CompanionConfig
+from companion.recorder import read_events, read_ticks
+
+ROOT = Path(__file__).resolve().parent.parent
+#: The record prints setpoints with 6 decimals.
+TOL = 1.5e-6
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    from companion.commands.sim import run_lockstep
+
+    d = tmp_path_factory.mktemp("flight")
+    report = run_lockstep(CompanionConfig(), "paper-harsh", seed=0, duration_s=22.0, camera=True, record_dir=str(d),
+                          record_camera=True)
+    return Path(report["run_dir"]), report
+
+
+def test_dry_run_of_a_recorded_flight_gives_its_setpoints_tick_by_tick(flight, tmp_path):
+    run_dir, report = flight
+    out = tmp_path / "dry"
+    p = subprocess.run([sys.executable, "-m", "companion", "dry-run", "--flight", str(run_dir), "--output", str(out),
+                        "--json"], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    summary = json.loads(p.stdout)
+    flown, replayed = read_ticks(run_dir), read_ticks(out)
+    n = len(flown["t_s"])
+    assert n == report["loop"]["ticks"] == len(replayed["t_s"]) == summary["ticks"]
+    assert replayed["t_s"] == flown["t_s"]
+    # The flight exercised the whole chain: MPC toward the pad, then the descent with J2 on.
+    assert {"ALIGN", "WAIT", "LAND"} <= set(flown["phase"])
+    assert np.nansum(np.asarray(flown["landing_j2"], float)) > 10
+    assert replayed["phase"] == flown["phase"] and replayed["actions"] == flown["actions"]
+    assert replayed["sp_sent"] == flown["sp_sent"]
+    sent = np.asarray(flown["sp_sent"]) == 1
+    for col in ("sp_vx_m_s", "sp_vy_m_s", "sp_vz_m_s", "sp_yaw_rate_rad_s"):
+        a, b = np.asarray(flown[col], float)[sent], np.asarray(replayed[col], float)[sent]
+        assert np.all(np.isfinite(a)) and np.all(np.isfinite(b))
+        assert np.max(np.abs(a - b)) <= TOL, (col, float(np.max(np.abs(a - b))))
+    assert summary["setpoints"] == int(sent.sum())
+    # The replay port acknowledged the mission's offboard request as PX4 did in flight.
+    assert any("action start_offboard: accepted" in e for _, e in read_events(out))
+
+
+def test_dry_run_refuses_a_directory_that_is_not_a_flight_record(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "companion", "dry-run", "--flight", str(tmp_path), "--output",
+                        str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 2 and "not a flight record" in p.stderr
