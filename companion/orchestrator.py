@@ -4,7 +4,7 @@ Threads and tasks:
 
 - MAVSDK's own threads deliver telemetry straight into latest-value mailboxes (:mod:`companion.adapters.autopilot`).
 - Capture and detection run in worker threads owned by the deck source (``companion.vision_worker``); every deck
-  pose lands in a bounded log (the forecaster must see each one) and a mailbox.
+  pose lands in a bounded log (the forecaster must see each one).
 - The asyncio event loop runs the 20 Hz control loop on *absolute* deadlines ``t_k = t_0 + k/rate``: a late tick
   is counted as an overrun and the loop skips to the next future deadline (never a burst of catch-up ticks, never
   drift).  Each tick runs :meth:`companion.runner.TickRunner.tick` (snapshot, pose intake, ``Core.step``, setpoint,
@@ -38,7 +38,7 @@ from companion.adapters.autopilot import AUDIT_PARAMS
 from companion.adapters.systemd_notify import Notifier
 from companion.core import Core
 from companion.forecast_driver import ThreadedForecaster
-from companion.mailbox import BoundedLog, Mailbox
+from companion.mailbox import BoundedLog
 from companion.messages import DeckPose, Setpoint
 from companion.mission import ENGAGED, Phase
 from companion.recorder import Recorder
@@ -94,7 +94,6 @@ class Daemon:
         self.fault_stall_s = fault_stall_s
         self._log = log or (lambda m: print(m, file=sys.stderr, flush=True))
         self.deck_log: BoundedLog[DeckPose] = BoundedLog(512, "deck_poses")
-        self.deck_latest: Mailbox[DeckPose] = Mailbox("deck_pose")
         self.stats = LoopStats()
         self.audit: AuditResult | None = None
         self._stop = asyncio.Event()
@@ -216,7 +215,6 @@ class Daemon:
     def _on_pose(self, pose: DeckPose) -> None:
         """Called from the vision worker thread for every deck pose."""
         self.deck_log.push(pose)
-        self.deck_latest.put(pose, pose.t_s)
 
     async def _sync_record(self) -> None:
         while not self._stop.is_set():

@@ -1,8 +1,8 @@
 """`companion dry-run --flight` over a recorded SITL flight gives the setpoints that flight sent, tick by tick.
 
-The flight: `companion sim --lockstep` in paper-harsh (seed 0) with the rendered camera, recorded with every camera
-frame (lossless), for 22 s of simulated time — take-off gates, search, align, the wait for the forecast and the start
-of the descent with J2 on.  The dry-run replays the record through the same tick (TickRunner, mission, forecaster
+The flight: `companion sim --lockstep` in paper-harsh (seed 1) with the rendered camera, recorded with every camera
+frame (lossless): take-off gates, search, align, the wait for the forecast, the descent with J2 on, touchdown and
+disarm (about 23 s of simulated time).  The dry-run replays the record through the same tick (TickRunner, mission, forecaster
 driver, MPC-NE, safety filter) against the replay port.  Both are deterministic, so the setpoints agree to the
 record's printing precision (6 decimals: 1e-6 m/s, 1e-6 rad/s), the phases and actions exactly.
 """
@@ -30,7 +30,7 @@ def flight(tmp_path_factory):
     from companion.commands.sim import run_lockstep
 
     d = tmp_path_factory.mktemp("flight")
-    report = run_lockstep(CompanionConfig(), "paper-harsh", seed=0, duration_s=22.0, camera=True, record_dir=str(d),
+    report = run_lockstep(CompanionConfig(), "paper-harsh", seed=1, duration_s=40.0, camera=True, record_dir=str(d),
                           record_camera=True)
     return Path(report["run_dir"]), report
 
@@ -47,7 +47,7 @@ def test_dry_run_of_a_recorded_flight_gives_its_setpoints_tick_by_tick(flight, t
     assert n == report["loop"]["ticks"] == len(replayed["t_s"]) == summary["ticks"]
     assert replayed["t_s"] == flown["t_s"]
     # The flight exercised the whole chain: MPC toward the pad, then the descent with J2 on.
-    assert {"ALIGN", "WAIT", "LAND"} <= set(flown["phase"])
+    assert {"ALIGN", "WAIT", "LAND", "TOUCHDOWN", "DONE"} <= set(flown["phase"]) and report["landed"]
     assert np.nansum(np.asarray(flown["landing_j2"], float)) > 10
     assert replayed["phase"] == flown["phase"] and replayed["actions"] == flown["actions"]
     assert replayed["sp_sent"] == flown["sp_sent"]
