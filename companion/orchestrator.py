@@ -14,7 +14,8 @@ Threads and tasks:
   systemd watchdog.  The exit rule is the runner's.
 - The forecaster runs on its own thread (:class:`companion.forecast_driver.ThreadedForecaster`).
 - The deadman thread (:class:`companion.safety.Deadman`) watches the setpoints the loop produces; when it acts it
-  uses the vehicle port directly (zero setpoint, hand-back), independently of the loop it is guarding.
+  zeroes the velocity through the vehicle port and hands back through the runner's one action dispatch, from its
+  own thread, independently of the loop it is guarding.
 - A 10 Hz task fsyncs the record so that even an idle loop loses at most 100 ms on kill -9.
 
 Signals: SIGTERM/SIGINT → graceful stop (if we were flying: zero velocity, offboard stop into Hold; flush and close
@@ -132,8 +133,7 @@ class Daemon:
         self.ap.apply_setpoint(Setpoint(self.clock(), (0.0, 0.0, 0.0), 0.0))
 
     def _deadman_hold(self) -> None:
-        res = self.ap.perform(Action.HAND_BACK)
-        self.event(f"deadman hand-back: {'accepted' if res.accepted else 'NOT accepted'} {res.detail}".rstrip())
+        self.runner.perform(Action.HAND_BACK, self.clock())  # from the deadman thread: zero velocity, then Hold
 
     def _install_signals(self, loop: asyncio.AbstractEventLoop) -> None:
         def on_usr1():
@@ -162,6 +162,7 @@ class Daemon:
     # ------------------------------------------------------------------ preflight
     async def preflight(self) -> bool:
         self.notifier.status("connecting to the autopilot")
+        self.event("preflight: connecting to the autopilot")
         await self.ap.connect()
         await self.ap.wait_healthy(self.cfg.autopilot.healthy_timeout_s)
         await self.ap.request_rates()

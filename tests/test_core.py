@@ -9,7 +9,7 @@ import numpy as np
 
 from companion.config import CompanionConfig
 from companion.core import FORECAST_MAX_AGE_S, RECORD_COLUMNS, Core, CoreInputs, vehicle_state_vector
-from companion.messages import DeckForecast, DeckPose, FlightControllerStatus, VehicleState
+from companion.messages import DeckForecast, DeckPose, FlightControllerStatus, VehicleState, deck_tilt_rad
 from test_mission_harness import OracleForecaster, PController
 from sitl.sea import paper_harsh
 
@@ -28,7 +28,7 @@ def _core(**kw):
 
 
 def _pose(t, roll=0.05, pitch=0.02, pos=(0.0, 0.0, 0.0)):
-    return DeckPose(t, pos, roll, pitch, 0.0, math.acos(math.cos(roll) * math.cos(pitch)))
+    return DeckPose(t, pos, roll, pitch, 0.0, deck_tilt_rad(roll, pitch))
 
 
 def test_deck_poses_out_of_order_or_non_finite_are_not_fed_to_the_forecaster():

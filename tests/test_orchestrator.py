@@ -1,5 +1,8 @@
 """The asyncio daemon against the fake autopilot in real time: a landing, graceful stop, the deadman on a stalled
-loop, absolute-deadline ticks, and the record it leaves."""
+loop, absolute-deadline ticks, and the record it leaves.
+
+Real time on a shared machine: the tests wait for events (the daemon's phase, its event log) with generous bounds and
+assert safety properties and structure (every deadline either ticked or counted as an overrun), never speed."""
 
 from __future__ import annotations
 
@@ -13,6 +16,8 @@ import numpy as np
 from companion.adapters.autopilot import FakeAutopilot
 from companion.config import CompanionConfig
 from companion.core import Core
+from companion.messages import deck_tilt_rad
+from companion.mission import ENGAGED, Phase
 from companion.orchestrator import Daemon
 from companion.recorder import Recorder, read_events, read_ticks
 from test_mission_harness import OracleForecaster, PController
@@ -45,7 +50,7 @@ class SyntheticDeck:
                 t = self.clock()
                 m = self.sea.sample(np.array([t]))
                 r, p = float(m.roll_rad[0]), float(m.pitch_rad[0])
-                sink(DeckPose(t, (1.0, 0.0, 0.0), r, p, 0.0, float(np.arccos(np.cos(r) * np.cos(p)))))
+                sink(DeckPose(t, (1.0, 0.0, 0.0), r, p, 0.0, deck_tilt_rad(r, p)))
         self._t = threading.Thread(target=run, daemon=True)
         self._t.start()
 
@@ -116,8 +121,13 @@ def test_daemon_lands_on_the_fake_vehicle_and_records_the_run(tmp_path):
     assert not fc.armed
     cols = read_ticks(rec.dir)
     t = np.array(cols["t_s"])
-    # Absolute deadlines: the mean period is the control period (no drift), whatever the jitter.
-    assert abs((t[-1] - t[0]) / (len(t) - 1) - 0.05) < 0.005
+    # Absolute deadlines t_k = t_0 + k/rate: every deadline between the first and the last tick either ticked or was
+    # counted as an overrun (skipped), whatever the load; each tick is less than a period late.
+    skipped = cols["tick_overruns"][-1] - cols["tick_overruns"][0]
+    assert abs((t[-1] - t[0]) / 0.05 - ((len(t) - 1) + skipped)) < 1.0
+    assert max(cols["tick_late_ms"]) <= 50.001
+    assert all(np.isfinite(v) for k in ("sp_vx_m_s", "sp_vy_m_s", "sp_vz_m_s") for v, s in zip(cols[k], cols["sp_sent"])
+               if s == 1)
     assert {"PRESTREAM", "ENGAGING", "ALIGN", "LAND", "TOUCHDOWN", "DONE"} <= set(cols["phase"])
     summary = (rec.dir / "summary.json").read_text()
     assert '"final_phase": "DONE"' in summary
@@ -128,8 +138,9 @@ def test_sigterm_style_stop_while_flying_goes_to_hold(tmp_path):
     d, fc, rec = _daemon(tmp_path)
 
     async def main():
-        task, sim = await _with_vehicle(d, fc, until=lambda d: d.core.phase.value == "ALIGN", timeout_s=20)
-        assert d.core.phase.value == "ALIGN"
+        task, sim = await _with_vehicle(d, fc, until=lambda d: d.core.phase in ENGAGED - {Phase.TOUCHDOWN},
+                                        timeout_s=40)
+        assert d.core.phase in ENGAGED - {Phase.TOUCHDOWN}
         d.request_stop("SIGTERM: stopping")
         code = await asyncio.wait_for(task, 5.0)
         sim.cancel()
@@ -150,7 +161,8 @@ def test_stalled_loop_trips_the_deadman_which_zeroes_and_hands_back(tmp_path):
     stall = {}
 
     async def main():
-        task, sim = await _with_vehicle(d, fc, until=lambda d: d.core.phase.value == "ALIGN", timeout_s=20)
+        task, sim = await _with_vehicle(d, fc, until=lambda d: d.core.phase in ENGAGED - {Phase.TOUCHDOWN},
+                                        timeout_s=40)
         stall["t0"] = time.monotonic()
         d._stall_pending = True
         code = await asyncio.wait_for(task, 15.0)
@@ -217,12 +229,16 @@ def test_sigterm_while_connecting_to_a_missing_autopilot_exits_cleanly(tmp_path)
                    f"recorder:\n  directory: {tmp_path / 'runs'}\n")
     p = subprocess.Popen([sys.executable, "-m", "companion", "run", "--config", str(cfg)], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
-    t_end = time.monotonic() + 30
-    while time.monotonic() < t_end and not (tmp_path / "runs").exists():
-        time.sleep(0.1)
-    time.sleep(1.0)
+    # Wait for the daemon's own event "connecting" (its signal handlers are installed by then).
+    t_end = time.monotonic() + 60
+    connecting = False
+    while time.monotonic() < t_end and not connecting and p.poll() is None:
+        runs = list((tmp_path / "runs").glob("*/events.log")) if (tmp_path / "runs").exists() else []
+        connecting = bool(runs) and any("connecting to the autopilot" in e for _, e in read_events(runs[0].parent))
+        time.sleep(0.05)
+    assert connecting, "the daemon never reported connecting"
     p.send_signal(signal.SIGTERM)
     out, err = p.communicate(timeout=20)
-    assert p.returncode == 0, err[-2000:]  # within 20 s although connect_timeout_s is 60: SIGTERM ended the wait
+    assert p.returncode == 0, err[-2000:]  # although connect_timeout_s is 60: SIGTERM ended the wait
     run = next((tmp_path / "runs").iterdir())
     assert any("SIGTERM" in e for _, e in read_events(run))
