@@ -10,8 +10,8 @@ Layout of ``<recorder.directory>/<UTC time>-<name>/``:
 - ``config.yaml`` — the configuration the run used; ``meta.json`` — command line, versions, clock origin.
 - ``summary.json`` — written at the end (phases, touchdown, counters); absent after a crash.
 - ``telemetry.csv`` — every vehicle state the FC sent (``t_s, fc_time_boot_ms, x_m, y_m, z_m, vx_m_s, vy_m_s,
-  vz_m_s, qw, qx, qy, qz, ax_m_s2, ay_m_s2, az_m_s2, yaw_rate_rad_s``, NED, body FRD → NED quaternion; 10
-  significant digits): the telemetry file ``companion dry-run`` reads.
+  vz_m_s, qw, qx, qy, qz, ax_m_s2, ay_m_s2, az_m_s2, yaw_rate_rad_s``, NED, body FRD → NED quaternion; exact
+  decimal representations): the telemetry file ``companion dry-run`` reads.
 - optional camera recording (``recorder.record_camera``): ``camera/<t_capture_s>.jpg`` — one image per recorded
   frame named by its capture time (daemon monotonic seconds, zero-padded so that name order is time order), which
   ``companion dry-run``'s image-directory source uses as the frame time — and ``camera/frames.csv`` (``seq,
@@ -120,7 +120,8 @@ class Recorder:
             boot = "" if state.fc_time_boot_ms is None else state.fc_time_boot_ms
             nums = (*state.position_ned_m, *state.velocity_ned_m_s, *state.attitude_q, *state.acceleration_ned_m_s2,
                     state.yaw_rate_rad_s)
-            self._telemetry.write(f"{state.t_s:.9f},{boot}," + ",".join(f"{float(x):.10g}" for x in nums) + "\n")
+            # Shortest exact representation: a replay (companion dry-run --flight) sees the same numbers.
+            self._telemetry.write(f"{float(state.t_s)!r},{boot}," + ",".join(repr(float(x)) for x in nums) + "\n")
             self._maybe_sync_locked()
 
     def start_camera(self, queue_frames: int = 8, jpeg_quality: int = 90, lossless: bool = False,

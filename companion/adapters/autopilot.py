@@ -463,6 +463,13 @@ class MavsdkAutopilot:
 # =====================================================================================================  fake
 
 
+#: EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE).
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATE_IN_AIR = 2
+#: PX4 COM_OBL_RC_ACT (offboard loss with RC) → the mode PX4 switches to.
+COM_OBL_RC_ACT_MODE = {0: "POSCTL", 3: "RTL", 4: "LAND", 5: "HOLD"}
+
+
 @dataclass
 class FakeParams:
     COM_OF_LOSS_T: float = 1.0
@@ -513,15 +520,15 @@ class FakeAutopilot:
     def landed_state(self) -> int:
         on_deck = self.position_ned_m[2] >= self.deck_z_fn(self.t_s) - self.gear_height_m - 1e-3
         if on_deck and abs(self.velocity_ned_m_s[2]) < 0.3:
-            return 1
-        return 2 if self.armed else 1
+            return MAV_LANDED_STATE_ON_GROUND
+        return MAV_LANDED_STATE_IN_AIR if self.armed else MAV_LANDED_STATE_ON_GROUND
 
     def step(self, dt_s: float) -> None:
         with self._lock:
             self.t_s += dt_s
             self.battery_fraction = max(0.0, self.battery_fraction - self.battery_drain_per_s * dt_s)
             if self.mode == "OFFBOARD" and self._sp is not None and self.t_s - self._sp.t_s > self.params.COM_OF_LOSS_T:
-                self.mode = {5: "HOLD", 0: "POSCTL", 4: "LAND", 3: "RTL"}.get(int(self.params.COM_OBL_RC_ACT), "HOLD")
+                self.mode = COM_OBL_RC_ACT_MODE.get(int(self.params.COM_OBL_RC_ACT), "HOLD")
             if self.mode == "OFFBOARD" and self._sp is not None:
                 target = np.asarray(self._sp.velocity_ned_m_s, dtype=float)
                 yaw_rate = self._sp.yaw_rate_rad_s
