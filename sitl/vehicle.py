@@ -113,7 +113,7 @@ class KinematicState:
 
 
 @dataclass
-class Autopilot:
+class SimulatedPx4:
     """PX4-like flight logic (see the module docstring).  Times are simulation seconds."""
 
     home_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -31,7 +31,7 @@ from sitl.physics import (Airframe, AttitudeThrustCommand, Battery, VelocityCont
                           euler_to_quaternion, rotation_matrix)
 from sitl.scenario import EventConfig, Scenario, load_scenario
 from sitl.sea import scenario_sea
-from sitl.vehicle import DEFAULT_PARAMS, Autopilot, KinematicState
+from sitl.vehicle import DEFAULT_PARAMS, KinematicState, SimulatedPx4
 
 PHYSICS_DT_S = 0.004
 
@@ -98,7 +98,7 @@ class World:
         st = sc.start
         d0 = self.deck.state(0.0)
         self.airframe = Airframe(sc.vehicle, st.position_ned_m, math.radians(st.yaw_deg))
-        self.autopilot = Autopilot(params=self.params)
+        self.autopilot = SimulatedPx4(params=self.params)
         self.autopilot.battery_remaining = self.battery.remaining
         self.crashed = False
         self.ditched = False
