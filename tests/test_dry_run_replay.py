@@ -3,8 +3,12 @@
 The flight: `companion sim --lockstep` in paper-harsh (seed 1) with the rendered camera, recorded with every camera
 frame (lossless): take-off gates, search, align, the wait for the forecast, the descent with J2 on, touchdown and
 disarm (about 23 s of simulated time).  The dry-run replays the record through the same tick (TickRunner, mission, forecaster
-driver, MPC-NE, safety filter) against the replay port.  Both are deterministic, so the setpoints agree to the
-record's printing precision (6 decimals: 1e-6 m/s, 1e-6 rad/s), the phases and actions exactly.
+driver, MPC-NE, safety filter) against the replay port.  The record keeps every input exactly (lossless frames,
+frame and telemetry values in exact decimal form, tick times on the 1/rate grid) and both runs are deterministic,
+so the setpoints agree to the record's printing precision (6 decimals: 1e-6 m/s, 1e-6 rad/s) — in practice every
+column of the two records is identical — and the phases and actions exactly.  (With inputs perturbed at 1e-9, as
+with telemetry printed to 10 digits, the warm-started NLopt solve takes other iteration counts and the descent
+setpoints differ by up to 0.2 m/s: the replay is only as exact as its record.)
 """
 
 from __future__ import annotations
