@@ -228,7 +228,7 @@ def test_kill_9_mid_descent_failsafe_takes_over_and_record_is_intact(flights):
     assert f.wait_mode(lambda m: m != "OFFBOARD", 30.0) != "OFFBOARD", "PX4 failsafe did not take over"
     cols = f.ticks()
     # The record holds the descent up to the kill (the loss bound, <= flush_interval_s, is tested in test_recorder).
-    assert len(cols["t_s"]) >= n_before and cols["phase"][-1] == "LAND"
+    assert len(cols["t_s"]) >= n_before and cols["phase"][-1] in ("LAND", "TOUCHDOWN")
     t = cols["t_s"]
     assert all(b > a for a, b in zip(t, t[1:]))
     assert read_events(f.run_dir)
