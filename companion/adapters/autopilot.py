@@ -1,4 +1,4 @@
-"""The autopilot port: one interface, two implementations (DESIGN.md §6).
+"""The autopilot adapters: the vehicle port (:mod:`companion.vehicle_port`) for PX4 and for tests (DESIGN.md §6).
 
 - :class:`MavsdkAutopilot` — PX4 over MAVLink through MAVSDK 4 (``mavsdk.asyncio``).  MAVSDK is configured as a
   companion computer, so it sends our own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) once a second.  Telemetry is read
@@ -13,9 +13,12 @@
     (forward = cos ψ vN + sin ψ vE, right = −sin ψ vN + cos ψ vE, down = vD) and yawspeed in deg/s.  MAVSDK re-sends
     it every 50 ms from its own thread, which is exactly why the deadman exists.
 
-  Commands go as COMMAND_LONG through MavlinkDirect ``send_command`` (waits for the COMMAND_ACK): arm/disarm
-  MAV_CMD_COMPONENT_ARM_DISARM (400, param2 21196 forces), MAV_CMD_DO_SET_MODE (176, param1 1 = custom mode;
-  OFFBOARD main 6; Hold = AUTO 4 / LOITER 3).  Parameters are read with the Param plugin.
+  Actions (:meth:`MavsdkAutopilot.perform`, synchronous: it blocks for the COMMAND_ACK, so the daemon calls it on a
+  worker thread) go as COMMAND_LONG through MavlinkDirect ``send_command``: arm/disarm
+  MAV_CMD_COMPONENT_ARM_DISARM (400, param2 21196 forces), MAV_CMD_DO_SET_MODE (176, param1
+  MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; OFFBOARD main 6; Hold = AUTO 4 / LOITER 3).  The asyncio façade (connect,
+  health, rates, parameters; the same actions awaitable) serves the preflight.  Parameters are read with the
+  Param plugin.
 - :class:`FakeAutopilot` — an in-process PX4-like vehicle for unit tests: first-order velocity tracking, arming,
   the offboard entry rule (setpoints at > 2 Hz for about 1 s), offboard loss after COM_OF_LOSS_T into the
   COM_OBL_RC_ACT mode, landed state on a deck plane, battery drain, and a pilot who can take over.
@@ -38,6 +41,7 @@ import numpy as np
 
 from companion.mailbox import Mailbox
 from companion.messages import FlightControllerStatus, Setpoint, VehicleState
+from companion.vehicle_port import Action, ActionResult, VehiclePort, VehicleSnapshot
 
 TYPE_MASK_VELOCITY_YAW_RATE = 0x05C7
 MAV_FRAME_LOCAL_NED = 1
@@ -45,6 +49,9 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 FORCE_DISARM_MAGIC = 21196
+MAV_RESULT_ACCEPTED = 0
+#: DO_SET_MODE param1 (base mode): MAV_MODE_FLAG_CUSTOM_MODE_ENABLED — param2/param3 are PX4's main/sub mode.
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MSG_ID = {"HEARTBEAT": 0, "SYS_STATUS": 1, "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32,
           "BATTERY_STATUS": 147, "EXTENDED_SYS_STATE": 245}
 
@@ -236,8 +243,10 @@ class RateMeter:
             return dict(self._counts)
 
 
-class Autopilot(Protocol):
-    """The port the orchestrator uses.  Telemetry lands in ``vehicle`` and ``status`` mailboxes."""
+class Autopilot(VehiclePort, Protocol):
+    """What the daemon needs of an autopilot: the synchronous vehicle port (:mod:`companion.vehicle_port`: snapshot,
+    setpoint, actions — used by the tick runner and the deadman from worker threads) plus the asyncio preflight
+    (connect, health, stream rates, parameters).  Telemetry lands in ``vehicle`` and ``status`` mailboxes."""
 
     vehicle: Mailbox[VehicleState]
     status: Mailbox[FlightControllerStatus]
@@ -248,13 +257,6 @@ class Autopilot(Protocol):
     async def request_rates(self) -> None: ...
     async def measure_rates(self, duration_s: float) -> dict[str, float]: ...
     async def read_params(self, names: tuple[str, ...]) -> dict[str, float | None]: ...
-    async def arm(self) -> bool: ...
-    async def disarm(self, force: bool = False) -> bool: ...
-    async def start_offboard(self) -> bool: ...
-    async def hold(self) -> bool: ...
-    async def send_setpoint(self, sp: Setpoint) -> None: ...
-    def send_setpoint_threadsafe(self, sp: Setpoint) -> None: ...
-    def hold_threadsafe(self) -> None: ...
     async def close(self) -> None: ...
 
 
@@ -469,25 +471,56 @@ class MavsdkAutopilot:
             result = int(json.loads(ack.fields_json).get("result", -1))
         except (ValueError, AttributeError):
             return False
-        return result == 0
+        return result == MAV_RESULT_ACCEPTED
 
-    def _command_blocking(self, command: int, *params: float) -> bool:
+    def _command_blocking(self, command: int, *params: float) -> tuple[bool, str]:
+        """COMMAND_LONG and wait for its COMMAND_ACK on the calling thread: (accepted, MAV_RESULT or error)."""
         try:
             ack = self._direct.send_command(self._command_msg(command, *params))
-            return int(json.loads(ack.fields_json).get("result", -1)) == 0
+            result = int(json.loads(ack.fields_json).get("result", -1))
         except Exception as exc:
             self._on_event(f"autopilot: command {command} failed: {exc!r}")
-            return False
+            return False, repr(exc)
+        return result == MAV_RESULT_ACCEPTED, f"MAV_RESULT {result}"
 
+    @staticmethod
+    def _action_command(action: Action, force: bool) -> tuple[int, tuple[float, ...]]:
+        """The COMMAND_LONG (command, params) of an action."""
+        if action is Action.ARM:
+            return MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)
+        if action is Action.DISARM:
+            return MAV_CMD_COMPONENT_ARM_DISARM, (0.0, FORCE_DISARM_MAGIC if force else 0.0)
+        main, sub = px4_custom_mode("OFFBOARD" if action is Action.START_OFFBOARD else "HOLD")
+        return MAV_CMD_DO_SET_MODE, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+
+    # ------------------------------------------------------------------ the vehicle port (companion.vehicle_port)
+    def snapshot(self) -> VehicleSnapshot:
+        v, s = self.vehicle.get(), self.status.get()
+        return VehicleSnapshot(v.value if v else None, s.value if s else None)
+
+    def apply_setpoint(self, sp: Setpoint) -> None:
+        self.send_setpoint_threadsafe(sp)
+
+    def perform(self, action: Action, force: bool = False) -> ActionResult:
+        """Blocks until PX4's COMMAND_ACK (or MAVSDK's timeout): call it off the event loop."""
+        action = Action(action)
+        if action is Action.HAND_BACK and self.cfg.setpoint_method == "body_ned" and self._offboard is not None:
+            try:
+                self._offboard._plugin.stop()  # MAVSDK stops re-sending its body-frame setpoint
+            except Exception as exc:
+                self._on_event(f"autopilot: offboard stop failed: {exc!r}")
+        ok, detail = self._command_blocking(*self._cmd(action, force))
+        return ActionResult(action, ok, detail)
+
+    # ------------------------------------------------------------------ asyncio façade (preflight, shutdown)
     async def arm(self) -> bool:
-        return await self._command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        return await self._command(*self._cmd(Action.ARM))
 
     async def disarm(self, force: bool = False) -> bool:
-        return await self._command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_DISARM_MAGIC if force else 0.0)
+        return await self._command(*self._cmd(Action.DISARM, force))
 
     async def start_offboard(self) -> bool:
-        main, sub = px4_custom_mode("OFFBOARD")
-        return await self._command(MAV_CMD_DO_SET_MODE, 1.0, main, sub)
+        return await self._command(*self._cmd(Action.START_OFFBOARD))
 
     async def hold(self) -> bool:
         """Offboard stop into PX4 Hold (AUTO.LOITER)."""
@@ -496,12 +529,12 @@ class MavsdkAutopilot:
                 await asyncio.wait_for(self._offboard.stop(), self.cfg.command_timeout_s)
             except Exception:
                 pass
-        main, sub = px4_custom_mode("HOLD")
-        return await self._command(MAV_CMD_DO_SET_MODE, 1.0, main, sub)
+        return await self._command(*self._cmd(Action.HAND_BACK))
 
-    def hold_threadsafe(self) -> None:
-        main, sub = px4_custom_mode("HOLD")
-        self._command_blocking(MAV_CMD_DO_SET_MODE, 1.0, main, sub)
+    def _cmd(self, action: Action, force: bool = False) -> tuple[float, ...]:
+        command, params = self._action_command(action, force)
+        return (command, *params)
+
 
     # ------------------------------------------------------------------ setpoints
     def _setpoint_msg(self, sp: Setpoint):
@@ -551,6 +584,13 @@ class MavsdkAutopilot:
 
 
 # =====================================================================================================  fake
+
+
+#: EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE).
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATE_IN_AIR = 2
+#: PX4 COM_OBL_RC_ACT (offboard loss with RC) → the mode PX4 switches to.
+COM_OBL_RC_ACT_MODE = {0: "POSCTL", 3: "RTL", 4: "LAND", 5: "HOLD"}
 
 
 @dataclass
@@ -614,15 +654,15 @@ class FakeAutopilot:
     def landed_state(self) -> int:
         on_deck = self.position_ned_m[2] >= self.deck_z_fn(self.t_s) - self.gear_height_m - 1e-3
         if on_deck and abs(self.velocity_ned_m_s[2]) < 0.3:
-            return 1
-        return 2 if self.armed else 1
+            return MAV_LANDED_STATE_ON_GROUND
+        return MAV_LANDED_STATE_IN_AIR if self.armed else MAV_LANDED_STATE_ON_GROUND
 
     def step(self, dt_s: float) -> None:
         with self._lock:
             self.t_s += dt_s
             self.battery_fraction = max(0.0, self.battery_fraction - self.battery_drain_per_s * dt_s)
             if self.mode == "OFFBOARD" and self._sp is not None and self.t_s - self._sp.t_s > self.params.COM_OF_LOSS_T:
-                self.mode = {5: "HOLD", 0: "POSCTL", 4: "LAND", 3: "RTL"}.get(int(self.params.COM_OBL_RC_ACT), "HOLD")
+                self.mode = COM_OBL_RC_ACT_MODE.get(int(self.params.COM_OBL_RC_ACT), "HOLD")
             if self.mode == "OFFBOARD" and self._sp is not None:
                 target = np.asarray(self._sp.velocity_ned_m_s, dtype=float)
                 yaw_rate = self._sp.yaw_rate_rad_s
@@ -660,7 +700,11 @@ class FakeAutopilot:
             self.mode = mode
         self.publish()
 
-    # ---- the port, synchronous forms (lockstep)
+    # ---- the vehicle port (companion.vehicle_port), synchronous
+    def snapshot(self) -> VehicleSnapshot:
+        v, s = self.vehicle.get(), self.status.get()
+        return VehicleSnapshot(v.value if v else None, s.value if s else None)
+
     def apply_setpoint(self, sp: Setpoint) -> None:
         if not sp.is_finite():
             raise ValueError("non-finite setpoint reached the autopilot")
@@ -670,30 +714,35 @@ class FakeAutopilot:
             self._sp_times = [t for t in self._sp_times if self.t_s - t <= 1.0]
             self.sent.append(self._sp)
 
-    def do_action(self, action: str, force_disarm: bool = True) -> bool:
+    def perform(self, action: Action, force: bool = False) -> ActionResult:
+        action = Action(action)
         with self._lock:
             self.commands.append((self.t_s, action))
-            if action == "arm":
-                if self.refuse_arm:
-                    return False
-                self.armed = True
-                ok = True
-            elif action == "disarm":
-                ok = bool(force_disarm or self.landed_state == 1)
+            detail = ""
+            if action is Action.ARM:
+                ok = not self.refuse_arm
+                if ok:
+                    self.armed = True
+                else:
+                    detail = "arming refused"
+            elif action is Action.DISARM:
+                ok = bool(force or self.landed_state == 1)
                 if ok:
                     self.armed = False
-            elif action == "start_offboard":
-                streamed = len(self._sp_times) >= 3 and self._sp_times and self.t_s - self._sp_times[0] >= 0.8
+                else:
+                    detail = "disarm refused: in air"
+            elif action is Action.START_OFFBOARD:
+                streamed = len(self._sp_times) >= 3 and self.t_s - self._sp_times[0] >= 0.8
                 ok = bool(self.armed and streamed)
                 if ok:
                     self.mode = "OFFBOARD"
-            elif action in ("hand_back", "hold"):
+                else:
+                    detail = "offboard refused: " + ("not armed" if not self.armed else "no setpoint stream")
+            else:  # HAND_BACK
                 self.mode = "HOLD"
                 ok = True
-            else:
-                raise ValueError(f"unknown action {action!r}")
         self.publish()
-        return ok
+        return ActionResult(action, ok, detail)
 
     # ---- the port, async forms (the orchestrator)
     async def connect(self) -> None:
@@ -711,26 +760,11 @@ class FakeAutopilot:
     async def read_params(self, names: tuple[str, ...] = AUDIT_PARAMS) -> dict[str, float | None]:
         return {n: getattr(self.params, n, None) for n in names}
 
-    async def arm(self) -> bool:
-        return self.do_action("arm")
-
-    async def disarm(self, force: bool = False) -> bool:
-        return self.do_action("disarm", force)
-
-    async def start_offboard(self) -> bool:
-        return self.do_action("start_offboard")
-
-    async def hold(self) -> bool:
-        return self.do_action("hold")
-
-    async def send_setpoint(self, sp: Setpoint) -> None:
-        self.apply_setpoint(sp)
-
     def send_setpoint_threadsafe(self, sp: Setpoint) -> None:
         self.apply_setpoint(sp)
 
     def hold_threadsafe(self) -> None:
-        self.do_action("hold")
+        self.perform(Action.HAND_BACK)
 
     async def close(self) -> None:
         return None
