@@ -83,9 +83,9 @@ def run_external(base, scenario: str, external_url: str, daemon_url: str, record
         log(f"companion sim --external: the daemon exited with code {code} without a run record (see {work})")
         return code, None
     run_dir = Path(result["run_dir"])
-    report = landing_report(run_dir, touchdowns, scenario)
-    report.update({"mode": "external", "external_url": external_url, "daemon_url": daemon_url,
-                   "daemon_exit_code": code})
+    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
+    report = landing_report(summary, touchdowns, scenario, "external", str(run_dir))
+    report.update({"external_url": external_url, "daemon_url": daemon_url, "daemon_exit_code": code})
     (run_dir / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
     if plots:
         try:
