@@ -4,15 +4,26 @@ AR(p) (:class:`ArForecaster`), per axis:
 
 - the observations are put on a uniform grid at ``ar_rate_hz`` (grid point value = linear interpolation between
   the two valid observations around it; a gap longer than 2 s restarts the grid);
-- every ``ar_refit_interval_s`` the coefficients of z_k = Σ_{j=1..p} a_j z_{k−j} + e_k (z = value − window mean)
-  are fitted by ridge-regularised least squares over the last ``ar_window_s`` of the grid (ridge
-  ``ar_ridge`` × mean diagonal of the normal matrix, raised tenfold until the fitted AR filter is stable, i.e.
-  its characteristic polynomial has every root inside the unit circle, :func:`ar_stable`); σ_e² = mean
-  squared one-step residual; while the window holds fewer than 10·p samples the order is reduced to
-  (samples / 10), zero-padded to p;
-- forecast: the recursion run forward from the latest grid values (observations newer than the last grid point
-  are not lost: the grid reaches the last valid observation's time within 1/ar_rate_hz), linearly interpolated
+- the coefficients of z_k = Σ_{j=1..p} a_j z_{k−j} + c + e_k are fitted on that grid, every
+  ``ar_refit_interval_s``, by one of two memories:
+
+  * ``ar_forgetting_s`` > 0 (default): exponentially forgetting least squares — every grid row weighted
+    λ^age, λ = exp(−dt / ar_forgetting_s), intercept c included (a deck's mean tilt need not be zero) — the
+    normal equations accumulated recursively (recursive least squares in information form, folded in one
+    batch per refit, :meth:`_ArAxis._fold`);
+  * ``ar_forgetting_s`` = 0: ordinary least squares over the last ``ar_window_s`` of the grid with the window
+    mean removed (c = mean·(1 − Σa));
+
+  both ridge-regularised (``ar_ridge`` × mean diagonal of the lag block, raised tenfold until the fitted AR
+  filter is stable, i.e. its characteristic polynomial has every root inside the unit circle,
+  :func:`ar_stable`); σ_e² = mean squared one-step residual; while fewer than 10·p rows are available the
+  order is reduced to (rows / 10), zero-padded to p;
+- forecast: the recursion run forward from the p most recent values on a grid that ends **exactly at the
+  newest observation** (interpolated from the raw observations, :meth:`_ArAxis._lags`), linearly interpolated
   at the requested times; variance σ_e² Σ_{j<k} ψ_j² with ψ the impulse response of the AR filter.
+  Starting from the running grid's last point instead (up to one grid step older than the newest observation)
+  doubled the 0.25 s error on a 10 Hz record whose times fall just before the grid points (Humboldt buoy:
+  pitch nRMSE 0.066 → 0.037 by this alone);
 - outliers: an observation farther than 5·max(σ_e, recent RMS one-step error) from the AR one-step prediction
   is treated as missing (at most 5 in a row), once 100 observations have been checked after the first fit,
   and only within one grid step of the last grid point (a prediction from an older grid point says little,
@@ -94,6 +105,23 @@ class _ArAxis:
         self.rejected = 0
         self.e2_avg = 0.0
         self.n_checked = 0
+        # exponentially forgetting least squares (cfg.ar_forgetting_s > 0): the normal equations of the lagged
+        # design with an intercept, [z_{k−1} … z_{k−p}, 1] → z_k, each grid row weighted λ^age, λ = exp(−dt/τ)
+        self.forget = math.exp(-self.dt / cfg.ar_forgetting_s) if cfg.ar_forgetting_s > 0 else 0.0
+        self.g_acc = np.zeros((self.p + 1, self.p + 1))
+        self.b_acc = np.zeros(self.p + 1)
+        self.s_acc = 0.0  # Σ λ^age z_k²
+        self.w_acc = 0.0  # Σ λ^age (the effective number of rows)
+        self.n_since = 0  # grid points since the last restart
+        self.acc_upto = 0  # ... of which the first acc_upto are folded into g_acc, b_acc
+        # the accepted observations of the last ~(p + 2) grid steps: the lag vector the forecast starts from is
+        # interpolated from them on a grid that ends exactly at the newest observation (see _lags)
+        self.raw_keep_s = (self.p + 2) * self.dt
+        self.rt = np.empty(1024)
+        self.ry = np.empty(1024)
+        self.r0 = self.r1 = 0
+        self._lag_key = math.nan
+        self._lag_vec: np.ndarray | None = None
 
     @property
     def fitted(self) -> bool:
@@ -104,12 +132,57 @@ class _ArAxis:
 
     def _append(self, v: np.ndarray) -> None:
         if self.n + len(v) > len(self.z):
+            if self.forget:
+                self._fold()  # the rows about to be dropped
             keep = self.n_win + self.p + 1
             self.z[:keep] = self.z[self.n - keep:self.n]
             self.t0 += (self.n - keep) * self.dt
             self.n = keep
         self.z[self.n:self.n + len(v)] = v
         self.n += len(v)
+        self.n_since += len(v)
+
+    def _raw_append(self, t_s: float, y: float) -> None:
+        if self.r1 == len(self.rt):
+            lo = self.r0 + int(np.searchsorted(self.rt[self.r0:self.r1], t_s - self.raw_keep_s - self.dt))
+            n = self.r1 - lo
+            if n > len(self.rt) // 2:
+                self.rt = np.concatenate([self.rt[lo:self.r1], np.empty(len(self.rt))])
+                self.ry = np.concatenate([self.ry[lo:self.r1], np.empty(len(self.ry))])
+            else:
+                self.rt[:n] = self.rt[lo:self.r1]
+                self.ry[:n] = self.ry[lo:self.r1]
+            self.r0, self.r1 = 0, n
+        self.rt[self.r1] = t_s
+        self.ry[self.r1] = y
+        self.r1 += 1
+        if self.r1 - self.r0 > 8 and self.rt[self.r0 + 8] < t_s - self.raw_keep_s - self.dt:
+            self.r0 += int(np.searchsorted(self.rt[self.r0:self.r1], t_s - self.raw_keep_s - self.dt)) - 1
+
+    def _lags(self) -> np.ndarray:
+        """The p most recent values on the uniform grid that ends exactly at the newest accepted observation,
+        most recent first: x_j = y(t_last − j·dt), j = 0..p−1, linear interpolation between the accepted
+        observations around each point (x_0 = the newest observation itself).  The AR coefficients, fitted on
+        the running grid (same spacing, another phase), apply unchanged; starting the recursion here instead of
+        at the running grid's last point (up to one step older) is what keeps the newest observation's
+        information (on a 10 Hz record whose times sit just before the grid points, the difference is nearly
+        a whole step of staleness).  Falls back to the running grid while the observations since a restart
+        span less than p steps."""
+        if self._lag_key == self.last_t and self._lag_vec is not None:
+            return self._lag_vec
+        p = self.p
+        tq = self.last_t - self.dt * np.arange(p)
+        rt = self.rt[self.r0:self.r1]
+        if len(rt) >= 2 and rt[0] <= tq[-1]:
+            v = np.interp(tq[::-1], rt, self.ry[self.r0:self.r1])[::-1].copy()
+        else:
+            n = self.n
+            v = self.z[n - 1:n - 1 - p:-1].copy() if n > p else self.z[n - 1::-1].copy()
+            if len(v) < p:
+                v = np.concatenate([v, np.full(p - len(v), v[-1])])
+        self._lag_key = self.last_t
+        self._lag_vec = v
+        return v
 
     def one_step(self, t_s: float) -> float:
         """AR prediction of the value at ``t_s`` (for outlier gating): cheap when ``t_s`` lies within one grid step
@@ -142,9 +215,17 @@ class _ArAxis:
             self.n_checked += 1
             self.e2_avg += (e2 - self.e2_avg) / min(self.n_checked, 30)
         self.rejected = 0
+        since0 = self.n_since
         if not math.isfinite(self.last_t) or t_s - self.last_t > GAP_RESTART_S:
             self.t0 = t_s
             self.n = 0
+            self.n_since = since0 = 0
+            self.acc_upto = 0
+            self.r0 = self.r1 = 0
+            if self.forget:
+                self.g_acc[:] = 0.0
+                self.b_acc[:] = 0.0
+                self.s_acc = self.w_acc = 0.0
             self._append(np.array([y]))
         else:
             k_next = self.n  # next grid index to fill
@@ -156,17 +237,62 @@ class _ArAxis:
                     frac = (self.t0 + self.dt * k_next - self.last_t) / (t_s - self.last_t)
                     self.z[self.n] = self.last_y + (y - self.last_y) * frac
                     self.n += 1
+                    self.n_since += 1
                 else:
                     tk = self.t0 + self.dt * np.arange(k_next, k_end + 1)
                     frac = (tk - self.last_t) / (t_s - self.last_t)
                     self._append(self.last_y + (y - self.last_y) * frac)
         self.last_t, self.last_y = t_s, y
+        self._raw_append(t_s, y)
         if t_s >= self.next_fit and self.n >= 3 * self.p + 10:
             self._fit()
             self.next_fit = t_s + self.refit_interval
         return True
 
+    def _fold(self) -> None:
+        """Fold the grid points not yet folded into the forgetting normal equations, each one a row
+        x_k = [z_{k−1} … z_{k−p}, 1] → z_k once p points precede it since the restart:
+        G ← λ^m G + Σ_i λ^{m−1−i} x_i x_iᵀ, b likewise (recursive least squares in information form, in one
+        batch per refit: the same sums as row by row)."""
+        p = self.p
+        lo = max(self.acc_upto, p)  # absolute index since the restart
+        m = self.n_since - lo
+        if m <= 0:
+            return
+        k0 = self.n - (self.n_since - lo)  # local grid index of the first row's target
+        seg = self.z[k0 - p:self.n]
+        x = np.ones((m, p + 1))
+        x[:, :p] = np.lib.stride_tricks.sliding_window_view(seg[:-1], p)[:, ::-1]
+        target = seg[p:]
+        w = self.forget ** np.arange(m - 1, -1, -1)
+        decay = self.forget ** m
+        xw = x * w[:, None]
+        self.g_acc = decay * self.g_acc + xw.T @ x
+        self.b_acc = decay * self.b_acc + xw.T @ target
+        self.s_acc = decay * self.s_acc + float(w @ (target * target))
+        self.w_acc = decay * self.w_acc + float(w.sum())
+        self.acc_upto = self.n_since
+
+    def _solve_stable(self, g: np.ndarray, xt: np.ndarray, q: int) -> np.ndarray:
+        """Ridge-regularised solution of the normal equations g·θ = xt whose first q entries are AR
+        coefficients (any further entry, the intercept, is not regularised): ridge ``ar_ridge`` × mean diagonal
+        of the lag block, raised tenfold until the AR filter is stable (:func:`ar_stable`)."""
+        scale = np.trace(g[:q, :q]) / q + 1e-30
+        ridge = self.ridge
+        reg = np.zeros(len(xt))
+        reg[:q] = 1.0
+        for _ in range(8):
+            theta = np.linalg.solve(g + np.diag(ridge * scale * reg), xt)
+            # an explosive fit (a root outside the unit circle) would blow the forecast up: regularise more
+            if ar_stable(theta[:q]):
+                break
+            ridge = max(ridge * 10.0, 1e-10)
+        return theta
+
     def _fit(self) -> None:
+        if self.forget:
+            self._fit_forgetting()
+            return
         n = min(self.n, self.n_win)
         z = self.z[self.n - n:self.n]
         mean = float(z.mean())
@@ -177,39 +303,58 @@ class _ArAxis:
         # lagged design: row k predicts z[k] from z[k-1..k-q]
         x = np.ascontiguousarray(np.lib.stride_tricks.sliding_window_view(z[:-1], q)[:, ::-1])
         target = z[q:]
-        g = x.T @ x
-        xt = x.T @ target
-        scale = np.trace(g) / q + 1e-12
-        ridge = self.ridge
-        eye_q = np.eye(q)
-        for _ in range(6):
-            coef_q = np.linalg.solve(g + ridge * scale * eye_q, xt)
-            # an explosive fit (a root outside the unit circle) would blow the forecast up: regularise more
-            if ar_stable(coef_q):
-                break
-            ridge = max(ridge * 10.0, 1e-8)
+        coef_q = self._solve_stable(x.T @ x, x.T @ target, q)
         res = target - x @ coef_q
-        p = self.p
-        coef = np.zeros(p)
+        coef = np.zeros(self.p)
         coef[:q] = coef_q
+        # a·(z − m) + m = a·z + m(1 − Σa): the intercept of the same recursion on the values themselves
+        self._set_model(coef, mean * (1.0 - float(coef.sum())), float(res @ res) / max(len(res) - self.p, 1))
+
+    def _fit_forgetting(self) -> None:
+        """Solve the exponentially forgetting normal equations (see :meth:`_fold`), with the order reduced
+        to (effective rows / AR_SAMPLES_PER_COEF) while few rows have been folded in; σ_e² = the weighted mean
+        squared residual (Σλ^age (z_k − θ·x_k)² = S − 2θ·b + θᵀGθ over the effective number of rows)."""
+        self._fold()
+        p = self.p
+        w = self.w_acc
+        if w <= 0:
+            return
+        q = max(2, min(p, int(w) // AR_SAMPLES_PER_COEF))
+        sel = np.r_[0:q, p]
+        g = self.g_acc[np.ix_(sel, sel)]
+        b = self.b_acc[sel]
+        theta = self._solve_stable(g, b, q)
+        sse = self.s_acc - 2.0 * float(theta @ b) + float(theta @ g @ theta)
+        coef = np.zeros(p)
+        coef[:q] = theta[:q]
+        self._set_model(coef, float(theta[q]), sse / max(w - (q + 1), 1.0))
+
+    def _set_model(self, coef: np.ndarray, intercept: float, sigma2: float) -> None:
+        """Install z_k = Σ a_j z_{k−j} + c (values in rad) and precompute its k-step predictors."""
+        p = self.p
         self.coef = coef
+        self.intercept = intercept
         self._fit_id += 1
         self._coef_rev = coef[::-1].copy()
-        self._mean_gain = mean * (1.0 - float(coef.sum()))
-        # k-step predictors: row k−1 (k = 0..K) maps [z_n, z_{n−1}, …] (most recent first) to ẑ_{n+k}
-        # (first row of C^k, computed as the row recursion r_k = r_{k−1} C: one vector-matrix product per step)
-        c = np.zeros((p, p))
-        c[0] = coef
-        c[1:, :-1] = np.eye(p - 1)
-        rows = np.empty((self.k_max + 1, p))
+        self._mean_gain = intercept
+        s = float(coef.sum())
+        self.mean = intercept / (1.0 - s) if abs(1.0 - s) > 1e-9 else self.last_y  # the process mean, for info
+        # k-step predictors: row k (k = 0..K) maps [z_n, z_{n−1}, …, z_{n−p+1}, 1] (most recent first) to ẑ_{n+k}
+        # (first row of C^k for the companion matrix C of the recursion augmented with the constant state,
+        # computed as the row recursion r_k = r_{k−1} C: one vector-matrix product per step)
+        c = np.zeros((p + 1, p + 1))
+        c[0, :p] = coef
+        c[0, p] = intercept
+        c[1:p, :p - 1] = np.eye(p - 1)
+        c[p, p] = 1.0
+        rows = np.empty((self.k_max + 1, p + 1))
         rows[0] = 0.0
         rows[0, 0] = 1.0
         for k in range(1, self.k_max + 1):
             rows[k] = rows[k - 1] @ c
-        self.k_rows = rows
-        self._k_off = (mean * (1.0 - rows.sum(axis=1))).tolist()
-        self.mean = mean
-        self.sigma2 = max(float(res @ res) / max(len(res) - p, 1), 1e-12)
+        self.k_rows = np.ascontiguousarray(rows[:, :p])
+        self._k_off = rows[:, p].tolist()
+        self.sigma2 = max(sigma2, 1e-12)
         self.psi2_cum = None
 
     def _psi2(self, k: int) -> np.ndarray:
@@ -230,15 +375,13 @@ class _ArAxis:
         predictor (first rows of the companion matrix powers) applied to the latest p grid values."""
         if not self.fitted or self.n < self.p:
             return self.last_y if math.isfinite(self.last_y) else 0.0
-        n = self.n
-        u = max((t_s - self._grid_t(n - 1)) / self.dt, 0.0)
+        u = max((t_s - self.last_t) / self.dt, 0.0)
         steps = int(math.ceil(u))
         if steps == 0:
-            return float(self.z[n - 1])
+            return self.last_y
         if steps >= len(self.k_rows):
             return float(self.predict(np.array([t_s]))[0][0])
-        recent = self.z[n - 1:n - 1 - self.p:-1] if n > self.p else self.z[n - 1::-1]
-        # row_k · (recent − m) + m = row_k · recent + m (1 − Σ row_k)
+        recent = self._lags()
         a0, a1 = (self.k_rows[steps - 1:steps + 1] @ recent).tolist()
         a0 += self._k_off[steps - 1]
         a1 += self._k_off[steps]
@@ -250,17 +393,17 @@ class _ArAxis:
             return np.zeros(t_s.shape), np.full(t_s.shape, UNKNOWN_VAR_RAD2)
         if not self.fitted or self.n < self.p:
             return np.full(t_s.shape, self.last_y), np.full(t_s.shape, UNKNOWN_VAR_RAD2)
-        k_last = self.n - 1
-        t_last = self._grid_t(k_last)
+        t_last = self.last_t
         steps = int(math.ceil((float(t_s.max()) - t_last) / self.dt)) + 1
         steps = max(steps, 1)
         p = self.p
         buf = np.empty(p + steps)
-        buf[:p] = self.z[self.n - p:self.n] - self.mean
-        a = self.coef[::-1]
+        buf[:p] = self._lags()[::-1]
+        a = self._coef_rev
+        c = self.intercept
         for j in range(steps):
-            buf[p + j] = a @ buf[j:j + p]
-        path = buf[p - 1:] + self.mean  # path[0] = last grid point
+            buf[p + j] = a @ buf[j:j + p] + c
+        path = buf[p - 1:]  # path[0] = the newest observation
         u = (t_s - t_last) / self.dt
         u = np.clip(u, 0.0, steps)
         mean = np.interp(u, np.arange(steps + 1), path)

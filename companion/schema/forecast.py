@@ -72,7 +72,13 @@ class ForecastConfig:
     ar_window_s: float = 60.0
     # a 60 s window moved by 2 s instead of 1 s: the same nRMSE on the irregular sea (measured, 4 seeds)
     ar_refit_interval_s: float = 2.0
-    ar_ridge: float = 1e-6
+    # ridge × mean diagonal of the normal matrix, raised tenfold while the fit is unstable: a 10 Hz grid of a
+    # smooth sea makes the normal matrix nearly singular, and 1e-6 biased the fit (Humboldt record, 1 s nRMSE
+    # +3 %); 1e-9 only guards the solve
+    ar_ridge: float = 1e-9
+    # memory of the AR fit: 0 = least squares over the last ar_window_s; > 0 = exponentially forgetting least
+    # squares (recursive, information form) with this time constant, intercept included
+    ar_forgetting_s: float = 120.0
     # --- auto: window over which the models' recent errors are compared
     auto_window_s: float = 12.0
     auto_switch_ratio: float = 0.8
@@ -91,7 +97,8 @@ class ForecastConfig:
                     "ar_window_s", "ar_refit_interval_s", "auto_window_s"):
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
-        for key in ("min_freq_hz", "ready_min_scored_s", "ar_ridge", "auto_background_after_s"):
+        for key in ("min_freq_hz", "ready_min_scored_s", "ar_ridge", "auto_background_after_s",
+                    "ar_forgetting_s"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
         if not 0 <= self.amp_gate < 1:
