@@ -34,6 +34,16 @@ class DeckForecast:
 
     ``*_var_rad2`` is the forecast variance per step.  ``ready`` is the readiness criterion of the forecaster
     at ``t0_s`` (see the forecaster's docs); the MPC switches J2 on only when it is true.
+
+    Measured quality (:mod:`companion.pipeline.forecast_quality`; producers without it leave the defaults):
+    ``*_sigma_rad`` the calibrated 1σ per step (the model's σ scaled by the measured error/σ ratio, so that
+    about 68 % of outcomes fall within it); ``trusted_horizon_s`` how far ahead the forecast's measured nRMSE is
+    acceptable (0 = nowhere); ``landing_mode`` the landing it supports — ``forecast`` (J2 over the whole
+    descent), ``window`` (descend only when ``window_now``), ``tilt_agnostic`` or ``abort`` (the configured
+    fallback), "" when not measured — with ``landing_mode_reason``; ``window_now``: the tilt bound at the
+    touchdown time (``window_sigma_k`` calibrated σ) is below the window threshold; ``window_precision`` /
+    ``window_recall`` the measured share of predicted windows that were true / of true windows predicted
+    (NaN until measured).
     """
 
     t0_s: float
@@ -45,6 +55,14 @@ class DeckForecast:
     ready: bool
     model: str = ""
     heave_m: np.ndarray | None = None
+    roll_sigma_rad: np.ndarray | None = None
+    pitch_sigma_rad: np.ndarray | None = None
+    trusted_horizon_s: float = 0.0
+    landing_mode: str = ""
+    landing_mode_reason: str = ""
+    window_now: bool = False
+    window_precision: float = float("nan")
+    window_recall: float = float("nan")
 
     @property
     def t_s(self) -> np.ndarray:

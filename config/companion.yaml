@@ -45,6 +45,20 @@ forecast:
   auto_switch_ratio: 0.8
   auto_unready_ratio: 0.5
   auto_background_after_s: 20.0
+  quality_horizons_s:
+  - 0.25
+  - 0.5
+  - 1.0
+  quality_window_s: 60.0
+  quality_min_scored_s: 10.0
+  trust_nrmse: 0.3
+  trust_window_s: 10.0
+  touchdown_horizon_s: 1.0
+  window_tilt_threshold_rad: 0.0873
+  window_sigma_k: 2.0
+  window_min_precision: 0.9
+  window_min_predicted_s: 5.0
+  landing_fallback: tilt_agnostic
 mpc:
   controller: mpc_ne
   step_s: 0.01

@@ -141,6 +141,14 @@ class ReplayResult:
     missing: int
     predictions: np.ndarray  # (n, 2, n_horizons)
     ready_flags: np.ndarray  # (n,) bool
+    # calibration, landing window and readiness share (see the module docstring); None where nothing scored
+    coverage_1sigma: dict[str, dict[float, float | None]] | None = None
+    coverage_2sigma: dict[str, dict[float, float | None]] | None = None
+    ready_share: dict[str, float | None] | None = None
+    window: dict | None = None
+    landing_mode_share: dict[str, float] | None = None
+    sigmas: np.ndarray | None = None  # (n, 2, n_horizons) published 1σ
+    axis_ready_flags: np.ndarray | None = None  # (n, 2) bool
 
 
 def _interp_valid(t: np.ndarray, y: np.ndarray, targets: np.ndarray) -> np.ndarray:
@@ -177,7 +185,11 @@ def replay(log: DeckLog, cfg: ForecastConfig, horizons_s: tuple[float, ...], mod
     step = cfg.step_s
     idx = [int(round(h / step)) for h in horizons_s]
     preds = np.full((n, 2, len(horizons_s)), np.nan)
+    sigs = np.full((n, 2, len(horizons_s)), np.nan)
     ready = np.zeros(n, dtype=bool)
+    axis_ready = np.zeros((n, 2), dtype=bool)
+    window_now = np.zeros(n, dtype=bool)
+    modes: list[str] = [""] * n
     axis_ready_t: list[float | None] = [None, None]
     upd = np.empty(n)
     cpu = np.empty(n)
@@ -204,9 +216,16 @@ def replay(log: DeckLog, cfg: ForecastConfig, horizons_s: tuple[float, ...], mod
             reid[k] = True
         preds[k, 0] = fc.roll_rad[idx]
         preds[k, 1] = fc.pitch_rad[idx]
+        sr = fc.roll_sigma_rad if fc.roll_sigma_rad is not None else np.sqrt(fc.roll_var_rad2)
+        sp = fc.pitch_sigma_rad if fc.pitch_sigma_rad is not None else np.sqrt(fc.pitch_var_rad2)
+        sigs[k, 0] = sr[idx]
+        sigs[k, 1] = sp[idx]
+        window_now[k] = fc.window_now
+        modes[k] = fc.landing_mode
         ready[k] = f.ready
         for i in range(2):
-            if axis_ready_t[i] is None and _axis_ready(f, i):
+            axis_ready[k, i] = _axis_ready(f, i)
+            if axis_ready_t[i] is None and axis_ready[k, i]:
                 axis_ready_t[i] = float(log.t_s[k]) - t0_log
     series = truth if truth is not None else (log.roll_rad, log.pitch_rad)
     nrmse: dict[str, dict[float, float | None]] = {}
@@ -216,18 +235,40 @@ def replay(log: DeckLog, cfg: ForecastConfig, horizons_s: tuple[float, ...], mod
         use = log.t_s - t0_log >= 1.0
     else:
         use = ready
+    cov1: dict[str, dict[float, float | None]] = {}
+    cov2: dict[str, dict[float, float | None]] = {}
+
+    def outcome(y: np.ndarray, h: float) -> np.ndarray:
+        if truth is not None:
+            return np.interp(log.t_s + h, log.t_s, y, right=np.nan)
+        return _interp_valid(log.t_s, y, log.t_s + h)
+
     for i, name in enumerate(AXES):
         y = series[i]
         std = float(np.nanstd(y[np.isfinite(y)])) if np.isfinite(y).any() else math.nan
-        nrmse[name] = {}
+        nrmse[name], cov1[name], cov2[name] = {}, {}, {}
         for j, h in enumerate(horizons_s):
-            if truth is not None:
-                target = np.interp(log.t_s + h, log.t_s, y, right=np.nan)
-            else:
-                target = _interp_valid(log.t_s, y, log.t_s + h)
-            e = preds[:, i, j] - target
+            e = preds[:, i, j] - outcome(y, h)
             m = use & np.isfinite(e)
             nrmse[name][h] = float(np.sqrt(np.mean(e[m] ** 2)) / std) if m.any() and std > 0 else None
+            ok = m & np.isfinite(sigs[:, i, j])
+            cov1[name][h] = float(np.mean(np.abs(e[ok]) <= sigs[ok, i, j])) if ok.any() else None
+            cov2[name][h] = float(np.mean(np.abs(e[ok]) <= 2.0 * sigs[ok, i, j])) if ok.any() else None
+    # landing window at the touchdown horizon: predicted (the forecast's window_now) against the outcome
+    h_td = cfg.touchdown_horizon_s
+    tilt_true = np.arccos(np.clip(np.cos(outcome(series[0], h_td)) * np.cos(outcome(series[1], h_td)), -1, 1))
+    wm = use & np.isfinite(tilt_true)
+    true_w = tilt_true < cfg.window_tilt_threshold_rad
+    n_pred = int(np.sum(window_now & wm))
+    n_true = int(np.sum(true_w & wm))
+    n_both = int(np.sum(window_now & true_w & wm))
+    window = {"threshold_deg": math.degrees(cfg.window_tilt_threshold_rad), "horizon_s": h_td,
+              "precision": n_both / n_pred if n_pred else None, "recall": n_both / n_true if n_true else None,
+              "predicted": n_pred, "true": n_true, "scored": int(wm.sum())}
+    after = log.t_s - t0_log >= 1.0  # readiness and mode shares: every forecast after the first second
+    ready_share = {a: float(np.mean(axis_ready[after, i])) if after.any() else None for i, a in enumerate(AXES)}
+    mode_list = [modes[k] for k in np.flatnonzero(after)]
+    mode_share = {md: mode_list.count(md) / len(mode_list) for md in sorted(set(mode_list))} if mode_list else {}
     plain = upd[~reid]
     # cost of one re-identification: mean of the updates that ran one, less a plain update
     id_us = float((upd[reid].mean() - plain.mean()) * 1e6) if reid.any() else None
@@ -242,6 +283,8 @@ def replay(log: DeckLog, cfg: ForecastConfig, horizons_s: tuple[float, ...], mod
         identifications=int(reid.sum()),
         forecast_us_mean=float(fct.mean() * 1e6), identify_us_mean=id_us,
         observations=n, missing=log.missing, predictions=preds, ready_flags=ready,
+        coverage_1sigma=cov1, coverage_2sigma=cov2, ready_share=ready_share, window=window,
+        landing_mode_share=mode_share, sigmas=sigs, axis_ready_flags=axis_ready,
     )
 
 
@@ -303,8 +346,13 @@ def main(args: argparse.Namespace) -> int:
             return 2
     if args.json:
         out = {
-            "axes": {a: {"nrmse": {horizon_key(h): res.nrmse[a][h] for h in horizons}, "ready_s": res.ready_s[a]}
+            "axes": {a: {"nrmse": {horizon_key(h): res.nrmse[a][h] for h in horizons},
+                         "coverage_1sigma": {horizon_key(h): res.coverage_1sigma[a][h] for h in horizons},
+                         "coverage_2sigma": {horizon_key(h): res.coverage_2sigma[a][h] for h in horizons},
+                         "ready_s": res.ready_s[a], "ready_share": res.ready_share[a]}
                      for a in AXES},
+            "window": res.window,
+            "landing_mode_share": res.landing_mode_share,
             "observations": res.observations,
             "missing": res.missing,
             "model": res.model,
@@ -316,7 +364,18 @@ def main(args: argparse.Namespace) -> int:
         for a in AXES:
             rs = res.ready_s[a]
             figs = "  ".join(f"{h:g} s: {_fmt(res.nrmse[a][h])}" for h in horizons)
-            print(f"  {a:5s} nRMSE  {figs}   ready after {'never' if rs is None else f'{rs:.1f} s'}")
+            cov = "  ".join(f"{h:g} s: {_fmt(res.coverage_1sigma[a][h])}/{_fmt(res.coverage_2sigma[a][h]).strip()}"
+                            for h in horizons)
+            share = res.ready_share[a]
+            print(f"  {a:5s} nRMSE  {figs}   ready after {'never' if rs is None else f'{rs:.1f} s'}, ready "
+                  f"{'n/a' if share is None else f'{share:.0%}'} of the time")
+            print(f"  {a:5s} inside 1σ/2σ  {cov}")
+        w = res.window
+        print(f"  landing window (tilt < {w['threshold_deg']:g}° at +{w['horizon_s']:g} s): precision "
+              f"{_fmt(w['precision']).strip()}, recall {_fmt(w['recall']).strip()} ({w['predicted']} predicted, "
+              f"{w['true']} true of {w['scored']} scored)")
+        modes_txt = ", ".join(f"{m or 'none'} {v:.0%}" for m, v in res.landing_mode_share.items())
+        print(f"  landing mode: {modes_txt or 'n/a'}")
         id_txt = (f"; {res.identifications} re-identifications ≈ {res.identify_us_mean / 1e3:.1f} ms each"
                   if res.identify_us_mean is not None else "")
         print(f"  cost: update {res.update_us_mean:.0f} µs mean incl. re-identification ({res.update_us_plain:.0f} µs "

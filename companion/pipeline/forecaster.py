@@ -62,6 +62,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from companion.messages import DeckForecast, DeckObservation
+from companion.pipeline.forecast_quality import ForecastQuality, tilt_upper_rad
 from companion.pipeline.modes import identify_modes, median, noise_variance, refit_modes
 from companion.pipeline.observer import DeckObserver
 from companion.schema.forecast import ForecastConfig
@@ -265,6 +266,8 @@ class _ForecasterBase(ABC):
         self._min_scored = max(1, int(math.ceil(0.8 * cfg.ready_min_scored_s / cfg.score_interval_s)))
         self.n_updates = 0
         self.n_missing = 0
+        # measured quality of the published forecast (None for a model inside auto: auto measures its own)
+        self.quality: ForecastQuality | None = ForecastQuality(cfg)
 
     # -- to be provided by the models ----------------------------------------------------------------------
     @abstractmethod
@@ -337,6 +340,9 @@ class _ForecasterBase(ABC):
         if t >= self._next_score_t:
             self._next_score_t = t + self.cfg.score_interval_s * self.score_every
             self._score_and_check(t)
+        if self.quality is not None:
+            _quality_step(self.quality, t, tuple(y if a else math.nan for y, a in zip(ys, accepted)),
+                          self._predict_axis)
 
     def forecast(self, t_s: float) -> DeckForecast:
         times = t_s + self._tau_grid
@@ -345,10 +351,16 @@ class _ForecasterBase(ABC):
             m, v = self._predict_axis(i, times)
             means.append(m)
             vars_.append(v)
+        extra = {} if self.quality is None else _quality_kwargs(self.quality, self.signal_std, self._tau_grid,
+                                                                   means, vars_)
         return DeckForecast(
             t0_s=float(t_s), step_s=self.cfg.step_s, roll_rad=means[0], pitch_rad=means[1],
-            roll_var_rad2=vars_[0], pitch_var_rad2=vars_[1], ready=self._ready, model=self.model_name,
+            roll_var_rad2=vars_[0], pitch_var_rad2=vars_[1], ready=self._ready, model=self.model_name, **extra,
         )
+
+    def quality_figures(self) -> dict | None:
+        """The measured quality figures of the published forecast (:meth:`ForecastQuality.figures`)."""
+        return None if self.quality is None else self.quality.figures(self.signal_std)
 
     # -- readiness ------------------------------------------------------------------------------------------
     def _refresh_std(self, t: float) -> None:
@@ -689,6 +701,9 @@ class AutoForecaster:
         self.cfg = cfg
         self.models = [FftKalmanForecaster(cfg), ArForecaster(cfg)]
         self.models[1]._stats_source = self.models[0]  # signal and noise statistics computed once
+        for m in self.models:
+            m.quality = None  # auto measures the quality of what it publishes
+        self.quality = ForecastQuality(cfg)
         self.choice = [1, 1]
         self._fk_ready_w = [0.0, 0.0]  # FFT-Kalman's ready time per axis, exponentially forgotten
         self._elapsed_w = 0.0
@@ -728,7 +743,24 @@ class AutoForecaster:
     def axis_ready(self, axis: int) -> bool:
         return self.models[self.choice[axis]].axis_ready(axis)
 
+    def _published_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.models[self.choice[axis]]._predict_axis(axis, t_s)
+
+    def quality_figures(self) -> dict:
+        """The measured quality figures of the published forecast (:meth:`ForecastQuality.figures`)."""
+        return self.quality.figures(self.models[0].signal_std)
+
     def update(self, obs: DeckObservation) -> None:
+        self._update(obs)
+        t = float(obs.t_s)
+        if math.isfinite(t) and self.models[0].t_last == t:
+            ys = (float(obs.roll_rad), float(obs.pitch_rad))
+            # the values AR(p) accepted (its outlier gate) are the outcomes scored
+            acc = self.models[1].axes
+            ys = tuple(y if ax.last_t == t and ax.last_y == y else math.nan for y, ax in zip(ys, acc))
+            _quality_step(self.quality, t, ys, self._published_axis)
+
+    def _update(self, obs: DeckObservation) -> None:
         fk, ar = self.models
         fk.update(obs)
         ar.update(obs)
@@ -802,14 +834,44 @@ class AutoForecaster:
         f = [self.models[c].forecast(t_s) for c in set(self.choice)]
         by = {c: fc for c, fc in zip(set(self.choice), f)}
         fr, fp = by[self.choice[0]], by[self.choice[1]]
+        extra = _quality_kwargs(self.quality, self.models[0].signal_std, self.models[0]._tau_grid,
+                                [fr.roll_rad, fp.pitch_rad], [fr.roll_var_rad2, fp.pitch_var_rad2])
         return DeckForecast(
             t0_s=float(t_s), step_s=self.cfg.step_s, roll_rad=fr.roll_rad, pitch_rad=fp.pitch_rad,
             roll_var_rad2=fr.roll_var_rad2, pitch_var_rad2=fp.pitch_var_rad2, ready=self._ready,
-            model=f"auto(roll={self.chosen[0]},pitch={self.chosen[1]})",
+            model=f"auto(roll={self.chosen[0]},pitch={self.chosen[1]})", **extra,
         )
 
 
 # ------------------------------------------------------------------------------------------------------------
+
+
+def _quality_step(q: ForecastQuality, t: float, ys: tuple[float, float], predict_axis) -> None:
+    """Score the recorded forecasts the observation ``ys`` (NaN = missing or rejected) resolves, and every
+    ``score_interval_s`` record the published forecast (``predict_axis(axis, times) -> (mean, var)``) at the
+    quality horizons."""
+    q.observe(t, ys)
+    if t >= q.next_push_t:
+        times = t + q.horizons_s
+        mv = [predict_axis(i, times) for i in range(2)]
+        q.push(t, np.array([mv[0][0], mv[1][0]]), np.array([mv[0][1], mv[1][1]]))
+
+
+def _quality_kwargs(q: ForecastQuality, signal_std: np.ndarray, tau_s: np.ndarray, means: list, vars_: list) -> dict:
+    """The DeckForecast fields of the measured quality: calibrated σ per step, trusted horizon, landing mode,
+    whether the touchdown time is a predicted window, window precision/recall."""
+    cfg = q.cfg
+    sig = [q.sigma(i, tau_s, vars_[i]) for i in range(2)]
+    k = min(int(round(cfg.touchdown_horizon_s / cfg.step_s)), len(tau_s) - 1)  # the grid step at touchdown
+    at = [float(a[k]) for a in (means[0], means[1], sig[0], sig[1])]
+    now = bool(tilt_upper_rad(at[0], at[1], at[2], at[3], cfg.window_sigma_k) < cfg.window_tilt_threshold_rad)
+    fig = q.figures(signal_std)
+    mode, why = q.mode(signal_std)
+    w = fig["window"]
+    return dict(roll_sigma_rad=sig[0], pitch_sigma_rad=sig[1], trusted_horizon_s=fig["trusted_horizon_s"],
+                landing_mode=mode, landing_mode_reason=why, window_now=now,
+                window_precision=math.nan if w["precision"] is None else w["precision"],
+                window_recall=math.nan if w["recall"] is None else w["recall"])
 
 
 def make_forecaster(cfg: ForecastConfig, model: str | None = None) -> DeckForecaster:

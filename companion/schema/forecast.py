@@ -87,6 +87,30 @@ class ForecastConfig:
     # ready, its brief readiness no longer decides auto's choice and (while it measures worse than AR(p)) its
     # steady searches try no new modes; 0 = never (see forecaster.AutoForecaster)
     auto_background_after_s: float = 20.0
+    # --- measured quality of the published forecast and the landing mode (forecast_quality.py)
+    # horizons at which nRMSE, the calibration of the variance and the 1σ/2σ coverage are measured online
+    quality_horizons_s: tuple[float, ...] = (0.25, 0.5, 1.0)
+    # the figures cover the scored forecasts of the last quality_window_s, and count once
+    # quality_min_scored_s worth of them exist (before that: the model's own variance, nothing trusted)
+    quality_window_s: float = 60.0
+    quality_min_scored_s: float = 10.0
+    # the forecast is trusted up to the largest quality horizon where the nRMSE over the last trust_window_s is
+    # <= trust_nrmse on both axes
+    trust_nrmse: float = 0.3
+    trust_window_s: float = 10.0
+    # the descent from the wait height: the touchdown is this far ahead when the landing is committed
+    touchdown_horizon_s: float = 1.0
+    # a landing window: tilt below window_tilt_threshold_rad (5°) at the touchdown; the forecast predicts one
+    # when the tilt bound with window_sigma_k calibrated σ on roll and pitch is below it
+    window_tilt_threshold_rad: float = 0.0873
+    window_sigma_k: float = 2.0
+    # mode "window" (land only through predicted windows) needs this measured precision over at least
+    # window_min_predicted_s worth of predicted windows
+    window_min_precision: float = 0.9
+    window_min_predicted_s: float = 5.0
+    # when the forecast supports neither mode: land ignoring the tilt forecast within the mission's envelope
+    # ("tilt_agnostic") or do not land ("abort")
+    landing_fallback: Literal["tilt_agnostic", "abort"] = "tilt_agnostic"
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -94,11 +118,12 @@ class ForecastConfig:
                     "resample_rate_hz", "max_freq_hz", "process_noise_lambda", "observation_noise_rad2",
                     "observation_noise_floor_rad2", "outlier_gate_sigma", "mode_match_tol_hz", "ready_horizon_s",
                     "ready_holdback_s", "ready_nrmse", "ready_window_s", "ready_fast_window_s", "score_interval_s", "ar_rate_hz",
-                    "ar_window_s", "ar_refit_interval_s", "auto_window_s"):
+                    "ar_window_s", "ar_refit_interval_s", "auto_window_s", "quality_window_s", "trust_nrmse", "trust_window_s",
+                    "touchdown_horizon_s", "window_tilt_threshold_rad", "window_sigma_k"):
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
         for key in ("min_freq_hz", "ready_min_scored_s", "ar_ridge", "auto_background_after_s",
-                    "ar_forgetting_s"):
+                    "ar_forgetting_s", "quality_min_scored_s", "window_min_predicted_s"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
         if not 0 <= self.amp_gate < 1:
@@ -114,6 +139,14 @@ class ForecastConfig:
         for key in ("auto_switch_ratio", "auto_unready_ratio"):
             if not 0 < getattr(self, key) <= 1:
                 problems.append((key, "must be in (0, 1]"))
+        if not self.quality_horizons_s or any(not 0 < h <= self.horizon_s for h in self.quality_horizons_s):
+            problems.append(("quality_horizons_s", "must be a non-empty list of horizons in (0, horizon_s]"))
+        if self.touchdown_horizon_s > self.horizon_s:
+            problems.append(("touchdown_horizon_s", "must be <= horizon_s (the forecast must reach the touchdown)"))
+        if not 0 < self.window_min_precision <= 1:
+            problems.append(("window_min_precision", "must be in (0, 1]"))
+        if self.quality_min_scored_s >= self.quality_window_s:
+            problems.append(("quality_min_scored_s", "must be < quality_window_s"))
         if self.ready_exit_ratio < 1:
             problems.append(("ready_exit_ratio", "must be >= 1"))
         if self.ready_holdback_s <= self.ready_horizon_s / 2:

@@ -1,0 +1,240 @@
+"""Measured forecast quality and the landing mode it supports (issue 14).
+
+Online and causal, per forecaster (the one whose forecasts are published): every ``score_interval_s`` the
+published forecast's mean and model variance at ``t + h`` are recorded for each quality horizon h
+(``quality_horizons_s`` and ``touchdown_horizon_s``); when the observations around ``t + h`` arrive (both axes
+valid, linear interpolation between the two around the target, no score across gaps > 0.5 s) each record is
+scored.  Over the last ``quality_window_s``, per axis and horizon:
+
+- **nRMSE** = RMS error / standard deviation of the axis' observations (the forecaster's ``signal_std``);
+- **calibration**: s_h² = mean of e² / σ_model² — the factor by which the model's own variance under- or
+  overstates the measured squared error.  The published 1σ is σ_cal(τ) = s(τ)·σ_model(τ), s(τ) interpolated
+  linearly between the horizons (held before the first and after the last); until ``quality_min_scored_s`` of
+  scores exist, s = 1 (the model's own variance);
+- **coverage**: the share of outcomes within the 1σ and 2σ band *published at the time the forecast was made*
+  (so the figure is out-of-sample: the calibration that produced the band had not seen the outcome).  A
+  calibrated Gaussian forecast gives 0.68 / 0.95.
+
+**Trusted horizon**: the largest quality horizon h such that, on both axes, at h and at every shorter quality
+horizon, the nRMSE over the last ``trust_window_s`` (a shorter window, so that trust follows a change of sea or
+of model within seconds, as readiness does) is ≤ ``trust_nrmse``, with at least half that window's worth of
+scores (0 if none).
+
+**Landing window** (touchdown ``touchdown_horizon_s`` ahead, tilt threshold θ = ``window_tilt_threshold_rad``):
+the forecast *predicts a window* at t when the upper bound of the tilt at t + h_td,
+arccos(cos(|r̂| + kσ_r) · cos(|p̂| + kσ_p)) with k = ``window_sigma_k`` (a box bound: tilt grows with |roll|
+and |pitch|), is below θ; a *true window* is an outcome with tilt below θ.  Precision = share of predicted
+windows that were true; recall = share of true windows that were predicted.
+
+**Landing mode** (:meth:`ForecastQuality.mode`), from those figures:
+
+1. ``forecast`` — trusted horizon ≥ touchdown horizon: the forecast can be used over the whole descent
+   (MPC-NE's J2 at full weight);
+2. ``window`` — otherwise, if the window precision is ≥ ``window_min_precision`` over at least
+   ``window_min_predicted_s`` worth of predicted windows: land only through a window the forecast predicts
+   (``window_now``), the forecast's tilt beyond its trusted horizon not relied on except through that bound;
+3. otherwise ``landing_fallback``: ``tilt_agnostic`` (land within the mission's envelope ignoring the tilt
+   forecast, J2 off) or ``abort`` (no landing on this sea), each with a reason naming the figures.
+
+Units: rad, rad², s.  Pure numpy.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from companion.schema.forecast import ForecastConfig
+
+MAX_GAP_S = 0.5
+MIN_VAR_RAD2 = 1e-14
+MODES = ("forecast", "window", "tilt_agnostic", "abort")
+
+
+def tilt_upper_rad(roll_rad, pitch_rad, roll_sigma_rad, pitch_sigma_rad, k: float):
+    """Upper bound of the tilt arccos(cos b4 · cos b5) when |b4| ≤ |r̂| + kσ_r and |b5| ≤ |p̂| + kσ_p (the tilt
+    is increasing in |roll| and |pitch| below π/2).  Arrays or floats (then a float), rad."""
+    if np.ndim(roll_rad) == 0 and np.ndim(pitch_rad) == 0:
+        r = min(abs(float(roll_rad)) + k * float(roll_sigma_rad), 0.5 * math.pi)
+        p = min(abs(float(pitch_rad)) + k * float(pitch_sigma_rad), 0.5 * math.pi)
+        return math.acos(max(-1.0, min(1.0, math.cos(r) * math.cos(p))))
+    r = np.minimum(np.abs(roll_rad) + k * np.asarray(roll_sigma_rad), 0.5 * np.pi)
+    p = np.minimum(np.abs(pitch_rad) + k * np.asarray(pitch_sigma_rad), 0.5 * np.pi)
+    return np.arccos(np.clip(np.cos(r) * np.cos(p), -1.0, 1.0))
+
+
+class ForecastQuality:
+    """Online quality figures of one published forecast (see the module docstring)."""
+
+    def __init__(self, cfg: ForecastConfig):
+        self.cfg = cfg
+        hs = sorted(set(float(h) for h in cfg.quality_horizons_s) | {float(cfg.touchdown_horizon_s)})
+        self.horizons_s = np.array(hs)
+        self.i_td = hs.index(float(cfg.touchdown_horizon_s))
+        nh = len(hs)
+        # pending records per horizon: (target t, mean[2], model var[2], published σ[2], window predicted)
+        self.pending: list[deque] = [deque() for _ in range(nh)]
+        # resolved records per horizon: (target t, stats vector); running sums of the stats vectors
+        # stats: [n, e²_r, e²_p, z²_r, z²_p, in1σ_r, in1σ_p, in2σ_r, in2σ_p, pred, true, pred&true]
+        self.done: list[deque] = [deque() for _ in range(nh)]
+        self.sums = np.zeros((nh, 12))
+        # the same over the last trust_window_s (squared errors only: [n, e²_r, e²_p])
+        self.done_fast: list[deque] = [deque() for _ in range(nh)]
+        self.sums_fast = np.zeros((nh, 3))
+        self.prev_t = math.nan
+        self.prev_y = (math.nan, math.nan)
+        self.next_push_t = -math.inf
+        self._scale = np.ones((2, nh))
+        self._calibrated = np.zeros(nh, dtype=bool)
+        self._min_n = max(1, int(math.ceil(cfg.quality_min_scored_s / cfg.score_interval_s)))
+        self._min_n_fast = max(1, int(math.ceil(0.5 * cfg.trust_window_s / cfg.score_interval_s)))
+        self._cache_key: tuple | None = None
+        self._cache: dict | None = None
+        self.n_resolved = 0
+        self._version = 0  # bumped whenever the scored records change
+
+    # -- recording and scoring -------------------------------------------------------------------------------
+    def observe(self, t_s: float, ys: tuple[float, float]) -> None:
+        """A new observation (NaN = missing): resolve every record whose target it reaches; trim the window."""
+        if not (math.isfinite(ys[0]) and math.isfinite(ys[1])):
+            return
+        pt = self.prev_t
+        py = self.prev_y
+        changed = False
+        for j, pend in enumerate(self.pending):
+            while pend and pend[0][0] <= t_s:
+                target, mean, var, sig, pred = pend.popleft()
+                if not (target >= pt and t_s - pt <= MAX_GAP_S):
+                    continue
+                frac = (target - pt) / (t_s - pt) if t_s > pt else 1.0
+                truth = (py[0] + (ys[0] - py[0]) * frac, py[1] + (ys[1] - py[1]) * frac)
+                e = (mean[0] - truth[0], mean[1] - truth[1])
+                tilt = math.acos(max(-1.0, min(1.0, math.cos(truth[0]) * math.cos(truth[1]))))
+                true_w = tilt < self.cfg.window_tilt_threshold_rad
+                v = np.array([1.0, e[0] ** 2, e[1] ** 2, e[0] ** 2 / var[0], e[1] ** 2 / var[1],
+                              abs(e[0]) <= sig[0], abs(e[1]) <= sig[1], abs(e[0]) <= 2 * sig[0],
+                              abs(e[1]) <= 2 * sig[1], pred, true_w, pred and true_w], dtype=float)
+                self.done[j].append((target, v))
+                self.sums[j] += v
+                self.done_fast[j].append((target, v[:3]))
+                self.sums_fast[j] += v[:3]
+                self.n_resolved += 1
+                changed = True
+        lim = t_s - self.cfg.quality_window_s
+        for j, done in enumerate(self.done):
+            while done and done[0][0] < lim:
+                self.sums[j] -= done.popleft()[1]
+                changed = True
+        lim = t_s - self.cfg.trust_window_s
+        for j, done in enumerate(self.done_fast):
+            while done and done[0][0] < lim:
+                self.sums_fast[j] -= done.popleft()[1]
+                changed = True
+        if changed:
+            self._version += 1
+            self._update_scale()
+        self.prev_t, self.prev_y = t_s, (ys[0], ys[1])
+
+    def push(self, t_s: float, means: np.ndarray, variances: np.ndarray) -> None:
+        """Record the published forecast made at ``t_s``: ``means``/``variances`` (2, len(horizons_s)) at
+        ``t_s + horizons_s`` (the model's own variance)."""
+        self.next_push_t = t_s + self.cfg.score_interval_s
+        var = np.maximum(np.asarray(variances, dtype=float), MIN_VAR_RAD2)
+        sig = np.sqrt(var) * self._scale
+        j = self.i_td
+        pred = bool(tilt_upper_rad(means[0, j], means[1, j], sig[0, j], sig[1, j], self.cfg.window_sigma_k)
+                    < self.cfg.window_tilt_threshold_rad)
+        for i, h in enumerate(self.horizons_s):
+            self.pending[i].append((t_s + float(h), (float(means[0, i]), float(means[1, i])),
+                                    (float(var[0, i]), float(var[1, i])), (float(sig[0, i]), float(sig[1, i])),
+                                    pred))
+
+    def _update_scale(self) -> None:
+        n = self.sums[:, 0]
+        self._calibrated = n >= self._min_n
+        for i in range(2):
+            s2 = np.where(n > 0, self.sums[:, 3 + i] / np.maximum(n, 1), 1.0)
+            self._scale[i] = np.where(self._calibrated, np.sqrt(np.maximum(s2, 1e-6)), 1.0)
+        self._cache_key = None
+
+    # -- what the forecast publishes ---------------------------------------------------------------------------
+    def sigma(self, axis: int, tau_s: np.ndarray, var_rad2: np.ndarray) -> np.ndarray:
+        """Calibrated 1σ (rad) at lead times ``tau_s`` given the model's variance there (see the module doc)."""
+        s = np.interp(tau_s, self.horizons_s, self._scale[axis])
+        return s * np.sqrt(np.maximum(var_rad2, 0.0))
+
+    def figures(self, signal_std: np.ndarray) -> dict:
+        """Per horizon and axis: nRMSE, coverage of the published 1σ/2σ band, calibration scale, scored count;
+        window precision/recall; trusted horizon (module docstring).  None where nothing was scored."""
+        key = (self._version, np.asarray(signal_std, dtype=float).tobytes())
+        if key == self._cache_key and self._cache is not None:
+            return self._cache
+        axes = {}
+        trusted = [0.0, 0.0]
+        for i, name in enumerate(("roll", "pitch")):
+            ax = {"nrmse": {}, "nrmse_recent": {}, "coverage_1sigma": {}, "coverage_2sigma": {}, "sigma_scale": {},
+                  "scored": {}}
+            ok = True
+            for j, h in enumerate(self.horizons_s):
+                sm = self.sums[j]
+                n = sm[0]
+                std = float(signal_std[i])
+                nr = math.sqrt(sm[1 + i] / n) / std if n > 0 and std > 0 else None
+                ax["nrmse"][float(h)] = nr
+                ax["coverage_1sigma"][float(h)] = sm[5 + i] / n if n > 0 else None
+                ax["coverage_2sigma"][float(h)] = sm[7 + i] / n if n > 0 else None
+                ax["sigma_scale"][float(h)] = float(self._scale[i, j])
+                ax["scored"][float(h)] = int(n)
+                nf = self.sums_fast[j, 0]
+                nr_fast = math.sqrt(self.sums_fast[j, 1 + i] / nf) / std if nf > 0 and std > 0 else None
+                ax["nrmse_recent"][float(h)] = nr_fast
+                ok = ok and nf >= self._min_n_fast and nr_fast is not None and nr_fast <= self.cfg.trust_nrmse
+                if ok:
+                    trusted[i] = float(h)
+            ax["trusted_horizon_s"] = trusted[i]
+            axes[name] = ax
+        w = self.sums[self.i_td]
+        n_pred, n_true, n_both = w[9], w[10], w[11]
+        out = {
+            "axes": axes,
+            "trusted_horizon_s": min(trusted),
+            "window": {
+                "threshold_rad": self.cfg.window_tilt_threshold_rad,
+                "horizon_s": float(self.horizons_s[self.i_td]),
+                "precision": n_both / n_pred if n_pred > 0 else None,
+                "recall": n_both / n_true if n_true > 0 else None,
+                "predicted": int(n_pred),
+                "true": int(n_true),
+                "scored": int(w[0]),
+            },
+        }
+        self._cache_key, self._cache = key, out
+        return out
+
+    def mode(self, signal_std: np.ndarray) -> tuple[str, str]:
+        """The landing mode these figures support and why (see the module docstring)."""
+        cfg = self.cfg
+        fig = self.figures(signal_std)
+        if "mode" in fig:
+            return fig["mode"]
+        fig["mode"] = self._mode(fig)
+        return fig["mode"]
+
+    def _mode(self, fig: dict) -> tuple[str, str]:
+        cfg = self.cfg
+        th = fig["trusted_horizon_s"]
+        h_td = float(self.horizons_s[self.i_td])
+        if th >= h_td:
+            return "forecast", f"forecast trusted to {th:g} s >= touchdown horizon {h_td:g} s"
+        w = fig["window"]
+        need = max(1, int(math.ceil(cfg.window_min_predicted_s / cfg.score_interval_s)))
+        prec = w["precision"]
+        if prec is not None and w["predicted"] >= need and prec >= cfg.window_min_precision:
+            return "window", (f"forecast trusted to {th:g} s < {h_td:g} s, but its predicted windows were right "
+                              f"{prec:.2f} >= {cfg.window_min_precision:g} ({w['predicted']} predicted)")
+        why = (f"forecast trusted to {th:g} s < touchdown horizon {h_td:g} s, and window precision "
+               + ("n/a" if prec is None else f"{prec:.2f}") + f" over {w['predicted']} predicted windows "
+               f"(need >= {cfg.window_min_precision:g} over >= {need})")
+        return cfg.landing_fallback, why
