@@ -39,7 +39,7 @@ forecast:
   ar_rate_hz: 10.0
   ar_window_s: 60.0
   ar_refit_interval_s: 2.0
-  ar_ridge: 1.0e-09
+  ar_ridge: 0.0
   ar_forgetting_s: 120.0
   auto_window_s: 12.0
   auto_switch_ratio: 0.8

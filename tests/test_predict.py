@@ -39,13 +39,23 @@ def test_json_shape_counts_and_readiness(deck_csv, capsys):
     code, out, err = run(["predict", "--input", str(deck_csv), "--json"], capsys)
     assert code == 0, err
     res = json.loads(out)
-    assert set(res) == {"axes", "observations", "missing", "model"}
+    assert set(res) == {"axes", "window", "landing_mode_share", "observations", "missing", "model"}
     assert set(res["axes"]) == {"roll", "pitch"}
     for axis in res["axes"].values():
-        assert set(axis) == {"nrmse", "ready_s"}
+        assert set(axis) == {"nrmse", "coverage_1sigma", "coverage_2sigma", "ready_s", "ready_share"}
         assert set(axis["nrmse"]) == {"0.25", "0.5", "1.0"}
         assert all(isinstance(v, float) and 0 <= v < 0.2 for v in axis["nrmse"].values())
+        assert set(axis["coverage_1sigma"]) == set(axis["coverage_2sigma"]) == {"0.25", "0.5", "1.0"}
+        for h in ("0.25", "0.5", "1.0"):
+            assert 0 <= axis["coverage_1sigma"][h] <= axis["coverage_2sigma"][h] <= 1
         assert 0 < axis["ready_s"] <= 20.0
+        assert 0.3 < axis["ready_share"] <= 1.0  # ready within 20 s of a 40 s log
+    w = res["window"]
+    assert w["threshold_deg"] == pytest.approx(5.0, abs=0.01) and w["horizon_s"] == 1.0
+    assert w["precision"] is None or 0 <= w["precision"] <= 1
+    assert w["scored"] > 0 and w["predicted"] <= w["scored"] and w["true"] <= w["scored"]
+    assert set(res["landing_mode_share"]) <= {"forecast", "window", "tilt_agnostic", "abort"}
+    assert sum(res["landing_mode_share"].values()) == pytest.approx(1.0)
     log = read_deck_csv(str(deck_csv))
     assert res["observations"] == len(log.t_s) == 1200
     assert res["missing"] == log.missing > 0
@@ -69,6 +79,23 @@ def test_text_report(deck_csv, capsys):
     code, out, _ = run(["predict", "--input", str(deck_csv), "--model", "persistence"], capsys)
     assert code == 0
     assert "model persistence" in out and "roll" in out and "cost: update" in out
+    assert "inside 1σ/2σ" in out and "landing window (tilt < 5" in out and "landing mode:" in out
+    assert "of the time" in out  # the ready share
+
+
+def test_coverage_and_window_figures_match_their_definition(deck_csv):
+    """The replay's coverage and window figures recomputed from its own per-forecast records."""
+    log = read_deck_csv(str(deck_csv))
+    cfg = ForecastConfig()
+    res = replay(log, cfg, (0.5,), model="ar", score="all")
+    from companion.commands.predict import _interp_valid
+    use = log.t_s - log.t_s[0] >= 1.0
+    e = res.predictions[:, 0, 0] - _interp_valid(log.t_s, log.roll_rad, log.t_s + 0.5)
+    ok = use & np.isfinite(e) & np.isfinite(res.sigmas[:, 0, 0])
+    assert res.coverage_1sigma["roll"][0.5] == pytest.approx(np.mean(np.abs(e[ok]) <= res.sigmas[ok, 0, 0]))
+    assert res.ready_share["roll"] == pytest.approx(np.mean(res.axis_ready_flags[use, 0]))
+    w = res.window
+    assert w["predicted"] <= w["scored"] and (w["precision"] is None or 0 <= w["precision"] <= 1)
 
 
 def test_degrees_comments_extra_columns_and_missing_cells(tmp_path):

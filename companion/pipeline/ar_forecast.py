@@ -276,17 +276,26 @@ class _ArAxis:
     def _solve_stable(self, g: np.ndarray, xt: np.ndarray, q: int) -> np.ndarray:
         """Ridge-regularised solution of the normal equations g·θ = xt whose first q entries are AR
         coefficients (any further entry, the intercept, is not regularised): ridge ``ar_ridge`` × mean diagonal
-        of the lag block, raised tenfold until the AR filter is stable (:func:`ar_stable`)."""
+        of the lag block (from 1e-10 when ``ar_ridge`` is 0), raised tenfold while the solve is singular or the
+        AR filter unstable (:func:`ar_stable`); after 12 tries, no AR part (θ = intercept only)."""
         scale = np.trace(g[:q, :q]) / q + 1e-30
         ridge = self.ridge
         reg = np.zeros(len(xt))
         reg[:q] = 1.0
-        for _ in range(8):
-            theta = np.linalg.solve(g + np.diag(ridge * scale * reg), xt)
-            # an explosive fit (a root outside the unit circle) would blow the forecast up: regularise more
-            if ar_stable(theta[:q]):
-                break
+        theta = np.zeros(len(xt))
+        for _ in range(12):
+            try:
+                theta = np.linalg.solve(g + np.diag(ridge * scale * reg), xt)
+            except np.linalg.LinAlgError:  # singular (e.g. a constant signal): regularise
+                theta = np.zeros(len(xt))
+            else:
+                # an explosive fit (a root outside the unit circle) would blow the forecast up: regularise more
+                if np.all(np.isfinite(theta)) and ar_stable(theta[:q]):
+                    break
             ridge = max(ridge * 10.0, 1e-10)
+        else:
+            theta = np.zeros(len(xt))  # nothing stable: the AR part predicts no change from the intercept
+            theta[q:] = xt[q:] / max(g[-1, -1], 1e-12) if len(xt) > q else 0.0
         return theta
 
     def _fit(self) -> None:

@@ -72,10 +72,11 @@ class ForecastConfig:
     ar_window_s: float = 60.0
     # a 60 s window moved by 2 s instead of 1 s: the same nRMSE on the irregular sea (measured, 4 seeds)
     ar_refit_interval_s: float = 2.0
-    # ridge × mean diagonal of the normal matrix, raised tenfold while the fit is unstable: a 10 Hz grid of a
-    # smooth sea makes the normal matrix nearly singular, and 1e-6 biased the fit (Humboldt record, 1 s nRMSE
-    # +3 %); 1e-9 only guards the solve
-    ar_ridge: float = 1e-9
+    # ridge × mean diagonal of the normal matrix (from 1e-10 if 0), raised tenfold while the solve is singular
+    # or the fit unstable: a 10 Hz grid of a smooth sea makes the normal matrix nearly singular, and any fixed
+    # ridge biases the fit (Humboldt record, 1 s nRMSE +3 % at 1e-6; a seeded AR(4) process +8 % at 0.25 s
+    # with 1e-9)
+    ar_ridge: float = 0.0
     # memory of the AR fit: 0 = least squares over the last ar_window_s; > 0 = exponentially forgetting least
     # squares (recursive, information form) with this time constant, intercept included
     ar_forgetting_s: float = 120.0
