@@ -20,8 +20,19 @@ Input CSV: a header with ``t_s`` and either ``roll_rad``, ``pitch_rad`` or ``rol
 columns ignored; lines starting with ``#`` and blank lines ignored.  A missing column, a non-numeric cell or time
 going backwards exits with code 2 and names the line; an empty or NaN cell is a missing observation (counted).
 
-``--json`` prints exactly ``{"axes": {"roll": {"nrmse": {"0.25": x, ...}, "ready_s": t}, "pitch": {...}},
-"observations": n, "missing": m, "model": "..."}`` (nRMSE null when nothing could be scored).
+Calibration and landing use (:mod:`companion.pipeline.forecast_quality`), over the same scored forecasts:
+``coverage_1sigma`` / ``coverage_2sigma`` per horizon = share of outcomes within the 1σ / 2σ band the forecast
+published (its calibrated ``*_sigma_rad``; 0.68 / 0.95 when calibrated); ``window`` = of the forecasts that
+predicted a landing window (``window_now``: tilt bound below ``window_tilt_threshold_rad`` at
+``touchdown_horizon_s`` ahead), the share where the outcome's tilt was below the threshold (precision), and of
+the outcomes below it, the share that had been predicted (recall).  Over every forecast after the first 1 s:
+``ready_share`` per axis = share of the time the axis was ready; ``landing_mode_share`` = share of the time in
+each landing mode.
+
+``--json`` prints exactly ``{"axes": {"roll": {"nrmse": {"0.25": x, ...}, "coverage_1sigma": {...},
+"coverage_2sigma": {...}, "ready_s": t, "ready_share": s}, "pitch": {...}}, "window": {"threshold_deg": d,
+"horizon_s": h, "precision": p, "recall": r, "predicted": n1, "true": n2, "scored": n3}, "landing_mode_share":
+{MODE: share}, "observations": n, "missing": m, "model": "..."}`` (figures null when nothing could be scored).
 """
 
 from __future__ import annotations

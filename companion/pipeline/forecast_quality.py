@@ -127,11 +127,15 @@ class ForecastQuality:
             while done and done[0][0] < lim:
                 self.sums[j] -= done.popleft()[1]
                 changed = True
+                if not done:
+                    self.sums[j] = 0.0
         lim = t_s - self.cfg.trust_window_s
         for j, done in enumerate(self.done_fast):
             while done and done[0][0] < lim:
                 self.sums_fast[j] -= done.popleft()[1]
                 changed = True
+                if not done:
+                    self.sums_fast[j] = 0.0
         if changed:
             self._version += 1
             self._update_scale()
@@ -181,14 +185,16 @@ class ForecastQuality:
                 sm = self.sums[j]
                 n = sm[0]
                 std = float(signal_std[i])
-                nr = math.sqrt(sm[1 + i] / n) / std if n > 0 and std > 0 else None
+                # (running sums: max(·, 0) against the rounding of the subtractions)
+                nr = math.sqrt(max(sm[1 + i], 0.0) / n) / std if n > 0 and std > 0 else None
                 ax["nrmse"][float(h)] = nr
                 ax["coverage_1sigma"][float(h)] = sm[5 + i] / n if n > 0 else None
                 ax["coverage_2sigma"][float(h)] = sm[7 + i] / n if n > 0 else None
                 ax["sigma_scale"][float(h)] = float(self._scale[i, j])
                 ax["scored"][float(h)] = int(n)
                 nf = self.sums_fast[j, 0]
-                nr_fast = math.sqrt(self.sums_fast[j, 1 + i] / nf) / std if nf > 0 and std > 0 else None
+                nr_fast = (math.sqrt(max(self.sums_fast[j, 1 + i], 0.0) / nf) / std
+                           if nf > 0 and std > 0 else None)
                 ax["nrmse_recent"][float(h)] = nr_fast
                 ok = ok and nf >= self._min_n_fast and nr_fast is not None and nr_fast <= self.cfg.trust_nrmse
                 if ok:

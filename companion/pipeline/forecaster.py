@@ -48,6 +48,12 @@ readiness does not flap on noise around the limit).  The fast window withdraws r
 when the sea changes or the model breaks; pure noise is never ready (its best forecast has nRMSE ≈ 1).  ``ready_since_s`` is the time of the observation at which it
 last became ready (None while not ready).
 
+Measured quality and the landing mode (:mod:`companion.pipeline.forecast_quality`): every forecaster that
+publishes forecasts (auto, not the models inside it) scores what it published at the quality horizons and adds
+to each :class:`DeckForecast` the calibrated 1σ per step, the trusted horizon, the landing mode
+(``forecast`` / ``window`` / the configured fallback) with its reason, ``window_now`` and the measured window
+precision/recall.  ``ready`` keeps the criterion above.
+
 Pure: no clock reads, no I/O; times come from the observations.
 """
 
