@@ -183,3 +183,15 @@ def test_quality_config_rules():
     assert "window_min_precision" in {k for k, _ in replace(base, window_min_precision=0.0).validate()}
     assert "quality_min_scored_s" in {k for k, _ in replace(base, quality_min_scored_s=100.0).validate()}
     assert base.validate() == []
+
+
+def test_ar_quality_fast_path_equals_the_full_forecast():
+    t, roll, pitch = ar_process(seed=1, duration_s=80.0)
+    f = make_forecaster(ForecastConfig(), "ar")
+    for k in range(len(t)):
+        f.update(DeckObservation(float(t[k]), float(roll[k]), float(pitch[k])))
+    times = float(t[-1]) + np.array([0.0, 0.03, 0.25, 0.5, 1.0])
+    for axis in range(2):
+        m_full, v_full = f._predict_axis(axis, times)
+        m_few, v_few = f._predict_few(axis, times)
+        assert np.allclose(m_few, m_full, rtol=0, atol=1e-12) and np.allclose(v_few, v_full, rtol=1e-12, atol=0)

@@ -156,8 +156,6 @@ class _ArAxis:
         self.rt[self.r1] = t_s
         self.ry[self.r1] = y
         self.r1 += 1
-        if self.r1 - self.r0 > 8 and self.rt[self.r0 + 8] < t_s - self.raw_keep_s - self.dt:
-            self.r0 += int(np.searchsorted(self.rt[self.r0:self.r1], t_s - self.raw_keep_s - self.dt)) - 1
 
     def _lags(self) -> np.ndarray:
         """The p most recent values on the uniform grid that ends exactly at the newest accepted observation,
@@ -172,9 +170,11 @@ class _ArAxis:
             return self._lag_vec
         p = self.p
         tq = self.last_t - self.dt * np.arange(p)
-        rt = self.rt[self.r0:self.r1]
+        # the observations from the last one at or before the oldest lag on (the ring holds more)
+        lo = self.r0 + max(int(np.searchsorted(self.rt[self.r0:self.r1], tq[-1], side="right")) - 1, 0)
+        rt = self.rt[lo:self.r1]
         if len(rt) >= 2 and rt[0] <= tq[-1]:
-            v = np.interp(tq[::-1], rt, self.ry[self.r0:self.r1])[::-1].copy()
+            v = np.interp(tq[::-1], rt, self.ry[lo:self.r1])[::-1].copy()
         else:
             n = self.n
             v = self.z[n - 1:n - 1 - p:-1].copy() if n > p else self.z[n - 1::-1].copy()
@@ -396,6 +396,21 @@ class _ArAxis:
         a1 += self._k_off[steps]
         return a0 + (a1 - a0) * (u - (steps - 1))
 
+    def predict_few(self, t_s: list[float]) -> tuple[list[float], list[float]]:
+        """Mean and variance at a few times (the quality records): :meth:`predict_point` for the means and the
+        cumulative ψ² for the variances, in plain floats; :meth:`predict` when no fit is there yet."""
+        if not self.fitted or self.n < self.p or max(t_s) - self.last_t >= (len(self.k_rows) - 1) * self.dt:
+            m, v = self.predict(np.array(t_s))
+            return m.tolist(), v.tolist()
+        cum = self._psi2(len(self.k_rows))
+        means, var = [], []
+        for t in t_s:
+            means.append(self.predict_point(t))
+            u = max((t - self.last_t) / self.dt, 0.0)
+            k = int(u)
+            var.append(self.sigma2 * (cum[k] + (cum[k + 1] - cum[k]) * (u - k)))
+        return means, var
+
     def predict(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t_s = np.asarray(t_s, dtype=float)
         if self.n == 0:
@@ -441,6 +456,9 @@ class ArForecaster(_ForecasterBase):
 
     def _predict_point(self, axis: int, t_s: float) -> float:
         return self.axes[axis].predict_point(t_s)
+
+    def _predict_few(self, axis: int, t_s: np.ndarray) -> tuple[list[float], list[float]]:
+        return self.axes[axis].predict_few(t_s.tolist())
 
 
 class PersistenceForecaster(_ForecasterBase):

@@ -74,20 +74,22 @@ class ForecastQuality:
         self.horizons_s = np.array(hs)
         self.i_td = hs.index(float(cfg.touchdown_horizon_s))
         nh = len(hs)
-        # pending records per horizon: (target t, mean[2], model var[2], published σ[2], window predicted)
+        # pending records per horizon: (target t, mean r, p, model var r, p, published σ r, p, window predicted)
         self.pending: list[deque] = [deque() for _ in range(nh)]
         # resolved records per horizon: (target t, stats vector); running sums of the stats vectors
         # stats: [n, e²_r, e²_p, z²_r, z²_p, in1σ_r, in1σ_p, in2σ_r, in2σ_p, pred, true, pred&true]
         self.done: list[deque] = [deque() for _ in range(nh)]
-        self.sums = np.zeros((nh, 12))
-        # the same over the last trust_window_s (squared errors only: [n, e²_r, e²_p])
+        self.sums = [[0.0] * 12 for _ in range(nh)]
+        # the same over the last trust_window_s (the first three: n, e²_r, e²_p)
         self.done_fast: list[deque] = [deque() for _ in range(nh)]
-        self.sums_fast = np.zeros((nh, 3))
+        self.sums_fast = [[0.0] * 3 for _ in range(nh)]
         self.prev_t = math.nan
         self.prev_y = (math.nan, math.nan)
         self.next_push_t = -math.inf
-        self._scale = np.ones((2, nh))
-        self._calibrated = np.zeros(nh, dtype=bool)
+        self.horizons_list = [float(h) for h in hs]
+        self._scale = [[1.0] * nh for _ in range(2)]
+        self._scale_arr = np.ones((2, nh))
+        self._scale_dirty = False
         self._min_n = max(1, int(math.ceil(cfg.quality_min_scored_s / cfg.score_interval_s)))
         self._min_n_fast = max(1, int(math.ceil(0.5 * cfg.trust_window_s / cfg.score_interval_s)))
         self._cache_key: tuple | None = None
@@ -96,77 +98,95 @@ class ForecastQuality:
         self._version = 0  # bumped whenever the scored records change
 
     # -- recording and scoring -------------------------------------------------------------------------------
+    # (plain floats and lists: a dozen numbers per record, where numpy's per-call overhead would dominate)
     def observe(self, t_s: float, ys: tuple[float, float]) -> None:
         """A new observation (NaN = missing): resolve every record whose target it reaches; trim the window."""
-        if not (math.isfinite(ys[0]) and math.isfinite(ys[1])):
+        y0, y1 = ys
+        if not (math.isfinite(y0) and math.isfinite(y1)):
             return
         pt = self.prev_t
-        py = self.prev_y
+        p0, p1 = self.prev_y
         changed = False
+        thr = self.cfg.window_tilt_threshold_rad
         for j, pend in enumerate(self.pending):
             while pend and pend[0][0] <= t_s:
-                target, mean, var, sig, pred = pend.popleft()
+                target, m0, m1, v0, v1, s0, s1, pred = pend.popleft()
                 if not (target >= pt and t_s - pt <= MAX_GAP_S):
                     continue
                 frac = (target - pt) / (t_s - pt) if t_s > pt else 1.0
-                truth = (py[0] + (ys[0] - py[0]) * frac, py[1] + (ys[1] - py[1]) * frac)
-                e = (mean[0] - truth[0], mean[1] - truth[1])
-                tilt = math.acos(max(-1.0, min(1.0, math.cos(truth[0]) * math.cos(truth[1]))))
-                true_w = tilt < self.cfg.window_tilt_threshold_rad
-                v = np.array([1.0, e[0] ** 2, e[1] ** 2, e[0] ** 2 / var[0], e[1] ** 2 / var[1],
-                              abs(e[0]) <= sig[0], abs(e[1]) <= sig[1], abs(e[0]) <= 2 * sig[0],
-                              abs(e[1]) <= 2 * sig[1], pred, true_w, pred and true_w], dtype=float)
+                r = p0 + (y0 - p0) * frac
+                q = p1 + (y1 - p1) * frac
+                e0, e1 = m0 - r, m1 - q
+                true_w = math.acos(max(-1.0, min(1.0, math.cos(r) * math.cos(q)))) < thr
+                v = (1.0, e0 * e0, e1 * e1, e0 * e0 / v0, e1 * e1 / v1, float(abs(e0) <= s0),
+                     float(abs(e1) <= s1), float(abs(e0) <= 2 * s0), float(abs(e1) <= 2 * s1), float(pred),
+                     float(true_w), float(pred and true_w))
                 self.done[j].append((target, v))
-                self.sums[j] += v
-                self.done_fast[j].append((target, v[:3]))
-                self.sums_fast[j] += v[:3]
+                self.done_fast[j].append((target, v))
+                sm = self.sums[j]
+                for k in range(12):
+                    sm[k] += v[k]
+                sf = self.sums_fast[j]
+                for k in range(3):
+                    sf[k] += v[k]
                 self.n_resolved += 1
                 changed = True
         lim = t_s - self.cfg.quality_window_s
         for j, done in enumerate(self.done):
+            sm = self.sums[j]
             while done and done[0][0] < lim:
-                self.sums[j] -= done.popleft()[1]
+                v = done.popleft()[1]
+                for k in range(12):
+                    sm[k] -= v[k]
                 changed = True
                 if not done:
-                    self.sums[j] = 0.0
+                    sm[:] = [0.0] * 12
         lim = t_s - self.cfg.trust_window_s
         for j, done in enumerate(self.done_fast):
+            sf = self.sums_fast[j]
             while done and done[0][0] < lim:
-                self.sums_fast[j] -= done.popleft()[1]
+                v = done.popleft()[1]
+                for k in range(3):
+                    sf[k] -= v[k]
                 changed = True
                 if not done:
-                    self.sums_fast[j] = 0.0
+                    sf[:] = [0.0] * 3
         if changed:
             self._version += 1
-            self._update_scale()
-        self.prev_t, self.prev_y = t_s, (ys[0], ys[1])
+            self._scale_dirty = True
+        self.prev_t, self.prev_y = t_s, (y0, y1)
 
     def push(self, t_s: float, means: np.ndarray, variances: np.ndarray) -> None:
         """Record the published forecast made at ``t_s``: ``means``/``variances`` (2, len(horizons_s)) at
         ``t_s + horizons_s`` (the model's own variance)."""
         self.next_push_t = t_s + self.cfg.score_interval_s
-        var = np.maximum(np.asarray(variances, dtype=float), MIN_VAR_RAD2)
-        sig = np.sqrt(var) * self._scale
+        sc = self.scale()
+        m = np.asarray(means, dtype=float).tolist()
+        var = [[max(x, MIN_VAR_RAD2) for x in row] for row in np.asarray(variances, dtype=float).tolist()]
+        sig = [[math.sqrt(x) * s for x, s in zip(var[i], sc[i])] for i in range(2)]
         j = self.i_td
-        pred = bool(tilt_upper_rad(means[0, j], means[1, j], sig[0, j], sig[1, j], self.cfg.window_sigma_k)
-                    < self.cfg.window_tilt_threshold_rad)
-        for i, h in enumerate(self.horizons_s):
-            self.pending[i].append((t_s + float(h), (float(means[0, i]), float(means[1, i])),
-                                    (float(var[0, i]), float(var[1, i])), (float(sig[0, i]), float(sig[1, i])),
-                                    pred))
+        pred = tilt_upper_rad(m[0][j], m[1][j], sig[0][j], sig[1][j], self.cfg.window_sigma_k) < \
+            self.cfg.window_tilt_threshold_rad
+        for i, h in enumerate(self.horizons_list):
+            self.pending[i].append((t_s + h, m[0][i], m[1][i], var[0][i], var[1][i], sig[0][i], sig[1][i], pred))
 
-    def _update_scale(self) -> None:
-        n = self.sums[:, 0]
-        self._calibrated = n >= self._min_n
-        for i in range(2):
-            s2 = np.where(n > 0, self.sums[:, 3 + i] / np.maximum(n, 1), 1.0)
-            self._scale[i] = np.where(self._calibrated, np.sqrt(np.maximum(s2, 1e-6)), 1.0)
-        self._cache_key = None
+    def scale(self) -> list[list[float]]:
+        """Calibration factor s_h per axis and horizon (1 until ``quality_min_scored_s`` of scores exist)."""
+        if self._scale_dirty:
+            for j in range(len(self.horizons_list)):
+                sm = self.sums[j]
+                ok = sm[0] >= self._min_n
+                for i in range(2):
+                    self._scale[i][j] = math.sqrt(max(sm[3 + i] / sm[0], 1e-6)) if ok else 1.0
+            self._scale_dirty = False
+            self._scale_arr = np.array(self._scale)
+        return self._scale
 
     # -- what the forecast publishes ---------------------------------------------------------------------------
     def sigma(self, axis: int, tau_s: np.ndarray, var_rad2: np.ndarray) -> np.ndarray:
         """Calibrated 1σ (rad) at lead times ``tau_s`` given the model's variance there (see the module doc)."""
-        s = np.interp(tau_s, self.horizons_s, self._scale[axis])
+        self.scale()
+        s = np.interp(tau_s, self.horizons_s, self._scale_arr[axis])
         return s * np.sqrt(np.maximum(var_rad2, 0.0))
 
     def figures(self, signal_std: np.ndarray) -> dict:
@@ -190,10 +210,10 @@ class ForecastQuality:
                 ax["nrmse"][float(h)] = nr
                 ax["coverage_1sigma"][float(h)] = sm[5 + i] / n if n > 0 else None
                 ax["coverage_2sigma"][float(h)] = sm[7 + i] / n if n > 0 else None
-                ax["sigma_scale"][float(h)] = float(self._scale[i, j])
+                ax["sigma_scale"][float(h)] = float(self.scale()[i][j])
                 ax["scored"][float(h)] = int(n)
-                nf = self.sums_fast[j, 0]
-                nr_fast = (math.sqrt(max(self.sums_fast[j, 1 + i], 0.0) / nf) / std
+                nf = self.sums_fast[j][0]
+                nr_fast = (math.sqrt(max(self.sums_fast[j][1 + i], 0.0) / nf) / std
                            if nf > 0 and std > 0 else None)
                 ax["nrmse_recent"][float(h)] = nr_fast
                 ok = ok and nf >= self._min_n_fast and nr_fast is not None and nr_fast <= self.cfg.trust_nrmse

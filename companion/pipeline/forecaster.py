@@ -296,6 +296,10 @@ class _ForecasterBase(ABC):
         """Forecast mean of one axis at one time (used for scoring; models may do it faster)."""
         return float(self._predict_axis(axis, np.array([t_s]))[0][0])
 
+    def _predict_few(self, axis: int, t_s: np.ndarray):
+        """Mean and variance of one axis at a few times (the quality records; models may do it faster)."""
+        return self._predict_axis(axis, t_s)
+
     def _predict_points(self, t_s: float) -> list[float]:
         """Forecast means of both axes at one time."""
         return [self._predict_point(i, t_s) for i in range(2)]
@@ -348,7 +352,7 @@ class _ForecasterBase(ABC):
             self._score_and_check(t)
         if self.quality is not None:
             _quality_step(self.quality, t, tuple(y if a else math.nan for y, a in zip(ys, accepted)),
-                          self._predict_axis)
+                          self._predict_few)
 
     def forecast(self, t_s: float) -> DeckForecast:
         times = t_s + self._tau_grid
@@ -749,8 +753,8 @@ class AutoForecaster:
     def axis_ready(self, axis: int) -> bool:
         return self.models[self.choice[axis]].axis_ready(axis)
 
-    def _published_axis(self, axis: int, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self.models[self.choice[axis]]._predict_axis(axis, t_s)
+    def _published_axis(self, axis: int, t_s: np.ndarray):
+        return self.models[self.choice[axis]]._predict_few(axis, t_s)
 
     def quality_figures(self) -> dict:
         """The measured quality figures of the published forecast (:meth:`ForecastQuality.figures`)."""
