@@ -36,6 +36,19 @@ windows that were true; recall = share of true windows that were predicted.
 3. otherwise ``landing_fallback``: ``tilt_agnostic`` (land within the mission's envelope ignoring the tilt
    forecast, J2 off) or ``abort`` (no landing on this sea), each with a reason naming the figures.
 
+How the mission and MPC-NE are meant to use it (the DeckForecast fields; ``landing_mode`` "" = a producer
+without these figures: keep using ``ready`` alone):
+
+- WAIT → LAND: ``forecast`` and ``ready`` — as today (J2 on); ``window`` — enter LAND but hold at the wait
+  height until ``window_now`` is true, then commit to the descent (the window was predicted with the
+  calibrated bound ``window_sigma_k`` σ at ``touchdown_horizon_s``, and ``window_precision`` measured how often
+  such predictions were right); ``tilt_agnostic`` — land with J2 off within the mission's usual envelope
+  (the paper's standard MPC), after the usual wait; ``abort`` — do not land: ABORT/HANDBACK with
+  ``landing_mode_reason`` as the event text.
+- MPC-NE's J2: full α_L over the horizon in ``forecast`` mode; in ``window`` mode only over the steps with
+  k·step_s ≤ ``trusted_horizon_s`` (beyond it the tilt forecast is not better than its stated σ), J2 off
+  otherwise.  ``*_sigma_rad`` is there for a cost on the expected tilt, E[b²] = b̂² + σ², if wanted.
+
 Units: rad, rad², s.  Pure numpy.
 """
 
