@@ -49,6 +49,7 @@ forecast:
   - 0.25
   - 0.5
   - 1.0
+  quality_interval_s: 0.2
   quality_window_s: 60.0
   quality_min_scored_s: 10.0
   trust_nrmse: 0.3

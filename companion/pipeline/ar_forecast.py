@@ -396,15 +396,17 @@ class _ArAxis:
         a1 += self._k_off[steps]
         return a0 + (a1 - a0) * (u - (steps - 1))
 
-    def predict_few(self, t_s: list[float]) -> tuple[list[float], list[float]]:
+    def predict_few(self, t_s: np.ndarray) -> tuple[list[float], list[float]]:
         """Mean and variance at a few times (the quality records): :meth:`predict_point` for the means and the
-        cumulative ψ² for the variances, in plain floats; :meth:`predict` when no fit is there yet."""
-        if not self.fitted or self.n < self.p or max(t_s) - self.last_t >= (len(self.k_rows) - 1) * self.dt:
-            m, v = self.predict(np.array(t_s))
+        cumulative ψ² for the variances, in plain floats (cheaper than numpy's per-call overhead for a handful
+        of times); :meth:`predict` when no fit is there yet or a time lies beyond the precomputed predictors."""
+        ts = [float(x) for x in t_s]
+        if not self.fitted or self.n < self.p or max(ts) - self.last_t >= (len(self.k_rows) - 1) * self.dt:
+            m, v = self.predict(np.array(ts))
             return m.tolist(), v.tolist()
-        cum = self._psi2(len(self.k_rows))
+        cum = self._psi2(len(self.k_rows)).tolist()
         means, var = [], []
-        for t in t_s:
+        for t in ts:
             means.append(self.predict_point(t))
             u = max((t - self.last_t) / self.dt, 0.0)
             k = int(u)
@@ -458,7 +460,7 @@ class ArForecaster(_ForecasterBase):
         return self.axes[axis].predict_point(t_s)
 
     def _predict_few(self, axis: int, t_s: np.ndarray) -> tuple[list[float], list[float]]:
-        return self.axes[axis].predict_few(t_s.tolist())
+        return self.axes[axis].predict_few(t_s)
 
 
 class PersistenceForecaster(_ForecasterBase):

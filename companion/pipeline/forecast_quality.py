@@ -1,6 +1,6 @@
 """Measured forecast quality and the landing mode it supports (issue 14).
 
-Online and causal, per forecaster (the one whose forecasts are published): every ``score_interval_s`` the
+Online and causal, per forecaster (the one whose forecasts are published): every ``quality_interval_s`` the
 published forecast's mean and model variance at ``t + h`` are recorded for each quality horizon h
 (``quality_horizons_s`` and ``touchdown_horizon_s``); when the observations around ``t + h`` arrive (both axes
 valid, linear interpolation between the two around the target, no score across gaps > 0.5 s) each record is
@@ -103,8 +103,8 @@ class ForecastQuality:
         self._scale = [[1.0] * nh for _ in range(2)]
         self._scale_arr = np.ones((2, nh))
         self._scale_dirty = False
-        self._min_n = max(1, int(math.ceil(cfg.quality_min_scored_s / cfg.score_interval_s)))
-        self._min_n_fast = max(1, int(math.ceil(0.5 * cfg.trust_window_s / cfg.score_interval_s)))
+        self._min_n = max(1, int(math.ceil(cfg.quality_min_scored_s / cfg.quality_interval_s)))
+        self._min_n_fast = max(1, int(math.ceil(0.5 * cfg.trust_window_s / cfg.quality_interval_s)))
         self._cache_key: tuple | None = None
         self._cache: dict | None = None
         self.n_resolved = 0
@@ -172,7 +172,7 @@ class ForecastQuality:
     def push(self, t_s: float, means: np.ndarray, variances: np.ndarray) -> None:
         """Record the published forecast made at ``t_s``: ``means``/``variances`` (2, len(horizons_s)) at
         ``t_s + horizons_s`` (the model's own variance)."""
-        self.next_push_t = t_s + self.cfg.score_interval_s
+        self.next_push_t = t_s + self.cfg.quality_interval_s
         sc = self.scale()
         m = np.asarray(means, dtype=float).tolist()
         var = [[max(x, MIN_VAR_RAD2) for x in row] for row in np.asarray(variances, dtype=float).tolist()]
@@ -268,7 +268,7 @@ class ForecastQuality:
         if th >= h_td:
             return "forecast", f"forecast trusted to {th:g} s >= touchdown horizon {h_td:g} s"
         w = fig["window"]
-        need = max(1, int(math.ceil(cfg.window_min_predicted_s / cfg.score_interval_s)))
+        need = max(1, int(math.ceil(cfg.window_min_predicted_s / cfg.quality_interval_s)))
         prec = w["precision"]
         if prec is not None and w["predicted"] >= need and prec >= cfg.window_min_precision:
             return "window", (f"forecast trusted to {th:g} s < {h_td:g} s, but its predicted windows were right "

@@ -858,7 +858,7 @@ class AutoForecaster:
 
 def _quality_step(q: ForecastQuality, t: float, ys: tuple[float, float], predict_axis) -> None:
     """Score the recorded forecasts the observation ``ys`` (NaN = missing or rejected) resolves, and every
-    ``score_interval_s`` record the published forecast (``predict_axis(axis, times) -> (mean, var)``) at the
+    ``quality_interval_s`` record the published forecast (``predict_axis(axis, times) -> (mean, var)``) at the
     quality horizons."""
     q.observe(t, ys)
     if t >= q.next_push_t:

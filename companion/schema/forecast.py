@@ -91,6 +91,9 @@ class ForecastConfig:
     # --- measured quality of the published forecast and the landing mode (forecast_quality.py)
     # horizons at which nRMSE, the calibration of the variance and the 1σ/2σ coverage are measured online
     quality_horizons_s: tuple[float, ...] = (0.25, 0.5, 1.0)
+    # a record of the published forecast this often (successive records' errors overlap: more would cost
+    # without adding much)
+    quality_interval_s: float = 0.2
     # the figures cover the scored forecasts of the last quality_window_s, and count once
     # quality_min_scored_s worth of them exist (before that: the model's own variance, nothing trusted)
     quality_window_s: float = 60.0
@@ -119,7 +122,8 @@ class ForecastConfig:
                     "resample_rate_hz", "max_freq_hz", "process_noise_lambda", "observation_noise_rad2",
                     "observation_noise_floor_rad2", "outlier_gate_sigma", "mode_match_tol_hz", "ready_horizon_s",
                     "ready_holdback_s", "ready_nrmse", "ready_window_s", "ready_fast_window_s", "score_interval_s", "ar_rate_hz",
-                    "ar_window_s", "ar_refit_interval_s", "auto_window_s", "quality_window_s", "trust_nrmse", "trust_window_s",
+                    "ar_window_s", "ar_refit_interval_s", "auto_window_s", "quality_window_s", "quality_interval_s", "trust_nrmse",
+                    "trust_window_s",
                     "touchdown_horizon_s", "window_tilt_threshold_rad", "window_sigma_k"):
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
