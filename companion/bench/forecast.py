@@ -11,8 +11,8 @@ relative to the current directory (a clear error if it is not there).
 
 Each model (FFT-Kalman, AR(p), persistence, auto) replays the observations causally
 (:func:`companion.commands.predict.replay`).  nRMSE at 0.25 / 0.5 / 1.0 s is scored over every forecast made
-from ``--score-from-s`` (default 30 s) after the first observation, for all models alike; on the synthetic seas
-against the true deck motion (noise-free), on a real record against its later observations.  ``ready_s`` =
+from ``--score-from-s`` (default 30 s) after the first observation, for all models alike, against the true deck
+motion (noise-free) on the synthetic seas; a real record is scored on its own protocol (below).  ``ready_s`` =
 time from the first observation until both axes are ready (null if never).  ``update_us`` = mean wall time per
 ``update`` including the periodic re-identification (``update_us_median``, ``update_us_p99``: its median and
 99th percentile; the identifications are the tail), ``update_us_without_reid`` the mean over the updates that
@@ -30,7 +30,8 @@ Real records are scored on the protocol of issue 14, for every model alike: one 
 first observation), the truth at t + h = the later valid observations linearly interpolated, nRMSE = RMSE /
 standard deviation of those truths.  Beside the project's models the table carries ``sliding_ar``
 (:func:`sliding_ar_baseline`), a textbook reference computed here: at every origin, least squares AR(20) fitted
-on a uniform 10 Hz grid of the last 60 s ending exactly at the origin (window mean removed), iterated forward.
+on a uniform 10 Hz grid of the last 60 s ending exactly at the origin (window mean removed), iterated forward;
+its JSON entry has ``nrmse`` and ``nrmse_axes`` only.
 """
 
 from __future__ import annotations
