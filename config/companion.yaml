@@ -55,7 +55,7 @@ forecast:
   trust_nrmse: 0.3
   trust_window_s: 10.0
   touchdown_horizon_s: 1.0
-  window_tilt_threshold_rad: 0.0873
+  window_tilt_threshold_rad: 0.08726646259971647
   window_sigma_k: 2.0
   window_min_precision: 0.9
   window_min_predicted_s: 5.0

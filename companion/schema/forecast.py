@@ -106,7 +106,7 @@ class ForecastConfig:
     touchdown_horizon_s: float = 1.0
     # a landing window: tilt below window_tilt_threshold_rad (5°) at the touchdown; the forecast predicts one
     # when the tilt bound with window_sigma_k calibrated σ on roll and pitch is below it
-    window_tilt_threshold_rad: float = 0.0873
+    window_tilt_threshold_rad: float = 0.08726646259971647  # 5°
     window_sigma_k: float = 2.0
     # mode "window" (land only through predicted windows) needs this measured precision over at least
     # window_min_predicted_s worth of predicted windows
