@@ -195,3 +195,32 @@ def test_ar_quality_fast_path_equals_the_full_forecast():
         m_full, v_full = f._predict_axis(axis, times)
         m_few, v_few = f._predict_few(axis, times)
         assert np.allclose(m_few, m_full, rtol=0, atol=1e-12) and np.allclose(v_few, v_full, rtol=1e-12, atol=0)
+
+
+def test_forgetting_normal_equations_equal_the_weighted_least_squares_sums():
+    """The batch fold (recursive least squares in information form) = Σ λ^age x xᵀ over the grid rows."""
+    t, roll, pitch = ar_process(seed=4, duration_s=100.0)
+    cfg = ForecastConfig()
+    f = make_forecaster(cfg, "ar")
+    for k in range(len(t)):
+        f.update(DeckObservation(float(t[k]), float(roll[k]), float(pitch[k])))
+    ax = f.axes[0]
+    ax._fold()
+    p, z = ax.p, ax.z[:ax.n]
+    assert ax.n == ax.n_since  # no restart, no compaction in 100 s
+    rows = np.array([np.r_[z[k - 1::-1][:p], 1.0] for k in range(p, ax.n)])
+    w = ax.forget ** np.arange(len(rows) - 1, -1, -1)
+    assert ax.forget == pytest.approx(math.exp(-0.1 / cfg.ar_forgetting_s))
+    assert np.allclose(ax.g_acc, (rows * w[:, None]).T @ rows, rtol=1e-10, atol=1e-14)
+    assert np.allclose(ax.b_acc, (rows * w[:, None]).T @ z[p:], rtol=1e-10, atol=1e-14)
+    assert ax.w_acc == pytest.approx(w.sum())
+
+
+def test_sliding_window_memory_also_ties_the_baseline():
+    t, roll, pitch = ar_process(seed=5, duration_s=240.0)
+    origins = origin_indices(t, 62.0, 1.0, max(H))
+    _, pred = forecasts_at_origins(ForecastConfig(ar_forgetting_s=0.0), t, roll, pitch, origins)
+    for i, y in enumerate((roll, pitch)):
+        ours = origin_nrmse(t, y, origins, pred[:, i], H)
+        base = origin_nrmse(t, y, origins, sliding_ar_baseline(t, y, origins, H), H)
+        assert ours[0.25] <= 1.05 * base[0.25], (i, ours, base)
