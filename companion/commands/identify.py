@@ -313,7 +313,8 @@ def _fmt(v, spec: str) -> str:
     return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
 
 
-def print_table(fits: dict, out=sys.stdout) -> None:
+def print_table(fits: dict, out=None) -> None:
+    out = sys.stdout if out is None else out  # resolved per call: a default bound at import outlives a redirect
     print(f"{'axis':<8}{'K':>7}{'tau_s':>8}{'theta_s':>9}{'RMSE':>9}{'R2':>7}{'samples':>9}{'steps':>7}  unit",
           file=out)
     for axis in (*AXES, "xy"):
