@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -337,6 +336,62 @@ def _campaign(base, args, record_dir: str) -> int:
     return 0 if stats["landed"] == stats["runs"] else 1
 
 
+def fly_realtime(base, scenario: str, record_dir: str, *, seed: int | None = None, timeout_s: float = 420.0,
+                 plots: bool = True, mode: str = "realtime", sitl_extra: list[str] | None = None,
+                 daemon_url: str | None = None, log=None) -> dict | None:
+    """The stub (``companion-sitl run``, with ``sitl_extra`` arguments) and the daemon as two processes on loopback,
+    until the daemon ends its mission; returns the landing report (:func:`companion.runner.landing_report`, written
+    to the run directory as ``landing.json``) or None when the daemon left no run record.  ``daemon_url`` replaces
+    the daemon's autopilot link (``--external``: the daemon flies the real autopilot, the stub only follows it)."""
+    log = log or (lambda m: print(m, file=sys.stderr, flush=True))
+    work = Path(tempfile.mkdtemp(prefix=f"sim-{mode}-", dir=record_dir))
+    sitl = SitlProcess(scenario, work, seed=seed, extra=sitl_extra)
+    daemon = None
+    touchdowns: list[dict] = []
+    code, result = 1, {}
+    try:
+        cfg = daemon_config_for(base, sitl, record_dir)
+        if daemon_url:
+            cfg = dataclasses.replace(cfg, autopilot=dataclasses.replace(cfg.autopilot, connection_url=daemon_url))
+        cfg_path = work / "daemon.yaml"
+        write_config(cfg, cfg_path)
+        daemon = start_daemon(cfg_path, work, f"sim-{mode}-{Path(scenario).stem}")
+        log(f"companion sim: SITL {scenario} on 127.0.0.1:{sitl.mavlink_port}"
+            + (f" ({' '.join(sitl_extra)})" if sitl_extra else "")
+            + f", daemon pid {daemon.pid}" + (f" on {daemon_url}" if daemon_url else "") + f"; logs in {work}")
+        code, result = finish_daemon(daemon, timeout_s)
+        try:
+            touchdowns = sitl.state().get("touchdowns", [])
+        except (OSError, ValueError, KeyError):
+            touchdowns = []
+    finally:
+        if daemon is not None and daemon.poll() is None:  # interrupted: stop the daemon gracefully first
+            daemon.send_signal(signal.SIGTERM)
+            try:
+                daemon.wait(15)
+            except subprocess.TimeoutExpired:
+                daemon.kill()
+        sitl.stop()
+    if sitl.done and not touchdowns:
+        touchdowns = sitl.done.get("touchdowns", [])
+    if not result.get("run_dir"):
+        log(f"companion sim: the daemon exited with code {code} without a run record (see {work})")
+        return None
+    run_dir = Path(result["run_dir"])
+    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
+    report = landing_report(summary, touchdowns, scenario, mode, str(run_dir))
+    report["daemon_exit_code"] = code
+    if plots:
+        try:
+            from companion.commands.report import make_plots
+
+            report["plots"] = [str(p) for p in make_plots(run_dir)]
+        except Exception as exc:
+            log(f"companion sim: plots failed: {exc!r}")
+    (run_dir / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
+    return report
+
+
 def main(args: argparse.Namespace) -> int:
     path = args.config or str(default_config_path())
     try:
@@ -364,46 +419,9 @@ def main(args: argparse.Namespace) -> int:
                               record_dir=record_dir)
         print(json.dumps(report, indent=2) if args.json else format_report(report))
         return 0 if report["landed"] else 1
-    work = Path(tempfile.mkdtemp(prefix="sim-", dir=record_dir))
-    sitl = SitlProcess(args.scenario, work, seed=args.seed)
-    daemon = None
-    try:
-        cfg = daemon_config_for(base, sitl, record_dir)
-        cfg_path = work / "daemon.yaml"
-        write_config(cfg, cfg_path)
-        name = f"sim-{args.scenario}"
-        daemon = start_daemon(cfg_path, work, name)
-        print(f"companion sim: SITL {args.scenario} on 127.0.0.1:{sitl.mavlink_port}, daemon pid {daemon.pid}; "
-              f"logs in {work}", file=sys.stderr, flush=True)
-        code, result = finish_daemon(daemon, args.timeout_s)
-        try:
-            touchdowns = sitl.state().get("touchdowns", [])
-        except (OSError, ValueError, KeyError):
-            touchdowns = []
-    finally:
-        if daemon is not None and daemon.poll() is None:  # interrupted: stop the daemon gracefully first
-            daemon.send_signal(signal.SIGTERM)
-            try:
-                daemon.wait(15)
-            except subprocess.TimeoutExpired:
-                daemon.kill()
-        sitl.stop()
-    if sitl.done and not touchdowns:
-        touchdowns = sitl.done.get("touchdowns", [])
-    if not result.get("run_dir"):
-        print(f"companion sim: the daemon exited with code {code} without a run record (see {work})", file=sys.stderr)
+    report = fly_realtime(base, args.scenario, record_dir, seed=args.seed, timeout_s=args.timeout_s,
+                          plots=not args.no_plots)
+    if report is None:
         return 1
-    run_dir = Path(result["run_dir"])
-    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
-    report = landing_report(summary, touchdowns, args.scenario, "realtime", str(run_dir))
-    report["daemon_exit_code"] = code
-    (run_dir / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
-    if not args.no_plots:
-        try:
-            from companion.commands.report import make_plots
-
-            report["plots"] = [str(p) for p in make_plots(run_dir)]
-        except Exception as exc:
-            print(f"companion sim: plots failed: {exc!r}", file=sys.stderr)
     print(json.dumps(report, indent=2) if args.json else format_report(report))
     return 0 if report["landed"] else 1

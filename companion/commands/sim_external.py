@@ -23,12 +23,8 @@ the follower listens on (tests/test_sim_external.py).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import signal
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 DEFAULT_DAEMON_URL = "udpin://0.0.0.0:14540"
@@ -48,53 +44,15 @@ def run_external(base, scenario: str, external_url: str, daemon_url: str, record
                  timeout_s: float = 420.0, plots: bool = True, log=None) -> tuple[int, dict | None]:
     """Start the stub in external mode and the daemon against ``daemon_url``; wait for the daemon to end its mission;
     return (exit code, landing report or None when the daemon left no run record)."""
-    from companion.commands.sim import (SitlProcess, daemon_config_for, finish_daemon, landing_report, start_daemon,
-                                        write_config)
+    from companion.commands.sim import fly_realtime
 
-    log = log or (lambda m: print(m, file=sys.stderr, flush=True))
-    work = Path(tempfile.mkdtemp(prefix="sim-external-", dir=record_dir))
-    sitl = SitlProcess(scenario, work, seed=seed, extra=["--external", external_url])
-    daemon = None
-    touchdowns: list[dict] = []
-    try:
-        cfg = daemon_config_for(base, sitl, record_dir)
-        cfg = dataclasses.replace(cfg, autopilot=dataclasses.replace(cfg.autopilot, connection_url=daemon_url))
-        cfg_path = work / "daemon.yaml"
-        write_config(cfg, cfg_path)
-        daemon = start_daemon(cfg_path, work, f"sim-external-{Path(scenario).stem}")
-        log(f"companion sim --external: stub following {external_url} (local port {sitl.mavlink_port}), daemon on "
-            f"{daemon_url} (pid {daemon.pid}); logs in {work}")
-        code, result = finish_daemon(daemon, timeout_s)
-        try:
-            touchdowns = sitl.state().get("touchdowns", [])
-        except (OSError, ValueError, KeyError):
-            touchdowns = []
-    finally:
-        if daemon is not None and daemon.poll() is None:
-            daemon.send_signal(signal.SIGTERM)
-            try:
-                daemon.wait(15)
-            except subprocess.TimeoutExpired:
-                daemon.kill()
-        sitl.stop()
-    if sitl.done and not touchdowns:
-        touchdowns = sitl.done.get("touchdowns", [])
-    if not result.get("run_dir"):
-        log(f"companion sim --external: the daemon exited with code {code} without a run record (see {work})")
-        return code, None
-    run_dir = Path(result["run_dir"])
-    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
-    report = landing_report(summary, touchdowns, scenario, "external", str(run_dir))
-    report.update({"external_url": external_url, "daemon_url": daemon_url, "daemon_exit_code": code})
-    (run_dir / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
-    if plots:
-        try:
-            from companion.commands.report import make_plots
-
-            report["plots"] = [str(p) for p in make_plots(run_dir)]
-        except Exception as exc:
-            log(f"companion sim --external: plots failed: {exc!r}")
-    return code, report
+    report = fly_realtime(base, scenario, record_dir, seed=seed, timeout_s=timeout_s, plots=plots, mode="external",
+                          sitl_extra=["--external", external_url], daemon_url=daemon_url, log=log)
+    if report is None:
+        return 1, None
+    report.update({"external_url": external_url, "daemon_url": daemon_url})
+    (Path(report["run_dir"]) / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
+    return int(report.get("daemon_exit_code", 1)), report
 
 
 def main(args: argparse.Namespace, base, record_dir: str) -> int:
