@@ -58,17 +58,31 @@ class ForecastDriver:
             self.last_error = repr(exc)
 
 
-class InlineForecaster:
+class _DriverView:
+    """What the core reads of a driven forecaster: readiness, model name and error count of its driver."""
+
+    driver: ForecastDriver
+
+    @property
+    def errors(self) -> int:
+        return self.driver.errors
+
+    @property
+    def ready(self) -> bool:
+        return self.driver.ready
+
+    @property
+    def model_name(self) -> str:
+        return self.driver.model_name
+
+
+class InlineForecaster(_DriverView):
     """:class:`ForecastDriver` run synchronously at each :meth:`forecast` call (tick time = "now")."""
 
     def __init__(self, make, forecast_cfg, extra_horizon_s: float = 0.5, refresh_s: float = 0.1):
         self.driver = ForecastDriver(make, forecast_cfg, extra_horizon_s, refresh_s)
         self._batch: list = []
         self.dropped = 0
-
-    @property
-    def errors(self) -> int:
-        return self.driver.errors
 
     def update(self, obs) -> None:
         self._batch.append(obs)
@@ -80,19 +94,11 @@ class InlineForecaster:
             raise LookupError("no forecast computed yet")
         return self.driver.latest[0]
 
-    @property
-    def ready(self) -> bool:
-        return self.driver.ready
-
-    @property
-    def model_name(self) -> str:
-        return self.driver.model_name
-
     def stop(self) -> None:
         return None
 
 
-class ThreadedForecaster:
+class ThreadedForecaster(_DriverView):
     """:class:`ForecastDriver` on its own worker thread.  :meth:`update` only queues the observation (bounded:
     oldest dropped and counted in ``dropped``)."""
 
@@ -111,10 +117,6 @@ class ThreadedForecaster:
     def dropped(self) -> int:
         return self._queue.dropped
 
-    @property
-    def errors(self) -> int:
-        return self.driver.errors
-
     def update(self, obs) -> None:
         self._queue.push(obs)
         self._wake.set()
@@ -124,14 +126,6 @@ class ThreadedForecaster:
         if letter is None:
             raise LookupError("no forecast computed yet")
         return letter.value
-
-    @property
-    def ready(self) -> bool:
-        return self.driver.ready
-
-    @property
-    def model_name(self) -> str:
-        return self.driver.model_name
 
     def _run(self) -> None:
         while not self._stop.is_set():
