@@ -48,13 +48,23 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="with --lockstep: feed the true deck pose (+ noise) instead of rendering the camera")
     parser.add_argument("--duration-s", type=float, default=300.0, help="with --lockstep: simulated time limit")
     parser.add_argument("--seeds", type=int, default=0,
-                        help="with --lockstep: a campaign over seeds 1..N, printing landing statistics (DESIGN.md §7)")
+                        help="with --lockstep: a campaign over N seeds (companion.campaign: parallel runs, "
+                             "statistics with Wilson intervals, run directory with summary.json/.md, runs.csv, plots)")
+    parser.add_argument("--seed-from", type=int, default=1, help="campaign: first seed (default 1)")
+    parser.add_argument("--jobs", type=int, default=0,
+                        help="campaign: worker processes (default: the machine's cores); the figures do not depend on it")
+    parser.add_argument("--controller", choices=("mpc_ne", "standard", "both"), default="mpc_ne",
+                        help="campaign: MPC-NE, the paper's standard MPC baseline, or both (default mpc_ne)")
+    parser.add_argument("--wind-m-s", type=float, nargs="+", default=None, metavar="W",
+                        help="campaign: override the scenario's mean wind (m/s, 0..12); several values = a sweep")
+    parser.add_argument("--output", default=None,
+                        help="campaign: run directory (default <record-dir>/<UTC time>-campaign-<scenario>)")
 
 
 # ---------------------------------------------------------------------------------------------------- lockstep
 
 
-def run_lockstep(base_cfg, scenario: str, seed: int | None = None, duration_s: float = 300.0,
+def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float = 300.0,
                  camera: bool = True, record_dir: str | None = None, noise_rad: float = 0.005,
                  record_camera: bool = False) -> dict:
     """The daemon's tick (:class:`companion.runner.TickRunner`: real forecaster driven inline, real MPC, mission,
@@ -63,7 +73,9 @@ def run_lockstep(base_cfg, scenario: str, seed: int | None = None, duration_s: f
     pipeline (``camera``; each frame analysed at the first tick after it is delivered, capture + latency) or from the
     true deck plus Gaussian noise (``noise_rad``).  With ``record_dir`` the run is recorded like a daemon run
     (ticks, events, telemetry of every tick, config, calibration; ``record_camera``: every frame, lossless, for
-    ``companion dry-run --flight``).  Returns the landing report (:func:`companion.runner.landing_report`)."""
+    ``companion dry-run --flight``).  ``scenario``: a bundled name, a YAML path or a loaded
+    :class:`sitl.scenario.Scenario`; the run is named by :func:`scenario_label`.  Returns the landing report
+    (:func:`companion.runner.landing_report`) with the world's ``crashed`` / ``ditched`` flags."""
     import numpy as np
 
     from companion.adapters.calibration import Calibration
@@ -76,6 +88,7 @@ def run_lockstep(base_cfg, scenario: str, seed: int | None = None, duration_s: f
     from sitl.world import World
 
     world = World(scenario, seed=seed)
+    scenario = scenario_label(scenario)
     intr = world.camera().intrinsics()
     rec = None
     calibration_file = None
@@ -141,12 +154,23 @@ def run_lockstep(base_cfg, scenario: str, seed: int | None = None, duration_s: f
     report = landing_report(summary, [r.as_dict() for r in world.touchdowns], scenario, "lockstep",
                             str(rec.dir) if rec is not None else None)
     report["camera"] = camera
+    report["crashed"], report["ditched"] = bool(world.crashed), bool(world.ditched)
     report["sim_time_s"] = round(world.t_s, 2)
     if rec is not None:
         rec.write_summary(summary)
         (rec.dir / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
         rec.close()
     return report
+
+
+def scenario_label(scenario) -> str:
+    """The name a scenario goes by in run directories and reports: a bundled name as is, a YAML path by its file
+    stem (``some/dir/x.yaml`` → ``x``: no path separators in a run directory name), a loaded
+    :class:`sitl.scenario.Scenario` by its ``name``."""
+    if not isinstance(scenario, str):
+        return str(scenario.name)
+    p = Path(scenario)
+    return p.stem if p.suffix in (".yaml", ".yml") else scenario
 
 
 def _intrinsic_matrix(intr: dict):
@@ -311,27 +335,16 @@ def campaign_stats(reports: list[dict]) -> dict:
             "attempts_mean": round(float(np.mean([r["attempts"] for r in reports])), 2) if reports else None}
 
 
-def _campaign(base, args, record_dir: str) -> int:
-    reports = []
-    for seed in range(1, args.seeds + 1):
-        r = run_lockstep(base, args.scenario, seed, args.duration_s, camera=not args.truth_deck)
-        reports.append(r)
-        td = r["touchdown"] or {}
-        if not args.json:
-            print(f"seed {seed}: {'landed' if r['landed'] else 'NOT landed'} ({r['final_phase']}, {r['attempts']} attempt(s))"
-                  + (f", tilt {td['tilt_deg']:.2f} deg, sink {td['sink_m_s']:.2f} m/s, offset {td['offset_m']:.2f} m"
-                     if td else ""), flush=True)
-    stats = campaign_stats(reports)
-    if args.json:
-        print(json.dumps({"scenario": args.scenario, "mode": "lockstep", "camera": not args.truth_deck, **stats,
-                          "runs_detail": reports}, indent=2))
-    else:
-        print(f"campaign {args.scenario} ({'camera' if not args.truth_deck else 'truth deck'}), {stats['runs']} runs: "
-              f"{stats['landed']} landed, {stats['success']} under 20 deg; shares under 5/10/15/20 deg: "
-              + "/".join(f"{v:.0%}" for v in stats["share_under_deg"].values())
-              + f"; median tilt {stats['tilt_deg']['median']} deg, sink {stats['sink_m_s_median']} m/s, "
-                f"offset {stats['offset_m_median']} m, {stats['time_since_ready_s_median']} s after ready")
-    return 0 if stats["landed"] == stats["runs"] else 1
+def campaign_args_problem(args: argparse.Namespace) -> str | None:
+    """What is wrong with the campaign options (exit 2 before anything runs), or None."""
+    if not args.lockstep:
+        return "--seeds needs --lockstep (a campaign runs in lockstep)"
+    if args.jobs < 0:
+        return f"--jobs must be >= 1 (got {args.jobs})"
+    for w in args.wind_m_s or ():
+        if not 0.0 <= w <= 12.0:
+            return f"--wind-m-s {w:g}: mean wind must be within 0..12 m/s (the scenario schema's range)"
+    return None
 
 
 def main(args: argparse.Namespace) -> int:
@@ -350,8 +363,14 @@ def main(args: argparse.Namespace) -> int:
         return 2
     record_dir = args.record_dir or base.recorder.directory
     Path(record_dir).mkdir(parents=True, exist_ok=True)
-    if args.lockstep and args.seeds > 0:
-        return _campaign(base, args, record_dir)
+    if args.seeds > 0:
+        problem = campaign_args_problem(args)
+        if problem:
+            print(f"companion sim: {problem}", file=sys.stderr)
+            return 2
+        from companion import campaign
+
+        return campaign.main(base, args, record_dir)
     if args.lockstep:
         report = run_lockstep(base, args.scenario, args.seed, args.duration_s, camera=not args.truth_deck,
                               record_dir=record_dir)
@@ -364,7 +383,7 @@ def main(args: argparse.Namespace) -> int:
         cfg = daemon_config_for(base, sitl, record_dir)
         cfg_path = work / "daemon.yaml"
         write_config(cfg, cfg_path)
-        name = f"sim-{args.scenario}"
+        name = f"sim-{scenario_label(args.scenario)}"
         daemon = start_daemon(cfg_path, work, name)
         print(f"companion sim: SITL {args.scenario} on 127.0.0.1:{sitl.mavlink_port}, daemon pid {daemon.pid}; "
               f"logs in {work}", file=sys.stderr, flush=True)
@@ -388,7 +407,7 @@ def main(args: argparse.Namespace) -> int:
         return 1
     run_dir = Path(result["run_dir"])
     summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
-    report = landing_report(summary, touchdowns, args.scenario, "realtime", str(run_dir))
+    report = landing_report(summary, touchdowns, scenario_label(args.scenario), "realtime", str(run_dir))
     report["daemon_exit_code"] = code
     (run_dir / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
     if not args.no_plots:
