@@ -297,7 +297,8 @@ def summary_markdown(summary: dict) -> str:
         lines += [f"- seeds {meta.get('seed_from')}..{meta.get('seed_from', 0) + meta.get('seeds', 0) - 1} "
                   f"({meta.get('seeds')} per controller and wind), camera: {meta.get('camera')}, "
                   f"duration limit {meta.get('duration_s')} s, jobs {meta.get('jobs')}",
-                  f"- mean wind: {', '.join(_wind_key(w) for w in meta.get('winds', [None]))} m/s",
+                  f"- mean wind: {', '.join(_wind_key(w) for w in meta.get('winds', [None]))} m/s "
+                  f"(the scenario's own: {meta.get('scenario_wind_m_s')} m/s)",
                   f"- real-time factor per core: {summary.get('realtime_factor')}; wall time "
                   f"{meta.get('wall_s')} s", ""]
     lines += ["Shares are fractions of all runs; [a, b] is the 95 % Wilson score interval. A failure is a "
@@ -365,7 +366,7 @@ def make_plots(out_dir: Path, rows: Sequence[dict], summary: dict) -> list[Path]
         s = summary[c]
         ax.bar(bins[:-1] + i * width, share, width=width * 0.95, align="edge", color=_COLOURS[c],
                label=f"{_LABELS[c]} (n={s['runs']}; <10° {_pct(s['under_deg']['10'])}, "
-                     f"<15° {_pct(s['under_deg']['15'])})")
+                     f"<15° {_pct(s['under_deg']['15'])}, not landed {_pct(1.0 - s['landed'] if s['runs'] else None)})")
     for d in TILT_LIMITS_DEG:
         ax.axvline(d, color="red" if d == FAILURE_TILT_DEG else "grey", ls="--" if d == FAILURE_TILT_DEG else ":",
                    lw=1)
@@ -387,22 +388,23 @@ def make_plots(out_dir: Path, rows: Sequence[dict], summary: dict) -> list[Path]
             jitter = np.linspace(-0.12, 0.12, len(d)) if len(d) > 1 else np.zeros(len(d))
             ax.plot(np.full(len(d), i + 1.0) + jitter, d, "o", ms=3, alpha=0.6, color=_COLOURS[c])
         ax.set_ylabel(label)
+        ax.set_ylim(bottom=0.0)
         ax.grid(axis="y", alpha=0.3)
     fig.suptitle("Touchdown sink speed and offset (landed runs)")
     files.append(_save(fig, out_dir / "sink_offset.png"))
 
     # Time from forecast-ready to touchdown: empirical CDF over all runs (a run that never landed never reaches it).
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    t_max = WITHIN_S
+    ready = {c: np.sort([r["ready_s"] for r in landed[c] if r.get("ready_s") is not None]) for c in ctrls}
+    t_max = 1.05 * max([WITHIN_S] + [float(t[-1]) for t in ready.values() if len(t)])
     for c in ctrls:
-        t = np.sort([r["ready_s"] for r in landed[c] if r.get("ready_s") is not None])
-        n = max(len(by[c]), 1)
-        if len(t):
-            t_max = max(t_max, float(t[-1]))
-            ax.step(np.concatenate([[0.0], t]), np.arange(len(t) + 1) / n, where="post", color=_COLOURS[c],
-                    label=f"{_LABELS[c]} (within {WITHIN_S:g} s: {_pct(summary[c]['landed_within_50s'])})")
+        t, n = ready[c], max(len(by[c]), 1)
+        # steps at every touchdown, the last share held to the right edge (the runs that never landed stay out)
+        ax.step(np.concatenate([[0.0], t, [t_max]]), np.concatenate([np.arange(len(t) + 1) / n, [len(t) / n]]),
+                where="post", color=_COLOURS[c],
+                label=f"{_LABELS[c]} (within {WITHIN_S:g} s: {_pct(summary[c]['landed_within_50s'])})")
     ax.axvline(WITHIN_S, color="red", ls="--", lw=1, label=f"{WITHIN_S:g} s")
-    ax.set_xlim(0.0, t_max * 1.05)
+    ax.set_xlim(0.0, t_max)
     ax.set_ylim(0.0, 1.02)
     ax.set_xlabel("time from forecast-ready to touchdown (s)")
     ax.set_ylabel("share of runs landed")
@@ -469,6 +471,7 @@ def main(base_cfg, args, record_dir: str) -> int:
         print(file=sys.stderr)
     meta = {"scenario": scenario_label(args.scenario), "scenario_arg": args.scenario, "seeds": args.seeds,
             "seed_from": args.seed_from, "controllers": controllers, "winds": winds, "duration_s": args.duration_s,
+            "scenario_wind_m_s": scenario_for(args.scenario, None).wind.mean_m_s,
             "camera": "render" if camera else "truth-deck", "jobs": jobs,
             "wall_s": round(time.perf_counter() - t0, 1)}
     summary = summarise(rows, meta)
