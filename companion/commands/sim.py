@@ -6,12 +6,15 @@ config derived from ``--config`` pointing at those ports, the SITL's camera cali
 daemon ends its mission the SITL's own touchdown record (ground truth: deck tilt, sink speed relative to the deck,
 offset from the pad centre) is fetched over its control channel and combined with the daemon's flight record
 (phases, time since the forecast was ready) into the landing report; plots go into the run directory
-(``companion report RUN_DIR`` regenerates them).
+(``companion report RUN_DIR`` regenerates them).  The daemon reports its phase to ``companion sim`` as it would to
+systemd (:class:`PhaseWatch`); once it is in a final phase that it does not leave on its own (a STAND_DOWN: nobody
+sends the restart command in a simulation) it is stopped gracefully, instead of waiting out ``--timeout-s``.
 
 ``--lockstep`` runs the same tick (:class:`companion.runner.TickRunner`) against the SITL world in-process on the
 simulation clock instead.  JSON (``--json``): the landing report of :func:`companion.runner.landing_report`, the same
 shape for both (``{"landed": bool, "touchdown": {"tilt_deg", "sink_m_s", "offset_m", "time_since_ready_s", ...},
-"phases": {phase: seconds}, "run_dir": ..., "loop": {...}}``).
+"phases": {phase: seconds}, "run_dir": ..., "loop": {...}}``).  ``--lockstep --seeds N``: the landing campaign
+(:mod:`companion.campaign`; this module only parses and checks its options).
 """
 
 from __future__ import annotations
