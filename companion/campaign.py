@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 CONTROLLERS = ("mpc_ne", "standard")
+CAMERAS = ("render", "pose-noise", "truth-deck")
 TILT_LIMITS_DEG = (5, 10, 15, 20)
 FAILURE_TILT_DEG = 20.0
 WITHIN_S = 50.0
@@ -52,15 +53,18 @@ RUN_COLUMNS = ("scenario", "seed", "controller", "wind_m_s", "landed", "final_ph
 class RunSpec:
     """One campaign run: ``scenario`` (bundled name or YAML path), ``seed``, ``controller`` (mpc_ne | standard),
     ``wind_m_s`` (mean wind override, m/s; None = the scenario's), ``duration_s`` (simulated time limit, s),
-    ``camera`` (rendered camera + detector; False = truth deck + noise), ``cfg`` (the base daemon config)."""
+    ``camera``: ``render`` (rendered camera + the detector), ``pose-noise`` (:mod:`companion.pose_noise` with the
+    model ``pose_noise``) or ``truth-deck`` (the true deck + 0.005 rad noise at tick times); ``cfg``: the base
+    daemon config."""
 
     scenario: str
     seed: int
     controller: str
     wind_m_s: float | None
     duration_s: float
-    camera: bool
+    camera: str
     cfg: Any
+    pose_noise: Any = None
 
 
 def scenario_for(scenario: str, wind_m_s: float | None):
@@ -86,8 +90,13 @@ def run_one(spec: RunSpec) -> dict:
                wind_m_s=spec.wind_m_s)
     t0 = time.perf_counter()
     try:
+        source = None
+        if spec.camera == "pose-noise":
+            from companion.pose_noise import PoseNoiseSource
+
+            source = PoseNoiseSource(spec.pose_noise, spec.seed)
         report = run_lockstep(cfg, scenario_for(spec.scenario, spec.wind_m_s), spec.seed, spec.duration_s,
-                              camera=spec.camera)
+                              camera=spec.camera == "render", deck_source=source)
     except Exception as exc:  # one broken run must not lose the campaign; it is counted as not landed
         row.update(landed=False, failure=False, error=f"{type(exc).__name__}: {exc}", wall_s=time.perf_counter() - t0)
         return row
@@ -205,9 +214,12 @@ def _wind_key(w) -> str:
 
 
 def campaign_specs(scenario: str, seeds: Iterable[int], controllers: Sequence[str], winds: Sequence[float | None],
-                   duration_s: float, camera: bool, cfg) -> list[RunSpec]:
+                   duration_s: float, camera: str, cfg, pose_noise=None) -> list[RunSpec]:
     """Every run of a campaign, in the order of the tables: wind, controller, seed."""
-    return [RunSpec(scenario, int(s), c, w, duration_s, camera, cfg) for w in winds for c in controllers for s in seeds]
+    if camera not in CAMERAS:
+        raise ValueError(f"camera must be one of {CAMERAS}, not {camera!r}")
+    return [RunSpec(scenario, int(s), c, w, duration_s, camera, cfg, pose_noise) for w in winds for c in controllers
+            for s in seeds]
 
 
 def run_campaign(specs: Sequence[RunSpec], jobs: int, on_result: Callable[[list[dict]], None] | None = None,
@@ -459,8 +471,18 @@ def main(base_cfg, args, record_dir: str) -> int:
     winds = list(args.wind_m_s) if args.wind_m_s else [None]
     seeds = range(args.seed_from, args.seed_from + args.seeds)
     jobs = args.jobs if args.jobs else (os.cpu_count() or 1)
-    camera = not args.truth_deck
-    specs = campaign_specs(args.scenario, seeds, controllers, winds, args.duration_s, camera, base_cfg)
+    camera = "truth-deck" if args.truth_deck else args.camera
+    model = None
+    if camera == "pose-noise":
+        from companion.pose_noise import model_for
+
+        try:
+            model = model_for(scenario_for(args.scenario, None), args.pose_noise_fit)
+        except ValueError as exc:
+            print(f"companion sim: --pose-noise-fit: {exc}", file=sys.stderr)
+            return 2
+        print(f"companion sim: pose-noise model: {model.describe()}", file=sys.stderr)
+    specs = campaign_specs(args.scenario, seeds, controllers, winds, args.duration_s, camera, base_cfg, model)
     out_dir = Path(args.output) if args.output else default_output(record_dir, args.scenario)
     end = "\r" if sys.stderr.isatty() else "\n"
     print(f"companion sim: campaign of {len(specs)} runs on {jobs} worker(s) → {out_dir}", file=sys.stderr, flush=True)
@@ -472,7 +494,8 @@ def main(base_cfg, args, record_dir: str) -> int:
     meta = {"scenario": scenario_label(args.scenario), "scenario_arg": args.scenario, "seeds": args.seeds,
             "seed_from": args.seed_from, "controllers": controllers, "winds": winds, "duration_s": args.duration_s,
             "scenario_wind_m_s": scenario_for(args.scenario, None).wind.mean_m_s,
-            "camera": "render" if camera else "truth-deck", "jobs": jobs,
+            "camera": camera, "jobs": jobs,
+            **({"pose_noise": model.describe()} if model else {}),
             "wall_s": round(time.perf_counter() - t0, 1)}
     summary = summarise(rows, meta)
     if not args.no_plots:

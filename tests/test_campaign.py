@@ -105,7 +105,9 @@ def test_yaml_path_is_named_by_its_stem(tmp_path):
 
 @pytest.mark.parametrize("argv", [["--seeds", "2"],                               # a campaign needs --lockstep
                                   ["--lockstep", "--seeds", "2", "--wind-m-s", "13"],
-                                  ["--lockstep", "--seeds", "2", "--jobs", "-1"]])
+                                  ["--lockstep", "--seeds", "2", "--jobs", "-1"],
+                                  ["--lockstep", "--seeds", "2", "--truth-deck", "--camera", "pose-noise"],
+                                  ["--lockstep", "--seeds", "2", "--camera", "pose-noise", "--pose-noise-fit", "nope.json"]])
 def test_bad_campaign_options_exit_2(argv, tmp_path):
     assert cli_main(["sim", "--record-dir", str(tmp_path), *argv]) == 2
     assert not any(tmp_path.glob("*campaign*"))
@@ -148,7 +150,7 @@ def test_short_campaign_writes_the_run_directory_and_does_not_depend_on_jobs(tmp
 
     from companion.config import default_config_path, load_config
 
-    specs = campaign.campaign_specs(str(sc), [1, 2], ["mpc_ne"], [6.0], 45.0, False,
+    specs = campaign.campaign_specs(str(sc), [1, 2], ["mpc_ne"], [6.0], 45.0, "truth-deck",
                                     load_config(str(default_config_path())))
     serial = campaign.run_campaign(specs, jobs=1)
     for r, c in zip(serial, csv_rows):

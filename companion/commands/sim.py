@@ -60,6 +60,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="campaign: MPC-NE, the paper's standard MPC baseline, or both (default mpc_ne)")
     parser.add_argument("--wind-m-s", type=float, nargs="+", default=None, metavar="W",
                         help="campaign: override the scenario's mean wind (m/s, 0..12); several values = a sweep")
+    parser.add_argument("--camera", choices=("render", "pose-noise"), default="render",
+                        help="campaign: render the camera and run the detector, or draw deck poses from the detector's "
+                             "fitted error model (companion.pose_noise; --truth-deck: the true deck + 0.005 rad)")
+    parser.add_argument("--pose-noise-fit", default=None, metavar="BENCH_JSON",
+                        help="campaign, pose-noise: fit the model to this `companion bench vision --json` output "
+                             "(default: the bundled fit)")
     parser.add_argument("--output", default=None,
                         help="campaign: run directory (default <record-dir>/<UTC time>-campaign-<scenario>)")
 
@@ -69,14 +75,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float = 300.0,
                  camera: bool = True, record_dir: str | None = None, noise_rad: float = 0.005,
-                 record_camera: bool = False) -> dict:
+                 record_camera: bool = False, deck_source=None) -> dict:
     """The daemon's tick (:class:`companion.runner.TickRunner`: real forecaster driven inline, real MPC, mission,
     safety filter) against :class:`sitl.world.World` through :class:`companion.adapters.sitl_world.WorldPort`, on
     the simulation clock: one tick every 1/control_rate_hz; deck poses from the rendered camera through the vision
     pipeline (``camera``; each frame analysed at the first tick after it is delivered, capture + latency) or from the
     true deck plus Gaussian noise (``noise_rad``).  With ``record_dir`` the run is recorded like a daemon run
     (ticks, events, telemetry of every tick, config, calibration; ``record_camera``: every frame, lossless, for
-    ``companion dry-run --flight``).  ``scenario``: a bundled name, a YAML path or a loaded
+    ``companion dry-run --flight``).  ``deck_source(world, t_s) -> [DeckPose]`` (without ``camera``) replaces the
+    true deck + noise (e.g. :class:`companion.pose_noise.PoseNoiseSource`).  ``scenario``: a bundled name, a YAML path or a loaded
     :class:`sitl.scenario.Scenario`; the run is named by :func:`scenario_label`.  Returns the landing report
     (:func:`companion.runner.landing_report`) with the world's ``crashed`` / ``ditched`` flags."""
     import numpy as np
@@ -143,6 +150,8 @@ def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float 
                 _, deck, _ = vision.analyse(Frame(t_capture_s=t_cap, seq=seq, image=img))
                 if deck is not None:
                     poses.append(deck)
+        elif deck_source is not None:
+            poses = list(deck_source(world, t))
         else:
             while next_frame <= t:
                 d = world.deck_state
@@ -414,6 +423,10 @@ def campaign_args_problem(args: argparse.Namespace) -> str | None:
         return "--seeds needs --lockstep (a campaign runs in lockstep)"
     if args.jobs < 0:
         return f"--jobs must be >= 1 (got {args.jobs})"
+    if args.truth_deck and args.camera != "render":
+        return "--truth-deck and --camera pose-noise exclude each other"
+    if args.pose_noise_fit and not Path(args.pose_noise_fit).is_file():
+        return f"--pose-noise-fit {args.pose_noise_fit}: no such file"
     for w in args.wind_m_s or ():
         if not 0.0 <= w <= 12.0:
             return f"--wind-m-s {w:g}: mean wind must be within 0..12 m/s (the scenario schema's range)"
