@@ -308,9 +308,12 @@ def summary_markdown(summary: dict) -> str:
     if meta:
         lines += [f"- seeds {meta.get('seed_from')}..{meta.get('seed_from', 0) + meta.get('seeds', 0) - 1} "
                   f"({meta.get('seeds')} per controller and wind), camera: {meta.get('camera')}, "
-                  f"duration limit {meta.get('duration_s')} s, jobs {meta.get('jobs')}",
-                  f"- mean wind: {', '.join(_wind_key(w) for w in meta.get('winds', [None]))} m/s "
-                  f"(the scenario's own: {meta.get('scenario_wind_m_s')} m/s)",
+                  f"duration limit {meta.get('duration_s')} s, jobs {meta.get('jobs')}"
+                  + (f"; pose-noise model: {meta['pose_noise']}" if meta.get("pose_noise") else ""),
+                  ("- mean wind: " + (f"the scenario's, {meta.get('scenario_wind_m_s')} m/s"
+                                      if meta.get("winds", [None]) == [None] else
+                                      f"{', '.join(_wind_key(w) for w in meta['winds'])} m/s (the scenario's: "
+                                      f"{meta.get('scenario_wind_m_s')} m/s)")),
                   f"- real-time factor per core: {summary.get('realtime_factor')}; wall time "
                   f"{meta.get('wall_s')} s", ""]
     lines += ["Shares are fractions of all runs; [a, b] is the 95 % Wilson score interval. A failure is a "
@@ -371,18 +374,18 @@ def make_plots(out_dir: Path, rows: Sequence[dict], summary: dict) -> list[Path]
     top = max(30.0, math.ceil(max(tilts, default=0.0) / 2.5) * 2.5 + 2.5)
     bins = np.arange(0.0, top + 1e-9, 2.5)
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    width = 2.5 / max(len(ctrls), 1)
-    for i, c in enumerate(ctrls):
+    for c in ctrls:  # full-width bins, overlaid (the bin edges are the tilt ranges)
         h, _ = np.histogram([r["tilt_deg"] for r in landed[c]], bins=bins)
         share = 100.0 * h / max(len(by[c]), 1)
         s = summary[c]
-        ax.bar(bins[:-1] + i * width, share, width=width * 0.95, align="edge", color=_COLOURS[c],
+        ax.bar(bins[:-1], share, width=2.5, align="edge", color=_COLOURS[c], alpha=0.55, edgecolor=_COLOURS[c],
                label=f"{_LABELS[c]} (n={s['runs']}; <10° {_pct(s['under_deg']['10'])}, "
                      f"<15° {_pct(s['under_deg']['15'])}, not landed {_pct(1.0 - s['landed'] if s['runs'] else None)})")
     for d in TILT_LIMITS_DEG:
         ax.axvline(d, color="red" if d == FAILURE_TILT_DEG else "grey", ls="--" if d == FAILURE_TILT_DEG else ":",
                    lw=1)
-    ax.set_xlabel("deck tilt at touchdown (deg)")
+    ax.set_xticks(bins[::2])
+    ax.set_xlabel("deck tilt at touchdown (deg; 2.5° bins)")
     ax.set_ylabel("share of runs (%)")
     ax.set_title(f"Touchdown deck tilt — {summary.get('campaign', {}).get('scenario', '')} (red: failure limit)")
     ax.legend(fontsize=8)
