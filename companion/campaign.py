@@ -439,6 +439,7 @@ def make_plots(out_dir: Path, rows: Sequence[dict], summary: dict) -> list[Path]
             ax.errorbar(w, y, yerr=err, marker="o", capsize=4, color=_COLOURS[c], label=_LABELS[c])
         ax.set_xlabel("mean wind (m/s)")
         ax.set_ylabel("share under 10° (95 % Wilson)")
+        ax.set_title("Wind sweep")
         ax.set_ylim(0.0, 1.02)
         ax.legend()
         ax.grid(alpha=0.3)
