@@ -98,7 +98,8 @@ def run_one(spec: RunSpec) -> dict:
         report = run_lockstep(cfg, scenario_for(spec.scenario, spec.wind_m_s), spec.seed, spec.duration_s,
                               camera=spec.camera == "render", deck_source=source)
     except Exception as exc:  # one broken run must not lose the campaign; it is counted as not landed
-        row.update(landed=False, failure=False, error=f"{type(exc).__name__}: {exc}", wall_s=time.perf_counter() - t0)
+        row.update(landed=False, failure=False, error=f"{type(exc).__name__}: {exc}",
+                   wall_s=round(time.perf_counter() - t0, 3))
         return row
     row["wall_s"] = round(time.perf_counter() - t0, 3)
     return dict(row, **row_from_report(report))
@@ -472,7 +473,7 @@ def main(base_cfg, args, record_dir: str) -> int:
     from companion.commands.sim import scenario_label
 
     controllers = list(CONTROLLERS) if args.controller == "both" else [args.controller]
-    winds = list(args.wind_m_s) if args.wind_m_s else [None]
+    winds = list(dict.fromkeys(args.wind_m_s)) if args.wind_m_s else [None]
     seeds = range(args.seed_from, args.seed_from + args.seeds)
     jobs = args.jobs if args.jobs else (os.cpu_count() or 1)
     camera = "truth-deck" if args.truth_deck else args.camera

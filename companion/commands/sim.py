@@ -374,7 +374,7 @@ def finish_daemon(p: subprocess.Popen, timeout_s: float, watch: PhaseWatch | Non
             over = time.monotonic() >= t_end
             if not over and not (watch is not None and watch.final_for() >= final_grace_s):
                 continue
-            print(f"companion sim: stopping the daemon ("
+            print("companion sim: stopping the daemon ("
                   + ("timeout" if over else f"mission ended in {watch.phase}") + ")", file=sys.stderr, flush=True)
             break
     if out is None:
