@@ -87,3 +87,15 @@ def test_no_pose_when_the_pad_is_out_of_view_or_undetected():
     blind = dataclasses.replace(model_for(load_scenario("paper-harsh")), detection_rate_by_height=(((0.0, 99.0), 0.0),))
     _, src, out = _poses(1, hover=True, model=blind)
     assert src.frames == 61 and out == []
+
+
+def test_a_pose_noise_landing_through_the_campaign_worker():
+    """One lockstep landing with the pose-noise camera (seed 1, 45 s): the deck poses come only from the model."""
+    from companion import campaign
+    from companion.config import CompanionConfig
+
+    model = model_for(load_scenario("paper-harsh"))
+    spec = campaign.RunSpec("paper-harsh", 1, "mpc_ne", None, 45.0, "pose-noise", CompanionConfig(), model)
+    row = campaign.run_one(spec)
+    assert row["error"] is None, row["error"]
+    assert row["landed"] and not row["failure"] and row["tilt_deg"] < 10.0 and row["attempts"] == 1
