@@ -460,6 +460,14 @@ def _save(fig, path: Path) -> Path:
 # ---------------------------------------------------------------------------------------------------- the command
 
 
+def machine_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS has one, else ``os.cpu_count``)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def default_output(record_dir: str, scenario: str) -> Path:
     from companion.commands.sim import scenario_label
 
@@ -475,7 +483,7 @@ def main(base_cfg, args, record_dir: str) -> int:
     controllers = list(CONTROLLERS) if args.controller == "both" else [args.controller]
     winds = list(dict.fromkeys(args.wind_m_s)) if args.wind_m_s else [None]
     seeds = range(args.seed_from, args.seed_from + args.seeds)
-    jobs = args.jobs if args.jobs else (os.cpu_count() or 1)
+    jobs = args.jobs if args.jobs else machine_cores()
     camera = "truth-deck" if args.truth_deck else args.camera
     model = None
     if camera == "pose-noise":
