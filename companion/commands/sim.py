@@ -6,12 +6,15 @@ config derived from ``--config`` pointing at those ports, the SITL's camera cali
 daemon ends its mission the SITL's own touchdown record (ground truth: deck tilt, sink speed relative to the deck,
 offset from the pad centre) is fetched over its control channel and combined with the daemon's flight record
 (phases, time since the forecast was ready) into the landing report; plots go into the run directory
-(``companion report RUN_DIR`` regenerates them).
+(``companion report RUN_DIR`` regenerates them).  The daemon reports its phase to ``companion sim`` as it would to
+systemd (:class:`PhaseWatch`); once it is in a final phase that it does not leave on its own (a STAND_DOWN: nobody
+sends the restart command in a simulation) it is stopped gracefully, instead of waiting out ``--timeout-s``.
 
 ``--lockstep`` runs the same tick (:class:`companion.runner.TickRunner`) against the SITL world in-process on the
 simulation clock instead.  JSON (``--json``): the landing report of :func:`companion.runner.landing_report`, the same
 shape for both (``{"landed": bool, "touchdown": {"tilt_deg", "sink_m_s", "offset_m", "time_since_ready_s", ...},
-"phases": {phase: seconds}, "run_dir": ..., "loop": {...}}``).
+"phases": {phase: seconds}, "run_dir": ..., "loop": {...}}``).  ``--lockstep --seeds N``: the landing campaign
+(:mod:`companion.campaign`; this module only parses and checks its options).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -47,7 +51,23 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="with --lockstep: feed the true deck pose (+ noise) instead of rendering the camera")
     parser.add_argument("--duration-s", type=float, default=300.0, help="with --lockstep: simulated time limit")
     parser.add_argument("--seeds", type=int, default=0,
-                        help="with --lockstep: a campaign over seeds 1..N, printing landing statistics (DESIGN.md §7)")
+                        help="with --lockstep: a campaign over N seeds (companion.campaign: parallel runs, "
+                             "statistics with Wilson intervals, run directory with summary.json/.md, runs.csv, plots)")
+    parser.add_argument("--seed-from", type=int, default=1, help="campaign: first seed (default 1)")
+    parser.add_argument("--jobs", type=int, default=0,
+                        help="campaign: worker processes (default: the machine's cores); the figures do not depend on it")
+    parser.add_argument("--controller", choices=("mpc_ne", "standard", "both"), default="mpc_ne",
+                        help="campaign: MPC-NE, the paper's standard MPC baseline, or both (default mpc_ne)")
+    parser.add_argument("--wind-m-s", type=float, nargs="+", default=None, metavar="W",
+                        help="campaign: override the scenario's mean wind (m/s, 0..12); several values = a sweep")
+    parser.add_argument("--camera", choices=("render", "pose-noise"), default="render",
+                        help="campaign: render the camera and run the detector, or draw deck poses from the detector's "
+                             "fitted error model (companion.pose_noise; --truth-deck: the true deck + 0.005 rad)")
+    parser.add_argument("--pose-noise-fit", default=None, metavar="BENCH_JSON",
+                        help="campaign, pose-noise: fit the model to this `companion bench vision --json` output "
+                             "(default: the bundled fit)")
+    parser.add_argument("--output", default=None,
+                        help="campaign: run directory (default <record-dir>/<UTC time>-campaign-<scenario>)")
     from companion.commands import sim_external
 
     sim_external.configure(parser)
@@ -56,16 +76,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
 # ---------------------------------------------------------------------------------------------------- lockstep
 
 
-def run_lockstep(base_cfg, scenario: str, seed: int | None = None, duration_s: float = 300.0,
+def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float = 300.0,
                  camera: bool = True, record_dir: str | None = None, noise_rad: float = 0.005,
-                 record_camera: bool = False) -> dict:
+                 record_camera: bool = False, deck_source=None) -> dict:
     """The daemon's tick (:class:`companion.runner.TickRunner`: real forecaster driven inline, real MPC, mission,
     safety filter) against :class:`sitl.world.World` through :class:`companion.adapters.sitl_world.WorldPort`, on
     the simulation clock: one tick every 1/control_rate_hz; deck poses from the rendered camera through the vision
     pipeline (``camera``; each frame analysed at the first tick after it is delivered, capture + latency) or from the
     true deck plus Gaussian noise (``noise_rad``).  With ``record_dir`` the run is recorded like a daemon run
     (ticks, events, telemetry of every tick, config, calibration; ``record_camera``: every frame, lossless, for
-    ``companion dry-run --flight``).  Returns the landing report (:func:`companion.runner.landing_report`)."""
+    ``companion dry-run --flight``).  ``deck_source(world, t_s) -> [DeckPose]`` (without ``camera``) replaces the
+    true deck + noise (e.g. :class:`companion.pose_noise.PoseNoiseSource`).  ``scenario``: a bundled name, a YAML path or a loaded
+    :class:`sitl.scenario.Scenario`; the run is named by :func:`scenario_label`.  Returns the landing report
+    (:func:`companion.runner.landing_report`) with the world's ``crashed`` / ``ditched`` flags."""
     import numpy as np
 
     from companion.adapters.calibration import Calibration
@@ -78,6 +101,7 @@ def run_lockstep(base_cfg, scenario: str, seed: int | None = None, duration_s: f
     from sitl.world import World
 
     world = World(scenario, seed=seed)
+    scenario = scenario_label(scenario)
     intr = world.camera().intrinsics()
     rec = None
     calibration_file = None
@@ -129,6 +153,8 @@ def run_lockstep(base_cfg, scenario: str, seed: int | None = None, duration_s: f
                 _, deck, _ = vision.analyse(Frame(t_capture_s=t_cap, seq=seq, image=img))
                 if deck is not None:
                     poses.append(deck)
+        elif deck_source is not None:
+            poses = list(deck_source(world, t))
         else:
             while next_frame <= t:
                 d = world.deck_state
@@ -143,12 +169,23 @@ def run_lockstep(base_cfg, scenario: str, seed: int | None = None, duration_s: f
     report = landing_report(summary, [r.as_dict() for r in world.touchdowns], scenario, "lockstep",
                             str(rec.dir) if rec is not None else None)
     report["camera"] = camera
+    report["crashed"], report["ditched"] = bool(world.crashed), bool(world.ditched)
     report["sim_time_s"] = round(world.t_s, 2)
     if rec is not None:
         rec.write_summary(summary)
         (rec.dir / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
         rec.close()
     return report
+
+
+def scenario_label(scenario) -> str:
+    """The name a scenario goes by in run directories and reports: a bundled name as is, a YAML path by its file
+    stem (``some/dir/x.yaml`` → ``x``: no path separators in a run directory name), a loaded
+    :class:`sitl.scenario.Scenario` by its ``name``."""
+    if not isinstance(scenario, str):
+        return str(scenario.name)
+    p = Path(scenario)
+    return p.stem if p.suffix in (".yaml", ".yml") else scenario
 
 
 def _intrinsic_matrix(intr: dict):
@@ -261,19 +298,89 @@ def write_config(cfg, path: Path) -> None:
     path.write_text("# generated by companion sim\n" + yaml.safe_dump(to_plain(cfg), sort_keys=False), encoding="utf-8")
 
 
-def start_daemon(config_path: Path, workdir: Path, name: str, extra: list[str] | None = None) -> subprocess.Popen:
+class PhaseWatch:
+    """The daemon's mission phase as it reports it to systemd (``STATUS=phase X`` datagrams of
+    :class:`companion.adapters.systemd_notify.Notifier`): an AF_UNIX datagram socket in the Linux abstract
+    namespace, handed to the daemon as ``$NOTIFY_SOCKET`` (:meth:`env`).  ``phase`` is the latest phase reported,
+    ``phase_since`` the monotonic time it was first reported."""
+
+    def __init__(self):
+        import secrets
+
+        self.address = f"@companion-sim-{os.getpid()}-{secrets.token_hex(6)}"
+        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._sock.bind(b"\0" + self.address[1:].encode())
+        self._sock.settimeout(0.2)
+        self.phase: str | None = None
+        self.phase_since: float | None = None
+        self._closed = threading.Event()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def env(self) -> dict[str, str]:
+        return {**os.environ, "NOTIFY_SOCKET": self.address}
+
+    def _read(self) -> None:
+        while not self._closed.is_set():
+            try:
+                data = self._sock.recv(4096).decode("utf-8", "replace")
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            for line in data.splitlines():
+                if line.startswith("STATUS=phase "):
+                    phase = line.split(" ", 1)[1].strip()
+                    if phase != self.phase:
+                        self.phase, self.phase_since = phase, time.monotonic()
+
+    def final_for(self) -> float:
+        """How long (s) the daemon has been in a final phase (DONE, HANDED_BACK, FAILED, STAND_DOWN: in ``companion
+        sim`` nobody sends the command that restarts a stood-down mission), 0 when it is not in one."""
+        if self.phase in FINAL_PHASES and self.phase_since is not None:
+            return time.monotonic() - self.phase_since
+        return 0.0
+
+    def close(self) -> None:
+        self._closed.set()
+        self._thread.join(1.0)
+        self._sock.close()
+
+
+FINAL_PHASES = ("DONE", "HANDED_BACK", "FAILED", "STAND_DOWN")
+
+
+def start_daemon(config_path: Path, workdir: Path, name: str, extra: list[str] | None = None,
+                 env: dict[str, str] | None = None) -> subprocess.Popen:
     """``companion run`` as a child process (the real daemon); stderr → ``daemon.log`` in ``workdir``."""
     log = open(workdir / f"daemon-{name}.log", "w", encoding="utf-8")
     cmd = [sys.executable, "-m", "companion", "run", "--config", str(config_path), "--name", name] + (extra or [])
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, cwd=str(Path(__file__).resolve().parents[2]))
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, cwd=str(Path(__file__).resolve().parents[2]),
+                         env=env)
     p._companion_log = log  # closed by finish_daemon
     return p
 
 
-def finish_daemon(p: subprocess.Popen, timeout_s: float) -> tuple[int, dict]:
-    try:
-        out, _ = p.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
+def finish_daemon(p: subprocess.Popen, timeout_s: float, watch: PhaseWatch | None = None,
+                  final_grace_s: float = 5.0) -> tuple[int, dict]:
+    """Wait for the daemon to end and return (exit code, its result line).  It is stopped (SIGTERM: a graceful
+    stop that writes the flight record's summary) after ``timeout_s``, or, with ``watch``, once it has reported a
+    final phase (:meth:`PhaseWatch.final_for`) for ``final_grace_s`` without exiting (the daemon ends on its own in
+    DONE, HANDED_BACK and FAILED; it waits for an operator in STAND_DOWN)."""
+    t_end = time.monotonic() + timeout_s
+    out = None
+    while True:
+        try:
+            out, _ = p.communicate(timeout=0.5 if watch is not None else max(0.0, t_end - time.monotonic()))
+            break
+        except subprocess.TimeoutExpired:
+            over = time.monotonic() >= t_end
+            if not over and not (watch is not None and watch.final_for() >= final_grace_s):
+                continue
+            print("companion sim: stopping the daemon ("
+                  + ("timeout" if over else f"mission ended in {watch.phase}") + ")", file=sys.stderr, flush=True)
+            break
+    if out is None:
         p.send_signal(signal.SIGTERM)
         try:
             out, _ = p.communicate(timeout=15)
@@ -313,27 +420,20 @@ def campaign_stats(reports: list[dict]) -> dict:
             "attempts_mean": round(float(np.mean([r["attempts"] for r in reports])), 2) if reports else None}
 
 
-def _campaign(base, args, record_dir: str) -> int:
-    reports = []
-    for seed in range(1, args.seeds + 1):
-        r = run_lockstep(base, args.scenario, seed, args.duration_s, camera=not args.truth_deck)
-        reports.append(r)
-        td = r["touchdown"] or {}
-        if not args.json:
-            print(f"seed {seed}: {'landed' if r['landed'] else 'NOT landed'} ({r['final_phase']}, {r['attempts']} attempt(s))"
-                  + (f", tilt {td['tilt_deg']:.2f} deg, sink {td['sink_m_s']:.2f} m/s, offset {td['offset_m']:.2f} m"
-                     if td else ""), flush=True)
-    stats = campaign_stats(reports)
-    if args.json:
-        print(json.dumps({"scenario": args.scenario, "mode": "lockstep", "camera": not args.truth_deck, **stats,
-                          "runs_detail": reports}, indent=2))
-    else:
-        print(f"campaign {args.scenario} ({'camera' if not args.truth_deck else 'truth deck'}), {stats['runs']} runs: "
-              f"{stats['landed']} landed, {stats['success']} under 20 deg; shares under 5/10/15/20 deg: "
-              + "/".join(f"{v:.0%}" for v in stats["share_under_deg"].values())
-              + f"; median tilt {stats['tilt_deg']['median']} deg, sink {stats['sink_m_s_median']} m/s, "
-                f"offset {stats['offset_m_median']} m, {stats['time_since_ready_s_median']} s after ready")
-    return 0 if stats["landed"] == stats["runs"] else 1
+def campaign_args_problem(args: argparse.Namespace) -> str | None:
+    """What is wrong with the campaign options (exit 2 before anything runs), or None."""
+    if not args.lockstep:
+        return "--seeds needs --lockstep (a campaign runs in lockstep)"
+    if args.jobs < 0:
+        return f"--jobs must be >= 1 (got {args.jobs})"
+    if args.truth_deck and args.camera != "render":
+        return "--truth-deck and --camera pose-noise exclude each other"
+    if args.pose_noise_fit and not Path(args.pose_noise_fit).is_file():
+        return f"--pose-noise-fit {args.pose_noise_fit}: no such file"
+    for w in args.wind_m_s or ():
+        if not 0.0 <= w <= 12.0:
+            return f"--wind-m-s {w:g}: mean wind must be within 0..12 m/s (the scenario schema's range)"
+    return None
 
 
 def fly_realtime(base, scenario: str, record_dir: str, *, seed: int | None = None, timeout_s: float = 420.0,
@@ -346,7 +446,7 @@ def fly_realtime(base, scenario: str, record_dir: str, *, seed: int | None = Non
     log = log or (lambda m: print(m, file=sys.stderr, flush=True))
     work = Path(tempfile.mkdtemp(prefix=f"sim-{mode}-", dir=record_dir))
     sitl = SitlProcess(scenario, work, seed=seed, extra=sitl_extra)
-    daemon = None
+    daemon = watch = None
     touchdowns: list[dict] = []
     code, result = 1, {}
     try:
@@ -355,11 +455,12 @@ def fly_realtime(base, scenario: str, record_dir: str, *, seed: int | None = Non
             cfg = dataclasses.replace(cfg, autopilot=dataclasses.replace(cfg.autopilot, connection_url=daemon_url))
         cfg_path = work / "daemon.yaml"
         write_config(cfg, cfg_path)
-        daemon = start_daemon(cfg_path, work, f"sim-{mode}-{Path(scenario).stem}")
+        watch = PhaseWatch()
+        daemon = start_daemon(cfg_path, work, f"sim-{mode}-{scenario_label(scenario)}", env=watch.env())
         log(f"companion sim: SITL {scenario} on 127.0.0.1:{sitl.mavlink_port}"
             + (f" ({' '.join(sitl_extra)})" if sitl_extra else "")
             + f", daemon pid {daemon.pid}" + (f" on {daemon_url}" if daemon_url else "") + f"; logs in {work}")
-        code, result = finish_daemon(daemon, timeout_s)
+        code, result = finish_daemon(daemon, timeout_s, watch)
         try:
             touchdowns = sitl.state().get("touchdowns", [])
         except (OSError, ValueError, KeyError):
@@ -371,6 +472,8 @@ def fly_realtime(base, scenario: str, record_dir: str, *, seed: int | None = Non
                 daemon.wait(15)
             except subprocess.TimeoutExpired:
                 daemon.kill()
+        if watch is not None:
+            watch.close()
         sitl.stop()
     if sitl.done and not touchdowns:
         touchdowns = sitl.done.get("touchdowns", [])
@@ -379,7 +482,7 @@ def fly_realtime(base, scenario: str, record_dir: str, *, seed: int | None = Non
         return None
     run_dir = Path(result["run_dir"])
     summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
-    report = landing_report(summary, touchdowns, scenario, mode, str(run_dir))
+    report = landing_report(summary, touchdowns, scenario_label(scenario), mode, str(run_dir))
     report["daemon_exit_code"] = code
     if plots:
         try:
@@ -406,14 +509,22 @@ def main(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"companion sim: {exc}", file=sys.stderr)
         return 2
+    if Path(args.scenario).suffix in (".yaml", ".yml") and Path(args.scenario).is_file():
+        args.scenario = str(Path(args.scenario).resolve())  # the SITL child and the workers run elsewhere
     record_dir = args.record_dir or base.recorder.directory
     Path(record_dir).mkdir(parents=True, exist_ok=True)
     if getattr(args, "external", None):
         from companion.commands import sim_external
 
         return sim_external.main(args, base, record_dir)
-    if args.lockstep and args.seeds > 0:
-        return _campaign(base, args, record_dir)
+    if args.seeds > 0:
+        problem = campaign_args_problem(args)
+        if problem:
+            print(f"companion sim: {problem}", file=sys.stderr)
+            return 2
+        from companion import campaign
+
+        return campaign.main(base, args, record_dir)
     if args.lockstep:
         report = run_lockstep(base, args.scenario, args.seed, args.duration_s, camera=not args.truth_deck,
                               record_dir=record_dir)
