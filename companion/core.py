@@ -30,6 +30,7 @@ import numpy as np
 
 from companion.messages import DeckForecast, DeckObservation, DeckPose, FlightControllerStatus, Setpoint, VehicleState
 from companion.mission import PHASE_CODES, Mission, MissionInputs, Phase
+from companion.pipeline.mpc.types import DeckTilt, MpcReference
 from companion.safety import box_filter, limit_setpoint
 
 #: Vehicle state older than this (s) is not used: the mission holds / sends nothing, the deadman and PX4 act.
@@ -61,9 +62,33 @@ class Forecaster(Protocol):
     def model_name(self) -> str: ...
 
 
+class ControllerSolution(Protocol):
+    """What :meth:`Core._solve` reads from a solve (:class:`companion.pipeline.mpc.MpcSolution` has it all)."""
+
+    @property
+    def velocity_ned_m_s(self) -> np.ndarray: ...
+    @property
+    def yaw_rate_rad_s(self) -> float: ...
+    @property
+    def status(self) -> str: ...
+    @property
+    def j1(self) -> float: ...
+    @property
+    def j2(self) -> float: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def fallback_reason(self) -> str | None: ...
+
+
 class Controller(Protocol):
+    """The landing controller (:func:`companion.pipeline.mpc.make_controller`): one solve per MPC tick with the
+    12-state of paper eq. 13 (NED), the typed reference, the deck tilt over the horizon from ``t_s`` (None when
+    no ready forecast or not landing), whether landing is requested, and the tick time ``t_s`` (s)."""
+
     def reset(self) -> None: ...
-    def solve(self, state: np.ndarray, reference: Any, deck: Any, landing: bool) -> Any: ...
+    def solve(self, state: np.ndarray, reference: MpcReference, deck: DeckTilt | None, landing: bool,
+              t_s: float | None = None) -> ControllerSolution: ...
 
 
 @dataclass(frozen=True)
@@ -104,14 +129,12 @@ class Core:
     """Per-tick decision.  Construct with :meth:`from_config` (real forecaster and controller) or inject them."""
 
     def __init__(self, cfg, forecaster: Forecaster, controller: Controller, autostart: bool = False,
-                 mpc_reference_cls=None, deck_tilt_cls=None, clock_for_solve=None):
+                 clock_for_solve=None):
         self.cfg = cfg
         self.forecaster = forecaster
         self.controller = controller
         self.mission = Mission(cfg.mission, cfg.safety, autostart=autostart or cfg.mission.autostart,
                                arm_allowed=cfg.autopilot.arm_in_daemon)
-        self._ref_cls = mpc_reference_cls
-        self._tilt_cls = deck_tilt_cls
         self._solve_clock = clock_for_solve
         self.last_pose: DeckPose | None = None
         self.observations = 0
@@ -124,21 +147,15 @@ class Core:
         self.forecast_ready_since_s: float | None = None
         self.forecast_first_ready_s: float | None = None
         self._ready_prev = False
-        try:
-            import inspect
-
-            self._solve_takes_t = "t_s" in inspect.signature(controller.solve).parameters
-        except (TypeError, ValueError):
-            self._solve_takes_t = False
 
     @classmethod
     def from_config(cls, cfg, autostart: bool = False, clock_for_solve=None) -> "Core":
         """Build with the configured forecaster (``make_forecaster``) and controller (``make_controller``)."""
         from companion.pipeline.forecaster import make_forecaster
-        from companion.pipeline.mpc import DeckTilt, MpcReference, make_controller
+        from companion.pipeline.mpc import make_controller
 
         return cls(cfg, make_forecaster(cfg.forecast), make_controller(cfg.mpc), autostart=autostart,
-                   mpc_reference_cls=MpcReference, deck_tilt_cls=DeckTilt, clock_for_solve=clock_for_solve)
+                   clock_for_solve=clock_for_solve)
 
     # ------------------------------------------------------------------
     def _pad_reference(self, pose: DeckPose, t_s: float) -> np.ndarray:
@@ -240,26 +257,22 @@ class Core:
                                "mpc_fallback": ""}
         # Keep the heading error in (-π, π] so the quadratic heading axis never turns the long way round.
         heading_ref = state[9] + math.remainder(decision.heading_rad - state[9], 2.0 * math.pi)
-        ref_args = (np.asarray(decision.reference_ned_m, dtype=float), float(heading_ref), float(decision.deck_z_ned_m))
-        reference = self._ref_cls(*ref_args) if self._ref_cls is not None else ref_args
+        reference = MpcReference(np.asarray(decision.reference_ned_m, dtype=float), float(heading_ref),
+                                 float(decision.deck_z_ned_m))
         deck = None
         if decision.landing and forecast is not None:
-            deck = self._tilt_cls.from_forecast(forecast, t_s) if self._tilt_cls is not None else forecast
+            deck = DeckTilt.from_forecast(forecast, t_s)
         t0 = self._solve_clock() if self._solve_clock else None
         try:
             landing = bool(decision.landing and deck is not None)
-            if self._solve_takes_t:
-                sol = self.controller.solve(state, reference, deck, landing, t_s=t_s)
-            else:
-                sol = self.controller.solve(state, reference, deck, landing)
+            sol = self.controller.solve(state, reference, deck, landing, t_s=t_s)
             v = np.asarray(sol.velocity_ned_m_s, dtype=float)
             r = float(sol.yaw_rate_rad_s)
             if not (np.all(np.isfinite(v)) and math.isfinite(r)):
                 raise FloatingPointError("non-finite MPC solution")
             sp = Setpoint(t_s, (float(v[0]), float(v[1]), float(v[2])), r)
-            row.update(mpc_status=str(getattr(sol, "status", "")), mpc_j1=_num(getattr(sol, "j1", float("nan"))),
-                       mpc_j2=_num(getattr(sol, "j2", float("nan"))), mpc_iterations=getattr(sol, "iterations", ""),
-                       mpc_fallback=getattr(sol, "fallback_reason", None) or "")
+            row.update(mpc_status=str(sol.status), mpc_j1=_num(sol.j1), mpc_j2=_num(sol.j2),
+                       mpc_iterations=sol.iterations, mpc_fallback=sol.fallback_reason or "")
         except Exception as exc:
             self.mpc_fallbacks += 1
             events.append(f"MPC failed ({exc!r}): zero velocity")

@@ -157,11 +157,11 @@ class Daemon:
         self.clock = clock
         if core is None:
             from companion.pipeline.forecaster import make_forecaster
-            from companion.pipeline.mpc import DeckTilt, MpcReference, make_controller
+            from companion.pipeline.mpc import make_controller
 
             self.threaded_forecaster = ThreadedForecaster(make_forecaster, cfg.forecast)
             core = Core(cfg, self.threaded_forecaster, make_controller(cfg.mpc), autostart=autostart,
-                        mpc_reference_cls=MpcReference, deck_tilt_cls=DeckTilt, clock_for_solve=time.perf_counter)
+                        clock_for_solve=time.perf_counter)
         else:
             self.threaded_forecaster = None
         self.core = core

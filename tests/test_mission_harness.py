@@ -5,7 +5,8 @@ Test doubles (documented, deterministic):
   observations; ``lose_at_s`` makes it un-ready from that time (to test "forecast lost confidence").
 - ``PController``: a proportional velocity controller toward the reference; with ``landing`` it descends only
   while the forecast tilt at the arrival time (height / 1.5 m/s ahead) is under ``window_rad`` (a crude stand-in for J2) and holds
-  above the waiting height otherwise.  It has MPC-NE's solve() signature and returns an MpcSolution-like object.
+  above the waiting height otherwise.  It has MPC-NE's solve() signature (typed reference, :class:`DeckTilt`)
+  and returns an MpcSolution-like object.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from companion.adapters.autopilot import FakeAutopilot
 from companion.config import CompanionConfig
 from companion.core import Core, CoreInputs
 from companion.messages import DeckForecast, DeckPose
+from companion.pipeline.mpc import DeckTilt, MpcReference
 from sitl.sea import paper_harsh
 
 
@@ -70,16 +72,19 @@ class PController:
     def reset(self) -> None:
         self.calls = 0
 
-    def solve(self, state, reference, deck, landing):
+    def solve(self, state, reference: MpcReference, deck: DeckTilt | None, landing: bool, t_s: float | None = None):
         self.calls += 1
-        pos, heading, deck_z = reference
+        pos, heading, deck_z = reference.position_ned_m, reference.heading_rad, reference.deck_z_ned_m
         p = state[[0, 3, 6]]
         v = self.gain * (np.asarray(pos) - p)
         if landing and deck is not None:
             self.landing_calls += 1
             height = deck_z - state[6]
-            k = min(len(deck.tilt_rad) - 1, int(max(0.0, height) / 1.5 / deck.step_s))
-            if height > 0.25 and deck.tilt_rad[k] > self.window_rad:
+            k = min(len(deck.roll_rad) - 1, int(max(0.0, height) / 1.5 / deck.step_s))
+            r, q = float(deck.roll_rad[k]), float(deck.pitch_rad[k])
+            # tilt = arccos(cos r cos q) (the pad normal's angle to the vertical), in the atan2 form
+            tilt = math.atan2(math.hypot(math.sin(q), math.cos(q) * math.sin(r)), math.cos(q) * math.cos(r))
+            if height > 0.25 and tilt > self.window_rad:
                 v[2] = self.gain * ((deck_z - self.wait_height_m) - state[6])
             else:
                 v[2] = 1.5

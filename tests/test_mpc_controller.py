@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 
+from companion.bench.landing_reference import solve_landing_reference
 from companion.messages import DeckForecast
 from companion.pipeline import landing_cost, uav_model
 from companion.pipeline.mpc import (
@@ -22,7 +23,6 @@ from companion.pipeline.mpc import (
     StandardMpc,
     landing_objective,
     make_controller,
-    solve_landing_reference,
 )
 from companion.schema.mpc import MpcConfig
 

@@ -10,7 +10,7 @@ forecast), landing requested from the start, so J2 is on at every tick.  Each ti
 time includes waiting for a core, the CPU time does not).
 
 Objective gap: at every ``--gap-every``-th tick the tick's z problem (the only non-convex axis; x, y and ψ
-are solved exactly) is re-solved by :func:`companion.pipeline.mpc.solve_landing_reference` — a multi-start
+are solved exactly) is re-solved by :func:`companion.bench.landing_reference.solve_landing_reference` — a multi-start
 NLopt solve with tight tolerances and many more starts — and the gap is
 (J_controller − J_reference) / |J_reference|, both evaluated with :func:`landing_objective`, clipped at 0
 when the controller found the better point.  ``objective_gap`` is the mean over the re-solved ticks;
@@ -30,7 +30,8 @@ import time
 import numpy as np
 
 from companion.bench.landing_numeric import simulate_landing
-from companion.pipeline.mpc import LandingProblem, MpcNe, landing_objective, solve_landing_reference
+from companion.bench.landing_reference import solve_landing_reference
+from companion.pipeline.mpc import LandingProblem, MpcNe, landing_objective
 from companion.schema.mpc import MpcConfig
 
 

@@ -83,7 +83,7 @@ class MpcConfig:
     newton_max_iterations: int = 30
 
     # Output: predicted step whose velocity is the setpoint (1 = Δ ahead as in the paper, 5 = next 20 Hz tick,
-    # 20 = 0.2 s ≈ the vehicle's velocity time constant: measured best, see companion.pipeline.mpc),
+    # 20 = 0.2 s ≈ the vehicle's velocity time constant; see companion.pipeline.mpc.controller),
     # the control period (used to shift the warm start when solve() gets no time), and the output clip.
     setpoint_lookahead_steps: int = 20
     control_period_s: float = 0.05
