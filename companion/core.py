@@ -84,11 +84,13 @@ class ControllerSolution(Protocol):
 class Controller(Protocol):
     """The landing controller (:func:`companion.pipeline.mpc.make_controller`): one solve per MPC tick with the
     12-state of paper eq. 13 (NED), the typed reference, the deck tilt over the horizon from ``t_s`` (None when
-    no ready forecast or not landing), whether landing is requested, and the tick time ``t_s`` (s)."""
+    no ready forecast or not landing), whether landing is requested, the tick time ``t_s`` (s) and the time the
+    state was measured ``state_t_s`` (s).  ``reset`` forgets all history (warm start, setpoints sent, disturbance
+    estimate); the core calls it when a new landing attempt starts."""
 
     def reset(self) -> None: ...
     def solve(self, state: np.ndarray, reference: MpcReference, deck: DeckTilt | None, landing: bool,
-              t_s: float | None = None) -> ControllerSolution: ...
+              t_s: float | None = None, state_t_s: float | None = None) -> ControllerSolution: ...
 
 
 @dataclass(frozen=True)
@@ -136,6 +138,7 @@ class Core:
         self.mission = Mission(cfg.mission, cfg.safety, autostart=autostart or cfg.mission.autostart,
                                arm_allowed=cfg.autopilot.arm_in_daemon)
         self._solve_clock = clock_for_solve
+        self._controller_attempt: int | None = None
         self.last_pose: DeckPose | None = None
         self.observations = 0
         self.ticks = 0
@@ -265,7 +268,10 @@ class Core:
         t0 = self._solve_clock() if self._solve_clock else None
         try:
             landing = bool(decision.landing and deck is not None)
-            sol = self.controller.solve(state, reference, deck, landing, t_s=t_s)
+            if decision.attempt != self._controller_attempt:
+                self.controller.reset()  # a new attempt: no warm start, setpoint history or disturbance carried over
+                self._controller_attempt = decision.attempt
+            sol = self.controller.solve(state, reference, deck, landing, t_s=t_s, state_t_s=vehicle.t_s)
             v = np.asarray(sol.velocity_ned_m_s, dtype=float)
             r = float(sol.yaw_rate_rad_s)
             if not (np.all(np.isfinite(v)) and math.isfinite(r)):

@@ -87,6 +87,7 @@ mpc:
   solver_probe_screen: 0.6
   j2_negligible_rel: 1.0e-05
   newton_max_iterations: 30
+  response_compensation: true
   setpoint_lookahead_steps: 20
   control_period_s: 0.05
   setpoint_horizontal_speed_max_m_s: 2.0
@@ -101,6 +102,11 @@ mpc:
   heading_response_gain: 0.96
   heading_response_time_constant_s: 0.3
   heading_response_dead_time_s: 0.12
+  disturbance_time_constant_s: 1.5
+  disturbance_xy_max_m_s: 1.5
+  disturbance_z_max_m_s: 0.8
+  disturbance_heading_max_rad_s: 0.3
+  disturbance_max_gap_s: 0.5
   standard_delay_min_s: 0.0
   standard_delay_max_s: 100.0
   standard_seed: 0

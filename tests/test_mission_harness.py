@@ -72,7 +72,8 @@ class PController:
     def reset(self) -> None:
         self.calls = 0
 
-    def solve(self, state, reference: MpcReference, deck: DeckTilt | None, landing: bool, t_s: float | None = None):
+    def solve(self, state, reference: MpcReference, deck: DeckTilt | None, landing: bool, t_s: float | None = None,
+              state_t_s: float | None = None):
         self.calls += 1
         pos, heading, deck_z = reference.position_ned_m, reference.heading_rad, reference.deck_z_ned_m
         p = state[[0, 3, 6]]

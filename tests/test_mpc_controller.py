@@ -336,9 +336,9 @@ def test_deck_tilt_from_a_short_forecast_holds_the_last_value():
 
 
 def test_make_controller_and_the_standard_baseline_delay():
-    assert isinstance(make_controller(CFG), MpcNe)
+    assert isinstance(make_controller(CFG).inner, MpcNe)
     cfg = dataclasses.replace(CFG, controller="standard", standard_seed=7)
-    ctrl = make_controller(cfg)
+    ctrl = make_controller(cfg).inner
     assert isinstance(ctrl, StandardMpc)
     expected = float(np.random.default_rng(7).uniform(0.0, 100.0))
     ref = MpcReference(np.array([0.0, 0.0, -3.0]), 0.0, 0.0)
@@ -475,7 +475,11 @@ def test_basin_guard_finds_the_landing_basin_where_the_dive_start_does_not():
         if 14.8 <= t_s <= 15.1 and ctrl.last_landing_problem is not None:
             problems.append(ctrl.last_landing_problem)
 
-    simulate_landing(CFG, 4, time_cap_s=15.15, on_tick=on_tick)
+    from companion.bench.landing_numeric import VehicleModel
+
+    # The paper's set-up: first-order vehicle (τ = 0.2 s), the MPC's own look-ahead setpoint.
+    simulate_landing(dataclasses.replace(CFG, response_compensation=False), 4, vehicle=VehicleModel("first-order"),
+                     time_cap_s=15.15, on_tick=on_tick)
     assert len(problems) >= 5
     for problem in problems:
         _, f_ref = solve_landing_reference(CFG, problem, random_starts=0)

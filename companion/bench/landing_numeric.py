@@ -41,7 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.pipeline.mpc import DeckTilt, MpcReference, make_controller
+from companion.pipeline.mpc import DeckTilt, MpcReference, ResponseCompensatedMpc, make_controller
+from companion.pipeline.vehicle_response import axis_responses
 from companion.schema.mpc import MpcConfig
 from sitl.sea import paper_harsh
 
@@ -74,26 +75,130 @@ def _deck_plane_z(sea, t: float, x: float, y: float, heave: bool) -> tuple[float
     return z, roll, pitch, zc
 
 
-def simulate_landing(cfg: MpcConfig, seed: int, heave: bool = False, vehicle: str = "first-order", tau_s: float = 0.2,
+@dataclass(frozen=True)
+class VehicleModel:
+    """How the simulated vehicle answers the controller's setpoint u (NED velocity, yaw rate), per axis.
+
+    ``kind``:
+
+    * ``"px4-like"``: PX4's offboard velocity response as the controller's response model (R1) of
+      :mod:`companion.pipeline.vehicle_response` scaled by the knobs — gain K·``gain_scale``, time constant
+      τ·``time_scale``, dead time θ + ``extra_dead_time_s`` — plus the velocity loop's slow integral creep
+      (ċ = (u(t − θ) − v)/``integral_time_s``, so the steady gain is 1 as in PX4's PID), a velocity-space
+      disturbance ``wind_ned_m_s`` (x, y, z; absorbed by that integral in the long run) with seeded gusts of
+      standard deviation ``gust_m_s`` (first-order, 2 s), and seeded white velocity-measurement noise
+      ``noise_m_s``.  τ v̇ + v = K u(t − θ) + c + w.
+    * ``"first-order"``: v̇ = (u − v)/``tau_s``, no dead time, no creep (the paper's numeric set-up).
+    * ``"ideal"``: flies the controller's own predicted trajectory exactly.
+    """
+
+    kind: str = "px4-like"
+    gain_scale: float = 1.0
+    time_scale: float = 1.0
+    extra_dead_time_s: float = 0.0
+    integral_time_s: float = 3.0
+    wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_m_s: float = 0.0
+    noise_m_s: float = 0.0
+    tau_s: float = 0.2
+
+
+class _Vehicle:
+    """The vehicle of one run: its true 12-state and the setpoints on their way to it."""
+
+    def __init__(self, cfg: MpcConfig, model: VehicleModel, state: np.ndarray, seed: int):
+        self.model = model
+        self.state = state.copy()
+        self.rng = np.random.default_rng(10_000 + seed)
+        if model.kind == "px4-like":
+            resp = axis_responses(cfg)
+            self.gain = [r.gain * model.gain_scale for r in resp]
+            self.tau = [r.time_constant_s * model.time_scale for r in resp]
+            self.dead = [r.dead_time_s + model.extra_dead_time_s for r in resp]
+            self.t_int = model.integral_time_s
+        else:
+            self.gain = [1.0] * 4
+            self.tau = [model.tau_s] * 4
+            self.dead = [0.0] * 4
+            self.t_int = 0.0
+        self.creep = np.zeros(4)
+        self.gust = np.zeros(3)
+        self.queue: list[tuple[float, np.ndarray]] = []  # (send time, setpoint (4,))
+
+    def send(self, t_s: float, u: np.ndarray) -> None:
+        self.queue.append((t_s, u.copy()))
+        keep = max(self.dead) + 1.0
+        while len(self.queue) > 2 and self.queue[1][0] < t_s - keep:
+            self.queue.pop(0)
+
+    def _applied(self, i: int, t_s: float) -> float:
+        u = 0.0
+        for ts, sp in self.queue:
+            if ts + self.dead[i] <= t_s + 1e-9:
+                u = float(sp[i])
+            else:
+                break
+        return u
+
+    def step(self, t_s: float, h_s: float) -> None:
+        """Advance the true state from t_s by h_s (inputs constant over the step)."""
+        m = self.model
+        if m.gust_m_s > 0.0:
+            a = math.exp(-h_s / 2.0)
+            self.gust = a * self.gust + m.gust_m_s * math.sqrt(1.0 - a * a) * self.rng.standard_normal(3)
+        s = self.state
+        for i in range(4):
+            u = self._applied(i, t_s)
+            w = self.gain[i] * u + self.creep[i]
+            if i < 3:
+                w += m.wind_ned_m_s[i] + self.gust[i]
+            p, v = s[_POS[i]], s[_VEL[i]]
+            tau = self.tau[i]
+            e = math.exp(-h_s / tau)
+            s[_POS[i]] = p + w * h_s + (v - w) * tau * (1.0 - e)
+            s[_VEL[i]] = w + (v - w) * e
+            s[_ACC[i]] = (w - s[_VEL[i]]) / tau
+            if self.t_int > 0.0:
+                self.creep[i] += h_s * (u - v) / self.t_int
+
+    def measured(self) -> np.ndarray:
+        x = self.state.copy()
+        if self.model.noise_m_s > 0.0:
+            x[list(_VEL)] += self.model.noise_m_s * self.rng.standard_normal(4)
+        return x
+
+
+_POS, _VEL, _ACC = (0, 3, 6, 9), (1, 4, 7, 10), (2, 5, 8, 11)
+
+
+def _controller(cfg: MpcConfig, controller_factory):
+    """``make_controller(cfg)``, or ``controller_factory(cfg)`` (an MPC-NE / baseline) with the same response
+    compensation around it."""
+    if controller_factory is None:
+        return make_controller(cfg)
+    return ResponseCompensatedMpc(cfg, controller_factory(cfg))
+
+
+def simulate_landing(cfg: MpcConfig, seed: int, heave: bool = False, vehicle: VehicleModel | None = None,
                      time_cap_s: float = 150.0, on_tick=None, controller_factory=None) -> RunResult:
     """One closed-loop landing on the harsh deck of ``seed`` (see the module docstring).
 
     ``on_tick(controller, state, reference, deck, t_s, solution)`` is called after each solve (benchmarks
     use it to time and to re-solve ticks); the controller is ``make_controller(cfg)`` with the standard
-    baseline's delay seeded by ``seed`` (or ``controller_factory(cfg)`` when given).
+    baseline's delay seeded by ``seed`` (or ``controller_factory(cfg)`` wrapped in the response compensation).
     """
+    vehicle = vehicle or VehicleModel()
     cfg = dataclasses.replace(cfg, standard_seed=int(seed))
-    ctrl = (controller_factory or make_controller)(cfg)
+    ctrl = _controller(cfg, controller_factory)
     sea = paper_harsh(seed)
     horizon = cfg.step_s * np.arange(cfg.prediction_steps + 1)
     state = np.zeros(12)
     _, _, _, zc0 = _deck_plane_z(sea, 0.0, 0.0, 0.0, heave)
     state[6] = zc0 - START_HEIGHT_M
+    veh = _Vehicle(cfg, vehicle, state, seed)
     t = 0.0
     ticks = 0
     n_sub = int(round(TICK_S / SUBSTEP_S))
-    decay = math.exp(-SUBSTEP_S / tau_s) if vehicle == "first-order" else 0.0
-    vel_idx, pos_idx, acc_idx = (1, 4, 7, 10), (0, 3, 6, 9), (2, 5, 8, 11)
     prev_gap = None
     sub_t = SUBSTEP_S * np.arange(1, n_sub + 1)
     need_deck = cfg.controller == "mpc_ne"
@@ -106,21 +211,20 @@ def simulate_landing(cfg: MpcConfig, seed: int, heave: bool = False, vehicle: st
         deck = DeckTilt(cfg.step_s, m.roll_rad, m.pitch_rad, True) if need_deck else None
         deck_z = float(m.heave_m[0]) if heave else 0.0
         ref = MpcReference(np.array([0.0, 0.0, deck_z - START_HEIGHT_M]), 0.0, deck_z)
-        sol = ctrl.solve(state, ref, deck, True, t_s=t)
+        measured = veh.measured()
+        sol = ctrl.solve(measured, ref, deck, True, t_s=t, state_t_s=t)
         ticks += 1
         if on_tick is not None:
-            on_tick(ctrl, state.copy(), ref, deck, t, sol)
+            on_tick(ctrl, measured, ref, deck, t, sol)
         v_sp = np.array([sol.velocity_ned_m_s[0], sol.velocity_ned_m_s[1], sol.velocity_ned_m_s[2], sol.yaw_rate_rad_s])
+        veh.send(t, v_sp)
         for k in range(n_sub):
-            if vehicle == "ideal":
-                new = sol.predicted_states[k + 1].copy()
+            state = veh.state.copy()
+            if vehicle.kind == "ideal":
+                veh.state = sol.predicted_states[k + 1].copy()
             else:
-                new = state.copy()
-                for i in range(4):
-                    v = state[vel_idx[i]]
-                    new[vel_idx[i]] = v_sp[i] + (v - v_sp[i]) * decay
-                    new[pos_idx[i]] = state[pos_idx[i]] + v_sp[i] * SUBSTEP_S + (v - v_sp[i]) * tau_s * (1.0 - decay)
-                    new[acc_idx[i]] = (v_sp[i] - new[vel_idx[i]]) / tau_s
+                veh.step(t, SUBSTEP_S)
+            new = veh.state
             t_new = t + SUBSTEP_S
             roll, pitch = float(ms.roll_rad[k + 1]), float(ms.pitch_rad[k + 1])
             zc = float(ms.heave_m[k + 1]) if heave else 0.0
@@ -139,18 +243,58 @@ def simulate_landing(cfg: MpcConfig, seed: int, heave: bool = False, vehicle: st
                 offset = math.hypot(new[0], new[3])
                 return RunResult(seed, t_td, tilt, sink, offset, ticks)
             prev_gap = gap
-            state = new
             t = t_new
         t = round(t, 9)
     return RunResult(seed, None, None, None, None, ticks)
 
 
+def simulate_hover(cfg: MpcConfig, seed: int, vehicle: VehicleModel | None = None, duration_s: float = 40.0,
+                   height_m: float = 3.0, start_offset_m: tuple[float, float, float] = (0.5, -0.3, 0.2),
+                   settle_s: float = 10.0) -> dict:
+    """Hold a fixed point ``height_m`` above the (calm, level) deck, starting ``start_offset_m`` away (NED)
+    at rest; no landing.  Returns the position error RMS (3-D and horizontal, m) over [settle_s, end], the
+    RMS of the horizontal error over the two halves of that window (a growing oscillation shows as
+    ``rms_late_m`` > ``rms_early_m``) and the peak horizontal error after settling."""
+    vehicle = vehicle or VehicleModel()
+    ctrl = make_controller(cfg)
+    ref_p = np.array([0.0, 0.0, -height_m])
+    ref = MpcReference(ref_p, 0.0, 0.0)
+    state = np.zeros(12)
+    state[[0, 3, 6]] = ref_p + np.asarray(start_offset_m)
+    veh = _Vehicle(cfg, vehicle, state, seed)
+    n_sub = int(round(TICK_S / SUBSTEP_S))
+    t = 0.0
+    errors = []
+    while t < duration_s:
+        measured = veh.measured()
+        sol = ctrl.solve(measured, ref, None, False, t_s=t, state_t_s=t)
+        veh.send(t, np.array([*sol.velocity_ned_m_s, sol.yaw_rate_rad_s]))
+        for _ in range(n_sub):
+            veh.step(t, SUBSTEP_S)
+            t = round(t + SUBSTEP_S, 9)
+        if t >= settle_s:
+            errors.append(veh.state[[0, 3, 6]] - ref_p)
+    e = np.array(errors)
+    h = np.hypot(e[:, 0], e[:, 1])
+    half = len(h) // 2
+    return {"rms_m": float(np.sqrt(np.mean(np.sum(e * e, axis=1)))), "rms_xy_m": float(np.sqrt(np.mean(h * h))),
+            "rms_early_m": float(np.sqrt(np.mean(h[:half] ** 2))), "rms_late_m": float(np.sqrt(np.mean(h[half:] ** 2))),
+            "peak_xy_m": float(np.max(h)), "disturbance": [float(x) for x in getattr(ctrl, "disturbance", np.zeros(4))]}
+
+
+def _stats(values: list[float]) -> dict:
+    a = np.array(values, dtype=float)
+    if not a.size:
+        return {"median": None, "p95": None, "max": None}
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(np.max(a))}
+
+
 def summarise(results: list[RunResult]) -> dict:
-    """Shares under 5/10/15/20° over all runs (timeouts count as misses), touchdown-time median/p90."""
+    """Shares under 5/10/15/20° over all runs (timeouts count as misses), touchdown-time median/p90, sink speed
+    relative to the deck and offset from the pad centre at touchdown (median, p95, max)."""
     n = len(results)
     tilts_deg = np.array([math.degrees(r.tilt_rad) for r in results if r.tilt_rad is not None])
     times = np.array([r.touchdown_s for r in results if r.touchdown_s is not None])
-    sinks = np.array([r.sink_m_s for r in results if r.sink_m_s is not None])
     under = {str(d): (float(np.sum(tilts_deg < d)) / n if n else None) for d in THRESHOLDS_DEG}
     return {
         "under_deg": under,
@@ -160,21 +304,21 @@ def summarise(results: list[RunResult]) -> dict:
         },
         "tilt_deg": {"median": float(np.median(tilts_deg)) if tilts_deg.size else None,
                      "p80": float(np.percentile(tilts_deg, 80)) if tilts_deg.size else None},
-        "sink_m_s": {"median": float(np.median(sinks)) if sinks.size else None,
-                     "max": float(np.max(sinks)) if sinks.size else None},
+        "sink_m_s": _stats([r.sink_m_s for r in results if r.sink_m_s is not None]),
+        "offset_m": _stats([r.offset_m for r in results if r.offset_m is not None]),
         "timeouts": int(n - times.size),
         "runs": n,
     }
 
 
 def _run_one(job: tuple) -> RunResult:
-    cfg, seed, heave, vehicle, tau_s, cap = job
-    return simulate_landing(cfg, seed, heave, vehicle, tau_s, cap)
+    cfg, seed, heave, vehicle, cap = job
+    return simulate_landing(cfg, seed, heave, vehicle, cap)
 
 
-def run_batch(cfg: MpcConfig, seeds: list[int], heave: bool, vehicle: str, tau_s: float, cap_s: float,
+def run_batch(cfg: MpcConfig, seeds: list[int], heave: bool, vehicle: VehicleModel, cap_s: float,
               jobs: int) -> list[RunResult]:
-    work = [(cfg, s, heave, vehicle, tau_s, cap_s) for s in seeds]
+    work = [(cfg, s, heave, vehicle, cap_s) for s in seeds]
     if jobs <= 1:
         return [_run_one(w) for w in work]
     with multiprocessing.get_context("fork").Pool(jobs) as pool:
@@ -209,15 +353,28 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--plot", metavar="PATH", help="write a touchdown-tilt histogram PNG (like the paper's Fig. 5)")
     parser.add_argument("--heave", action="store_true", help="move the deck up and down with the sea's heave")
-    parser.add_argument("--vehicle", choices=("first-order", "ideal"), default="first-order",
-                        help="vehicle velocity response (default first-order)")
+    parser.add_argument("--vehicle", choices=("px4-like", "first-order", "ideal"), default="px4-like",
+                        help="vehicle velocity response (default px4-like: the mpc.*_response_* model + creep)")
     parser.add_argument("--tau-s", type=float, default=0.2, help="first-order velocity time constant (default 0.2 s)")
+    parser.add_argument("--gain-scale", type=float, default=1.0, help="px4-like: response gain x this")
+    parser.add_argument("--time-scale", type=float, default=1.0, help="px4-like: response time constants x this")
+    parser.add_argument("--extra-dead-time-s", type=float, default=0.0, help="px4-like: dead time + this (s)")
+    parser.add_argument("--noise-m-s", type=float, default=0.02, help="px4-like: velocity measurement noise (m/s)")
+    parser.add_argument("--no-compensation", action="store_true",
+                        help="mpc.response_compensation off (plan from the measured state, look-ahead setpoint)")
     parser.add_argument("--lookahead-steps", type=int, default=None,
-                        help="override mpc.setpoint_lookahead_steps (1 = 0.01 s, 5 = 0.05 s)")
+                        help="override mpc.setpoint_lookahead_steps (used only with --no-compensation)")
     parser.add_argument("--time-cap-s", type=float, default=150.0, help="simulated time cap per run (default 150 s)")
     parser.add_argument("--controllers", default="mpc_ne,standard", help="comma-separated: mpc_ne, standard")
     parser.add_argument("--jobs", type=int, default=max(1, min(2, multiprocessing.cpu_count())),
                         help="worker processes (default: up to 2)")
+
+
+def vehicle_from_args(args: argparse.Namespace) -> VehicleModel:
+    if args.vehicle == "px4-like":
+        return VehicleModel("px4-like", args.gain_scale, args.time_scale, args.extra_dead_time_s,
+                            noise_m_s=args.noise_m_s)
+    return VehicleModel(args.vehicle, tau_s=args.tau_s)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -226,26 +383,32 @@ def main(args: argparse.Namespace) -> int:
         print(f"companion bench landing-numeric: --controllers must list mpc_ne and/or standard, got {args.controllers!r}",
               file=sys.stderr)
         return 2
-    if args.runs < 1 or args.tau_s <= 0 or args.time_cap_s <= 0 or args.jobs < 1:
-        print("companion bench landing-numeric: --runs, --tau-s, --time-cap-s and --jobs must be positive", file=sys.stderr)
+    if args.runs < 1 or args.tau_s <= 0 or args.time_cap_s <= 0 or args.jobs < 1 or args.gain_scale <= 0 \
+            or args.time_scale <= 0 or args.extra_dead_time_s < 0 or args.noise_m_s < 0:
+        print("companion bench landing-numeric: --runs, --tau-s, --time-cap-s, --jobs, --gain-scale and --time-scale "
+              "must be positive, --extra-dead-time-s and --noise-m-s non-negative", file=sys.stderr)
         return 2
     base = MpcConfig()
+    if args.no_compensation or args.vehicle == "ideal":
+        base = dataclasses.replace(base, response_compensation=False)
     if args.lookahead_steps is not None:
         base = dataclasses.replace(base, setpoint_lookahead_steps=args.lookahead_steps)
     problems = base.validate()
     if problems:
         print("companion bench landing-numeric: " + "; ".join(f"mpc.{k}: {m}" for k, m in problems), file=sys.stderr)
         return 2
+    vehicle = vehicle_from_args(args)
     seeds = list(range(args.seed, args.seed + args.runs))
     out: dict = {}
     tilts: dict[str, list[float]] = {}
     for name in names:
         cfg = dataclasses.replace(base, controller=name)
-        results = run_batch(cfg, seeds, args.heave, args.vehicle, args.tau_s, args.time_cap_s, args.jobs)
+        results = run_batch(cfg, seeds, args.heave, vehicle, args.time_cap_s, args.jobs)
         out[name] = summarise(results)
         tilts[name] = [math.degrees(r.tilt_rad) for r in results if r.tilt_rad is not None]
-    out["setup"] = {"runs": args.runs, "seed": args.seed, "heave": args.heave, "vehicle": args.vehicle,
-                    "tau_s": args.tau_s, "lookahead_steps": base.setpoint_lookahead_steps,
+    out["setup"] = {"runs": args.runs, "seed": args.seed, "heave": args.heave, "vehicle": dataclasses.asdict(vehicle),
+                    "response_compensation": base.response_compensation,
+                    "lookahead_steps": base.setpoint_lookahead_steps,
                     "time_cap_s": args.time_cap_s, "start_height_m": START_HEIGHT_M}
     if args.plot:
         _plot(args.plot, tilts)
@@ -253,17 +416,20 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(out))
         return 0
     s = out["setup"]
+    setpoint = "response-compensated" if base.response_compensation else f"{s['lookahead_steps']} step(s) ahead"
     print(f"numerical landing experiment: {s['runs']} runs, seeds {args.seed}..{args.seed + args.runs - 1}, harsh deck"
-          f"{' + heave' if args.heave else ''}, vehicle {s['vehicle']} (tau {s['tau_s']} s), setpoint "
-          f"{s['lookahead_steps']} step(s) ahead, cap {s['time_cap_s']:.0f} s")
+          f"{' + heave' if args.heave else ''}, vehicle {vehicle}, setpoint {setpoint}, cap {s['time_cap_s']:.0f} s")
+    fmt = lambda v, nd=1: "n/a" if v is None else f"{v:.{nd}f}"  # noqa: E731
     for name in names:
         r = out[name]
         u = r["under_deg"]
         tt = r["time_to_touchdown_s"]
-        fmt = lambda v: "n/a" if v is None else f"{v:.1f}"  # noqa: E731
         print(f"  {name:9s} under 5/10/15/20 deg: {u['5']:.3f} {u['10']:.3f} {u['15']:.3f} {u['20']:.3f}   "
               f"time to touchdown median {fmt(tt['median'])} s, p90 {fmt(tt['p90'])} s   timeouts {r['timeouts']}   "
-              f"tilt median {fmt(r['tilt_deg']['median'])} deg   sink median {r['sink_m_s']['median'] or 0:.2f} m/s")
+              f"tilt median {fmt(r['tilt_deg']['median'])} deg")
+        sk, of = r["sink_m_s"], r["offset_m"]
+        print(f"  {'':9s} sink vs deck median {fmt(sk['median'], 2)} p95 {fmt(sk['p95'], 2)} max {fmt(sk['max'], 2)} m/s   "
+              f"offset median {fmt(of['median'], 3)} p95 {fmt(of['p95'], 3)} max {fmt(of['max'], 3)} m")
     if args.plot:
         print(f"  histogram written to {args.plot}")
     return 0

@@ -82,9 +82,12 @@ class MpcConfig:
     j2_negligible_rel: float = 1.0e-5
     newton_max_iterations: int = 30
 
-    # Output: predicted step whose velocity is the setpoint (1 = Δ ahead as in the paper, 5 = next 20 Hz tick,
-    # 20 = 0.2 s ≈ the vehicle's velocity time constant; see companion.pipeline.mpc.controller),
-    # the control period (used to shift the warm start when solve() gets no time), and the output clip.
+    # Output: with response_compensation (companion.pipeline.vehicle_response) the MPC plans from the state
+    # predicted one dead time ahead and the setpoint inverts the vehicle's lag over one control period (the
+    # instant follows from the response model below); without it (the paper's §III scheme) the setpoint is the
+    # predicted velocity setpoint_lookahead_steps steps ahead (1 = Δ ahead as in the paper).  Then the control
+    # period (the setpoint hold; also shifts the warm start when solve() gets no time) and the output clip.
+    response_compensation: bool = True
     setpoint_lookahead_steps: int = 20
     control_period_s: float = 0.05
     setpoint_horizontal_speed_max_m_s: float = 2.0
@@ -103,6 +106,15 @@ class MpcConfig:
     heading_response_gain: float = 0.96
     heading_response_time_constant_s: float = 0.3
     heading_response_dead_time_s: float = 0.12
+
+    # Disturbance observer on the residual of that response model (offset-free hold): first-order time
+    # constant of the estimate, its bounds per axis (anti-windup) and the longest interval between two
+    # measurements it learns from (a longer gap restarts it).
+    disturbance_time_constant_s: float = 1.5
+    disturbance_xy_max_m_s: float = 1.5
+    disturbance_z_max_m_s: float = 0.8
+    disturbance_heading_max_rad_s: float = 0.3
+    disturbance_max_gap_s: float = 0.5
 
     # "Standard MPC" baseline (paper §IV): J2 off, descends after a uniform random delay (seeded).
     standard_delay_min_s: float = 0.0
@@ -124,7 +136,8 @@ class MpcConfig:
             "landing_horizontal_speed_max_m_s", "solver_ftol_rel", "control_period_s",
             "setpoint_horizontal_speed_max_m_s", "setpoint_vertical_speed_max_m_s", "setpoint_yaw_rate_max_rad_s",
             "xy_input_rate_weight", "z_input_rate_weight", "heading_input_rate_weight",
-            "xy_response_gain", "z_response_gain", "heading_response_gain",
+            "xy_response_gain", "z_response_gain", "heading_response_gain", "disturbance_time_constant_s",
+            "disturbance_max_gap_s",
         )
         problems += [(k, "must be > 0") for k in positive if getattr(self, k) <= 0]
         non_negative = (
@@ -134,7 +147,8 @@ class MpcConfig:
             "soft_acceleration_weight", "landing_reference_below_deck_m", "hold_height_margin_m",
             "standard_delay_min_s", "xy_response_time_constant_s", "xy_response_dead_time_s",
             "z_response_time_constant_s", "z_response_dead_time_s", "heading_response_time_constant_s",
-            "heading_response_dead_time_s",
+            "heading_response_dead_time_s", "disturbance_xy_max_m_s", "disturbance_z_max_m_s",
+            "disturbance_heading_max_rad_s",
         )
         problems += [(k, "must be >= 0") for k in non_negative if getattr(self, k) < 0]
         if self.landing_gate_hysteresis < 1:

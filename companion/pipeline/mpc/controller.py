@@ -48,6 +48,18 @@ from companion.pipeline.uav_model import lifted_axis
 from companion.schema.mpc import MpcConfig
 
 
+def clip_setpoint(cfg: MpcConfig, vel: np.ndarray, yaw_rate: float) -> tuple[np.ndarray, float]:
+    """Clip a setpoint (NED velocity (3,) m/s, modified in place; yaw rate rad/s) to the output limits: the
+    horizontal velocity is scaled (direction kept), the vertical one and the yaw rate are clipped."""
+    hmax = cfg.setpoint_horizontal_speed_max_m_s
+    hs = math.hypot(vel[0], vel[1])
+    if hs > hmax:
+        vel[:2] *= hmax / hs
+    vel[2] = min(max(vel[2], -cfg.setpoint_vertical_speed_max_m_s), cfg.setpoint_vertical_speed_max_m_s)
+    ymax = cfg.setpoint_yaw_rate_max_rad_s
+    return vel, min(max(yaw_rate, -ymax), ymax)
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -302,14 +314,7 @@ class MpcNe:
                            None, True, mode is LandingMode.J2)
 
     def _clip(self, vel: np.ndarray, yaw_rate: float) -> tuple[np.ndarray, float]:
-        cfg = self.cfg
-        hmax = cfg.setpoint_horizontal_speed_max_m_s
-        hs = math.hypot(vel[0], vel[1])
-        if hs > hmax:
-            vel[:2] *= hmax / hs
-        vel[2] = min(max(vel[2], -cfg.setpoint_vertical_speed_max_m_s), cfg.setpoint_vertical_speed_max_m_s)
-        ymax = cfg.setpoint_yaw_rate_max_rad_s
-        return vel, min(max(yaw_rate, -ymax), ymax)
+        return clip_setpoint(self.cfg, vel, yaw_rate)
 
     def _fallback(self, x0: np.ndarray, reason: str) -> MpcSolution:
         cfg = self.cfg

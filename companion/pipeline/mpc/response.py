@@ -1,0 +1,99 @@
+"""The landing controller flying through the vehicle's response (:mod:`companion.pipeline.vehicle_response`).
+
+:class:`ResponseCompensatedMpc` wraps MPC-NE or the standard baseline: per tick it updates the disturbance
+estimate with the measured state, predicts the state each axis will have when this tick's setpoint reaches it
+(t_s + θ, with the setpoints already sent), lets the MPC plan from there (the deck-tilt forecast shifted by the
+z axis' dead time, so J2 sees the tilt at the plan's instants) and turns the plan into the setpoint with the
+lag inversion (R2), which also cancels the estimated disturbance.  With ``mpc.response_compensation`` false it
+passes the measured state through and sends the MPC's own setpoint (the predicted velocity
+``setpoint_lookahead_steps`` ahead), the behaviour of paper §III.
+
+Frames and units: PX4 local NED, metres, seconds, radians.  Times are arguments (no clock).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from companion.pipeline.mpc.controller import MpcNe, clip_setpoint
+from companion.pipeline.mpc.standard import StandardMpc
+from companion.pipeline.mpc.types import DeckTilt, MpcReference, MpcSolution
+from companion.pipeline.vehicle_response import ResponseCompensator
+from companion.schema.mpc import MpcConfig
+
+
+class ResponseCompensatedMpc:
+    """The controller of the daemon: ``inner`` (MPC-NE or the standard baseline) + the response compensation."""
+
+    def __init__(self, cfg: MpcConfig, inner: MpcNe | StandardMpc):
+        self.cfg = cfg
+        self.inner = inner
+        self.name = inner.name
+        self.compensator = ResponseCompensator(cfg)
+        self._last_t: float | None = None
+        self.last_predicted_state: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the MPC's warm start and gate, the setpoints sent and the disturbance estimate."""
+        self.inner.reset()
+        self.compensator.reset()
+        self._last_t = None
+        self.last_predicted_state = None
+
+    @property
+    def last_landing_problem(self):
+        """The inner MPC-NE's z landing problem of the last tick (None for the baseline or when J2 was off)."""
+        return getattr(self.inner, "last_landing_problem", None)
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """The current disturbance estimate d (4,) [x, y, z m/s, ψ rad/s] in setpoint units (R1)."""
+        return self.compensator.disturbance.copy()
+
+    def _shift_deck(self, deck: DeckTilt | None, shift_s: float) -> DeckTilt | None:
+        if deck is None or shift_s <= 0.0:
+            return deck
+        try:
+            n = np.asarray(deck.roll_rad).size
+            times = shift_s + deck.step_s * np.arange(n)
+            roll, pitch = deck.sample(times)
+        except (TypeError, ValueError):
+            return deck
+        return DeckTilt(deck.step_s, roll, pitch, deck.ready)
+
+    def solve(self, state: np.ndarray, reference: MpcReference, deck: DeckTilt | None, landing: bool,
+              t_s: float | None = None, state_t_s: float | None = None) -> MpcSolution:
+        """One tick at ``t_s`` (s) with the 12-state of paper eq. 13 measured at ``state_t_s`` (default t_s)."""
+        cfg = self.cfg
+        if not cfg.response_compensation:
+            return self.inner.solve(state, reference, deck, landing, t_s=t_s)
+        if t_s is None or not math.isfinite(float(t_s)):
+            t_s = (self._last_t + cfg.control_period_s) if self._last_t is not None else 0.0
+        t_s = float(t_s)
+        if self._last_t is not None and not (0.0 < t_s - self._last_t <= cfg.disturbance_max_gap_s):
+            # Setpoints were sent in between that we do not know (another mode flew), or time went back.
+            self.compensator.reset()
+        self._last_t = t_s
+        t_meas = t_s if state_t_s is None or not math.isfinite(float(state_t_s)) else min(float(state_t_s), t_s)
+        self.compensator.observe(state, t_meas)
+        try:
+            x_pred = self.compensator.predict(state, t_meas, t_s)
+        except (TypeError, ValueError):
+            x_pred = np.full(12, np.nan)  # malformed state: the MPC returns its fallback with the reason
+        self.last_predicted_state = x_pred
+        sol = self.inner.solve(x_pred, reference, self._shift_deck(deck, cfg.z_response_dead_time_s), landing,
+                               t_s=t_s)
+        if not sol.ok:
+            self.compensator.record(t_s, sol.velocity_ned_m_s, sol.yaw_rate_rad_s)
+            return sol
+        vel, yaw_rate = self.compensator.setpoint(sol.predicted_states)
+        vel, yaw_rate = clip_setpoint(cfg, vel, yaw_rate)
+        if not (np.all(np.isfinite(vel)) and math.isfinite(yaw_rate)):
+            self.compensator.reset()
+            return dataclasses.replace(sol, velocity_ned_m_s=np.zeros(3), yaw_rate_rad_s=0.0, ok=False,
+                                       status="fallback", fallback_reason="non-finite response inversion")
+        self.compensator.record(t_s, vel, yaw_rate)
+        return dataclasses.replace(sol, velocity_ned_m_s=vel, yaw_rate_rad_s=yaw_rate)
