@@ -15,6 +15,7 @@ COMMANDS: dict[str, str] = {
     "sea": "write a deck-motion log (camera-like observations) from the sea generator",
     "run": "run the simulated vehicle, sea and camera in real time",
     "bench": "measure real-time CPU share (camera on) and lockstep speed-up (camera off)",
+    "replay-px4": "replay a PX4 SITL recording's velocity/yaw-rate setpoints through the stub and compare responses",
 }
 
 
