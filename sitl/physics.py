@@ -1,14 +1,27 @@
-"""Airframe physics of the SITL stub: rigid-body translation, first-order attitude and thrust, drag, wind, battery,
-and a PX4-like velocity controller.
+"""Airframe physics of the SITL stub and the vehicle as PX4 flies it: PX4's multicopter velocity loop, attitude
+and rate loops on PX4's SIH quadrotor (drag, wind, battery).
 
 Frames and units: world = PX4 local NED (m, m/s), body = FRD, ZYX Euler angles (roll φ, pitch θ, yaw ψ, rad).
-Translation (specific forces, m/s²):
+Translation (specific forces, m/s², SIH's equations of motion with its linear drag, plus an optional quadratic term):
     a = g e_z − T z_b(φ, θ, ψ) − c_lin v_air − c_quad |v_air| v_air,   v_air = v − w,
 with z_b = (cψ sθ cφ + sψ sφ, sψ sθ cφ − cψ sφ, cθ cφ) the body z axis in the world and T the specific thrust.
-Attitude: φ, θ follow their setpoints as first-order lags (time constant ``attitude_tau_s``, rate-limited);
-yaw rate follows its setpoint with ``yaw_tau_s``; T follows its command with ``thrust_tau_s`` (motor lag).
-The velocity controller mirrors PX4's multicopter velocity loop (PID on velocity → acceleration setpoint →
-thrust vector with vertical priority and a tilt limit, MPC_*_VEL_*_ACC gains).
+
+Velocity loop (:class:`VelocityController`, PX4 mc_pos_control PositionControl with a NaN position setpoint, i.e.
+offboard velocity control — no smoothing or jerk limit sits between the MAVLink setpoint and this loop):
+    a_sp = K_P (v_sp − v) + ∫K_I (v_sp − v) dt − K_D v̇_f + a_ff     (v̇_f: v̇ low-passed at MPC_VELD_LP)
+    body z from (−a_sp,x, −a_sp,y, g) tilted at most MPC_TILTMAX_AIR; collective thrust (fraction of full) =
+    (a_sp,z h/g − h)/cos(tilt) with h the hover thrust (PX4's hover-thrust estimate, converged to the truth);
+    thrust limits MPC_THR_MIN/MAX, vertical priority keeping MPC_THR_XY_MARG horizontally, vertical anti-windup
+    (integration stops while saturated), horizontal tracking anti-windup (error − 2/K_P · (a_sp − a_limited)),
+    vertical integral bounded by g.
+Attitude (:class:`Airframe`, PX4 mc_att_control + mc_rate_control on SIH's rigid body): rate setpoint
+ω_sp = MC_ROLL_P (φ_sp − φ) (pitch alike) limited to MC_ROLLRATE_MAX; the closed rate loop as a first-order lag
+(``rate_tau_s``); the yaw rate follows its setpoint (offboard yaw rate is a feed-forward, the yaw setpoint tracks
+the current heading) through ``yaw_rate_tau_s``; T follows its command with the motor lag SIH_T_TAU.
+Angular rates are Euler-angle rates (the small-tilt approximation of the body rates).
+
+Mismatch knobs (VehicleConfig.response_gain_scale, response_time_scale, extra_dead_time_s) act on the setpoints
+the vehicle receives and on the loop's time scale: see :class:`VelocityController`.
 
 Pure Python floats on purpose: one step costs a few microseconds, which keeps the lockstep world ≫ 20× real time.
 This module is part of the SITL stub: it must never import ``companion``.
@@ -17,6 +30,7 @@ This module is part of the SITL stub: it must never import ``companion``.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,9 +153,8 @@ class AttitudeThrustCommand:
 
 
 class Airframe:
-    """Rigid-body multirotor state (world NED) integrated with semi-implicit Euler (see the module docstring)."""
-
-    ROLL_PITCH_RATE_MAX_RAD_S = math.radians(220.0)
+    """Rigid-body multirotor state (world NED) with PX4's attitude and rate loops, integrated with semi-implicit
+    Euler (see the module docstring).  ``response_time_scale`` stretches the attitude, rate and motor dynamics."""
 
     def __init__(self, cfg: VehicleConfig, position_ned_m=(0.0, 0.0, 0.0), yaw_rad: float = 0.0):
         self.cfg = cfg
@@ -156,6 +169,12 @@ class Airframe:
         self.yaw_rate = 0.0
         self.thrust = 0.0      # specific thrust, m/s²
         self.thrust_max = cfg.thrust_to_weight * G_M_S2
+        s = cfg.response_time_scale
+        self._k_att = cfg.attitude_p_1_s / s
+        self._rate_max = math.radians(cfg.rate_max_deg_s)
+        self._tau_rate = cfg.rate_tau_s * s
+        self._tau_yaw = cfg.yaw_rate_tau_s * s
+        self._tau_thrust = cfg.thrust_tau_s * s
 
     @property
     def hover_thrust_ratio(self) -> float:
@@ -172,21 +191,23 @@ class Airframe:
 
     def step(self, dt_s: float, cmd: AttitudeThrustCommand, wind_ned) -> None:
         c = self.cfg
-        k_att = min(1.0, dt_s / c.attitude_tau_s)
-        rmax = self.ROLL_PITCH_RATE_MAX_RAD_S * dt_s
-        dr = max(-rmax, min(rmax, (cmd.roll_rad - self.roll) * k_att))
-        dp = max(-rmax, min(rmax, (cmd.pitch_rad - self.pitch) * k_att))
-        self.roll += dr
-        self.pitch += dp
-        self.roll_rate, self.pitch_rate = dr / dt_s, dp / dt_s
-        self.yaw_rate += (cmd.yaw_rate_rad_s - self.yaw_rate) * min(1.0, dt_s / c.yaw_tau_s)
+        rmax, k_att = self._rate_max, self._k_att
+        k_rate = min(1.0, dt_s / self._tau_rate)
+        p_sp = max(-rmax, min(rmax, k_att * (cmd.roll_rad - self.roll)))
+        q_sp = max(-rmax, min(rmax, k_att * (cmd.pitch_rad - self.pitch)))
+        self.roll_rate += (p_sp - self.roll_rate) * k_rate
+        self.pitch_rate += (q_sp - self.pitch_rate) * k_rate
+        self.roll += self.roll_rate * dt_s
+        self.pitch += self.pitch_rate * dt_s
+        self.yaw_rate += (cmd.yaw_rate_rad_s - self.yaw_rate) * min(1.0, dt_s / self._tau_yaw)
         self.yaw = wrap_pi(self.yaw + self.yaw_rate * dt_s)
         t_cmd = max(0.0, min(self.thrust_max, cmd.thrust_m_s2))
-        self.thrust += (t_cmd - self.thrust) * min(1.0, dt_s / c.thrust_tau_s)
+        self.thrust += (t_cmd - self.thrust) * min(1.0, dt_s / self._tau_thrust)
         zb = body_z_axis(self.roll, self.pitch, self.yaw)
         va = (self.vel[0] - wind_ned[0], self.vel[1] - wind_ned[1], self.vel[2] - wind_ned[2])
-        sa = math.sqrt(va[0] ** 2 + va[1] ** 2 + va[2] ** 2)
-        kd = c.drag_lin_1_s + c.drag_quad_1_m * sa
+        kd = c.drag_lin_1_s
+        if c.drag_quad_1_m:
+            kd += c.drag_quad_1_m * math.sqrt(va[0] ** 2 + va[1] ** 2 + va[2] ** 2)
         acc = [-self.thrust * zb[i] - kd * va[i] for i in range(3)]
         acc[2] += G_M_S2
         self.acc = acc
@@ -196,48 +217,110 @@ class Airframe:
 
 
 class VelocityController:
-    """PX4-like velocity loop: velocity setpoint (world NED, m/s) + yaw-rate setpoint → attitude/thrust command.
+    """PX4's multicopter velocity loop (offboard velocity + yaw-rate setpoints): velocity setpoint (world NED, m/s)
+    + yaw-rate setpoint (rad/s) → attitude setpoint + specific thrust (see the module docstring for the equations;
+    gains and limits from :class:`sitl.scenario.VehicleConfig`, PX4 names there).
 
-    acc_sp = K_P (v_sp − v) + K_I ∫(v_sp − v) dt − K_D a, horizontal gains MPC_XY_VEL_{P,I,D}_ACC = 1.8/0.4/0.2,
-    vertical MPC_Z_VEL_{P,I,D}_ACC = 4.0/2.0/0.0; thrust vector F = g e_z − acc_sp … expressed as the specific
-    thrust the body must produce: T z_b = g e_z − acc_sp, vertical priority, horizontal part limited so the tilt
-    stays ≤ tilt_max; integrators frozen while saturated (anti-windup).  Yaw rate passes through (clipped).
+    Setpoint path: a received setpoint is multiplied by ``response_gain_scale`` and delayed by
+    ``setpoint_latency_s + extra_dead_time_s`` (a transport delay on the controller's own clock) before it reaches
+    the PID.  ``response_time_scale`` = s time-scales the closed loop: K_P/s, K_I/s², the derivative filter's
+    cut-off /s, the latency ×s (and the airframe's lags, see :class:`Airframe`); since the drag is physical, the
+    controller adds c_lin (1 − 1/s) v so that the still-air dynamics (1 + K_D) v̇ = K_P e + K_I ∫e − c_lin v become
+    exactly those of y(t/s).
     """
 
     def __init__(self, cfg: VehicleConfig, tilt_max_rad: float | None = None):
         self.cfg = cfg
         self.tilt_max = tilt_max_rad if tilt_max_rad is not None else math.radians(cfg.tilt_max_deg)
-        self.kp = (1.8, 1.8, 4.0)
-        self.ki = (0.4, 0.4, 2.0)
-        self.kd = (0.2, 0.2, 0.0)
+        s = cfg.response_time_scale
+        self.kp = (cfg.vel_xy_p_acc_1_s / s, cfg.vel_xy_p_acc_1_s / s, cfg.vel_z_p_acc_1_s / s)
+        self.ki = (cfg.vel_xy_i_acc_1_s2 / s ** 2, cfg.vel_xy_i_acc_1_s2 / s ** 2, cfg.vel_z_i_acc_1_s2 / s ** 2)
+        self.kd = (cfg.vel_xy_d_acc, cfg.vel_xy_d_acc, cfg.vel_z_d_acc)
+        self._drag_comp = cfg.drag_lin_1_s * (1.0 - 1.0 / s)
+        self._deriv_tau_s = s / (2.0 * math.pi * cfg.vel_deriv_lp_hz)
         self.thrust_max = cfg.thrust_to_weight * G_M_S2
+        self.hover = G_M_S2 / self.thrust_max                 # hover thrust (fraction of full)
+        self.delay_s = cfg.setpoint_latency_s * s + cfg.extra_dead_time_s
+        self.gain = cfg.response_gain_scale
         self.reset()
 
     def reset(self) -> None:
-        self.integ = [0.0, 0.0, 0.0]
+        self.integ = [0.0, 0.0, 0.0]                          # velocity-loop integral, m/s²
+        self._v_prev = None
+        self._vdot = [0.0, 0.0, 0.0]
+        self._clock_s = 0.0
+        self._queue: deque = deque()
+
+    def _delayed(self, v_sp, yaw_rate_sp: float):
+        """The setpoint as the PID sees it: scaled by the gain knob, ``delay_s`` old (the oldest one at first)."""
+        g = self.gain
+        sp = (v_sp[0] * g, v_sp[1] * g, v_sp[2] * g, yaw_rate_sp * g)
+        if self.delay_s <= 0.0:
+            return sp
+        q = self._queue
+        q.append((self._clock_s, sp))
+        due = self._clock_s - self.delay_s
+        while len(q) > 1 and q[1][0] <= due + 1e-12:
+            q.popleft()
+        return q[0][1]
 
     def update(self, dt_s: float, v_sp, v, a, yaw_rad: float, yaw_rate_sp: float,
                acc_ff=(0.0, 0.0, 0.0)) -> AttitudeThrustCommand:
-        err = [v_sp[i] - v[i] for i in range(3)]
-        acc = [self.kp[i] * err[i] + self.ki[i] * self.integ[i] - self.kd[i] * a[i] + acc_ff[i] for i in range(3)]
-        # Specific thrust vector that the rotors must produce (pointing up = −z): f = acc − g e_z.
-        fx, fy, fz = acc[0], acc[1], acc[2] - G_M_S2
-        up = max(0.1 * G_M_S2, min(self.thrust_max * math.cos(self.tilt_max), -fz))  # vertical priority
-        lim_h = up * math.tan(self.tilt_max)
-        lim_h = min(lim_h, math.sqrt(max(0.0, self.thrust_max ** 2 - up ** 2)))
-        h = math.hypot(fx, fy)
-        sat_h = h > lim_h
-        if sat_h:
-            fx, fy = fx * lim_h / h, fy * lim_h / h
-        sat_z = (-fz) != up
-        for i, sat in ((0, sat_h), (1, sat_h), (2, sat_z)):
-            if not sat or err[i] * self.integ[i] < 0:
-                self.integ[i] = max(-5.0, min(5.0, self.integ[i] + err[i] * dt_s))
-        thrust = math.sqrt(fx * fx + fy * fy + up * up)
+        """One control step of ``dt_s``: v_sp, v (world NED, m/s), a (unused: PX4 differentiates its velocity
+        estimate), yaw (rad), yaw-rate setpoint (rad/s), acceleration feed-forward (m/s²)."""
+        self._clock_s += dt_s
+        vx_sp, vy_sp, vz_sp, r_sp = self._delayed(v_sp, yaw_rate_sp)
+        vp = self._v_prev
+        kf = dt_s / (self._deriv_tau_s + dt_s)
+        if vp is not None:
+            vd = self._vdot
+            for i in range(3):
+                vd[i] += ((v[i] - vp[i]) / dt_s - vd[i]) * kf
+        self._v_prev = (v[0], v[1], v[2])
+        kp, ki, kd, integ, vd = self.kp, self.ki, self.kd, self.integ, self._vdot
+        err = [vx_sp - v[0], vy_sp - v[1], vz_sp - v[2]]
+        dc = self._drag_comp
+        acc = [kp[i] * err[i] + integ[i] - kd[i] * vd[i] + acc_ff[i] + dc * v[i] for i in range(3)]
+        g, h = G_M_S2, self.hover
+        # Attitude from the horizontal acceleration assuming 1 g vertically, tilt-limited (PX4 limitTilt).
+        bx, by, bz = -acc[0], -acc[1], g
+        n = math.sqrt(bx * bx + by * by + bz * bz)
+        bx, by, bz = bx / n, by / n, bz / n
+        tilt_max = self.tilt_max
+        if bz < math.cos(tilt_max):
+            hn = math.hypot(bx, by)
+            st, ct = math.sin(tilt_max), math.cos(tilt_max)
+            bx, by, bz = bx / hn * st, by / hn * st, ct
+        cfg = self.cfg
+        thr_min, thr_max = cfg.thr_min_frac, cfg.thr_max_frac
+        # Collective thrust (fraction, NED: negative = up) projected on the planned body z, at least MPC_THR_MIN.
+        coll = min((acc[2] * h / g - h) / bz, -thr_min)
+        tx, ty, tz = bx * coll, by * coll, bz * coll
+        if (tz >= -thr_min and err[2] >= 0.0) or (tz <= -thr_max and err[2] <= 0.0):
+            err[2] = 0.0                                      # vertical anti-windup
+        # Vertical priority, keeping a horizontal margin.
+        txy = math.hypot(tx, ty)
+        alloc_h = min(txy, cfg.thr_xy_margin_frac)
+        tz = max(tz, -math.sqrt(max(0.0, thr_max * thr_max - alloc_h * alloc_h)))
+        txy_max = math.sqrt(max(0.0, thr_max * thr_max - tz * tz))
+        if txy > txy_max:
+            tx, ty = tx / txy * txy_max, ty / txy * txy_max
+        # Horizontal tracking anti-windup: the integral unwinds what saturation cut off.
+        arw = 2.0 / kp[0]
+        err[0] -= arw * (acc[0] - tx * g / h)
+        err[1] -= arw * (acc[1] - ty * g / h)
+        for i in range(3):
+            integ[i] += err[i] * ki[i] * dt_s
+        integ[2] = max(-g, min(g, integ[2]))
+        # Specific thrust vector the rotors produce (m/s², NED) → attitude setpoint at the current heading.
+        tm = self.thrust_max
+        fx, fy, fz = tx * tm, ty * tm, tz * tm
+        thrust = math.sqrt(fx * fx + fy * fy + fz * fz)
+        up = -fz
         cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
         fxh = cy * fx + sy * fy
         fyh = -sy * fx + cy * fy
         # Body z axis = −f/|f|, in the heading frame (sθcφ, −sφ, cθcφ)  ⇒  φ = asin(f_yh/|f|), θ = atan2(−f_xh, up).
         roll = math.asin(max(-1.0, min(1.0, fyh / thrust)))
         pitch = math.atan2(-fxh, up)
-        return AttitudeThrustCommand(roll, pitch, max(-3.0, min(3.0, yaw_rate_sp)), thrust)
+        return AttitudeThrustCommand(roll, pitch, max(-3.5, min(3.5, r_sp)), thrust)

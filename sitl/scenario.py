@@ -84,20 +84,49 @@ class WindConfig:
 
 @dataclass(frozen=True)
 class VehicleConfig:
-    """Airframe (a ~1.5 kg quadrotor).  Thrust-to-weight ``thrust_to_weight``; attitude first-order time constant
-    ``attitude_tau_s``; motor (thrust) time constant ``thrust_tau_s``; yaw-rate time constant ``yaw_tau_s``;
-    drag a = −c_lin·v_air − c_quad·|v_air|·v_air; battery ``battery_capacity_mah`` drawing ``hover_current_a``
-    at hover (∝ thrust^1.5); landing gear: 4 feet at (±gear_half_span_m, ±gear_half_span_m, gear_height_m)
-    in body FRD."""
+    """The vehicle as PX4 flies it: PX4's multicopter velocity/attitude control with its default parameters on
+    PX4's SIH quadrotor airframe (sitl.physics implements the structure; PX4 parameter names in the comments).
 
-    mass_kg: float = 1.5
-    thrust_to_weight: float = 2.0
-    tilt_max_deg: float = 35.0
-    attitude_tau_s: float = 0.12
-    thrust_tau_s: float = 0.04
-    yaw_tau_s: float = 0.15
-    drag_lin_1_s: float = 0.10
-    drag_quad_1_m: float = 0.025
+    Airframe (SIH defaults): 1 kg, four rotors of 5 N (``thrust_to_weight`` = 4·SIH_T_MAX / (SIH_MASS·g)), motor
+    lag ``thrust_tau_s``, drag a = −c_lin·v_air − c_quad·|v_air|·v_air (SIH: linear SIH_KDV/SIH_MASS, no quadratic
+    term).  Attitude: P on the angle error to a rate setpoint (``attitude_p_1_s``, limited to ``rate_max_deg_s``),
+    the closed body-rate loop as a first-order lag ``rate_tau_s`` (yaw: ``yaw_rate_tau_s``).  Velocity loop: PID on
+    the velocity error to an acceleration (``vel_*``), tilt limit ``tilt_max_deg``, thrust limits, vertical priority,
+    anti-windup; setpoints reach it ``setpoint_latency_s`` after reception.
+
+    Mismatch knobs (a vehicle that differs from the nominal one; all 1.0 / 0.0 = nominal): ``response_gain_scale``
+    multiplies every velocity and yaw-rate setpoint the vehicle receives; ``response_time_scale`` > 1 makes the
+    velocity (and yaw-rate) response that many times slower (the whole loop is time-scaled: gains, lags, filter and
+    latency; in still air the drag's share is kept, so the closed-loop step response is y(t/scale));
+    ``extra_dead_time_s`` is an additional transport delay of the received setpoints.
+
+    Battery ``battery_capacity_mah`` drawing ``hover_current_a`` at hover (∝ thrust^1.5); landing gear: 4 feet at
+    (±gear_half_span_m, ±gear_half_span_m, gear_height_m) in body FRD."""
+
+    mass_kg: float = 1.0                  # SIH_MASS
+    thrust_to_weight: float = 2.0394      # 4 · SIH_T_MAX (5 N) / (SIH_MASS · g)
+    thrust_tau_s: float = 0.05            # SIH_T_TAU
+    drag_lin_1_s: float = 1.0             # SIH_KDV (1 N/(m/s)) / SIH_MASS, all three axes
+    drag_quad_1_m: float = 0.0            # SIH has no quadratic drag
+    tilt_max_deg: float = 45.0            # MPC_TILTMAX_AIR
+    vel_xy_p_acc_1_s: float = 1.8         # MPC_XY_VEL_P_ACC
+    vel_xy_i_acc_1_s2: float = 0.4        # MPC_XY_VEL_I_ACC
+    vel_xy_d_acc: float = 0.2             # MPC_XY_VEL_D_ACC (s · 1/s: acceleration per acceleration)
+    vel_z_p_acc_1_s: float = 4.0          # MPC_Z_VEL_P_ACC
+    vel_z_i_acc_1_s2: float = 2.0         # MPC_Z_VEL_I_ACC
+    vel_z_d_acc: float = 0.0              # MPC_Z_VEL_D_ACC
+    vel_deriv_lp_hz: float = 5.0          # MPC_VELD_LP: low-pass of the velocity derivative for the D term
+    thr_min_frac: float = 0.12            # MPC_THR_MIN (fraction of full thrust)
+    thr_max_frac: float = 1.0             # MPC_THR_MAX
+    thr_xy_margin_frac: float = 0.3       # MPC_THR_XY_MARG: horizontal thrust kept under vertical priority
+    attitude_p_1_s: float = 6.5           # MC_ROLL_P = MC_PITCH_P
+    rate_max_deg_s: float = 220.0         # MC_ROLLRATE_MAX = MC_PITCHRATE_MAX
+    rate_tau_s: float = 0.03              # closed roll/pitch rate loop (MC_ROLLRATE_P/I/D on SIH's inertia + motors)
+    yaw_rate_tau_s: float = 0.30          # closed yaw-rate loop (MC_YAWRATE_P/I on SIH's yaw authority)
+    setpoint_latency_s: float = 0.02      # MAVLink → trajectory_setpoint → mc_pos_control (runs at the EKF rate)
+    response_gain_scale: float = 1.0
+    response_time_scale: float = 1.0
+    extra_dead_time_s: float = 0.0
     battery_capacity_mah: float = 5000.0
     battery_cells: int = 4
     hover_current_a: float = 15.0
@@ -203,8 +232,14 @@ _RANGES: dict[str, tuple[float, float]] = {
     "wind.mean_m_s": (0.0, 12.0), "wind.gust_std_m_s": (0.0, 12.0), "wind.gust_tau_s": (0.05, 100.0),
     "wind.max_m_s": (0.0, 12.0),
     "vehicle.mass_kg": (0.05, 100.0), "vehicle.thrust_to_weight": (1.05, 10.0), "vehicle.tilt_max_deg": (5.0, 80.0),
-    "vehicle.attitude_tau_s": (0.01, 2.0), "vehicle.thrust_tau_s": (0.001, 1.0), "vehicle.yaw_tau_s": (0.01, 2.0),
-    "vehicle.drag_lin_1_s": (0.0, 10.0), "vehicle.drag_quad_1_m": (0.0, 10.0),
+    "vehicle.thrust_tau_s": (0.001, 1.0), "vehicle.drag_lin_1_s": (0.0, 10.0), "vehicle.drag_quad_1_m": (0.0, 10.0),
+    "vehicle.vel_xy_p_acc_1_s": (0.01, 50.0), "vehicle.vel_xy_i_acc_1_s2": (0.0, 50.0), "vehicle.vel_xy_d_acc": (0.0, 5.0),
+    "vehicle.vel_z_p_acc_1_s": (0.01, 50.0), "vehicle.vel_z_i_acc_1_s2": (0.0, 50.0), "vehicle.vel_z_d_acc": (0.0, 5.0),
+    "vehicle.vel_deriv_lp_hz": (0.1, 100.0), "vehicle.thr_min_frac": (0.0, 0.9), "vehicle.thr_max_frac": (0.1, 1.0),
+    "vehicle.thr_xy_margin_frac": (0.0, 1.0), "vehicle.attitude_p_1_s": (0.1, 100.0),
+    "vehicle.rate_max_deg_s": (1.0, 2000.0), "vehicle.rate_tau_s": (0.001, 2.0), "vehicle.yaw_rate_tau_s": (0.001, 2.0),
+    "vehicle.setpoint_latency_s": (0.0, 2.0), "vehicle.response_gain_scale": (0.1, 10.0),
+    "vehicle.response_time_scale": (0.1, 10.0), "vehicle.extra_dead_time_s": (0.0, 5.0),
     "vehicle.battery_capacity_mah": (1.0, 1e6), "vehicle.battery_cells": (1, 24), "vehicle.hover_current_a": (0.0, 1e4),
     "vehicle.initial_battery": (0.0, 1.0), "vehicle.gear_half_span_m": (0.01, 5.0), "vehicle.gear_height_m": (0.0, 5.0),
     "camera.width_px": (16, 8192), "camera.height_px": (16, 8192), "camera.fx_px": (1.0, 1e5), "camera.fy_px": (1.0, 1e5),

@@ -111,7 +111,9 @@ def test_velocity_step_response_is_realistic():
     t63 = ts[np.argmax(vy >= 0.63 * 2.0)]
     assert 0.25 <= t63 <= 1.5, t63            # a multirotor, not a point mass and not a slug
     assert vy.max() < 2.0 * 1.3                # bounded overshoot
-    assert abs(vy[-20:].mean() - 2.0) < 0.05   # integrator removes the drag offset
+    # As PX4 on SIH (its linear drag against MPC_XY_VEL_P_ACC): a fast rise to a plateau below the command, then
+    # the integrator's slow creep towards it (PX4 recording: 0.87 of the step after 6 s).
+    assert 0.85 * 2.0 < vy[-20:].mean() < 2.0 and vy[-1] > vy[-20]
     assert roll.max() > math.radians(3.0)      # it tilts right (positive roll) to accelerate east
     assert np.all(np.abs(roll) <= math.radians(w.scenario.vehicle.tilt_max_deg) + 1e-6)
 
@@ -127,7 +129,8 @@ def test_body_frame_velocity_is_rotated_by_yaw():
         w.send_velocity_body((1.0, 0.0, 0.0), 0.0)
         w.step(0.05)
     v = w.vehicle_state.velocity_ned_m_s
-    assert abs(v[1] - 1.0) < 0.1 and abs(v[0]) < 0.1   # forward at yaw 90° = east
+    # forward at yaw 90° = east (at 0.8–1 of the command after 4 s: PX4 on SIH creeps up to it, see the step test)
+    assert 0.8 < v[1] < 1.05 and abs(v[0]) < 0.1
 
 
 def test_yaw_rate_setpoint_is_tracked():
@@ -245,13 +248,14 @@ def test_touchdown_record_on_a_steep_deck_is_a_failure():
 def test_world_marks_a_steep_touchdown_as_crash():
     sc = dataclasses.replace(load_scenario("extreme"), wind=WindConfig())
     w = flying(sc, seed=4, alt_m=3.0)
-    # wait for a steep moment (prediction by the true sea model, as a test oracle), then drop fast
-    for _ in range(4000):
-        if w.deck.state(w.t_s + 1.0).tilt_rad > math.radians(26):
-            break
-        w.step(0.02)
     stream(w, 1.1)
     w.set_mode("OFFBOARD")
+    # hover in OFFBOARD until the deck will be steep when a 1.5 m/s drop from 3 m arrives (~2 s: the true sea
+    # model as a test oracle), then drop
+    for _ in range(4000):
+        if w.deck.state(w.t_s + 2.0).tilt_rad > math.radians(26):
+            break
+        stream(w, 0.02, dt=0.02)
     for _ in range(200):
         w.send_velocity_ned((0, 0, 1.5), 0.0)
         w.step(0.02)
@@ -276,14 +280,21 @@ def test_wind_is_bounded_and_seeded():
 
 
 def test_hover_in_strong_wind_holds_position_and_drains_battery():
-    sc = dataclasses.replace(CALM, wind=WindConfig(mean_m_s=10.0, from_deg=270.0, gust_std_m_s=1.0))
+    # 8 m/s: inside the SIH airframe's envelope (its drag 1 /s needs atan(8/g) = 39° of tilt; MPC_TILTMAX_AIR 45°
+    # holds at most g·tan 45° / 1 /s ≈ 9.8 m/s of steady wind)
+    sc = dataclasses.replace(CALM, wind=WindConfig(mean_m_s=8.0, from_deg=270.0, gust_std_m_s=1.0))
     w = flying(sc)
     b0 = w.battery.remaining
     w.run_until(w.t_s + 5.0)
     p0 = w.vehicle_state.position_ned_m
-    w.run_until(w.t_s + 20.0)
+    track = []
+    for _ in range(200):
+        w.step(0.1)
+        track.append(w.vehicle_state.position_ned_m)
     v = w.vehicle_state
-    assert math.dist(v.position_ned_m, p0) < 0.5          # PX4-like position hold against the wind
+    # PX4-like position hold against the wind: no drift (the mean stays put); SIH's drag turns each 1 m/s gust into
+    # 1 m/s² of push, so the instantaneous excursions reach about a metre
+    assert math.dist(np.mean(track, axis=0), p0) < 0.5 and max(math.dist(p, p0) for p in track) < 2.0
     assert v.roll_rad < -math.radians(5)                  # leaning west into a wind from the west
     assert w.battery.remaining < b0
 
