@@ -366,8 +366,41 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="override mpc.setpoint_lookahead_steps (used only with --no-compensation)")
     parser.add_argument("--time-cap-s", type=float, default=150.0, help="simulated time cap per run (default 150 s)")
     parser.add_argument("--controllers", default="mpc_ne,standard", help="comma-separated: mpc_ne, standard")
+    parser.add_argument("--sweep", metavar="FIELD=V1,V2,..", default=None,
+                        help="run mpc_ne once per value of an mpc config field and print the trade-off table")
     parser.add_argument("--jobs", type=int, default=max(1, min(2, multiprocessing.cpu_count())),
                         help="worker processes (default: up to 2)")
+
+
+def _sweep(args: argparse.Namespace, base: MpcConfig, vehicle: VehicleModel, seeds: list[int]) -> int:
+    """One mpc_ne batch per value of ``--sweep FIELD=V1,V2,..``: share under 10°, sink and offset, time."""
+    try:
+        key, values = args.sweep.split("=", 1)
+        kind = type(getattr(base, key))
+        cfgs = [dataclasses.replace(base, controller="mpc_ne", **{key: kind(v)}) for v in values.split(",")]
+    except (ValueError, AttributeError, TypeError) as exc:
+        print(f"companion bench landing-numeric: bad --sweep {args.sweep!r}: {exc}", file=sys.stderr)
+        return 2
+    bad = [p for c in cfgs for p in c.validate()]
+    if bad:
+        print("companion bench landing-numeric: " + "; ".join(f"mpc.{k}: {m}" for k, m in bad), file=sys.stderr)
+        return 2
+    rows = []
+    for cfg in cfgs:
+        r = summarise(run_batch(cfg, seeds, args.heave, vehicle, args.time_cap_s, args.jobs))
+        rows.append({"value": getattr(cfg, key), **r})
+    if args.json:
+        print(json.dumps({"sweep": key, "rows": rows, "runs": len(seeds), "heave": args.heave}))
+        return 0
+    print(f"trade-off over mpc.{key} ({len(seeds)} runs each, seeds {seeds[0]}..{seeds[-1]}"
+          f"{', heave' if args.heave else ''}, vehicle {vehicle.kind}):")
+    print(f"  {key:>32s}  <10deg  sink med  p95   offset med  p95    t_td med  timeouts")
+    for r in rows:
+        sk, of, tt = r["sink_m_s"], r["offset_m"], r["time_to_touchdown_s"]
+        f = lambda v, nd=2: "  n/a" if v is None else f"{v:.{nd}f}"  # noqa: E731
+        print(f"  {r['value']!s:>32s}  {r['under_deg']['10']:.3f}   {f(sk['median'])}   {f(sk['p95'])}"
+              f"   {f(of['median'], 3)}   {f(of['p95'], 3)}   {f(tt['median'], 1)}    {r['timeouts']}")
+    return 0
 
 
 def vehicle_from_args(args: argparse.Namespace) -> VehicleModel:
@@ -399,6 +432,8 @@ def main(args: argparse.Namespace) -> int:
         return 2
     vehicle = vehicle_from_args(args)
     seeds = list(range(args.seed, args.seed + args.runs))
+    if args.sweep:
+        return _sweep(args, base, vehicle, seeds)
     out: dict = {}
     tilts: dict[str, list[float]] = {}
     for name in names:
