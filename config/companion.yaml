@@ -107,6 +107,7 @@ mpc:
   disturbance_z_max_m_s: 0.8
   disturbance_heading_max_rad_s: 0.3
   disturbance_max_gap_s: 0.5
+  deck_motion_fit_s: 0.5
   standard_delay_min_s: 0.0
   standard_delay_max_s: 100.0
   standard_seed: 0

@@ -157,3 +157,42 @@ def test_a_constant_wind_leaves_no_steady_offset():
                          settle_s=20.0)
     assert on["rms_m"] < 0.03
     assert off["rms_m"] > 3.0 * on["rms_m"]
+
+
+def test_deck_tilt_carries_the_forecast_heave_and_the_moving_deck_frame_fits_it():
+    from companion.messages import DeckForecast
+    from companion.pipeline.mpc import DeckTilt, make_controller
+
+    tt = 0.01 * np.arange(201)
+    heave = 0.2 + 0.3 * tt - 0.4 * tt * tt  # NED z of the pad (m): rising deck, decelerating
+    z = np.zeros(201)
+    f = DeckForecast(10.0, 0.01, z, z, z, z, True, "test", heave)
+    deck = DeckTilt.from_forecast(f, 10.0)
+    assert deck.heave_m is not None and deck.heave_m[:101] == pytest.approx(heave[:101])
+    assert DeckTilt.from_forecast(dataclasses.replace(f, heave_m=np.full(201, np.nan)), 10.0).heave_m is None
+    ctrl = make_controller(CFG)
+    d0, d1, d2 = ctrl._deck_motion(deck, 0.06)
+    assert d0 == pytest.approx(0.2 + 0.3 * 0.06 - 0.4 * 0.06**2, abs=1e-9)
+    assert d1 == pytest.approx(0.3 - 0.8 * 0.06, abs=1e-9) and d2 == pytest.approx(-0.8, abs=1e-9)
+
+
+def test_landing_plan_on_a_heaving_deck_is_relative_to_the_deck():
+    """Landing with a deck moving at a constant rate: the plan handed back is in NED (its first state is the
+    predicted one) and its vertical speed relative to the deck where it reaches the deck is small."""
+    from companion.pipeline.mpc import DeckTilt, MpcReference, make_controller
+
+    rate = -0.4  # deck rising at 0.4 m/s (NED z decreasing)
+    t = 0.01 * np.arange(CFG.prediction_steps + 1)
+    deck = DeckTilt(0.01, np.zeros(t.size), np.zeros(t.size), True, 0.0 + rate * t)
+    ctrl = make_controller(CFG)
+    state = np.zeros(12)
+    state[6], state[7] = -0.4, 0.5  # 0.4 m above the deck, sinking at 0.5 m/s
+    sol = ctrl.solve(state, MpcReference(np.zeros(3), 0.0, 0.0), deck, True, t_s=0.0)
+    assert sol.ok and sol.landing_active
+    plan = sol.predicted_states
+    assert plan[0, 6] == pytest.approx(ctrl.last_predicted_state[6]) and plan[0, 7] == pytest.approx(state[7])
+    deck_at = rate * (CFG.z_response_dead_time_s + t)
+    below = np.nonzero(plan[:, 6] >= deck_at)[0]
+    assert below.size, "the plan reaches the deck within the horizon"
+    k = int(below[0])
+    assert abs(plan[k, 7] - rate) < 0.8  # relative sink speed at contact

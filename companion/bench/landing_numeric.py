@@ -2,31 +2,41 @@
 "standard MPC" baseline.
 
     companion bench landing-numeric [--runs 200] [--seed 0] [--json] [--plot PATH] [--heave]
-        [--vehicle first-order|ideal] [--tau-s 0.2] [--lookahead-steps N] [--time-cap-s 150] [--jobs N]
+        [--vehicle px4-like|first-order|ideal] [--gain-scale K] [--time-scale S] [--extra-dead-time-s T]
+        [--noise-m-s N] [--wind-m-s W] [--gust-m-s G] [--no-compensation] [--lookahead-steps N] [--tau-s 0.2]
+        [--time-cap-s 150] [--jobs N] [--sweep FIELD=V1,V2,..]
 
 Set-up (one run per seed s = seed + i):
 
 * Deck: :func:`sitl.sea.paper_harsh` with seed s (4 roll + 5 pitch modes, tilt up to 0.5 rad), pad centre
   at the NED origin, deck plane z = 0 (plus the sea's heave with ``--heave``).
-* Vehicle: a point (the landing gear) 3 m above the deck, at rest above the pad, heading 0.  It follows the
-  controller's NED velocity setpoint through a first-order response v̇ = (v_sp − v)/τ per axis
-  (τ = ``--tau-s``, 0.2 s; exact discretisation at 0.01 s), its acceleration being (v_sp − v)/τ, and the
-  yaw rate alike.  ``--vehicle ideal`` instead flies the controller's own predicted trajectory exactly
-  (the model state one tick ahead), i.e. no model mismatch.
+* Vehicle: a point (the landing gear) 3 m above the deck, at rest above the pad, heading 0.  By default
+  (``--vehicle px4-like``, :class:`VehicleModel`) it answers the controller's NED velocity and yaw-rate
+  setpoint as PX4 does: first order with dead time per axis, the controller's own response model
+  (``mpc.*_response_*``) scaled by ``--gain-scale``/``--time-scale``/``--extra-dead-time-s``, plus the velocity
+  loop's slow integral creep, an optional steady disturbance and gusts (``--wind-m-s``, ``--gust-m-s``) and
+  velocity-measurement noise (``--noise-m-s``, 0.02 m/s).  ``--vehicle first-order`` is the paper's set-up:
+  v̇ = (v_sp − v)/τ, τ = ``--tau-s`` (0.2 s), no dead time; ``--vehicle ideal`` flies the controller's own
+  predicted trajectory exactly (with the response compensation off).  Exact discretisation at 0.01 s.
+  ``--no-compensation`` turns ``mpc.response_compensation`` off (the paper's look-ahead setpoint).
 * Controller at 20 Hz, landing requested from t = 0, with TRUE knowledge of the future deck motion: the
-  deck tilt over the horizon is sampled from the sea itself (no forecaster), the deck height is the true
-  current one.  The standard baseline (which ignores the tilt; it is given no forecast) gets a seeded
+  deck tilt (and with ``--heave`` the heave) over the horizon is sampled from the sea itself (no
+  forecaster), the deck height is the true current one.  The standard baseline (which ignores the tilt; it is given no forecast) gets a seeded
   delay uniform in [0, 100] s.
 * Touchdown = first contact of the point with the deck plane (crossing time interpolated inside the 0.01 s
   step); its tilt arccos(cos b4 cos b5) is recorded.  A run that has not touched down after
   ``--time-cap-s`` (150 s) is a timeout: it counts in the denominator of every share and is reported.
 
 Printed: share of touchdowns under 5/10/15/20° (over all runs), time to touchdown (median, p90, over the
-runs that touched down), timeouts, sink speed at touchdown.  ``--plot PATH`` writes a histogram of the
-touchdown tilts of both controllers like the paper's Fig. 5 (matplotlib, Agg).
+runs that touched down), timeouts, sink speed relative to the deck (its heave rate included) and offset
+from the pad centre at touchdown (median, p95, max).  ``--sweep FIELD=V1,V2,..`` runs MPC-NE once per value
+of an ``mpc`` config field and prints the trade-off table (share under 10°, sink, offset, time).
+``--plot PATH`` writes a histogram of the touchdown tilts of both controllers like the paper's Fig. 5
+(matplotlib, Agg).
 
 JSON: ``{"mpc_ne": {"under_deg": {"5": .., "10": .., "15": .., "20": ..}, "time_to_touchdown_s": {"median":
-.., "p90": ..}, "timeouts": .., "runs": ..}, "standard": {...}, "setup": {...}}`` (shares as fractions).
+.., "p90": ..}, "sink_m_s": {"median": .., "p95": .., "max": ..}, "offset_m": {...}, "timeouts": .., "runs": ..},
+"standard": {...}, "setup": {...}}`` (shares as fractions); with ``--sweep``: ``{"sweep": FIELD, "rows": [...]}``.
 """
 
 from __future__ import annotations
@@ -208,7 +218,7 @@ def simulate_landing(cfg: MpcConfig, seed: int, heave: bool = False, vehicle: Ve
         m = sea.sample(t + (horizon if need_deck else np.concatenate([[0.0], sub_t])))
         # The substep instants t + kΔ, k = 1..5, are points 1..5 of either grid when the MPC step is 0.01 s.
         ms = m if (not need_deck or same_grid) else sea.sample(t + np.concatenate([[0.0], sub_t]))
-        deck = DeckTilt(cfg.step_s, m.roll_rad, m.pitch_rad, True) if need_deck else None
+        deck = DeckTilt(cfg.step_s, m.roll_rad, m.pitch_rad, True, m.heave_m if heave else None) if need_deck else None
         deck_z = float(m.heave_m[0]) if heave else 0.0
         ref = MpcReference(np.array([0.0, 0.0, deck_z - START_HEIGHT_M]), 0.0, deck_z)
         measured = veh.measured()
@@ -360,6 +370,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--time-scale", type=float, default=1.0, help="px4-like: response time constants x this")
     parser.add_argument("--extra-dead-time-s", type=float, default=0.0, help="px4-like: dead time + this (s)")
     parser.add_argument("--noise-m-s", type=float, default=0.02, help="px4-like: velocity measurement noise (m/s)")
+    parser.add_argument("--wind-m-s", type=float, default=0.0,
+                        help="px4-like: steady velocity-space disturbance from the north-east (m/s)")
+    parser.add_argument("--gust-m-s", type=float, default=0.0, help="px4-like: gust standard deviation (m/s)")
     parser.add_argument("--no-compensation", action="store_true",
                         help="mpc.response_compensation off (plan from the measured state, look-ahead setpoint)")
     parser.add_argument("--lookahead-steps", type=int, default=None,
@@ -405,8 +418,9 @@ def _sweep(args: argparse.Namespace, base: MpcConfig, vehicle: VehicleModel, see
 
 def vehicle_from_args(args: argparse.Namespace) -> VehicleModel:
     if args.vehicle == "px4-like":
+        w = args.wind_m_s / math.sqrt(2.0)
         return VehicleModel("px4-like", args.gain_scale, args.time_scale, args.extra_dead_time_s,
-                            noise_m_s=args.noise_m_s)
+                            wind_ned_m_s=(-w, -w, 0.0), gust_m_s=args.gust_m_s, noise_m_s=args.noise_m_s)
     return VehicleModel(args.vehicle, tau_s=args.tau_s)
 
 
@@ -417,9 +431,10 @@ def main(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     if args.runs < 1 or args.tau_s <= 0 or args.time_cap_s <= 0 or args.jobs < 1 or args.gain_scale <= 0 \
-            or args.time_scale <= 0 or args.extra_dead_time_s < 0 or args.noise_m_s < 0:
+            or args.time_scale <= 0 or args.extra_dead_time_s < 0 or args.noise_m_s < 0 \
+            or args.gust_m_s < 0:
         print("companion bench landing-numeric: --runs, --tau-s, --time-cap-s, --jobs, --gain-scale and --time-scale "
-              "must be positive, --extra-dead-time-s and --noise-m-s non-negative", file=sys.stderr)
+              "must be positive, --extra-dead-time-s, --noise-m-s and --gust-m-s non-negative", file=sys.stderr)
         return 2
     base = MpcConfig()
     if args.no_compensation or args.vehicle == "ideal":

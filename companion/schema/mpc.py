@@ -115,6 +115,9 @@ class MpcConfig:
     disturbance_z_max_m_s: float = 0.8
     disturbance_heading_max_rad_s: float = 0.3
     disturbance_max_gap_s: float = 0.5
+    # While landing on a heaving deck the z axis is planned in the frame moving with the deck; its motion is
+    # fitted (quadratic) over this first part of the heave forecast (companion.pipeline.mpc.response).
+    deck_motion_fit_s: float = 0.5
 
     # "Standard MPC" baseline (paper §IV): J2 off, descends after a uniform random delay (seeded).
     standard_delay_min_s: float = 0.0
@@ -137,7 +140,7 @@ class MpcConfig:
             "setpoint_horizontal_speed_max_m_s", "setpoint_vertical_speed_max_m_s", "setpoint_yaw_rate_max_rad_s",
             "xy_input_rate_weight", "z_input_rate_weight", "heading_input_rate_weight",
             "xy_response_gain", "z_response_gain", "heading_response_gain", "disturbance_time_constant_s",
-            "disturbance_max_gap_s",
+            "disturbance_max_gap_s", "deck_motion_fit_s",
         )
         problems += [(k, "must be > 0") for k in positive if getattr(self, k) <= 0]
         non_negative = (

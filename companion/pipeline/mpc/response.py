@@ -4,7 +4,14 @@
 estimate with the measured state, predicts the state each axis will have when this tick's setpoint reaches it
 (t_s + θ, with the setpoints already sent), lets the MPC plan from there (the deck-tilt forecast shifted by the
 z axis' dead time, so J2 sees the tilt at the plan's instants) and turns the plan into the setpoint with the
-lag inversion (R2), which also cancels the estimated disturbance.  With ``mpc.response_compensation`` false it
+lag inversion (R2), which also cancels the estimated disturbance.
+
+Moving deck: while landing with a heave forecast, the z axis is planned relative to the deck.  The deck's
+motion over the first ``deck_motion_fit_s`` of the plan is fitted as d(τ) ≈ d0 + ḋ0 τ + d̈0 τ²/2 (least
+squares on the forecast heave), the predicted z state is given to the MPC as (z, vz − ḋ0, az − d̈0) against
+a deck fixed at d0, i.e. in the frame falling with the deck, so the plan's vertical speed where it meets the
+deck is the sink speed relative to the deck, the quantity that ``landing_reference_below_deck_m`` and the z
+weights set; the plan is mapped back to NED before the inversion.  With ``mpc.response_compensation`` false it
 passes the measured state through and sends the MPC's own setpoint (the predicted velocity
 ``setpoint_lookahead_steps`` ahead), the behaviour of paper §III.
 
@@ -53,6 +60,19 @@ class ResponseCompensatedMpc:
         """The current disturbance estimate d (4,) [x, y, z m/s, ψ rad/s] in setpoint units (R1)."""
         return self.compensator.disturbance.copy()
 
+    def _deck_motion(self, deck: DeckTilt | None, start_s: float) -> tuple[float, float, float] | None:
+        """(d0, ḋ0, d̈0): heave (NED z, m), its rate and acceleration at ``start_s`` after the solve time, a
+        least-squares quadratic over [start_s, start_s + deck_motion_fit_s]; None without a usable heave."""
+        if deck is None:
+            return None
+        n = max(3, int(round(self.cfg.deck_motion_fit_s / deck.step_s)) + 1)
+        tau = deck.step_s * np.arange(n)
+        h = deck.sample_heave(start_s + tau)
+        if h is None:
+            return None
+        c2, c1, c0 = np.polyfit(tau, h, 2)
+        return float(c0), float(c1), float(2.0 * c2)
+
     def _shift_deck(self, deck: DeckTilt | None, shift_s: float) -> DeckTilt | None:
         if deck is None or shift_s <= 0.0:
             return deck
@@ -62,7 +82,8 @@ class ResponseCompensatedMpc:
             roll, pitch = deck.sample(times)
         except (TypeError, ValueError):
             return deck
-        return DeckTilt(deck.step_s, roll, pitch, deck.ready)
+        heave = deck.sample_heave(times)
+        return DeckTilt(deck.step_s, roll, pitch, deck.ready, heave)
 
     def solve(self, state: np.ndarray, reference: MpcReference, deck: DeckTilt | None, landing: bool,
               t_s: float | None = None, state_t_s: float | None = None) -> MpcSolution:
@@ -84,8 +105,25 @@ class ResponseCompensatedMpc:
         except (TypeError, ValueError):
             x_pred = np.full(12, np.nan)  # malformed state: the MPC returns its fallback with the reason
         self.last_predicted_state = x_pred
-        sol = self.inner.solve(x_pred, reference, self._shift_deck(deck, cfg.z_response_dead_time_s), landing,
+        deck_dz = self._deck_motion(deck, cfg.z_response_dead_time_s) if landing else None
+        reference_in = reference
+        x_in = x_pred
+        if deck_dz is not None:
+            d0, d1, d2 = deck_dz
+            x_in = x_pred.copy()
+            x_in[7] -= d1
+            x_in[8] -= d2
+            reference_in = MpcReference(reference.position_ned_m, reference.heading_rad, d0)
+        sol = self.inner.solve(x_in, reference_in, self._shift_deck(deck, cfg.z_response_dead_time_s), landing,
                                t_s=t_s)
+        if sol.ok and deck_dz is not None:
+            _, d1, d2 = deck_dz
+            tau = cfg.step_s * np.arange(sol.predicted_states.shape[0])
+            plan = sol.predicted_states.copy()
+            plan[:, 6] += d1 * tau + 0.5 * d2 * tau * tau
+            plan[:, 7] += d1 + d2 * tau
+            plan[:, 8] += d2
+            sol = dataclasses.replace(sol, predicted_states=plan)
         if not sol.ok:
             self.compensator.record(t_s, sol.velocity_ned_m_s, sol.yaw_rate_rad_s)
             return sol

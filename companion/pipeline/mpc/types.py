@@ -36,17 +36,20 @@ class MpcReference:
 
 @dataclass(frozen=True)
 class DeckTilt:
-    """Deck roll b4 and pitch b5 (rad) on a uniform grid k·``step_s`` (s) starting at the solve time.
+    """Deck roll b4 and pitch b5 (rad) on a uniform grid k·``step_s`` (s) starting at the solve time, and
+    optionally the deck heave ``heave_m`` (NED z of the pad centre, m) on the same grid.
 
     The MPC reads it at t + mΔ, m = 1..Mp, by linear interpolation; beyond the last sample the last value
     is held (and before the first, the first).  ``ready`` carries the forecaster's readiness: J2 is never
-    switched on with a forecast that is not ready.
+    switched on with a forecast that is not ready.  The heave (when given and finite) lets the controller
+    plan the z axis relative to the moving deck (:mod:`companion.pipeline.mpc.response`).
     """
 
     step_s: float
     roll_rad: np.ndarray
     pitch_rad: np.ndarray
     ready: bool = True
+    heave_m: np.ndarray | None = None
 
     @classmethod
     def from_forecast(cls, forecast, t_s: float | None = None, step_s: float = 0.01, steps: int = 101) -> "DeckTilt":
@@ -65,7 +68,12 @@ class DeckTilt:
         t0 = float(forecast.t0_s) if t_s is None else float(t_s)
         src = float(forecast.t0_s) + float(forecast.step_s) * np.arange(roll.size)
         grid = t0 + step_s * np.arange(steps)
-        return cls(step_s, np.interp(grid, src, roll), np.interp(grid, src, pitch), ready)
+        heave = None
+        if forecast.heave_m is not None:
+            h = np.asarray(forecast.heave_m, dtype=float)
+            if h.shape == roll.shape and np.all(np.isfinite(h)):
+                heave = np.interp(grid, src, h)
+        return cls(step_s, np.interp(grid, src, roll), np.interp(grid, src, pitch), ready, heave)
 
     def sample(self, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Roll and pitch (rad) at times after the solve time (s), interpolated, end values held."""
@@ -73,6 +81,15 @@ class DeckTilt:
         pitch = np.asarray(self.pitch_rad, dtype=float)
         src = self.step_s * np.arange(roll.size)
         return np.interp(times_s, src, roll), np.interp(times_s, src, pitch)
+
+    def sample_heave(self, times_s: np.ndarray) -> np.ndarray | None:
+        """Deck heave (NED z, m) at times after the solve time (s), or None when not given / not finite."""
+        if self.heave_m is None:
+            return None
+        h = np.asarray(self.heave_m, dtype=float)
+        if h.ndim != 1 or h.size < 2 or not np.all(np.isfinite(h)):
+            return None
+        return np.interp(times_s, self.step_s * np.arange(h.size), h)
 
 
 @dataclass(frozen=True)
