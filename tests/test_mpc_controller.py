@@ -124,16 +124,18 @@ def test_binding_limits_give_the_exact_constrained_optimum():
     assert np.abs(x[MP: 2 * MP]).max() > CFG.vertical_velocity_max_m_s  # the limit is soft and binds
 
 
-def _landing_problem(height=1.4, vz=0.0, tilt=0.2):
-    ctrl = MpcNe(CFG)
+def _landing_problem(height=1.4, vz=0.0, tilt=0.2, cfg=CFG):
+    ctrl = MpcNe(cfg)
     sol = ctrl.solve(_state(z=-height, vz=vz), MpcReference(np.zeros(3), 0.0, 0.0), _deck(tilt, 0.5 * tilt), True)
     assert sol.landing_active
     return ctrl, ctrl.last_landing_problem
 
 
+@pytest.mark.parametrize("contact_weight", [0.0, 3.0])
 @pytest.mark.parametrize("height, scale", [(1.4, 0.5), (1.2, 5.0), (0.3, 30.0)])
-def test_landing_objective_gradient_matches_finite_differences(height, scale):
-    ctrl, problem = _landing_problem(height)
+def test_landing_objective_gradient_matches_finite_differences(height, scale, contact_weight):
+    cfg = dataclasses.replace(CFG, landing_contact_speed_weight=contact_weight)
+    ctrl, problem = _landing_problem(height, cfg=cfg)
     solver = ctrl.landing_solver
     solver.setup(problem.x0, problem.z_ref_m, problem.u0, problem.deck_z_m, problem.tilt_weight)
     rng = np.random.default_rng(int(height * 10))
@@ -141,8 +143,8 @@ def test_landing_objective_gradient_matches_finite_differences(height, scale):
         y = rng.normal(size=MC) * scale
         grad = np.zeros(MC)
         value = solver._objective(y, grad)
-        # The solver's objective equals the independent evaluation of J1_z + J2.
-        assert value == pytest.approx(landing_objective(CFG, problem, solver.M @ y), rel=1e-10)
+        # The solver's objective equals the independent evaluation of J1_z + J2 (+ J3).
+        assert value == pytest.approx(landing_objective(cfg, problem, solver.M @ y), rel=1e-10)
         eps = 1e-6 * max(1.0, scale)
         num = np.array([(solver._objective(y + eps * e, np.zeros(0)) - solver._objective(y - eps * e, np.zeros(0)))
                         / (2 * eps) for e in np.eye(MC)])

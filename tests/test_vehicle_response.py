@@ -177,8 +177,9 @@ def test_deck_tilt_carries_the_forecast_heave_and_the_moving_deck_frame_fits_it(
 
 
 def test_landing_plan_on_a_heaving_deck_is_relative_to_the_deck():
-    """Landing with a deck moving at a constant rate: the plan handed back is in NED (its first state is the
-    predicted one) and its vertical speed relative to the deck where it reaches the deck is small."""
+    """Landing onto a deck rising at a constant rate: the plan handed back is in NED (its first state is the
+    predicted one), it comes down to the deck (within 0.1 m, where eq. 18 counts it as on the deck) and its
+    vertical speed relative to the deck there is small (the contact term J3 prices it)."""
     from companion.pipeline.mpc import DeckTilt, MpcReference, make_controller
 
     rate = -0.4  # deck rising at 0.4 m/s (NED z decreasing)
@@ -186,13 +187,16 @@ def test_landing_plan_on_a_heaving_deck_is_relative_to_the_deck():
     deck = DeckTilt(0.01, np.zeros(t.size), np.zeros(t.size), True, 0.0 + rate * t)
     ctrl = make_controller(CFG)
     state = np.zeros(12)
-    state[6], state[7] = -0.4, 0.5  # 0.4 m above the deck, sinking at 0.5 m/s
+    state[6], state[7] = -0.4, 0.5  # 0.4 m above the deck, sinking at 0.5 m/s: 0.9 m/s towards it
     sol = ctrl.solve(state, MpcReference(np.zeros(3), 0.0, 0.0), deck, True, t_s=0.0)
     assert sol.ok and sol.landing_active
     plan = sol.predicted_states
     assert plan[0, 6] == pytest.approx(ctrl.last_predicted_state[6]) and plan[0, 7] == pytest.approx(state[7])
-    deck_at = rate * (CFG.z_response_dead_time_s + t)
-    below = np.nonzero(plan[:, 6] >= deck_at)[0]
-    assert below.size, "the plan reaches the deck within the horizon"
-    k = int(below[0])
-    assert abs(plan[k, 7] - rate) < 0.8  # relative sink speed at contact
+    height = rate * (CFG.z_response_dead_time_s + t) - plan[:, 6]
+    near = np.nonzero(height < 0.1)[0]
+    assert near.size, "the plan comes down to the deck within the horizon"
+    assert np.all(np.abs(plan[near, 7] - rate) < 0.35)  # relative sink speed where it meets the deck
+    off = make_controller(dataclasses.replace(CFG, landing_contact_speed_weight=0.0))
+    plan0 = off.solve(state, MpcReference(np.zeros(3), 0.0, 0.0), deck, True, t_s=0.0).predicted_states
+    near0 = np.nonzero(rate * (CFG.z_response_dead_time_s + t) - plan0[:, 6] < 0.1)[0]
+    assert near0.size and float(plan0[near0[0], 7] - rate) > 0.5  # without J3 it arrives fast

@@ -11,7 +11,7 @@ import numpy as np
 
 from companion.pipeline import landing_cost
 from companion.pipeline.mpc.axis import make_axes
-from companion.pipeline.mpc.landing_solver import NLOPT_ERRORS, landing_objective
+from companion.pipeline.mpc.landing_solver import NLOPT_ERRORS, contact_weight, landing_objective
 from companion.pipeline.mpc.types import LandingProblem
 from companion.schema.mpc import MpcConfig
 
@@ -38,6 +38,8 @@ def solve_landing_reference(cfg: MpcConfig, problem: LandingProblem, random_star
         base = starts[int(rng.integers(len(starts)))]
         starts.append(np.clip(base + rng.normal(0.0, 0.3 * ax.u_max, ax.mc), -ax.u_max, ax.u_max))
 
+    wc = cfg.landing_contact_speed_weight
+
     def obj(u, grad):
         x = ax.F @ x0 + ax.G @ u
         h = problem.deck_z_m - x[: ax.mp]
@@ -45,11 +47,15 @@ def solve_landing_reference(cfg: MpcConfig, problem: LandingProblem, random_star
         e = x - ax.r * problem.z_ref_m
         hu = np.diff(u, prepend=u0)
         ex = np.maximum(np.abs(x[ax.mp:]) - ax.lim, 0.0)
-        value = e @ (ax.W * e) + ax.t * (hu @ hu) + ax.wl @ (ex * ex) + problem.tilt_weight @ f
+        v = x[ax.mp: 2 * ax.mp]
+        phi = contact_weight(h)
+        value = e @ (ax.W * e) + ax.t * (hu @ hu) + ax.wl @ (ex * ex) + problem.tilt_weight @ f + wc * (phi @ (v * v))
         if grad.size:
             gx = 2.0 * ax.W * e
             gx[ax.mp:] += 2.0 * ax.wl * ex * np.sign(x[ax.mp:])
             gx[: ax.mp] -= problem.tilt_weight * slope
+            gx[ax.mp: 2 * ax.mp] += 2.0 * wc * phi * v
+            gx[: ax.mp] += wc * v * v * phi * (1.0 - phi) / landing_cost.LOWER_SCALE_M  # dφ/dz (h = deck − z)
             gh = 2.0 * ax.t * hu
             grad[:] = ax.G.T @ gx + gh - np.append(gh[1:], 0.0)
         return float(value)

@@ -58,6 +58,9 @@ class MpcConfig:
     # "carrot" reference, paper §III-C allows trajectory references; 0 = off), so that far above the deck
     # J1's pull does not overwhelm J2's barrier.
     landing_reference_below_deck_m: float = 0.3
+    # Contact term J3 = w Σ φ(z̃) v² while J2 is on (s²/m² per step; companion.pipeline.mpc.landing_solver):
+    # prices the vertical speed relative to the deck at and after contact (0 = the paper's J1 + J2 only).
+    landing_contact_speed_weight: float = 10.0
     landing_reference_max_step_m: float = 1.2
     landing_xy_error_max_m: float = 0.3
     landing_horizontal_speed_max_m_s: float = 0.3
@@ -148,6 +151,7 @@ class MpcConfig:
             "z_position_weight", "z_velocity_weight", "z_acceleration_weight", "heading_position_weight",
             "heading_velocity_weight", "heading_acceleration_weight", "soft_velocity_weight",
             "soft_acceleration_weight", "landing_reference_below_deck_m", "hold_height_margin_m",
+            "landing_contact_speed_weight",
             "standard_delay_min_s", "xy_response_time_constant_s", "xy_response_dead_time_s",
             "z_response_time_constant_s", "z_response_dead_time_s", "heading_response_time_constant_s",
             "heading_response_dead_time_s", "disturbance_xy_max_m_s", "disturbance_z_max_m_s",

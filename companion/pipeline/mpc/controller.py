@@ -15,8 +15,10 @@ The "soft constraints" of §III-C are the two quadratic hinge terms; the paper g
 usual C¹ one.  Single-point references (p* constant over the horizon, v* = a* = 0).  x, y, ψ (and z while
 J2 is off) are solved exactly (:mod:`companion.pipeline.mpc.axis`); z with J2 on by NLopt
 (:mod:`companion.pipeline.mpc.landing_solver`).  When α_L Σ(b4² + b5²) (an upper bound of J2 for every
-plan) is at most ``j2_negligible_rel`` times the unconstrained quadratic minimum of J1_z (a lower bound of
-J1_z), z is solved as the quadratic problem (its relative gap is then at most that ratio).  The Mc = 40
+plan) plus the contact term J3 at the J1-only optimum is at most ``j2_negligible_rel`` times the
+unconstrained quadratic minimum of J1_z (a lower bound of J1_z), z is solved as the quadratic problem (its
+relative gap is then at most that ratio).  J3 (:mod:`companion.pipeline.mpc.landing_solver`) prices the
+vertical speed at and after contact while J2 is on (reported as ``j3``, not part of ``j1``).  The Mc = 40
 decision inputs are kept as in the paper (no move blocking).
 
 J2 is on only when ``landing`` is requested, a ready, finite deck-tilt forecast is given, and the x/y
@@ -243,14 +245,21 @@ class MpcNe:
         self.last_landing_problem = None
         j1 = 0.0
         j2 = 0.0
+        j3 = 0.0
         if mode is LandingMode.J2:
             hold_ref = min(xl[6], deck_z - cfg.wait_height_m - cfg.hold_height_margin_m)
             solver = self.landing_solver
             solver.setup(zs, z_ref, ul[2], deck_z, w)
+            quadratic = None
             if solver.j2_negligible():
-                # J2 ≤ Σw for every plan and J1_z ≥ solver.c_min: the quadratic optimum is within the bound.
-                uz, it, st = ax_z.solve(zs, z_ref, ul[2])
-                fz, j2 = solver.terms_u(uz)
+                # J2 ≤ Σw for every plan, J3 ≥ 0 and J1_z ≥ c: the quadratic optimum is within the bound if J3
+                # at it is small too.
+                uq, it, st = ax_z.solve(zs, z_ref, ul[2])
+                terms = solver.terms_u(uq)
+                if solver.j2_negligible(terms[2]):
+                    quadratic = (uq, it, st, terms)
+            if quadratic is not None:
+                uz, it, st, (fz, j2, j3) = quadratic
                 iterations += it
                 statuses.append(f"z:quadratic:{st}")
             else:
@@ -261,8 +270,9 @@ class MpcNe:
                                                      lambda: ax_z.unconstrained(zs, land_ref, ul[2]))
                 iterations += evals
                 statuses.append(st)
-            # The solver's objective is J1_z + J2 (J2 tracked with it: eq. 18 is not evaluated again).
-            j1 += fz - j2
+                j3 = solver.terms_u(uz)[2] if cfg.landing_contact_speed_weight > 0.0 else 0.0
+            # The solver's objective is J1_z + J2 + J3 (J2 tracked with it: eq. 18 is not evaluated again).
+            j1 += fz - j2 - j3
             self.last_landing_problem = LandingProblem(zs.copy(), z_ref, ul[2], deck_z, w, uz.copy(), fz)
         else:
             uz, it, st = ax_z.solve(zs, z_ref, ul[2])
@@ -311,7 +321,7 @@ class MpcNe:
         self._prev_t = None if t_s is None else float(t_s)
         status = mode.value if not statuses else mode.value + " " + " ".join(statuses)
         return MpcSolution(vel, yaw_rate, states, np.ascontiguousarray(u.T), j1, j2, int(iterations), status,
-                           None, True, mode is LandingMode.J2)
+                           None, True, mode is LandingMode.J2, j3)
 
     def _clip(self, vel: np.ndarray, yaw_rate: float) -> tuple[np.ndarray, float]:
         return clip_setpoint(self.cfg, vel, yaw_rate)

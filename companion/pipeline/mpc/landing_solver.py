@@ -1,7 +1,15 @@
 """The z axis of MPC-NE with the landing cost J2 on (paper eq. 16–18): non-convex, solved with NLopt.
 
-J_z = J1_z (:mod:`companion.pipeline.mpc.axis`) + J2,  J2 = α_L Σ_{m=1..Mp} f(z̃_m)(b4,m² + b5,m²)
-(:mod:`companion.pipeline.landing_cost`).
+J_z = J1_z (:mod:`companion.pipeline.mpc.axis`) + J2 + J3,  J2 = α_L Σ_{m=1..Mp} f(z̃_m)(b4,m² + b5,m²)
+(:mod:`companion.pipeline.landing_cost`), and the contact term (not in the paper, whose J2 leaves the touchdown
+speed free)
+
+    J3 = w_c Σ_{m=1..Mp} φ(z̃_m) v_m²,   φ(z̃) = 1 − σ((z̃ − 0.1)/0.01)
+
+with w_c = ``landing_contact_speed_weight`` and v_m the planned vertical speed (relative to the deck: the
+controller plans z in the frame moving with the deck, :mod:`companion.pipeline.mpc.response`).  φ is the
+complement of eq. 18's lower branch: ≈ 1 where eq. 18 counts the vehicle as on the deck (z̃ < 0.1 m), so J3
+prices the speed at and after contact and the plan arrives softly.
 
 NLopt (``solver_algorithm``, default LD_LBFGS) with the analytic gradient works in whitened inputs
 y = Lᵀ U (H = L Lᵀ), in which J1's quadratic part is ‖y + b̃‖² + const: perfectly conditioned, so few
@@ -97,11 +105,16 @@ class LandingSolver:
         b_map = np.hstack([axis.GWF, -axis.GWr[:, None], np.zeros((mc, 1))])
         b_map[0, 4] = -axis.t
         self._bw_map = linv @ b_map
-        # Per-solve data (set in setup()); _state = [c, evaluations, best f, best max s, best y, J2 of best y].
+        # The contact term J3 (module docstring): its weight in limit units (v = VA·v_max) and the transposed
+        # maps of its two row groups for the gradient: [velocity rows | position (s) rows].
+        self._wc = float(cfg.landing_contact_speed_weight) * float(axis.lim[0]) ** 2
+        self._GcT = np.ascontiguousarray(np.hstack([g3w[mp: 2 * mp].T, g3w[:mp].T]))
+        # Per-solve data (set in setup()); _state = [c, evaluations, best f, best max s, best y, J2 of best y,
+        # J3 of the last evaluation, evaluation count at which the current NLopt run must stop].
         self._c = 0.0
         self._deck = 0.0
         self._w = np.zeros(mp)
-        self._state = [0.0, 0, math.inf, -math.inf, np.zeros(mc), 0.0]
+        self._state = [0.0, 0, math.inf, -math.inf, np.zeros(mc), 0.0, 0.0, math.inf]
         self.algorithm = _ALGORITHMS[cfg.solver_algorithm]
         self.opt = nlopt.opt(self.algorithm, mc)
         self._objective = self._make_objective()
@@ -130,7 +143,10 @@ class LandingSolver:
         |row| > 1, the signed excess is row − clip(row, −1, 1)); the gradient is one product Aᵀ r with r
         written into X itself.  Heights on the lower branch of eq. 18 (z̃ < 0.16 m, i.e. s > s(0.16 m))
         use the lower branch's argument, affine in s: k s + c with k = a_lo/a_up; their slope is scaled by
-        k.  Also tracks the number of evaluations and the best point (with its largest s)."""
+        k.  J3 (when its weight is positive) is computed from the same rows before they are overwritten: φ from
+        the lower-branch argument of every step, v from the velocity rows; its gradient is one more product with
+        the transposed [velocity | position] rows.  Also tracks the number of evaluations and the best point
+        (with its largest s)."""
         mc, mp = self.mc, self.mp
         A, X0, X, T, F, W, low = self._A, self._X0, self._X, self._T, self._F, self._W, self._low
         AT, AT_s = self._AT, self._AT_s
@@ -148,11 +164,42 @@ class LandingSolver:
         # and ufunc reductions, and constants as arrays (a ufunc with a Python float converts it every call).
         SW, LOK, LOS = np.full(mp, s_switch), np.full(mp, self._lo_k), np.full(mp, self._lo_s)
         NEG1, POS1 = np.full(2 * mp, -1.0), np.full(2 * mp, 1.0)
+        wc = self._wc
+        contact = wc > 0.0
+        GcT = self._GcT
+        NLOK, NLOS = np.full(mp, -self._lo_k), np.full(mp, -self._lo_s)
+        PH, V2, RC = np.zeros(mp), np.zeros(mp), np.zeros(2 * mp)
+        RCv, RCs = RC[:mp], RC[mp:]
+        VV = VA[:mp]
+        gc = np.zeros(mc)
+        WC1, WC2 = np.full(mp, wc), np.full(mp, 2.0 * wc)
+
+        forced_stop = nlopt.ForcedStop
 
         def objective(y, grad):
+            if state[1] >= state[7]:
+                # NLopt's maxeval is not a hard cap (L-BFGS may evaluate beyond it inside a line search):
+                # the run's budget is enforced here, the best point so far is kept.
+                raise forced_stop("evaluation budget of the run reached")
             state[1] += 1
             A.dot(y, out=X)
             add(X, X0, out=X)
+            j3 = 0.0
+            if contact:
+                multiply(S, NLOK, out=PH)
+                add(PH, NLOS, out=PH)
+                expit(PH, out=PH)  # φ(z̃_m)
+                multiply(VV, VV, out=V2)
+                j3 = wc * PH.dot(V2)
+                if grad.size:
+                    multiply(PH, VV, out=RCv)
+                    multiply(RCv, WC2, out=RCv)  # dJ3/dv = 2 w_c φ v (limit units)
+                    multiply(PH, PH, out=RCs)
+                    subtract(PH, RCs, out=RCs)  # φ(1 − φ)
+                    multiply(RCs, V2, out=RCs)
+                    multiply(RCs, NLOK, out=RCs)
+                    multiply(RCs, WC1, out=RCs)  # dJ3/ds = w_c v² dφ/ds, dφ/ds = φ(1 − φ)·(−k)
+            state[6] = j3
             s_max = S.item(S.argmax())
             lower = s_max > s_switch
             if lower:
@@ -162,7 +209,7 @@ class LandingSolver:
                 copyto(S, T_s, where=low)
             expit(S, out=F)
             j2 = W.dot(F)
-            value = yb.dot(yb) + state[0] + j2
+            value = yb.dot(yb) + state[0] + j2 + j3
             hinge = VA.item(VA.argmax()) > 1.0 or VA.item(VA.argmin()) < -1.0
             if hinge:
                 maximum(VA, NEG1, out=T)
@@ -180,6 +227,9 @@ class LandingSolver:
                     AT.dot(X, out=grad)
                 else:
                     AT_s.dot(X_s, out=grad)
+                if contact:
+                    GcT.dot(RC, out=gc)
+                    add(grad, gc, out=grad)
             value = float(value)
             if value < state[2]:
                 state[2] = value
@@ -208,25 +258,26 @@ class LandingSolver:
         np.multiply(self._GpT, w, out=self._AT[:, mc: mc + mp])
         self._AT_s[:, mc:] = self._AT[:, mc: mc + mp]
 
-    def j2_negligible(self) -> bool:
-        """True when J2 cannot matter (after :meth:`setup`): J2 ≤ Σ α_L(b4² + b5²) for every plan (f ≤ 1),
-        and every plan's J1_z is at least c − ‖b̃‖² (the unconstrained quadratic minimum), so if Σw is at
-        most ``j2_negligible_rel`` times that, the J1-only optimum is within that relative gap."""
-        return float(self._W.dot(self._ones)) <= self.cfg.j2_negligible_rel * self._c
+    def j2_negligible(self, j3_at_quadratic: float = 0.0) -> bool:
+        """True when J2 and J3 cannot matter (after :meth:`setup`): J2 ≤ Σ α_L(b4² + b5²) for every plan
+        (f ≤ 1), J3 ≥ 0, and every plan's J1_z is at least c (the unconstrained quadratic minimum); so if Σw plus
+        J3 at the J1-only optimum (``j3_at_quadratic``) is at most ``j2_negligible_rel`` times c, that optimum
+        is within that relative gap."""
+        return float(self._W.dot(self._ones)) + j3_at_quadratic <= self.cfg.j2_negligible_rel * self._c
 
     def objective_u(self, u: np.ndarray) -> float:
         """Objective J1_z + J2 at inputs U (after :meth:`setup`)."""
         return self.terms_u(u)[0]
 
-    def terms_u(self, u: np.ndarray) -> tuple[float, float]:
-        """(J1_z + J2, J2) at inputs U (after :meth:`setup`); leaves the solve's tracking untouched."""
+    def terms_u(self, u: np.ndarray) -> tuple[float, float, float]:
+        """(J1_z + J2 + J3, J2, J3) at inputs U (after :meth:`setup`); leaves the solve's tracking untouched."""
         y = self.axis.L.T @ u
         saved = list(self._state)
         self._state[2] = math.inf
         value = self._objective(y, self._no_grad)
-        j2 = float(self._state[5])
+        j2, j3 = float(self._state[5]), float(self._state[6])
         self._state[:] = saved
-        return value, j2
+        return value, j2, j3
 
     def _run(self, y0: np.ndarray, max_evals: int) -> tuple[np.ndarray, float, int, float, float]:
         """One NLopt local solve from y0; returns (best y, best f, NLopt result code, largest s of best y,
@@ -237,14 +288,19 @@ class LandingSolver:
         state[4] = y0.copy()
         state[5] = math.nan
         self.opt.set_maxeval(int(max_evals))
+        state[7] = state[1] + int(max_evals)
         code = 0
         try:
             self.opt.optimize(y0)
             code = self.opt.last_optimize_result()
         except nlopt.RoundoffLimited:
             code = nlopt.ROUNDOFF_LIMITED
+        except nlopt.ForcedStop:
+            code = nlopt.MAXEVAL_REACHED
         except NLOPT_ERRORS:
             code = nlopt.FAILURE
+        finally:
+            state[7] = math.inf
         s_max = state[3]
         if not math.isfinite(state[2]):
             s_max = self._s_max(state[4])
@@ -368,10 +424,18 @@ _RESULT_NAMES = {
 
 
 def landing_objective(cfg: MpcConfig, problem: LandingProblem, u: np.ndarray) -> float:
-    """J1_z (quadratic + soft limits) + J2 of a :class:`LandingProblem` at inputs ``u`` (Mc,), computed
+    """J1_z (quadratic + soft limits) + J2 + J3 of a :class:`LandingProblem` at inputs ``u`` (Mc,), computed
     directly from the lifted model and :mod:`landing_cost` (independent of the solver's whitened form)."""
     ax = make_axes(cfg)[2]
     _, jq, js = ax.cost(problem.x0, problem.z_ref_m, problem.u0, np.asarray(u, float))
     x = ax.F @ problem.x0 + ax.G @ np.asarray(u, float)
-    f = landing_cost.landing_weight(problem.deck_z_m - x[: ax.mp], cfg.wait_height_m)
-    return jq + js + float(problem.tilt_weight @ f)
+    h = problem.deck_z_m - x[: ax.mp]
+    f = landing_cost.landing_weight(h, cfg.wait_height_m)
+    v = x[ax.mp: 2 * ax.mp]
+    j3 = cfg.landing_contact_speed_weight * float(contact_weight(h) @ (v * v))
+    return jq + js + float(problem.tilt_weight @ f) + j3
+
+
+def contact_weight(height_m: np.ndarray) -> np.ndarray:
+    """φ(z̃) = 1 − σ((z̃ − 0.1)/0.01) of the contact term J3 (module docstring), for heights above the deck (m)."""
+    return expit(-(np.asarray(height_m, float) - landing_cost.LOWER_CENTRE_M) / landing_cost.LOWER_SCALE_M)

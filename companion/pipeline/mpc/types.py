@@ -97,7 +97,8 @@ class MpcSolution:
     """One solve: the setpoint (NED velocity m/s, yaw rate rad/s), the plan and how it was found.
 
     ``predicted_states`` (Mp+1, 12) starts with the given state; ``inputs`` (Mc, 4) are the jerks.
-    ``j1`` includes the soft-limit penalties of all four axes, ``j2`` is the landing term (0 while off).
+    ``j1`` includes the soft-limit penalties of all four axes, ``j2`` is the landing term (0 while off), ``j3``
+    the contact term of :mod:`companion.pipeline.mpc.landing_solver` (0 while J2 is off).
     ``iterations`` counts objective evaluations (NLopt) plus active-set iterations.  ``ok`` is false on the
     fallback, whose reason is ``fallback_reason``.  ``landing_active`` tells whether J2 was on.
     """
@@ -113,6 +114,7 @@ class MpcSolution:
     fallback_reason: str | None = None
     ok: bool = True
     landing_active: bool = False
+    j3: float = 0.0
 
 
 @dataclass
