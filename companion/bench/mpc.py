@@ -3,8 +3,9 @@
     companion bench mpc [--json] [--seeds 3] [--seed 0] [--gap-every 4] [--heave]
 
 The sequence is realistic: closed-loop landings (:func:`companion.bench.landing_numeric.simulate_landing`,
-first-order vehicle, harsh deck :func:`sitl.sea.paper_harsh` with seeds ``seed .. seed+seeds-1``, true deck
-forecast), landing requested from the start, so J2 is on at every tick.  Each tick's :meth:`MpcNe.solve`
+PX4-like vehicle and the response compensation around the timed MPC-NE, harsh deck :func:`sitl.sea.paper_harsh`
+with seeds ``seed .. seed+seeds-1``, true deck forecast), landing requested from the start, so J2 is on at
+every tick.  Each tick's :meth:`MpcNe.solve`
 (all four axes) is timed with ``time.perf_counter`` (solve_ms: median, p99, max; iterations: median, max);
 ``cpu_ms`` is the same with ``time.thread_time`` (CPU time of the thread: on a shared machine the wall
 time includes waiting for a core, the CPU time does not).

@@ -3,7 +3,9 @@
 Every number of the controller lives here: model step and horizons (Δ, Mp, Mc), the J1 weights (diagonal S
 per axis over [position, velocity, acceleration] and the input-rate weight T), the soft limits on velocity and
 acceleration with their penalty weights, the jerk bounds, J2 (α_L, h_d), the landing gate, the NLopt solver
-budget, which predicted instant becomes the setpoint, the output clip and the "standard MPC" baseline.
+budget, the contact term J3, how the plan becomes the setpoint (the vehicle's response model — identified, see
+``companion identify`` — with its dead-time prediction, lag inversion and disturbance observer, or the paper's
+look-ahead), the output clip and the "standard MPC" baseline.
 """
 
 from __future__ import annotations
