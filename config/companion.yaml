@@ -103,7 +103,7 @@ mpc:
   heading_response_gain: 0.96
   heading_response_time_constant_s: 0.3
   heading_response_dead_time_s: 0.12
-  disturbance_time_constant_s: 1.5
+  disturbance_time_constant_s: 0.5
   disturbance_xy_max_m_s: 1.5
   disturbance_z_max_m_s: 0.8
   disturbance_heading_max_rad_s: 0.3

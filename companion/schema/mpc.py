@@ -115,7 +115,7 @@ class MpcConfig:
     # Disturbance observer on the residual of that response model (offset-free hold): first-order time
     # constant of the estimate, its bounds per axis (anti-windup) and the longest interval between two
     # measurements it learns from (a longer gap restarts it).
-    disturbance_time_constant_s: float = 1.5
+    disturbance_time_constant_s: float = 0.5
     disturbance_xy_max_m_s: float = 1.5
     disturbance_z_max_m_s: float = 0.8
     disturbance_heading_max_rad_s: float = 0.3
