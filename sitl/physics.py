@@ -17,7 +17,7 @@ offboard velocity control — no smoothing or jerk limit sits between the MAVLin
 Attitude (:class:`Airframe`, PX4 mc_att_control + mc_rate_control on SIH's rigid body): rate setpoint
 ω_sp = MC_ROLL_P (φ_sp − φ) (pitch alike) limited to MC_ROLLRATE_MAX; the closed rate loop as a first-order lag
 (``rate_tau_s``); the yaw rate follows its setpoint (offboard yaw rate is a feed-forward, the yaw setpoint tracks
-the current heading) through ``yaw_rate_tau_s``; T follows its command with the motor lag SIH_T_TAU.
+the current heading) through the yaw-torque low-pass MC_YAW_TQ_CUTOFF and ``yaw_rate_tau_s``; T follows its command with the motor lag SIH_T_TAU.
 Angular rates are Euler-angle rates (the small-tilt approximation of the body rates).
 
 Mismatch knobs (VehicleConfig.response_gain_scale, response_time_scale, extra_dead_time_s) act on the setpoints
@@ -174,7 +174,10 @@ class Airframe:
         self._rate_max = math.radians(cfg.rate_max_deg_s)
         self._tau_rate = cfg.rate_tau_s * s
         self._tau_yaw = cfg.yaw_rate_tau_s * s
+        self._tau_yaw_tq = s / (2.0 * math.pi * cfg.yaw_torque_cutoff_hz)
         self._tau_thrust = cfg.thrust_tau_s * s
+        self._yaw_cmd_f = 0.0          # yaw-rate command after the yaw-torque low-pass
+        self._yaw_rate_out = 0.0       # the yaw rate this model wrote last (another writer → re-seed the filter)
 
     @property
     def hover_thrust_ratio(self) -> float:
@@ -199,7 +202,11 @@ class Airframe:
         self.pitch_rate += (q_sp - self.pitch_rate) * k_rate
         self.roll += self.roll_rate * dt_s
         self.pitch += self.pitch_rate * dt_s
-        self.yaw_rate += (cmd.yaw_rate_rad_s - self.yaw_rate) * min(1.0, dt_s / self._tau_yaw)
+        if self.yaw_rate != self._yaw_rate_out:            # the deck contact moved the airframe meanwhile
+            self._yaw_cmd_f = self.yaw_rate
+        self._yaw_cmd_f += (cmd.yaw_rate_rad_s - self._yaw_cmd_f) * min(1.0, dt_s / self._tau_yaw_tq)
+        self.yaw_rate += (self._yaw_cmd_f - self.yaw_rate) * min(1.0, dt_s / self._tau_yaw)
+        self._yaw_rate_out = self.yaw_rate
         self.yaw = wrap_pi(self.yaw + self.yaw_rate * dt_s)
         t_cmd = max(0.0, min(self.thrust_max, cmd.thrust_m_s2))
         self.thrust += (t_cmd - self.thrust) * min(1.0, dt_s / self._tau_thrust)
@@ -241,6 +248,8 @@ class VelocityController:
         self.thrust_max = cfg.thrust_to_weight * G_M_S2
         self.hover = G_M_S2 / self.thrust_max                 # hover thrust (fraction of full)
         self.delay_s = cfg.setpoint_latency_s * s + cfg.extra_dead_time_s
+        self.est_delay_xy_s = cfg.vel_estimate_delay_xy_s * s
+        self.est_delay_z_s = cfg.vel_estimate_delay_z_s * s
         self.gain = cfg.response_gain_scale
         self.reset()
 
@@ -250,6 +259,25 @@ class VelocityController:
         self._vdot = [0.0, 0.0, 0.0]
         self._clock_s = 0.0
         self._queue: deque = deque()
+        self._vq_xy: deque = deque()
+        self._vq_z: deque = deque()
+        self.velocity_estimate = None                         # the velocity the loop fed back last (NED m/s)
+
+    @staticmethod
+    def _delay_line(q: deque, now: float, delay: float, value):
+        """Push ``value`` at ``now``; return the newest value at least ``delay`` old (the oldest one at first)."""
+        q.append((now, value))
+        due = now - delay + 1e-12
+        while len(q) > 1 and q[1][0] <= due:
+            q.popleft()
+        return q[0][1]
+
+    def _estimate(self, v) -> tuple[float, float, float]:
+        """The estimator's velocity: the truth ``est_delay_xy_s`` (horizontal) / ``est_delay_z_s`` (vertical) ago."""
+        dxy, dz = self.est_delay_xy_s, self.est_delay_z_s
+        vxy = self._delay_line(self._vq_xy, self._clock_s, dxy, (v[0], v[1])) if dxy > 0.0 else (v[0], v[1])
+        vz = self._delay_line(self._vq_z, self._clock_s, dz, v[2]) if dz > 0.0 else v[2]
+        return (vxy[0], vxy[1], vz)
 
     def _delayed(self, v_sp, yaw_rate_sp: float):
         """The setpoint as the PID sees it: scaled by the gain knob, ``delay_s`` old (the oldest one at first)."""
@@ -257,12 +285,7 @@ class VelocityController:
         sp = (v_sp[0] * g, v_sp[1] * g, v_sp[2] * g, yaw_rate_sp * g)
         if self.delay_s <= 0.0:
             return sp
-        q = self._queue
-        q.append((self._clock_s, sp))
-        due = self._clock_s - self.delay_s
-        while len(q) > 1 and q[1][0] <= due + 1e-12:
-            q.popleft()
-        return q[0][1]
+        return self._delay_line(self._queue, self._clock_s, self.delay_s, sp)
 
     def update(self, dt_s: float, v_sp, v, a, yaw_rad: float, yaw_rate_sp: float,
                acc_ff=(0.0, 0.0, 0.0)) -> AttitudeThrustCommand:
@@ -270,6 +293,7 @@ class VelocityController:
         estimate), yaw (rad), yaw-rate setpoint (rad/s), acceleration feed-forward (m/s²)."""
         self._clock_s += dt_s
         vx_sp, vy_sp, vz_sp, r_sp = self._delayed(v_sp, yaw_rate_sp)
+        v = self.velocity_estimate = self._estimate(v)
         vp = self._v_prev
         kf = dt_s / (self._deriv_tau_s + dt_s)
         if vp is not None:

@@ -92,7 +92,8 @@ class VehicleConfig:
     term).  Attitude: P on the angle error to a rate setpoint (``attitude_p_1_s``, limited to ``rate_max_deg_s``),
     the closed body-rate loop as a first-order lag ``rate_tau_s`` (yaw: ``yaw_rate_tau_s``).  Velocity loop: PID on
     the velocity error to an acceleration (``vel_*``), tilt limit ``tilt_max_deg``, thrust limits, vertical priority,
-    anti-windup; setpoints reach it ``setpoint_latency_s`` after reception.
+    anti-windup; setpoints reach it ``setpoint_latency_s`` after reception; it feeds back (and PX4 reports) the
+    estimator's velocity, ``vel_estimate_delay_*_s`` behind the truth.
 
     Mismatch knobs (a vehicle that differs from the nominal one; all 1.0 / 0.0 = nominal): ``response_gain_scale``
     multiplies every velocity and yaw-rate setpoint the vehicle receives; ``response_time_scale`` > 1 makes the
@@ -123,7 +124,10 @@ class VehicleConfig:
     rate_max_deg_s: float = 220.0         # MC_ROLLRATE_MAX = MC_PITCHRATE_MAX
     rate_tau_s: float = 0.03              # closed roll/pitch rate loop (MC_ROLLRATE_P/I/D on SIH's inertia + motors)
     yaw_rate_tau_s: float = 0.30          # closed yaw-rate loop (MC_YAWRATE_P/I on SIH's yaw authority)
-    setpoint_latency_s: float = 0.02      # MAVLink → trajectory_setpoint → mc_pos_control (runs at the EKF rate)
+    yaw_torque_cutoff_hz: float = 2.0     # MC_YAW_TQ_CUTOFF: low-pass on the yaw torque command
+    setpoint_latency_s: float = 0.03      # MAVLink → trajectory_setpoint → mc_pos_control (runs at the EKF rate)
+    vel_estimate_delay_xy_s: float = 0.07  # EKF2 horizontal velocity estimate behind the truth (fed back, reported)
+    vel_estimate_delay_z_s: float = 0.0   # EKF2 vertical velocity estimate behind the truth
     response_gain_scale: float = 1.0
     response_time_scale: float = 1.0
     extra_dead_time_s: float = 0.0
@@ -238,7 +242,8 @@ _RANGES: dict[str, tuple[float, float]] = {
     "vehicle.vel_deriv_lp_hz": (0.1, 100.0), "vehicle.thr_min_frac": (0.0, 0.9), "vehicle.thr_max_frac": (0.1, 1.0),
     "vehicle.thr_xy_margin_frac": (0.0, 1.0), "vehicle.attitude_p_1_s": (0.1, 100.0),
     "vehicle.rate_max_deg_s": (1.0, 2000.0), "vehicle.rate_tau_s": (0.001, 2.0), "vehicle.yaw_rate_tau_s": (0.001, 2.0),
-    "vehicle.setpoint_latency_s": (0.0, 2.0), "vehicle.response_gain_scale": (0.1, 10.0),
+    "vehicle.setpoint_latency_s": (0.0, 2.0), "vehicle.yaw_torque_cutoff_hz": (0.1, 1000.0),
+    "vehicle.vel_estimate_delay_xy_s": (0.0, 1.0), "vehicle.vel_estimate_delay_z_s": (0.0, 1.0), "vehicle.response_gain_scale": (0.1, 10.0),
     "vehicle.response_time_scale": (0.1, 10.0), "vehicle.extra_dead_time_s": (0.0, 5.0),
     "vehicle.battery_capacity_mah": (1.0, 1e6), "vehicle.battery_cells": (1, 24), "vehicle.hover_current_a": (0.0, 1e4),
     "vehicle.initial_battery": (0.0, 1.0), "vehicle.gear_half_span_m": (0.01, 5.0), "vehicle.gear_height_m": (0.0, 5.0),

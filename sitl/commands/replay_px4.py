@@ -9,7 +9,8 @@ its body yaw rate (``att`` rows, ATTITUDE yawspeed, rad/s) and the setpoints sen
 m/s + yaw rate, 20 Hz).  The stub (a lockstep :class:`sitl.world.World`, calm sea, no wind, starting in a hover at
 PX4's position when its ``hold`` segment began) receives the same setpoints at the same instants (shifted by
 ``--setpoint-lag-s``: the recorded send times sit that much ahead of PX4's reception) and is sampled at PX4's
-telemetry instants.
+telemetry instants (velocity: the stub autopilot's velocity estimate — what its velocity loop feeds back, as
+PX4's LOCAL_POSITION_NED carries EKF2's; yaw rate: the body rate, as ATTITUDE's gyro rate).
 
 Per step segment, on the axis that stepped (response y normalised by the step Δ: y_n = (y − y₀)/Δ, y₀ the mean over
 the 0.3 s before the step, smoothed by a centred 5-sample moving average):
@@ -170,8 +171,9 @@ def replay(rec: Recording, vehicle: dict | None = None, setpoint_lag_s: float = 
                 raise RuntimeError("the stub refused OFFBOARD during the replay")
             in_offboard = True
         v = w.vehicle_state
-        if t in pos_set:
-            vel_at[t] = v.velocity_ned_m_s
+        if t in pos_set:   # PX4 reports its estimator's velocity: compare with the stub autopilot's estimate
+            est = w.controller.velocity_estimate
+            vel_at[t] = tuple(est) if est is not None else v.velocity_ned_m_s
         if t in att_set:
             yr_at[t] = v.body_rates_rad_s[2]
     tp = np.array(sorted(vel_at))
