@@ -195,32 +195,43 @@ class Airframe:
     def step(self, dt_s: float, cmd: AttitudeThrustCommand, wind_ned) -> None:
         c = self.cfg
         rmax, k_att = self._rate_max, self._k_att
-        k_rate = min(1.0, dt_s / self._tau_rate)
-        p_sp = max(-rmax, min(rmax, k_att * (cmd.roll_rad - self.roll)))
-        q_sp = max(-rmax, min(rmax, k_att * (cmd.pitch_rad - self.pitch)))
+        k_rate = dt_s / self._tau_rate
+        k_rate = 1.0 if k_rate > 1.0 else k_rate
+        p_sp = k_att * (cmd.roll_rad - self.roll)
+        q_sp = k_att * (cmd.pitch_rad - self.pitch)
+        p_sp = rmax if p_sp > rmax else (-rmax if p_sp < -rmax else p_sp)
+        q_sp = rmax if q_sp > rmax else (-rmax if q_sp < -rmax else q_sp)
         self.roll_rate += (p_sp - self.roll_rate) * k_rate
         self.pitch_rate += (q_sp - self.pitch_rate) * k_rate
-        self.roll += self.roll_rate * dt_s
-        self.pitch += self.pitch_rate * dt_s
+        roll = self.roll = self.roll + self.roll_rate * dt_s
+        pitch = self.pitch = self.pitch + self.pitch_rate * dt_s
         if self.yaw_rate != self._yaw_rate_out:            # the deck contact moved the airframe meanwhile
             self._yaw_cmd_f = self.yaw_rate
         self._yaw_cmd_f += (cmd.yaw_rate_rad_s - self._yaw_cmd_f) * min(1.0, dt_s / self._tau_yaw_tq)
         self.yaw_rate += (self._yaw_cmd_f - self.yaw_rate) * min(1.0, dt_s / self._tau_yaw)
         self._yaw_rate_out = self.yaw_rate
-        self.yaw = wrap_pi(self.yaw + self.yaw_rate * dt_s)
-        t_cmd = max(0.0, min(self.thrust_max, cmd.thrust_m_s2))
-        self.thrust += (t_cmd - self.thrust) * min(1.0, dt_s / self._tau_thrust)
-        zb = body_z_axis(self.roll, self.pitch, self.yaw)
-        va = (self.vel[0] - wind_ned[0], self.vel[1] - wind_ned[1], self.vel[2] - wind_ned[2])
+        yaw = self.yaw = wrap_pi(self.yaw + self.yaw_rate * dt_s)
+        t_cmd = cmd.thrust_m_s2
+        t_cmd = self.thrust_max if t_cmd > self.thrust_max else (0.0 if t_cmd < 0.0 else t_cmd)
+        k_t = dt_s / self._tau_thrust
+        thrust = self.thrust = self.thrust + (t_cmd - self.thrust) * (1.0 if k_t > 1.0 else k_t)
+        cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+        vel, pos = self.vel, self.pos
+        vax, vay, vaz = vel[0] - wind_ned[0], vel[1] - wind_ned[1], vel[2] - wind_ned[2]
         kd = c.drag_lin_1_s
         if c.drag_quad_1_m:
-            kd += c.drag_quad_1_m * math.sqrt(va[0] ** 2 + va[1] ** 2 + va[2] ** 2)
-        acc = [-self.thrust * zb[i] - kd * va[i] for i in range(3)]
-        acc[2] += G_M_S2
-        self.acc = acc
-        for i in range(3):
-            self.vel[i] += acc[i] * dt_s
-            self.pos[i] += self.vel[i] * dt_s
+            kd += c.drag_quad_1_m * math.sqrt(vax * vax + vay * vay + vaz * vaz)
+        # a = g e_z − T z_b − k_d v_air, z_b = body z axis in the world (see body_z_axis)
+        ax = -thrust * (cy * sp * cr + sy * sr) - kd * vax
+        ay = -thrust * (sy * sp * cr - cy * sr) - kd * vay
+        az = G_M_S2 - thrust * (cp * cr) - kd * vaz
+        self.acc = [ax, ay, az]
+        vel[0] += ax * dt_s
+        vel[1] += ay * dt_s
+        vel[2] += az * dt_s
+        pos[0] += vel[0] * dt_s
+        pos[1] += vel[1] * dt_s
+        pos[2] += vel[2] * dt_s
 
 
 class VelocityController:
@@ -251,6 +262,9 @@ class VelocityController:
         self.est_delay_xy_s = cfg.vel_estimate_delay_xy_s * s
         self.est_delay_z_s = cfg.vel_estimate_delay_z_s * s
         self.gain = cfg.response_gain_scale
+        self._cos_tilt, self._sin_tilt = math.cos(self.tilt_max), math.sin(self.tilt_max)
+        self._thr_min, self._thr_max = cfg.thr_min_frac, cfg.thr_max_frac
+        self._thr_xy_marg = cfg.thr_xy_margin_frac
         self.reset()
 
     def reset(self) -> None:
@@ -293,58 +307,64 @@ class VelocityController:
         estimate), yaw (rad), yaw-rate setpoint (rad/s), acceleration feed-forward (m/s²)."""
         self._clock_s += dt_s
         vx_sp, vy_sp, vz_sp, r_sp = self._delayed(v_sp, yaw_rate_sp)
-        v = self.velocity_estimate = self._estimate(v)
-        vp = self._v_prev
-        kf = dt_s / (self._deriv_tau_s + dt_s)
+        vx, vy, vz = self.velocity_estimate = self._estimate(v)
+        # Velocity derivative for the D term: finite difference, first-order low-pass (MPC_VELD_LP).
+        vp, vd = self._v_prev, self._vdot
         if vp is not None:
-            vd = self._vdot
-            for i in range(3):
-                vd[i] += ((v[i] - vp[i]) / dt_s - vd[i]) * kf
-        self._v_prev = (v[0], v[1], v[2])
-        kp, ki, kd, integ, vd = self.kp, self.ki, self.kd, self.integ, self._vdot
-        err = [vx_sp - v[0], vy_sp - v[1], vz_sp - v[2]]
+            kf = dt_s / (self._deriv_tau_s + dt_s)
+            vd[0] += ((vx - vp[0]) / dt_s - vd[0]) * kf
+            vd[1] += ((vy - vp[1]) / dt_s - vd[1]) * kf
+            vd[2] += ((vz - vp[2]) / dt_s - vd[2]) * kf
+        self._v_prev = (vx, vy, vz)
+        kp, ki, kd, integ = self.kp, self.ki, self.kd, self.integ
+        ex, ey, ez = vx_sp - vx, vy_sp - vy, vz_sp - vz
         dc = self._drag_comp
-        acc = [kp[i] * err[i] + integ[i] - kd[i] * vd[i] + acc_ff[i] + dc * v[i] for i in range(3)]
+        ax = kp[0] * ex + integ[0] - kd[0] * vd[0] + acc_ff[0] + dc * vx
+        ay = kp[1] * ey + integ[1] - kd[1] * vd[1] + acc_ff[1] + dc * vy
+        az = kp[2] * ez + integ[2] - kd[2] * vd[2] + acc_ff[2] + dc * vz
         g, h = G_M_S2, self.hover
         # Attitude from the horizontal acceleration assuming 1 g vertically, tilt-limited (PX4 limitTilt).
-        bx, by, bz = -acc[0], -acc[1], g
-        n = math.sqrt(bx * bx + by * by + bz * bz)
-        bx, by, bz = bx / n, by / n, bz / n
-        tilt_max = self.tilt_max
-        if bz < math.cos(tilt_max):
-            hn = math.hypot(bx, by)
-            st, ct = math.sin(tilt_max), math.cos(tilt_max)
-            bx, by, bz = bx / hn * st, by / hn * st, ct
-        cfg = self.cfg
-        thr_min, thr_max = cfg.thr_min_frac, cfg.thr_max_frac
+        n = math.sqrt(ax * ax + ay * ay + g * g)
+        bx, by, bz = -ax / n, -ay / n, g / n
+        if bz < self._cos_tilt:
+            hn = math.sqrt(bx * bx + by * by)
+            st = self._sin_tilt
+            bx, by, bz = bx / hn * st, by / hn * st, self._cos_tilt
+        thr_min, thr_max = self._thr_min, self._thr_max
         # Collective thrust (fraction, NED: negative = up) projected on the planned body z, at least MPC_THR_MIN.
-        coll = min((acc[2] * h / g - h) / bz, -thr_min)
+        coll = (az * h / g - h) / bz
+        if coll > -thr_min:
+            coll = -thr_min
         tx, ty, tz = bx * coll, by * coll, bz * coll
-        if (tz >= -thr_min and err[2] >= 0.0) or (tz <= -thr_max and err[2] <= 0.0):
-            err[2] = 0.0                                      # vertical anti-windup
+        if (tz >= -thr_min and ez >= 0.0) or (tz <= -thr_max and ez <= 0.0):
+            ez = 0.0                                          # vertical anti-windup
         # Vertical priority, keeping a horizontal margin.
-        txy = math.hypot(tx, ty)
-        alloc_h = min(txy, cfg.thr_xy_margin_frac)
-        tz = max(tz, -math.sqrt(max(0.0, thr_max * thr_max - alloc_h * alloc_h)))
+        txy = math.sqrt(tx * tx + ty * ty)
+        alloc_h = txy if txy < self._thr_xy_marg else self._thr_xy_marg
+        tz_lim = -math.sqrt(max(0.0, thr_max * thr_max - alloc_h * alloc_h))
+        if tz < tz_lim:
+            tz = tz_lim
         txy_max = math.sqrt(max(0.0, thr_max * thr_max - tz * tz))
         if txy > txy_max:
             tx, ty = tx / txy * txy_max, ty / txy * txy_max
         # Horizontal tracking anti-windup: the integral unwinds what saturation cut off.
         arw = 2.0 / kp[0]
-        err[0] -= arw * (acc[0] - tx * g / h)
-        err[1] -= arw * (acc[1] - ty * g / h)
-        for i in range(3):
-            integ[i] += err[i] * ki[i] * dt_s
-        integ[2] = max(-g, min(g, integ[2]))
+        ex -= arw * (ax - tx * g / h)
+        ey -= arw * (ay - ty * g / h)
+        integ[0] += ex * ki[0] * dt_s
+        integ[1] += ey * ki[1] * dt_s
+        iz = integ[2] + ez * ki[2] * dt_s
+        integ[2] = g if iz > g else (-g if iz < -g else iz)
         # Specific thrust vector the rotors produce (m/s², NED) → attitude setpoint at the current heading.
         tm = self.thrust_max
         fx, fy, fz = tx * tm, ty * tm, tz * tm
         thrust = math.sqrt(fx * fx + fy * fy + fz * fz)
-        up = -fz
         cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
         fxh = cy * fx + sy * fy
         fyh = -sy * fx + cy * fy
         # Body z axis = −f/|f|, in the heading frame (sθcφ, −sφ, cθcφ)  ⇒  φ = asin(f_yh/|f|), θ = atan2(−f_xh, up).
-        roll = math.asin(max(-1.0, min(1.0, fyh / thrust)))
-        pitch = math.atan2(-fxh, up)
-        return AttitudeThrustCommand(roll, pitch, max(-3.5, min(3.5, r_sp)), thrust)
+        sphi = fyh / thrust
+        roll = math.asin(1.0 if sphi > 1.0 else (-1.0 if sphi < -1.0 else sphi))
+        pitch = math.atan2(-fxh, -fz)
+        r = 3.5 if r_sp > 3.5 else (-3.5 if r_sp < -3.5 else r_sp)
+        return AttitudeThrustCommand(roll, pitch, r, thrust)
