@@ -5,7 +5,8 @@ It must never import ``companion.pipeline``: sharing the controller's model woul
 Modules:
 - ``scenario``: YAML scenarios (``scenarios/*.yaml``) as validated frozen dataclasses.
 - ``sea``: deck roll/pitch/heave generators (multi-sine, JONSWAP, a slowly drifting spectrum).
-- ``physics``: airframe (thrust/attitude lags, drag, tilt and thrust limits), wind, battery, PX4-like velocity loop.
+- ``physics``: the vehicle as PX4 flies it — PX4's velocity loop, attitude/rate loops and estimator delay on PX4's SIH
+  quadrotor (drag, thrust, tilt limits), wind, battery; mismatch knobs for margin tests.
 - ``contact``: the rolling deck, landing-gear contact, touchdown records (DESIGN.md §7).
 - ``vehicle``: PX4-like flight logic (modes, arming, OFFBOARD rules, failsafes, parameters, land detector).
 - ``world``: the lockstep ``World(scenario, seed).step(dt_s)`` (and the external-autopilot mode).

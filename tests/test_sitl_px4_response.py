@@ -37,9 +37,8 @@ def test_horizontal_and_yaw_steps_meet_the_target(nominal):
 
 
 def test_frequency_sweep_gain_and_phase_follow_px4(nominal):
+    assert [s["f_hz"] for s in nominal["sines"]] == [0.1, 0.2, 0.4, 0.8]
     for s in nominal["sines"]:
-        if s["f_hz"] < 0.2:
-            continue    # 0.1 Hz: PX4's slow integral creep is stronger than the stub's (gain 0.87 vs 0.70)
         assert abs(s["stub"]["gain"] - s["px4"]["gain"]) < 0.1, s
         assert abs(s["stub"]["phase_deg"] - s["px4"]["phase_deg"]) < 10.0, s
 

@@ -19,7 +19,8 @@ the 0.3 s before the step, smoothed by a centred 5-sample moving average):
 - ``overshoot``: max(0, max y_n − 1) (fraction of the step); ``steady``: mean y_n over the step's last second;
 - ``rmse_m_s`` (rad/s for yaw): RMS of stub − PX4 on that axis over the step and the zero segment after it, also
   as a fraction of |Δ| (``rmse_frac``).
-Per sine segment (vx = A sin 2πft): gain |Y|/|U| and phase lag of the least-squares sinusoid fits (first 2 s dropped).
+Per sine segment (vx = A sin 2πft): gain |Y|/|U| and phase lag of the least-squares fit y ≈ a sin + b cos + c
+(first 2 s dropped).
 
 Pass marks (the issue's target): rise within 15 % of PX4's, overshoot within 15 % of PX4's or 0.03 of the step
 (whichever is larger: a few-percent overshoot is inside the measurement noise), RMSE ≤ 10 % of the step.
@@ -239,7 +240,7 @@ def sine_figures(t: np.ndarray, y: np.ndarray, f_hz: float, t_a: float, t_b: flo
     m = (t >= t_a + SINE_SKIP_S) & (t < t_b)
     tt = t[m] - t_a
     w = 2 * math.pi * f_hz
-    A = np.column_stack([np.sin(w * tt), np.cos(w * tt), np.ones_like(tt), tt])
+    A = np.column_stack([np.sin(w * tt), np.cos(w * tt), np.ones_like(tt)])
     c, *_ = np.linalg.lstsq(A, y[m], rcond=None)
     return {"gain": float(math.hypot(c[0], c[1]) / amp), "phase_deg": float(math.degrees(math.atan2(c[1], c[0])))}
 
