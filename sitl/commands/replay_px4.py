@@ -9,7 +9,8 @@ its body yaw rate (``att`` rows, ATTITUDE yawspeed, rad/s) and the setpoints sen
 m/s + yaw rate, 20 Hz).  The stub (a lockstep :class:`sitl.world.World`, calm sea, no wind, starting in a hover at
 PX4's position when its ``hold`` segment began) receives the same setpoints at the same instants (shifted by
 ``--setpoint-lag-s``: the recorded send times sit that much ahead of PX4's reception) and is sampled at PX4's
-telemetry instants.
+telemetry instants (velocity: the stub autopilot's velocity estimate — what its velocity loop feeds back, as
+PX4's LOCAL_POSITION_NED carries EKF2's; yaw rate: the body rate, as ATTITUDE's gyro rate).
 
 Per step segment, on the axis that stepped (response y normalised by the step Δ: y_n = (y − y₀)/Δ, y₀ the mean over
 the 0.3 s before the step, smoothed by a centred 5-sample moving average):
@@ -18,7 +19,8 @@ the 0.3 s before the step, smoothed by a centred 5-sample moving average):
 - ``overshoot``: max(0, max y_n − 1) (fraction of the step); ``steady``: mean y_n over the step's last second;
 - ``rmse_m_s`` (rad/s for yaw): RMS of stub − PX4 on that axis over the step and the zero segment after it, also
   as a fraction of |Δ| (``rmse_frac``).
-Per sine segment (vx = A sin 2πft): gain |Y|/|U| and phase lag of the least-squares sinusoid fits (first 2 s dropped).
+Per sine segment (vx = A sin 2πft): gain |Y|/|U| and phase lag of the least-squares fit y ≈ a sin + b cos + c
+(first 2 s dropped).
 
 Pass marks (the issue's target): rise within 15 % of PX4's, overshoot within 15 % of PX4's or 0.03 of the step
 (whichever is larger: a few-percent overshoot is inside the measurement noise), RMSE ≤ 10 % of the step.
@@ -170,8 +172,9 @@ def replay(rec: Recording, vehicle: dict | None = None, setpoint_lag_s: float = 
                 raise RuntimeError("the stub refused OFFBOARD during the replay")
             in_offboard = True
         v = w.vehicle_state
-        if t in pos_set:
-            vel_at[t] = v.velocity_ned_m_s
+        if t in pos_set:   # PX4 reports its estimator's velocity: compare with the stub autopilot's estimate
+            est = w.controller.velocity_estimate
+            vel_at[t] = tuple(est) if est is not None else v.velocity_ned_m_s
         if t in att_set:
             yr_at[t] = v.body_rates_rad_s[2]
     tp = np.array(sorted(vel_at))
@@ -237,7 +240,7 @@ def sine_figures(t: np.ndarray, y: np.ndarray, f_hz: float, t_a: float, t_b: flo
     m = (t >= t_a + SINE_SKIP_S) & (t < t_b)
     tt = t[m] - t_a
     w = 2 * math.pi * f_hz
-    A = np.column_stack([np.sin(w * tt), np.cos(w * tt), np.ones_like(tt), tt])
+    A = np.column_stack([np.sin(w * tt), np.cos(w * tt), np.ones_like(tt)])
     c, *_ = np.linalg.lstsq(A, y[m], rcond=None)
     return {"gain": float(math.hypot(c[0], c[1]) / amp), "phase_deg": float(math.degrees(math.atan2(c[1], c[0])))}
 
