@@ -1,14 +1,27 @@
-"""Airframe physics of the SITL stub: rigid-body translation, first-order attitude and thrust, drag, wind, battery,
-and a PX4-like velocity controller.
+"""Airframe physics of the SITL stub and the vehicle as PX4 flies it: PX4's multicopter velocity loop, attitude
+and rate loops on PX4's SIH quadrotor (drag, wind, battery).
 
 Frames and units: world = PX4 local NED (m, m/s), body = FRD, ZYX Euler angles (roll φ, pitch θ, yaw ψ, rad).
-Translation (specific forces, m/s²):
+Translation (specific forces, m/s², SIH's equations of motion with its linear drag, plus an optional quadratic term):
     a = g e_z − T z_b(φ, θ, ψ) − c_lin v_air − c_quad |v_air| v_air,   v_air = v − w,
 with z_b = (cψ sθ cφ + sψ sφ, sψ sθ cφ − cψ sφ, cθ cφ) the body z axis in the world and T the specific thrust.
-Attitude: φ, θ follow their setpoints as first-order lags (time constant ``attitude_tau_s``, rate-limited);
-yaw rate follows its setpoint with ``yaw_tau_s``; T follows its command with ``thrust_tau_s`` (motor lag).
-The velocity controller mirrors PX4's multicopter velocity loop (PID on velocity → acceleration setpoint →
-thrust vector with vertical priority and a tilt limit, MPC_*_VEL_*_ACC gains).
+
+Velocity loop (:class:`VelocityController`, PX4 mc_pos_control PositionControl with a NaN position setpoint, i.e.
+offboard velocity control — no smoothing or jerk limit sits between the MAVLink setpoint and this loop):
+    a_sp = K_P (v_sp − v) + ∫K_I (v_sp − v) dt − K_D v̇_f + a_ff     (v̇_f: v̇ low-passed at MPC_VELD_LP)
+    body z from (−a_sp,x, −a_sp,y, g) tilted at most MPC_TILTMAX_AIR; collective thrust (fraction of full) =
+    (a_sp,z h/g − h)/cos(tilt) with h the hover thrust (PX4's hover-thrust estimate, converged to the truth);
+    thrust limits MPC_THR_MIN/MAX, vertical priority keeping MPC_THR_XY_MARG horizontally, vertical anti-windup
+    (integration stops while saturated), horizontal tracking anti-windup (error − 2/K_P · (a_sp − a_limited)),
+    vertical integral bounded by g.
+Attitude (:class:`Airframe`, PX4 mc_att_control + mc_rate_control on SIH's rigid body): rate setpoint
+ω_sp = MC_ROLL_P (φ_sp − φ) (pitch alike) limited to MC_ROLLRATE_MAX; the closed rate loop as a first-order lag
+(``rate_tau_s``); the yaw rate follows its setpoint (offboard yaw rate is a feed-forward, the yaw setpoint tracks
+the current heading) through the yaw-torque low-pass MC_YAW_TQ_CUTOFF and ``yaw_rate_tau_s``; T follows its command with the motor lag SIH_T_TAU.
+Angular rates are Euler-angle rates (the small-tilt approximation of the body rates).
+
+Mismatch knobs (VehicleConfig.response_gain_scale, response_time_scale, extra_dead_time_s) act on the setpoints
+the vehicle receives and on the loop's time scale: see :class:`VelocityController`.
 
 Pure Python floats on purpose: one step costs a few microseconds, which keeps the lockstep world ≫ 20× real time.
 This module is part of the SITL stub: it must never import ``companion``.
@@ -17,6 +30,7 @@ This module is part of the SITL stub: it must never import ``companion``.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,9 +153,8 @@ class AttitudeThrustCommand:
 
 
 class Airframe:
-    """Rigid-body multirotor state (world NED) integrated with semi-implicit Euler (see the module docstring)."""
-
-    ROLL_PITCH_RATE_MAX_RAD_S = math.radians(220.0)
+    """Rigid-body multirotor state (world NED) with PX4's attitude and rate loops, integrated with semi-implicit
+    Euler (see the module docstring).  ``response_time_scale`` stretches the attitude, rate and motor dynamics."""
 
     def __init__(self, cfg: VehicleConfig, position_ned_m=(0.0, 0.0, 0.0), yaw_rad: float = 0.0):
         self.cfg = cfg
@@ -156,6 +169,15 @@ class Airframe:
         self.yaw_rate = 0.0
         self.thrust = 0.0      # specific thrust, m/s²
         self.thrust_max = cfg.thrust_to_weight * G_M_S2
+        s = cfg.response_time_scale
+        self._k_att = cfg.attitude_p_1_s / s
+        self._rate_max = math.radians(cfg.rate_max_deg_s)
+        self._tau_rate = cfg.rate_tau_s * s
+        self._tau_yaw = cfg.yaw_rate_tau_s * s
+        self._tau_yaw_tq = s / (2.0 * math.pi * cfg.yaw_torque_cutoff_hz)
+        self._tau_thrust = cfg.thrust_tau_s * s
+        self._yaw_cmd_f = 0.0          # yaw-rate command after the yaw-torque low-pass
+        self._yaw_rate_out = 0.0       # the yaw rate this model wrote last (another writer → re-seed the filter)
 
     @property
     def hover_thrust_ratio(self) -> float:
@@ -172,72 +194,177 @@ class Airframe:
 
     def step(self, dt_s: float, cmd: AttitudeThrustCommand, wind_ned) -> None:
         c = self.cfg
-        k_att = min(1.0, dt_s / c.attitude_tau_s)
-        rmax = self.ROLL_PITCH_RATE_MAX_RAD_S * dt_s
-        dr = max(-rmax, min(rmax, (cmd.roll_rad - self.roll) * k_att))
-        dp = max(-rmax, min(rmax, (cmd.pitch_rad - self.pitch) * k_att))
-        self.roll += dr
-        self.pitch += dp
-        self.roll_rate, self.pitch_rate = dr / dt_s, dp / dt_s
-        self.yaw_rate += (cmd.yaw_rate_rad_s - self.yaw_rate) * min(1.0, dt_s / c.yaw_tau_s)
-        self.yaw = wrap_pi(self.yaw + self.yaw_rate * dt_s)
-        t_cmd = max(0.0, min(self.thrust_max, cmd.thrust_m_s2))
-        self.thrust += (t_cmd - self.thrust) * min(1.0, dt_s / c.thrust_tau_s)
-        zb = body_z_axis(self.roll, self.pitch, self.yaw)
-        va = (self.vel[0] - wind_ned[0], self.vel[1] - wind_ned[1], self.vel[2] - wind_ned[2])
-        sa = math.sqrt(va[0] ** 2 + va[1] ** 2 + va[2] ** 2)
-        kd = c.drag_lin_1_s + c.drag_quad_1_m * sa
-        acc = [-self.thrust * zb[i] - kd * va[i] for i in range(3)]
-        acc[2] += G_M_S2
-        self.acc = acc
-        for i in range(3):
-            self.vel[i] += acc[i] * dt_s
-            self.pos[i] += self.vel[i] * dt_s
+        rmax, k_att = self._rate_max, self._k_att
+        k_rate = dt_s / self._tau_rate
+        k_rate = 1.0 if k_rate > 1.0 else k_rate
+        p_sp = k_att * (cmd.roll_rad - self.roll)
+        q_sp = k_att * (cmd.pitch_rad - self.pitch)
+        p_sp = rmax if p_sp > rmax else (-rmax if p_sp < -rmax else p_sp)
+        q_sp = rmax if q_sp > rmax else (-rmax if q_sp < -rmax else q_sp)
+        self.roll_rate += (p_sp - self.roll_rate) * k_rate
+        self.pitch_rate += (q_sp - self.pitch_rate) * k_rate
+        roll = self.roll = self.roll + self.roll_rate * dt_s
+        pitch = self.pitch = self.pitch + self.pitch_rate * dt_s
+        if self.yaw_rate != self._yaw_rate_out:            # the deck contact moved the airframe meanwhile
+            self._yaw_cmd_f = self.yaw_rate
+        self._yaw_cmd_f += (cmd.yaw_rate_rad_s - self._yaw_cmd_f) * min(1.0, dt_s / self._tau_yaw_tq)
+        self.yaw_rate += (self._yaw_cmd_f - self.yaw_rate) * min(1.0, dt_s / self._tau_yaw)
+        self._yaw_rate_out = self.yaw_rate
+        yaw = self.yaw = wrap_pi(self.yaw + self.yaw_rate * dt_s)
+        t_cmd = cmd.thrust_m_s2
+        t_cmd = self.thrust_max if t_cmd > self.thrust_max else (0.0 if t_cmd < 0.0 else t_cmd)
+        k_t = dt_s / self._tau_thrust
+        thrust = self.thrust = self.thrust + (t_cmd - self.thrust) * (1.0 if k_t > 1.0 else k_t)
+        cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+        vel, pos = self.vel, self.pos
+        vax, vay, vaz = vel[0] - wind_ned[0], vel[1] - wind_ned[1], vel[2] - wind_ned[2]
+        kd = c.drag_lin_1_s
+        if c.drag_quad_1_m:
+            kd += c.drag_quad_1_m * math.sqrt(vax * vax + vay * vay + vaz * vaz)
+        # a = g e_z − T z_b − k_d v_air, z_b = body z axis in the world (see body_z_axis)
+        ax = -thrust * (cy * sp * cr + sy * sr) - kd * vax
+        ay = -thrust * (sy * sp * cr - cy * sr) - kd * vay
+        az = G_M_S2 - thrust * (cp * cr) - kd * vaz
+        self.acc = [ax, ay, az]
+        vel[0] += ax * dt_s
+        vel[1] += ay * dt_s
+        vel[2] += az * dt_s
+        pos[0] += vel[0] * dt_s
+        pos[1] += vel[1] * dt_s
+        pos[2] += vel[2] * dt_s
 
 
 class VelocityController:
-    """PX4-like velocity loop: velocity setpoint (world NED, m/s) + yaw-rate setpoint → attitude/thrust command.
+    """PX4's multicopter velocity loop (offboard velocity + yaw-rate setpoints): velocity setpoint (world NED, m/s)
+    + yaw-rate setpoint (rad/s) → attitude setpoint + specific thrust (see the module docstring for the equations;
+    gains and limits from :class:`sitl.scenario.VehicleConfig`, PX4 names there).
 
-    acc_sp = K_P (v_sp − v) + K_I ∫(v_sp − v) dt − K_D a, horizontal gains MPC_XY_VEL_{P,I,D}_ACC = 1.8/0.4/0.2,
-    vertical MPC_Z_VEL_{P,I,D}_ACC = 4.0/2.0/0.0; thrust vector F = g e_z − acc_sp … expressed as the specific
-    thrust the body must produce: T z_b = g e_z − acc_sp, vertical priority, horizontal part limited so the tilt
-    stays ≤ tilt_max; integrators frozen while saturated (anti-windup).  Yaw rate passes through (clipped).
+    Setpoint path: a received setpoint is multiplied by ``response_gain_scale`` and delayed by
+    ``setpoint_latency_s + extra_dead_time_s`` (a transport delay on the controller's own clock) before it reaches
+    the PID.  ``response_time_scale`` = s time-scales the closed loop: K_P/s, K_I/s², the derivative filter's
+    cut-off /s, the latency ×s (and the airframe's lags, see :class:`Airframe`); since the drag is physical, the
+    controller adds c_lin (1 − 1/s) v so that the still-air dynamics (1 + K_D) v̇ = K_P e + K_I ∫e − c_lin v become
+    exactly those of y(t/s).
     """
 
     def __init__(self, cfg: VehicleConfig, tilt_max_rad: float | None = None):
         self.cfg = cfg
         self.tilt_max = tilt_max_rad if tilt_max_rad is not None else math.radians(cfg.tilt_max_deg)
-        self.kp = (1.8, 1.8, 4.0)
-        self.ki = (0.4, 0.4, 2.0)
-        self.kd = (0.2, 0.2, 0.0)
+        s = cfg.response_time_scale
+        self.kp = (cfg.vel_xy_p_acc_1_s / s, cfg.vel_xy_p_acc_1_s / s, cfg.vel_z_p_acc_1_s / s)
+        self.ki = (cfg.vel_xy_i_acc_1_s2 / s ** 2, cfg.vel_xy_i_acc_1_s2 / s ** 2, cfg.vel_z_i_acc_1_s2 / s ** 2)
+        self.kd = (cfg.vel_xy_d_acc, cfg.vel_xy_d_acc, cfg.vel_z_d_acc)
+        self._drag_comp = cfg.drag_lin_1_s * (1.0 - 1.0 / s)
+        self._deriv_tau_s = s / (2.0 * math.pi * cfg.vel_deriv_lp_hz)
         self.thrust_max = cfg.thrust_to_weight * G_M_S2
+        self.hover = G_M_S2 / self.thrust_max                 # hover thrust (fraction of full)
+        self.delay_s = cfg.setpoint_latency_s * s + cfg.extra_dead_time_s
+        self.est_delay_xy_s = cfg.vel_estimate_delay_xy_s * s
+        self.est_delay_z_s = cfg.vel_estimate_delay_z_s * s
+        self.gain = cfg.response_gain_scale
+        self._cos_tilt, self._sin_tilt = math.cos(self.tilt_max), math.sin(self.tilt_max)
+        self._thr_min, self._thr_max = cfg.thr_min_frac, cfg.thr_max_frac
+        self._thr_xy_marg = cfg.thr_xy_margin_frac
         self.reset()
 
     def reset(self) -> None:
-        self.integ = [0.0, 0.0, 0.0]
+        self.integ = [0.0, 0.0, 0.0]                          # velocity-loop integral, m/s²
+        self._v_prev = None
+        self._vdot = [0.0, 0.0, 0.0]
+        self._clock_s = 0.0
+        self._queue: deque = deque()
+        self._vq_xy: deque = deque()
+        self._vq_z: deque = deque()
+        self.velocity_estimate = None                         # the velocity the loop fed back last (NED m/s)
+
+    @staticmethod
+    def _delay_line(q: deque, now: float, delay: float, value):
+        """Push ``value`` at ``now``; return the newest value at least ``delay`` old (the oldest one at first)."""
+        q.append((now, value))
+        due = now - delay + 1e-12
+        while len(q) > 1 and q[1][0] <= due:
+            q.popleft()
+        return q[0][1]
+
+    def _estimate(self, v) -> tuple[float, float, float]:
+        """The estimator's velocity: the truth ``est_delay_xy_s`` (horizontal) / ``est_delay_z_s`` (vertical) ago."""
+        dxy, dz = self.est_delay_xy_s, self.est_delay_z_s
+        vxy = self._delay_line(self._vq_xy, self._clock_s, dxy, (v[0], v[1])) if dxy > 0.0 else (v[0], v[1])
+        vz = self._delay_line(self._vq_z, self._clock_s, dz, v[2]) if dz > 0.0 else v[2]
+        return (vxy[0], vxy[1], vz)
+
+    def _delayed(self, v_sp, yaw_rate_sp: float):
+        """The setpoint as the PID sees it: scaled by the gain knob, ``delay_s`` old (the oldest one at first)."""
+        g = self.gain
+        sp = (v_sp[0] * g, v_sp[1] * g, v_sp[2] * g, yaw_rate_sp * g)
+        if self.delay_s <= 0.0:
+            return sp
+        return self._delay_line(self._queue, self._clock_s, self.delay_s, sp)
 
     def update(self, dt_s: float, v_sp, v, a, yaw_rad: float, yaw_rate_sp: float,
                acc_ff=(0.0, 0.0, 0.0)) -> AttitudeThrustCommand:
-        err = [v_sp[i] - v[i] for i in range(3)]
-        acc = [self.kp[i] * err[i] + self.ki[i] * self.integ[i] - self.kd[i] * a[i] + acc_ff[i] for i in range(3)]
-        # Specific thrust vector that the rotors must produce (pointing up = −z): f = acc − g e_z.
-        fx, fy, fz = acc[0], acc[1], acc[2] - G_M_S2
-        up = max(0.1 * G_M_S2, min(self.thrust_max * math.cos(self.tilt_max), -fz))  # vertical priority
-        lim_h = up * math.tan(self.tilt_max)
-        lim_h = min(lim_h, math.sqrt(max(0.0, self.thrust_max ** 2 - up ** 2)))
-        h = math.hypot(fx, fy)
-        sat_h = h > lim_h
-        if sat_h:
-            fx, fy = fx * lim_h / h, fy * lim_h / h
-        sat_z = (-fz) != up
-        for i, sat in ((0, sat_h), (1, sat_h), (2, sat_z)):
-            if not sat or err[i] * self.integ[i] < 0:
-                self.integ[i] = max(-5.0, min(5.0, self.integ[i] + err[i] * dt_s))
-        thrust = math.sqrt(fx * fx + fy * fy + up * up)
+        """One control step of ``dt_s``: v_sp, v (world NED, m/s), a (unused: PX4 differentiates its velocity
+        estimate), yaw (rad), yaw-rate setpoint (rad/s), acceleration feed-forward (m/s²)."""
+        self._clock_s += dt_s
+        vx_sp, vy_sp, vz_sp, r_sp = self._delayed(v_sp, yaw_rate_sp)
+        vx, vy, vz = self.velocity_estimate = self._estimate(v)
+        # Velocity derivative for the D term: finite difference, first-order low-pass (MPC_VELD_LP).
+        vp, vd = self._v_prev, self._vdot
+        if vp is not None:
+            kf = dt_s / (self._deriv_tau_s + dt_s)
+            vd[0] += ((vx - vp[0]) / dt_s - vd[0]) * kf
+            vd[1] += ((vy - vp[1]) / dt_s - vd[1]) * kf
+            vd[2] += ((vz - vp[2]) / dt_s - vd[2]) * kf
+        self._v_prev = (vx, vy, vz)
+        kp, ki, kd, integ = self.kp, self.ki, self.kd, self.integ
+        ex, ey, ez = vx_sp - vx, vy_sp - vy, vz_sp - vz
+        dc = self._drag_comp
+        ax = kp[0] * ex + integ[0] - kd[0] * vd[0] + acc_ff[0] + dc * vx
+        ay = kp[1] * ey + integ[1] - kd[1] * vd[1] + acc_ff[1] + dc * vy
+        az = kp[2] * ez + integ[2] - kd[2] * vd[2] + acc_ff[2] + dc * vz
+        g, h = G_M_S2, self.hover
+        # Attitude from the horizontal acceleration assuming 1 g vertically, tilt-limited (PX4 limitTilt).
+        n = math.sqrt(ax * ax + ay * ay + g * g)
+        bx, by, bz = -ax / n, -ay / n, g / n
+        if bz < self._cos_tilt:
+            hn = math.sqrt(bx * bx + by * by)
+            st = self._sin_tilt
+            bx, by, bz = bx / hn * st, by / hn * st, self._cos_tilt
+        thr_min, thr_max = self._thr_min, self._thr_max
+        # Collective thrust (fraction, NED: negative = up) projected on the planned body z, at least MPC_THR_MIN.
+        coll = (az * h / g - h) / bz
+        if coll > -thr_min:
+            coll = -thr_min
+        tx, ty, tz = bx * coll, by * coll, bz * coll
+        if (tz >= -thr_min and ez >= 0.0) or (tz <= -thr_max and ez <= 0.0):
+            ez = 0.0                                          # vertical anti-windup
+        # Vertical priority, keeping a horizontal margin.
+        txy = math.sqrt(tx * tx + ty * ty)
+        alloc_h = txy if txy < self._thr_xy_marg else self._thr_xy_marg
+        tz_lim = -math.sqrt(max(0.0, thr_max * thr_max - alloc_h * alloc_h))
+        if tz < tz_lim:
+            tz = tz_lim
+        txy_max = math.sqrt(max(0.0, thr_max * thr_max - tz * tz))
+        if txy > txy_max:
+            tx, ty = tx / txy * txy_max, ty / txy * txy_max
+        # Horizontal tracking anti-windup: the integral unwinds what saturation cut off.
+        arw = 2.0 / kp[0]
+        ex -= arw * (ax - tx * g / h)
+        ey -= arw * (ay - ty * g / h)
+        integ[0] += ex * ki[0] * dt_s
+        integ[1] += ey * ki[1] * dt_s
+        iz = integ[2] + ez * ki[2] * dt_s
+        integ[2] = g if iz > g else (-g if iz < -g else iz)
+        # Specific thrust vector the rotors produce (m/s², NED) → attitude setpoint at the current heading.
+        tm = self.thrust_max
+        fx, fy, fz = tx * tm, ty * tm, tz * tm
+        thrust = math.sqrt(fx * fx + fy * fy + fz * fz)
         cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
         fxh = cy * fx + sy * fy
         fyh = -sy * fx + cy * fy
         # Body z axis = −f/|f|, in the heading frame (sθcφ, −sφ, cθcφ)  ⇒  φ = asin(f_yh/|f|), θ = atan2(−f_xh, up).
-        roll = math.asin(max(-1.0, min(1.0, fyh / thrust)))
-        pitch = math.atan2(-fxh, up)
-        return AttitudeThrustCommand(roll, pitch, max(-3.0, min(3.0, yaw_rate_sp)), thrust)
+        sphi = fyh / thrust
+        roll = math.asin(1.0 if sphi > 1.0 else (-1.0 if sphi < -1.0 else sphi))
+        pitch = math.atan2(-fxh, -fz)
+        r = 3.5 if r_sp > 3.5 else (-3.5 if r_sp < -3.5 else r_sp)
+        return AttitudeThrustCommand(roll, pitch, r, thrust)

@@ -233,7 +233,7 @@ class World:
         b = self._deck_bound
         if b is None:
             sea = self.sea
-            n0, n1 = sea._counts[0], sea._counts[0] + sea._counts[1]
+            n1 = sea._counts[0] + sea._counts[1]
             grow = 1.0 + sea._da
             tilt = min(1.2, float(np.abs(sea._a[:n1]).sum()) * grow + abs(sea._off[0]) + abs(sea._off[1]))
             heave = float(np.abs(sea._a[n1:]).sum()) * grow + abs(sea._off[2])

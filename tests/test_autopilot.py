@@ -110,7 +110,6 @@ def test_adapter_sends_our_own_heartbeat_as_an_onboard_controller():
     """A bare pymavlink 'autopilot' on loopback: the adapter connects and heartbeats as MAV_TYPE_ONBOARD_CONTROLLER."""
     import socket
     import threading
-    import time
 
     from pymavlink import mavutil
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from companion.config import CompanionConfig
 from companion.core import FORECAST_MAX_AGE_S, RECORD_COLUMNS, Core, CoreInputs, vehicle_state_vector
-from companion.messages import DeckForecast, DeckPose, FlightControllerStatus, VehicleState, deck_tilt_rad
+from companion.messages import DeckPose, FlightControllerStatus, VehicleState, deck_tilt_rad
 from test_mission_harness import OracleForecaster, PController
 from sitl.sea import paper_harsh
 

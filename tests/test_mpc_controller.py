@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 
+from companion.bench.landing_reference import solve_landing_reference
 from companion.messages import DeckForecast
 from companion.pipeline import landing_cost, uav_model
 from companion.pipeline.mpc import (
@@ -22,7 +23,6 @@ from companion.pipeline.mpc import (
     StandardMpc,
     landing_objective,
     make_controller,
-    solve_landing_reference,
 )
 from companion.schema.mpc import MpcConfig
 
@@ -124,16 +124,18 @@ def test_binding_limits_give_the_exact_constrained_optimum():
     assert np.abs(x[MP: 2 * MP]).max() > CFG.vertical_velocity_max_m_s  # the limit is soft and binds
 
 
-def _landing_problem(height=1.4, vz=0.0, tilt=0.2):
-    ctrl = MpcNe(CFG)
+def _landing_problem(height=1.4, vz=0.0, tilt=0.2, cfg=CFG):
+    ctrl = MpcNe(cfg)
     sol = ctrl.solve(_state(z=-height, vz=vz), MpcReference(np.zeros(3), 0.0, 0.0), _deck(tilt, 0.5 * tilt), True)
     assert sol.landing_active
     return ctrl, ctrl.last_landing_problem
 
 
+@pytest.mark.parametrize("contact_weight", [0.0, 3.0])
 @pytest.mark.parametrize("height, scale", [(1.4, 0.5), (1.2, 5.0), (0.3, 30.0)])
-def test_landing_objective_gradient_matches_finite_differences(height, scale):
-    ctrl, problem = _landing_problem(height)
+def test_landing_objective_gradient_matches_finite_differences(height, scale, contact_weight):
+    cfg = dataclasses.replace(CFG, landing_contact_speed_weight=contact_weight)
+    ctrl, problem = _landing_problem(height, cfg=cfg)
     solver = ctrl.landing_solver
     solver.setup(problem.x0, problem.z_ref_m, problem.u0, problem.deck_z_m, problem.tilt_weight)
     rng = np.random.default_rng(int(height * 10))
@@ -141,8 +143,8 @@ def test_landing_objective_gradient_matches_finite_differences(height, scale):
         y = rng.normal(size=MC) * scale
         grad = np.zeros(MC)
         value = solver._objective(y, grad)
-        # The solver's objective equals the independent evaluation of J1_z + J2.
-        assert value == pytest.approx(landing_objective(CFG, problem, solver.M @ y), rel=1e-10)
+        # The solver's objective equals the independent evaluation of J1_z + J2 (+ J3).
+        assert value == pytest.approx(landing_objective(cfg, problem, solver.M @ y), rel=1e-10)
         eps = 1e-6 * max(1.0, scale)
         num = np.array([(solver._objective(y + eps * e, np.zeros(0)) - solver._objective(y - eps * e, np.zeros(0)))
                         / (2 * eps) for e in np.eye(MC)])
@@ -336,9 +338,9 @@ def test_deck_tilt_from_a_short_forecast_holds_the_last_value():
 
 
 def test_make_controller_and_the_standard_baseline_delay():
-    assert isinstance(make_controller(CFG), MpcNe)
+    assert isinstance(make_controller(CFG).inner, MpcNe)
     cfg = dataclasses.replace(CFG, controller="standard", standard_seed=7)
-    ctrl = make_controller(cfg)
+    ctrl = make_controller(cfg).inner
     assert isinstance(ctrl, StandardMpc)
     expected = float(np.random.default_rng(7).uniform(0.0, 100.0))
     ref = MpcReference(np.array([0.0, 0.0, -3.0]), 0.0, 0.0)
@@ -475,7 +477,11 @@ def test_basin_guard_finds_the_landing_basin_where_the_dive_start_does_not():
         if 14.8 <= t_s <= 15.1 and ctrl.last_landing_problem is not None:
             problems.append(ctrl.last_landing_problem)
 
-    simulate_landing(CFG, 4, time_cap_s=15.15, on_tick=on_tick)
+    from companion.bench.landing_numeric import VehicleModel
+
+    # The paper's set-up: first-order vehicle (τ = 0.2 s), the MPC's own look-ahead setpoint.
+    simulate_landing(dataclasses.replace(CFG, response_compensation=False), 4, vehicle=VehicleModel("first-order"),
+                     time_cap_s=15.15, on_tick=on_tick)
     assert len(problems) >= 5
     for problem in problems:
         _, f_ref = solve_landing_reference(CFG, problem, random_starts=0)

@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 
 from companion.core import RECORD_COLUMNS
 from companion.recorder import Recorder, read_events, read_ticks

@@ -3,14 +3,15 @@
     companion bench mpc [--json] [--seeds 3] [--seed 0] [--gap-every 4] [--heave]
 
 The sequence is realistic: closed-loop landings (:func:`companion.bench.landing_numeric.simulate_landing`,
-first-order vehicle, harsh deck :func:`sitl.sea.paper_harsh` with seeds ``seed .. seed+seeds-1``, true deck
-forecast), landing requested from the start, so J2 is on at every tick.  Each tick's :meth:`MpcNe.solve`
+PX4-like vehicle and the response compensation around the timed MPC-NE, harsh deck :func:`sitl.sea.paper_harsh`
+with seeds ``seed .. seed+seeds-1``, true deck forecast), landing requested from the start, so J2 is on at
+every tick.  Each tick's :meth:`MpcNe.solve`
 (all four axes) is timed with ``time.perf_counter`` (solve_ms: median, p99, max; iterations: median, max);
 ``cpu_ms`` is the same with ``time.thread_time`` (CPU time of the thread: on a shared machine the wall
 time includes waiting for a core, the CPU time does not).
 
 Objective gap: at every ``--gap-every``-th tick the tick's z problem (the only non-convex axis; x, y and ψ
-are solved exactly) is re-solved by :func:`companion.pipeline.mpc.solve_landing_reference` — a multi-start
+are solved exactly) is re-solved by :func:`companion.bench.landing_reference.solve_landing_reference` — a multi-start
 NLopt solve with tight tolerances and many more starts — and the gap is
 (J_controller − J_reference) / |J_reference|, both evaluated with :func:`landing_objective`, clipped at 0
 when the controller found the better point.  ``objective_gap`` is the mean over the re-solved ticks;
@@ -30,7 +31,8 @@ import time
 import numpy as np
 
 from companion.bench.landing_numeric import simulate_landing
-from companion.pipeline.mpc import LandingProblem, MpcNe, landing_objective, solve_landing_reference
+from companion.bench.landing_reference import solve_landing_reference
+from companion.pipeline.mpc import LandingProblem, MpcNe, landing_objective
 from companion.schema.mpc import MpcConfig
 
 

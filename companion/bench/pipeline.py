@@ -24,7 +24,6 @@ import argparse
 import asyncio
 import dataclasses
 import json
-import math
 import os
 import tempfile
 import threading

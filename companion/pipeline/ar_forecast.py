@@ -215,11 +215,10 @@ class _ArAxis:
             self.n_checked += 1
             self.e2_avg += (e2 - self.e2_avg) / min(self.n_checked, 30)
         self.rejected = 0
-        since0 = self.n_since
         if not math.isfinite(self.last_t) or t_s - self.last_t > GAP_RESTART_S:
             self.t0 = t_s
             self.n = 0
-            self.n_since = since0 = 0
+            self.n_since = 0
             self.acc_upto = 0
             self.r0 = self.r1 = 0
             if self.forget:

@@ -254,7 +254,6 @@ class ForecastQuality:
 
     def mode(self, signal_std: np.ndarray) -> tuple[str, str]:
         """The landing mode these figures support and why (see the module docstring)."""
-        cfg = self.cfg
         fig = self.figures(signal_std)
         if "mode" in fig:
             return fig["mode"]

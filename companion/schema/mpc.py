@@ -3,7 +3,9 @@
 Every number of the controller lives here: model step and horizons (Δ, Mp, Mc), the J1 weights (diagonal S
 per axis over [position, velocity, acceleration] and the input-rate weight T), the soft limits on velocity and
 acceleration with their penalty weights, the jerk bounds, J2 (α_L, h_d), the landing gate, the NLopt solver
-budget, which predicted instant becomes the setpoint, the output clip and the "standard MPC" baseline.
+budget, the contact term J3, how the plan becomes the setpoint (the vehicle's response model — identified, see
+``companion identify`` — with its dead-time prediction, lag inversion and disturbance observer, or the paper's
+look-ahead), the output clip and the "standard MPC" baseline.
 """
 
 from __future__ import annotations
@@ -58,6 +60,9 @@ class MpcConfig:
     # "carrot" reference, paper §III-C allows trajectory references; 0 = off), so that far above the deck
     # J1's pull does not overwhelm J2's barrier.
     landing_reference_below_deck_m: float = 0.3
+    # Contact term J3 = w Σ φ(z̃) v² while J2 is on (s²/m² per step; companion.pipeline.mpc.landing_solver):
+    # prices the vertical speed relative to the deck at and after contact (0 = the paper's J1 + J2 only).
+    landing_contact_speed_weight: float = 10.0
     landing_reference_max_step_m: float = 1.2
     landing_xy_error_max_m: float = 0.3
     landing_horizontal_speed_max_m_s: float = 0.3
@@ -82,9 +87,12 @@ class MpcConfig:
     j2_negligible_rel: float = 1.0e-5
     newton_max_iterations: int = 30
 
-    # Output: predicted step whose velocity is the setpoint (1 = Δ ahead as in the paper, 5 = next 20 Hz tick,
-    # 20 = 0.2 s ≈ the vehicle's velocity time constant: measured best, see companion.pipeline.mpc),
-    # the control period (used to shift the warm start when solve() gets no time), and the output clip.
+    # Output: with response_compensation (companion.pipeline.vehicle_response) the MPC plans from the state
+    # predicted one dead time ahead and the setpoint inverts the vehicle's lag over one control period (the
+    # instant follows from the response model below); without it (the paper's §III scheme) the setpoint is the
+    # predicted velocity setpoint_lookahead_steps steps ahead (1 = Δ ahead as in the paper).  Then the control
+    # period (the setpoint hold; also shifts the warm start when solve() gets no time) and the output clip.
+    response_compensation: bool = True
     setpoint_lookahead_steps: int = 20
     control_period_s: float = 0.05
     setpoint_horizontal_speed_max_m_s: float = 2.0
@@ -103,6 +111,18 @@ class MpcConfig:
     heading_response_gain: float = 0.95
     heading_response_time_constant_s: float = 0.31
     heading_response_dead_time_s: float = 0.12
+
+    # Disturbance observer on the residual of that response model (offset-free hold): first-order time
+    # constant of the estimate, its bounds per axis (anti-windup) and the longest interval between two
+    # measurements it learns from (a longer gap restarts it).
+    disturbance_time_constant_s: float = 0.5
+    disturbance_xy_max_m_s: float = 1.5
+    disturbance_z_max_m_s: float = 0.8
+    disturbance_heading_max_rad_s: float = 0.3
+    disturbance_max_gap_s: float = 0.5
+    # While landing on a heaving deck the z axis is planned in the frame moving with the deck; its motion is
+    # fitted (quadratic) over this first part of the heave forecast (companion.pipeline.mpc.response).
+    deck_motion_fit_s: float = 0.5
 
     # "Standard MPC" baseline (paper §IV): J2 off, descends after a uniform random delay (seeded).
     standard_delay_min_s: float = 0.0
@@ -124,7 +144,8 @@ class MpcConfig:
             "landing_horizontal_speed_max_m_s", "solver_ftol_rel", "control_period_s",
             "setpoint_horizontal_speed_max_m_s", "setpoint_vertical_speed_max_m_s", "setpoint_yaw_rate_max_rad_s",
             "xy_input_rate_weight", "z_input_rate_weight", "heading_input_rate_weight",
-            "xy_response_gain", "z_response_gain", "heading_response_gain",
+            "xy_response_gain", "z_response_gain", "heading_response_gain", "disturbance_time_constant_s",
+            "disturbance_max_gap_s", "deck_motion_fit_s",
         )
         problems += [(k, "must be > 0") for k in positive if getattr(self, k) <= 0]
         non_negative = (
@@ -132,9 +153,11 @@ class MpcConfig:
             "z_position_weight", "z_velocity_weight", "z_acceleration_weight", "heading_position_weight",
             "heading_velocity_weight", "heading_acceleration_weight", "soft_velocity_weight",
             "soft_acceleration_weight", "landing_reference_below_deck_m", "hold_height_margin_m",
+            "landing_contact_speed_weight",
             "standard_delay_min_s", "xy_response_time_constant_s", "xy_response_dead_time_s",
             "z_response_time_constant_s", "z_response_dead_time_s", "heading_response_time_constant_s",
-            "heading_response_dead_time_s",
+            "heading_response_dead_time_s", "disturbance_xy_max_m_s", "disturbance_z_max_m_s",
+            "disturbance_heading_max_rad_s",
         )
         problems += [(k, "must be >= 0") for k in non_negative if getattr(self, k) < 0]
         if self.landing_gate_hysteresis < 1:
