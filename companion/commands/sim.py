@@ -76,6 +76,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 # ---------------------------------------------------------------------------------------------------- lockstep
 
 
+#: After the mission ends, the lockstep world runs on for at most this long (s) until the gear touches the deck.
+LOCKSTEP_SETTLE_S = 3.0
+
+
 def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float = 300.0,
                  camera: bool = True, record_dir: str | None = None, noise_rad: float = 0.005,
                  record_camera: bool = False, deck_source=None) -> dict:
@@ -165,6 +169,11 @@ def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float 
         runner.tick(TickInputs(t, tuple(poses)))
         if runner.exit_reason(t, stand_down_final=True) is not None:
             break
+    # The mission may confirm a touchdown (and disarm) a few centimetres above the deck: the world goes on until
+    # the gear meets it (what the vehicle does after the daemon's last decision), so the report scores the contact.
+    settle_end_s = world.t_s + LOCKSTEP_SETTLE_S
+    while not world.touchdowns and not world.crashed and not world.ditched and world.t_s < settle_end_s:
+        world.step(period)
     summary = runner.summary()
     report = landing_report(summary, [r.as_dict() for r in world.touchdowns], scenario, "lockstep",
                             str(rec.dir) if rec is not None else None)
