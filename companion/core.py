@@ -92,6 +92,11 @@ class Controller(Protocol):
     def reset(self) -> None: ...
     def solve(self, state: np.ndarray, reference: MpcReference, deck: DeckTilt | None, landing: bool,
               t_s: float | None = None, state_t_s: float | None = None) -> ControllerSolution: ...
+    def sent(self, setpoint: Setpoint) -> None:
+        """The setpoint that left the core after this tick's solve, past the safety filter (speed limits, deck
+        box): what the vehicle really got, for the controller's history of commands (dead-time prediction and
+        disturbance estimate)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -253,6 +258,8 @@ class Core:
             if vehicle is not None and pad_pose is not None:
                 box = box_filter(sp, vehicle.position_ned_m, pad_pose.position_ned_m, self.cfg.safety)
                 sp, flags = box.setpoint, flags + box.flags
+            if decision.mode == "mpc":
+                self.controller.sent(sp)
 
         record = self._record(t_s, vehicle, inputs.fc, pose, new_obs, decision, forecast, ready, sp, flags, mpc_row)
         return CoreOutputs(sp, tuple(Action(a) for a in decision.actions), decision.phase.value, tuple(events), record,

@@ -73,6 +73,9 @@ class PController:
     def reset(self) -> None:
         self.calls = 0
 
+    def sent(self, setpoint) -> None:
+        self.last_sent = setpoint
+
     def solve(self, state, reference: MpcReference, deck: DeckTilt | None, landing: bool, t_s: float | None = None,
               state_t_s: float | None = None):
         self.calls += 1

@@ -5,6 +5,7 @@ resets the controller."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from companion.pipeline.mpc import DeckTilt, MpcReference
 from test_mission_harness import Harness, PController
@@ -37,3 +38,28 @@ def test_core_passes_typed_inputs_and_times_and_resets_on_a_new_attempt():
     assert ctrl.resets == 1  # the first attempt's first MPC tick
     times = np.array([t for _, _, t, _, _ in ctrl.seen])
     assert np.all(np.diff(times) > 0)
+
+
+def test_the_controller_history_holds_the_setpoint_sent_after_the_safety_filter():
+    """The daemon's controller (response compensation) predicts the vehicle from the commands it sent: when the
+    safety filter clips a solve (here a 0.4 m/s horizontal limit against a pad 2.2 m away), the history must hold
+    the clipped command, the one the vehicle got, not the controller's own output."""
+    import dataclasses
+
+    from companion.config import CompanionConfig
+    from companion.pipeline.mpc import make_controller
+
+    base = CompanionConfig()
+    cfg = dataclasses.replace(base, safety=dataclasses.replace(base.safety, horizontal_speed_max_m_s=0.4))
+    ctrl = make_controller(cfg.mpc)
+    clipped = []
+
+    def on_tick(h, out):
+        if out.setpoint is not None and ctrl.compensator.history.last() is not None:
+            sent = np.array([*out.setpoint.velocity_ned_m_s, out.setpoint.yaw_rate_rad_s])
+            clipped.append(float(np.hypot(*sent[:2])))
+            np.testing.assert_allclose(ctrl.compensator.history.last(), sent, atol=1e-12)
+
+    h = Harness(cfg=cfg, controller=ctrl, ready_after_n=30)
+    h.run(12.0, on_tick=on_tick)
+    assert clipped and max(clipped) == pytest.approx(0.4, abs=1e-9), "the limit never clipped a command"

@@ -50,6 +50,14 @@ class ResponseCompensatedMpc:
         self._last_t = None
         self.last_predicted_state = None
 
+    def sent(self, setpoint) -> None:
+        """The setpoint that really went out at this tick (:class:`companion.messages.Setpoint`, after the safety
+        filter): it replaces the one this controller computed in the history of commands, so the dead-time
+        prediction and the disturbance estimate see what the vehicle got, not what was asked."""
+        if self.cfg.response_compensation and self._last_t is not None and setpoint.t_s == self._last_t:
+            self.compensator.record(setpoint.t_s, np.asarray(setpoint.velocity_ned_m_s, dtype=float),
+                                    float(setpoint.yaw_rate_rad_s))
+
     @property
     def last_landing_problem(self):
         """The inner MPC-NE's z landing problem of the last tick (None for the baseline or when J2 was off)."""
