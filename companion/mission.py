@@ -57,18 +57,130 @@ class Phase(str, Enum):
 
 PHASE_CODES = {p.value: i for i, p in enumerate(Phase)}
 #: Phases in which we stream setpoints while PX4 is (or is about to be) in OFFBOARD.
-ENGAGED = {Phase.SEARCH, Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.TOUCHDOWN, Phase.ABORT, Phase.REACQUIRE}
-TERMINAL = {Phase.DONE, Phase.HANDED_BACK, Phase.FAILED}
-#: Below this gear height above the deck during LAND the descent is committed: the camera may lose the tag (too close)
-#: and the forecast may lapse — keep landing on the last pad pose instead of climbing back out.
-BLIND_HEIGHT_M = 0.8
-ENGAGE_TIMEOUT_S = 5.0
-ARM_TIMEOUT_S = 10.0
-DISARM_RETRY_S = 1.0
-#: LAND reference this far below the gear-contact plane (m).
-LAND_AIM_BELOW_M = 0.1
-#: In LAND the x/y gate closes above this multiple of landing_xy_tolerance_m and reopens below 1×.
-XY_GATE_CLOSE = 1.6
+ENGAGED = frozenset({Phase.SEARCH, Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.TOUCHDOWN, Phase.ABORT,
+                     Phase.REACQUIRE})
+TERMINAL = frozenset({Phase.DONE, Phase.HANDED_BACK, Phase.FAILED})
+#: Phases that watch the tag: losing it for longer than deck_pose_max_age_s enters REACQUIRE.
+TAG_WATCHED = frozenset({Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.ABORT})
+_FLYING = ENGAGED - {Phase.TOUCHDOWN}
+
+#: MAVLink MAV_LANDED_STATE values (EXTENDED_SYS_STATE.landed_state).
+LANDED_STATE_ON_GROUND = 1
+LANDED_STATE_IN_AIR = 2
+
+
+class Reason(str, Enum):
+    """Why the mission changes phase.  Each reason has exactly one row in :data:`TRANSITIONS`."""
+
+    START = "start"
+    AUTOSTART = "autostart"
+    OPERATOR_ABORT_CLIMB = "operator_abort_climb"
+    OPERATOR_ABORT = "operator_abort"
+    OFFBOARD_LEFT = "offboard_left"
+    DEADMAN = "deadman"
+    BATTERY_CRITICAL = "battery_critical"
+    BATTERY_RESERVE = "battery_reserve"
+    BOX_BREACH = "box_breach"
+    ARMED = "armed"
+    DISARMED_IN_AIR = "disarmed_in_air"
+    ARM_TIMEOUT = "arm_timeout"
+    PRESTREAMED = "prestreamed"
+    OFFBOARD_ENGAGED = "offboard_engaged"
+    ENGAGE_TIMEOUT = "engage_timeout"
+    TAG_FOUND = "tag_found"
+    SEARCH_TIMEOUT = "search_timeout"
+    TAG_LOST = "tag_lost"
+    REACQUIRED_ALIGN = "reacquired_align"
+    REACQUIRED_WAIT = "reacquired_wait"
+    REACQUIRED_LAND = "reacquired_land"
+    TAG_LOSS_TIMEOUT = "tag_loss_timeout"
+    ALIGNED = "aligned"
+    ALIGN_TIMEOUT = "align_timeout"
+    FORECAST_READY = "forecast_ready"
+    FORECAST_TIMEOUT = "forecast_timeout"
+    TOUCHED_DOWN = "touched_down"
+    FORECAST_LOST = "forecast_lost"
+    NO_WINDOW = "no_window"
+    RETRY = "retry"
+    OUT_OF_ATTEMPTS = "out_of_attempts"
+    DISARMED_ON_DECK = "disarmed_on_deck"
+    HANDED_BACK = "handed_back"
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One row of the transition table: the phases it may leave, the phase it enters, the event text (a
+    ``str.format`` template filled from the transition's details)."""
+
+    sources: frozenset[Phase]
+    target: Phase
+    text: str
+
+
+def _row(sources, target: Phase, text: str) -> Transition:
+    return Transition(frozenset(sources), target, text)
+
+
+#: Every phase change of the mission.  A phase handler returns a :class:`Reason` (or :func:`go` with details for the
+#: text); :meth:`Mission._enter` checks the row and enters its target, whose handler then runs in the same tick.
+TRANSITIONS: dict[Reason, Transition] = {
+    # operator, pilot, watchdogs
+    Reason.START: _row({Phase.IDLE, Phase.STAND_DOWN, Phase.HANDED_BACK, Phase.FAILED}, Phase.ARMING, "start command"),
+    Reason.AUTOSTART: _row({Phase.IDLE}, Phase.ARMING, "autostart"),
+    Reason.OPERATOR_ABORT_CLIMB: _row({Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.REACQUIRE}, Phase.ABORT,
+                                      "operator abort: climbing to the safe height, then hand back"),
+    Reason.OPERATOR_ABORT: _row(_FLYING, Phase.HANDBACK, "operator abort"),
+    Reason.OFFBOARD_LEFT: _row(ENGAGED | {Phase.ENGAGING}, Phase.STAND_DOWN,
+                               "OFFBOARD left by pilot/PX4 ({mode}); standing down"),
+    Reason.DEADMAN: _row(set(Phase) - TERMINAL - {Phase.STAND_DOWN, Phase.IDLE}, Phase.STAND_DOWN,
+                         "deadman acted (control loop stalled)"),
+    Reason.BATTERY_CRITICAL: _row(_FLYING, Phase.HANDBACK, "battery critical ({fraction:.0%})"),
+    Reason.BATTERY_RESERVE: _row(_FLYING - {Phase.LAND}, Phase.HANDBACK,
+                                 "battery below reserve ({fraction:.0%}): no new attempt"),
+    Reason.BOX_BREACH: _row(_FLYING, Phase.HANDBACK, "left the box around the deck"),
+    # engaging
+    Reason.ARMED: _row({Phase.ARMING}, Phase.PRESTREAM, "armed"),
+    Reason.DISARMED_IN_AIR: _row({Phase.ARMING}, Phase.FAILED, "in air but disarmed"),
+    Reason.ARM_TIMEOUT: _row({Phase.ARMING}, Phase.FAILED, "vehicle did not arm"),
+    Reason.PRESTREAMED: _row({Phase.PRESTREAM}, Phase.ENGAGING, "{prestream_s:g} s of setpoints streamed"),
+    Reason.OFFBOARD_ENGAGED: _row({Phase.ENGAGING}, Phase.SEARCH, "OFFBOARD engaged"),
+    Reason.ENGAGE_TIMEOUT: _row({Phase.ENGAGING}, Phase.FAILED, "PX4 did not enter OFFBOARD (mode {mode})"),
+    # finding and keeping the pad
+    Reason.TAG_FOUND: _row({Phase.SEARCH}, Phase.ALIGN, "tag found"),
+    Reason.SEARCH_TIMEOUT: _row({Phase.SEARCH}, Phase.HANDBACK, "search timed out: no tag"),
+    Reason.TAG_LOST: _row(TAG_WATCHED, Phase.REACQUIRE, "tag lost"),
+    Reason.REACQUIRED_ALIGN: _row({Phase.REACQUIRE}, Phase.ALIGN, "tag re-acquired; resuming ALIGN"),
+    Reason.REACQUIRED_WAIT: _row({Phase.REACQUIRE}, Phase.WAIT, "tag re-acquired; resuming WAIT"),
+    Reason.REACQUIRED_LAND: _row({Phase.REACQUIRE}, Phase.LAND, "tag re-acquired; resuming LAND"),
+    Reason.TAG_LOSS_TIMEOUT: _row({Phase.REACQUIRE}, Phase.HANDBACK, "tag not re-acquired within {timeout_s:g} s"),
+    # landing
+    Reason.ALIGNED: _row({Phase.ALIGN}, Phase.WAIT, "hovering {height_m:g} m above the pad"),
+    Reason.ALIGN_TIMEOUT: _row({Phase.ALIGN}, Phase.HANDBACK, "could not align above the pad in time"),
+    Reason.FORECAST_READY: _row({Phase.WAIT}, Phase.LAND, "forecast ready; attempt {attempt}: J2 on"),
+    Reason.FORECAST_TIMEOUT: _row({Phase.WAIT}, Phase.HANDBACK, "forecast not ready in time"),
+    Reason.TOUCHED_DOWN: _row({Phase.LAND}, Phase.TOUCHDOWN, "touchdown ({how}): height {height_m:.3f} m, "
+                                                             "sink {sink_m_s:.2f} m/s, offset {offset_m:.2f} m"),
+    Reason.FORECAST_LOST: _row({Phase.LAND}, Phase.ABORT, "forecast lost confidence"),
+    Reason.NO_WINDOW: _row({Phase.LAND}, Phase.ABORT, "no landing window within {timeout_s:g} s"),
+    Reason.RETRY: _row({Phase.ABORT}, Phase.ALIGN, "at safe height; retry, attempt {attempt}"),
+    Reason.OUT_OF_ATTEMPTS: _row({Phase.ABORT}, Phase.HANDBACK, "no landing after {attempt} attempt(s)"),
+    Reason.DISARMED_ON_DECK: _row({Phase.TOUCHDOWN}, Phase.DONE, "disarmed on the deck"),
+    Reason.HANDED_BACK: _row({Phase.HANDBACK}, Phase.HANDED_BACK, "offboard stopped into Hold; pilot has the vehicle"),
+}
+
+_RESUME = {Phase.ALIGN: Reason.REACQUIRED_ALIGN, Phase.WAIT: Reason.REACQUIRED_WAIT, Phase.LAND: Reason.REACQUIRED_LAND}
+
+
+@dataclass(frozen=True)
+class Go:
+    """A transition asked for by a phase handler, with the details its event text needs."""
+
+    reason: Reason
+    details: dict = field(default_factory=dict)
+
+
+def go(reason: Reason, /, **details) -> Go:
+    return Go(reason, details)
 
 
 @dataclass(frozen=True)
@@ -123,6 +235,68 @@ class _Touchdown:
 
 
 @dataclass
+class _Tick:
+    """One update's inputs and derived geometry, and the events/actions it accumulates.
+
+    ``pad``: the last fresh pad pose (kept while the tag is out of view); ``deck_z``: NED z the body origin has at
+    gear contact (pad z − gear_height_m), ``height``: gear height above the deck (m, up positive; NaN without a pad).
+    """
+
+    inp: MissionInputs
+    t_s: float
+    pad: DeckPose | None
+    deck_z: float | None
+    height: float
+    events: list[str] = field(default_factory=list)
+    actions: list[str] = field(default_factory=list)
+
+    @property
+    def v(self) -> VehicleState:
+        return self.inp.vehicle
+
+    @property
+    def fc(self) -> FlightControllerStatus:
+        return self.inp.fc
+
+    @property
+    def pos(self) -> tuple[float, float, float]:
+        return self.inp.vehicle.position_ned_m
+
+
+@dataclass
+class _EngageLatch:
+    """Set once per engagement: the start point (SEARCH climbs from it), the heading held, the last action time."""
+
+    started: bool = False
+    start_z_m: float | None = None
+    heading_rad: float = 0.0
+    last_action_s: float = -1e9
+
+
+@dataclass
+class _TagLatch:
+    """Tag-loss bookkeeping that survives phase changes: since when the tag is out of view (the REACQUIRE timeout
+    runs from the first loss), the phase to resume, and the vehicle x/y when it was lost."""
+
+    lost_since_s: float | None = None
+    resume_phase: Phase = Phase.ALIGN
+    hold_xy: tuple[float, float] | None = None
+
+
+@dataclass
+class _PhaseLatch:
+    """Timers and gates of the current phase; a fresh one on every phase change."""
+
+    settled_since_s: float | None = None        # ALIGN: within tolerance since
+    low_since_s: float | None = None            # LAND: at touchdown height since
+    not_ready_since_s: float | None = None      # LAND: forecast not ready since
+    lapse_hold_height_m: float | None = None    # LAND: height held while the forecast lapses
+    xy_gate_open: bool = True                   # LAND: x/y error small enough for J2
+    committed_j2: bool | None = None            # LAND: J2 when the descent was committed (None: not committed)
+    reacquire_z_m: float | None = None          # REACQUIRE: height where the climb started
+
+
+@dataclass
 class Mission:
     """The state machine.  One instance per run; :meth:`update` once per control tick."""
 
@@ -136,337 +310,346 @@ class Mission:
     offboard: OffboardWatch = field(default_factory=OffboardWatch)
     touchdown: _Touchdown | None = None
     phase_log: list[tuple[float, str]] = field(default_factory=list)
-    _started: bool = False
-    _start_z_m: float | None = None
-    _heading_rad: float = 0.0
     _last_pad: DeckPose | None = None
-    _settled_since_s: float | None = None
-    _low_since_s: float | None = None
-    _not_ready_since_s: float | None = None
-    _lost_since_s: float | None = None
-    _reacquire_z_m: float | None = None
-    _resume_phase: Phase = Phase.ALIGN
-    _lapse_hold_h: float | None = None
-    _xy_gate_open: bool = True
-    _committed_j2: bool | None = None  # J2 when the descent became committed (None: not committed)
-    _hold_xy: tuple[float, float] | None = None
-    _last_action_s: float = -1e9
-    _land_started_s: float | None = None
-    _stand_down_reason: str = ""
+    _engage: _EngageLatch = field(default_factory=_EngageLatch)
+    _tag: _TagLatch = field(default_factory=_TagLatch)
+    _latch: _PhaseLatch = field(default_factory=_PhaseLatch)
 
-    # ------------------------------------------------------------------ helpers
-    def _goto(self, phase: Phase, t_s: float, events: list[str], why: str) -> None:
-        if phase == self.phase:
-            return
-        events.append(f"phase {self.phase.value} -> {phase.value}: {why}")
-        self.phase = phase
-        self.phase_since_s = t_s
-        self.phase_log.append((t_s, phase.value))
-        self._settled_since_s = None
-        self._low_since_s = None
-        self._not_ready_since_s = None
-        if phase == Phase.LAND:
-            self._land_started_s = t_s
-            self._xy_gate_open = True
-            self._committed_j2 = None
-        if phase == Phase.REACQUIRE:
-            self._reacquire_z_m = None
-
-    def _in_phase_s(self, t_s: float) -> float:
-        return t_s - self.phase_since_s
-
-    def _decision(self, mode: str = "none", **kw) -> MissionDecision:
-        return MissionDecision(phase=self.phase, mode=mode, attempt=self.attempt, **kw)
-
-    # ------------------------------------------------------------------ main
+    # ------------------------------------------------------------------ the tick
     def update(self, inp: MissionInputs, t_s: float) -> MissionDecision:
-        events: list[str] = []
-        actions: list[str] = []
         if not self.phase_log:
             self.phase_log.append((t_s, self.phase.value))
             self.phase_since_s = t_s
         if inp.pad is not None and inp.pad_fresh:
             self._last_pad = inp.pad
-        v, fc = inp.vehicle, inp.fc
+        c = self._tick(inp, t_s)
 
-        # Operator commands first: a new command is the only way out of STAND_DOWN.
-        if inp.command == "abort" and self.phase in ENGAGED - {Phase.TOUCHDOWN}:
-            if self.phase in (Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.REACQUIRE) and self._last_pad is not None:
-                # Climb to the safe height above the pad first, then hand back (no further attempt).
-                self.attempt = self.cfg.max_attempts
-                self._goto(Phase.ABORT, t_s, events, "operator abort: climbing to the safe height, then hand back")
-            else:
-                self._goto(Phase.HANDBACK, t_s, events, "operator abort")
-        elif inp.command == "start":
-            if self.phase in (Phase.IDLE, Phase.STAND_DOWN, Phase.HANDED_BACK, Phase.FAILED):
-                self.offboard.new_command()
-                self._started = True
-                self.attempt = 1
-                self._goto(Phase.ARMING, t_s, events, "start command")
-        if self.phase == Phase.IDLE and self.autostart and not self._started and fc is not None:
-            self._started = True
-            if fc.armed and fc.landed_state != 1:
-                # Already flying (e.g. systemd restarted us after a crash and PX4's failsafe holds the vehicle, or
-                # the pilot is flying): autostart must not grab it.  Only an operator start command engages.
-                events.append("autostart suppressed: the vehicle is already armed in the air; "
-                              "waiting for an operator start command")
-            else:
-                self._goto(Phase.ARMING, t_s, events, "autostart")
-
-        # The pilot or PX4 leaving OFFBOARD: stand down at once, this very tick, no setpoint.
-        if fc is not None and self.offboard.update(fc.flight_mode, fc.armed) and self.phase in ENGAGED | {Phase.ENGAGING}:
-            self._stand_down_reason = f"flight mode is {self.offboard.trip_mode}"
-            self._goto(Phase.STAND_DOWN, t_s, events, f"OFFBOARD left by pilot/PX4 ({self.offboard.trip_mode}); standing down")
-        if inp.deadman_tripped and self.phase not in TERMINAL | {Phase.STAND_DOWN, Phase.IDLE}:
-            self.offboard.release()
-            self._goto(Phase.STAND_DOWN, t_s, events, "deadman acted (control loop stalled)")
-
+        self._commands(c)
         if self.phase in (Phase.IDLE, Phase.STAND_DOWN) or self.phase in TERMINAL:
-            return self._decision(events=tuple(events))
-
-        if v is None or fc is None:
+            return self._decide(c)
+        if c.v is None or c.fc is None:
             # Without vehicle state nothing may be commanded; the deadman / PX4 failsafe covers us.
             if self.phase in ENGAGED:
-                events.append("no vehicle state: holding (zero velocity)")
-                return self._decision("velocity", events=tuple(events))
-            return self._decision(events=tuple(events))
+                c.events.append("no vehicle state: holding (zero velocity)")
+                return self._decide(c, "velocity")
+            return self._decide(c)
+        self._guards(c)
+        if self.phase in TAG_WATCHED:
+            reason = self._watch_tag(c)
+            if reason is not None:
+                self._enter(go(reason), c)
+        return self._run(c)
 
-        pos = v.position_ned_m
+    def _tick(self, inp: MissionInputs, t_s: float) -> _Tick:
         pad = self._last_pad
         pad_z = inp.deck_z_ned_m if inp.deck_z_ned_m is not None else (pad.position_ned_m[2] if pad else None)
-        # The plane the reported (body-origin) position reaches at gear contact: deck minus gear height.
         deck_z = pad_z - self.cfg.gear_height_m if pad_z is not None else None
-        height = (deck_z - pos[2]) if deck_z is not None else float("nan")
+        height = float("nan")
+        if deck_z is not None and inp.vehicle is not None:
+            height = deck_z - inp.vehicle.position_ned_m[2]
+        return _Tick(inp, t_s, pad, deck_z, height)
 
-        # Whole-mission guards while engaged.
-        if self.phase in ENGAGED and self.phase != Phase.TOUCHDOWN:
-            batt = battery_level(fc.battery_fraction, self.safety)
-            if batt == "critical":
-                self._goto(Phase.HANDBACK, t_s, events, f"battery critical ({fc.battery_fraction:.0%})")
-            elif batt == "reserve" and self.phase not in (Phase.LAND, Phase.HANDBACK):
-                self._goto(Phase.HANDBACK, t_s, events, f"battery below reserve ({fc.battery_fraction:.0%}): no new attempt")
-            if pad is not None and box_excess_m(pos, pad.position_ned_m, self.safety) > self.safety.box_margin_m:
-                self._goto(Phase.HANDBACK, t_s, events, "left the box around the deck")
+    def _run(self, c: _Tick) -> MissionDecision:
+        """Run the current phase's handler; after a transition run the new phase's handler in the same tick."""
+        for _ in range(len(Phase) + 1):
+            out = self._handlers[self.phase](self, c)
+            if isinstance(out, MissionDecision):
+                return out
+            self._enter(out if isinstance(out, Go) else go(out), c)
+        raise RuntimeError(f"mission transitions did not settle in one tick (phase {self.phase.value})")
 
-        if self.phase == Phase.ARMING:
-            if fc.armed:
-                self._goto(Phase.PRESTREAM, t_s, events, "armed")
+    def _enter(self, g: Go, c: _Tick) -> None:
+        """Take the transition ``g`` (a row of :data:`TRANSITIONS`): log it, reset the phase latches."""
+        row = TRANSITIONS[g.reason]
+        if row.target == self.phase:
+            return
+        if self.phase not in row.sources:
+            raise RuntimeError(f"transition {g.reason.value} is not allowed from {self.phase.value}")
+        c.events.append(f"phase {self.phase.value} -> {row.target.value}: {row.text.format(**g.details)}")
+        self.phase = row.target
+        self.phase_since_s = c.t_s
+        self.phase_log.append((c.t_s, row.target.value))
+        self._latch = _PhaseLatch()
+
+    # ------------------------------------------------------------------ whole-mission checks
+    def _commands(self, c: _Tick) -> None:
+        """Operator commands, autostart, the pilot/PX4 leaving OFFBOARD and our deadman — before any phase logic.
+        A new command is the only way out of STAND_DOWN."""
+        inp, fc = c.inp, c.fc
+        if inp.command == "abort" and self.phase in _FLYING:
+            if self.phase in TRANSITIONS[Reason.OPERATOR_ABORT_CLIMB].sources and self._last_pad is not None:
+                # Climb to the safe height above the pad first, then hand back (no further attempt).
+                self.attempt = self.cfg.max_attempts
+                self._enter(go(Reason.OPERATOR_ABORT_CLIMB), c)
             else:
-                if fc.landed_state == 2 and not fc.armed:
-                    self._goto(Phase.FAILED, t_s, events, "in air but disarmed")
-                    return self._decision(events=tuple(events))
-                if not self.arm_allowed:
-                    # autopilot.arm_in_daemon false: the pilot arms; wait for it without a timeout.
-                    return self._decision(events=tuple(events))
-                if t_s - self._last_action_s > 1.0:
-                    actions.append("arm")
-                    self._last_action_s = t_s
-                if self._in_phase_s(t_s) > ARM_TIMEOUT_S:
-                    self._goto(Phase.FAILED, t_s, events, "vehicle did not arm")
-                return self._decision(actions=tuple(actions), events=tuple(events))
-
-        if self.phase == Phase.PRESTREAM:
-            if self._start_z_m is None:
-                self._start_z_m = pos[2]
-                self._heading_rad = v.yaw_rad
-            if self._in_phase_s(t_s) >= self.cfg.offboard_prestream_s:
-                self.offboard.expect_offboard()
-                actions.append("start_offboard")
-                self._last_action_s = t_s
-                self._goto(Phase.ENGAGING, t_s, events, f"{self.cfg.offboard_prestream_s:g} s of setpoints streamed")
-            return self._decision("velocity", actions=tuple(actions), events=tuple(events))
-
-        if self.phase == Phase.ENGAGING:
-            if fc.flight_mode == "OFFBOARD":
-                self._goto(Phase.SEARCH, t_s, events, "OFFBOARD engaged")
-            elif self._in_phase_s(t_s) > ENGAGE_TIMEOUT_S:
-                self.offboard.release()
-                self._goto(Phase.FAILED, t_s, events, f"PX4 did not enter OFFBOARD (mode {fc.flight_mode})")
-                return self._decision(events=tuple(events))
+                self._enter(go(Reason.OPERATOR_ABORT), c)
+        elif inp.command == "start" and self.phase in TRANSITIONS[Reason.START].sources:
+            self.offboard.new_command()
+            self._engage.started = True
+            self.attempt = 1
+            self._enter(go(Reason.START), c)
+        if self.phase == Phase.IDLE and self.autostart and not self._engage.started and fc is not None:
+            self._engage.started = True
+            if fc.armed and fc.landed_state != LANDED_STATE_ON_GROUND:
+                # Already flying (e.g. systemd restarted us after a crash and PX4's failsafe holds the vehicle, or
+                # the pilot is flying): autostart must not grab it.  Only an operator start command engages.
+                c.events.append("autostart suppressed: the vehicle is already armed in the air; "
+                                "waiting for an operator start command")
             else:
-                if t_s - self._last_action_s > 1.0:
-                    actions.append("start_offboard")
-                    self._last_action_s = t_s
-                return self._decision("velocity", actions=tuple(actions), events=tuple(events))
-
-        # Tag loss (ALIGN / WAIT / LAND): hold, climb, re-acquire, give up after a timeout.
-        if self.phase in (Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.ABORT):
-            blind_ok = self.phase == Phase.LAND and math.isfinite(height) and height < BLIND_HEIGHT_M
-            if not inp.pad_fresh and not blind_ok:
-                if self._lost_since_s is None:
-                    self._lost_since_s = t_s
-                if t_s - self._lost_since_s > self.cfg.deck_pose_max_age_s:
-                    self._resume_phase = Phase.ALIGN if self.phase == Phase.ABORT else self.phase
-                    self._hold_xy = (pos[0], pos[1])
-                    self._goto(Phase.REACQUIRE, t_s, events, "tag lost")
-            elif inp.pad_fresh:
-                self._lost_since_s = None
-
-        if self.phase == Phase.SEARCH:
-            if inp.pad_fresh and pad is not None:
-                self._goto(Phase.ALIGN, t_s, events, "tag found")
-            elif self._in_phase_s(t_s) > self.cfg.search_timeout_s:
-                self._goto(Phase.HANDBACK, t_s, events, "search timed out: no tag")
-            else:
-                target_z = self._start_z_m - self.cfg.search_height_m
-                rate = self.cfg.search_climb_rate_m_s
-                vz = min(rate, max(-rate, target_z - pos[2]))
-                return self._decision("velocity", velocity_ned_m_s=(0.0, 0.0, vz), events=tuple(events),
-                                      height_above_deck_m=height)
-
-        if self.phase == Phase.REACQUIRE:
-            if self._lost_since_s is None:
-                self._lost_since_s = t_s
-            if self._reacquire_z_m is None:
-                self._reacquire_z_m = pos[2]
-            if inp.pad_fresh and pad is not None:
-                self._lost_since_s = None
-                resume = self._resume_phase
-                # Resume the landing if still roughly over the pad (MPC-NE gates J2 on its own x/y error, so the last
-                # metres are re-centred there); further off, align again first.
-                if resume in (Phase.LAND, Phase.WAIT) and not self._settled(
-                        v, (pad.position_ned_m[0], pad.position_ned_m[1], 0.0), 2.0 * self.cfg.landing_xy_tolerance_m,
-                        2.0 * self.cfg.landing_speed_tolerance_m_s):
-                    resume = Phase.ALIGN
-                if resume == Phase.LAND and not inp.forecast_ready:
-                    resume = Phase.WAIT
-                self._goto(resume, t_s, events, f"tag re-acquired; resuming {resume.value}")
-            elif t_s - self._lost_since_s > self.safety.tag_loss_timeout_s:
-                self._goto(Phase.HANDBACK, t_s, events, f"tag not re-acquired within {self.safety.tag_loss_timeout_s:g} s")
-            else:
-                # Hold over the last known pad position (the boat keeps station; the tag is usually lost because the
-                # vehicle drifted off it or tilted in a gust — MPC J1 fights the wind) and climb to widen the view.
-                ceiling = (pad.position_ned_m[2] if pad else pos[2]) - self.safety.tag_loss_max_height_m
-                z_ref = max(ceiling, self._reacquire_z_m - self.safety.tag_loss_climb_rate_m_s * self._in_phase_s(t_s))
-                if pad is not None:
-                    hx, hy = pad.position_ned_m[0], pad.position_ned_m[1]
-                else:
-                    hx, hy = self._hold_xy if self._hold_xy is not None else (pos[0], pos[1])
-                if deck_z is None:
-                    return self._decision("velocity", velocity_ned_m_s=(0.0, 0.0, -self.safety.tag_loss_climb_rate_m_s),
-                                          events=tuple(events), height_above_deck_m=height)
-                return self._mpc((hx, hy, z_ref), deck_z, False, events, actions, height)
-
-        if self.phase == Phase.ALIGN:
-            if self._in_phase_s(t_s) > self.cfg.align_timeout_s:
-                self._goto(Phase.HANDBACK, t_s, events, "could not align above the pad in time")
-            else:
-                ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z - self.cfg.align_height_m)
-                if self._settled(v, ref, self.cfg.align_tolerance_m, self.cfg.align_speed_tolerance_m_s, z_tol_m=0.5):
-                    if self._settled_since_s is None:
-                        self._settled_since_s = t_s
-                    if t_s - self._settled_since_s >= self.cfg.align_settle_s:
-                        self._goto(Phase.WAIT, t_s, events, f"hovering {self.cfg.align_height_m:g} m above the pad")
-                else:
-                    self._settled_since_s = None
-                if self.phase == Phase.ALIGN:
-                    return self._mpc(ref, deck_z, False, events, actions, height)
-
-        if self.phase == Phase.WAIT:
-            ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z - self.cfg.align_height_m)
-            xy_ok = self._settled(v, ref, self.cfg.landing_xy_tolerance_m, self.cfg.landing_speed_tolerance_m_s)
-            if inp.forecast_ready and xy_ok:
-                self._goto(Phase.LAND, t_s, events, f"forecast ready; attempt {self.attempt}: J2 on")
-            elif self._in_phase_s(t_s) > self.cfg.forecast_timeout_s:
-                self._goto(Phase.HANDBACK, t_s, events, "forecast not ready in time")
-            else:
-                return self._mpc(ref, deck_z, False, events, actions, height)
-
-        if self.phase == Phase.LAND:
-            td = self._touchdown(v, fc, height, pad, t_s)
-            if td is not None:
-                self.touchdown = td
-                self._goto(Phase.TOUCHDOWN, t_s, events,
-                           f"touchdown ({td.reason}): height {td.height_above_deck_m:.3f} m, sink {td.sink_m_s:.2f} m/s, "
-                           f"offset {td.offset_m:.2f} m")
-            elif math.isfinite(height) and height < BLIND_HEIGHT_M:
-                # Committed: this close the descent is finished whatever the forecast or the camera says now.  A
-                # descent committed with J2 keeps J2 to the deck: the tag leaves the view below about half a metre
-                # and the forecast may lapse with it, and dropping J2 then slowed the dive that J2 had timed into
-                # a low-tilt window (SITL: 1.5 -> 0.2 m/s over the last 0.5 m, touchdown 0.75 s late at 17 deg
-                # instead of the 3 deg the dive aimed at).  The core keeps feeding the forecaster's extrapolation.
-                if self._committed_j2 is None:
-                    self._committed_j2 = bool(inp.forecast_ready and self._xy_gate_open)
-                ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z + LAND_AIM_BELOW_M)
-                return self._mpc(ref, deck_z, self._committed_j2 or inp.forecast_ready, events, actions, height)
-            else:
-                if not inp.forecast_ready:
-                    if self._not_ready_since_s is None:
-                        self._not_ready_since_s = t_s
-                        self._lapse_hold_h = None
-                    if t_s - self._not_ready_since_s > self.cfg.forecast_loss_grace_s and height > BLIND_HEIGHT_M:
-                        self._goto(Phase.ABORT, t_s, events, "forecast lost confidence")
-                else:
-                    self._not_ready_since_s = None
-                if self.phase == Phase.LAND and self._in_phase_s(t_s) > self.cfg.landing_window_timeout_s and height > BLIND_HEIGHT_M:
-                    self._goto(Phase.ABORT, t_s, events, f"no landing window within {self.cfg.landing_window_timeout_s:g} s")
-                if self.phase == Phase.LAND:
-                    # x/y gate with hysteresis (J2 only with small x/y error, paper "Landing approach"): drifted off
-                    # the pad (gusts), hold lapse_hold_height_m with J2 off and re-centre — lower down the pad
-                    # would leave the camera's view.
-                    err = math.hypot(pos[0] - pad.position_ned_m[0], pos[1] - pad.position_ned_m[1])
-                    if self._xy_gate_open and err > XY_GATE_CLOSE * self.cfg.landing_xy_tolerance_m:
-                        self._xy_gate_open = False
-                        events.append(f"x/y error {err:.2f} m: holding {self.cfg.lapse_hold_height_m:g} m above the "
-                                      "deck to re-centre (J2 off)")
-                    elif not self._xy_gate_open and err < self.cfg.landing_xy_tolerance_m:
-                        self._xy_gate_open = True
-                    if inp.forecast_ready and not self._xy_gate_open:
-                        ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z - self.cfg.lapse_hold_height_m)
-                        return self._mpc(ref, deck_z, False, events, actions, height)
-                    if inp.forecast_ready:
-                        # Aim slightly below the contact plane so the descent ends in contact, not a hover.
-                        ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z + LAND_AIM_BELOW_M)
-                        return self._mpc(ref, deck_z, True, events, actions, height)
-                    # No forecast, no J2: the deck reference would descend blind.  Hold the height where the lapse
-                    # began (at least lapse_hold_height_m, above the MPC's waiting region) until it is ready again.
-                    if self._lapse_hold_h is None:
-                        self._lapse_hold_h = min(self.cfg.align_height_m, max(self.cfg.lapse_hold_height_m, height))
-                    ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z - self._lapse_hold_h)
-                    return self._mpc(ref, deck_z, False, events, actions, height)
-
-        if self.phase == Phase.TOUCHDOWN:
-            if not fc.armed:
-                self.offboard.release()
-                self._goto(Phase.DONE, t_s, events, "disarmed on the deck")
-                return self._decision(events=tuple(events), height_above_deck_m=height)
-            if self.cfg.disarm_after_touchdown and t_s - self._last_action_s > DISARM_RETRY_S:
-                actions.append("disarm")
-                self._last_action_s = t_s
-            return self._decision("velocity", velocity_ned_m_s=(0.0, 0.0, self.cfg.touchdown_press_m_s),
-                                  actions=tuple(actions), events=tuple(events), height_above_deck_m=height)
-
-        if self.phase == Phase.ABORT:
-            ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z - self.cfg.abort_height_m) if pad else \
-                (pos[0], pos[1], pos[2] - 0.5)
-            if deck_z is not None and height >= self.cfg.abort_height_m - 0.3:
-                if self.attempt < self.cfg.max_attempts:
-                    self.attempt += 1
-                    self._goto(Phase.ALIGN, t_s, events, f"at safe height; retry, attempt {self.attempt}")
-                else:
-                    self._goto(Phase.HANDBACK, t_s, events, f"no landing after {self.attempt} attempt(s)")
-            if self.phase == Phase.ABORT:
-                if pad is None:
-                    return self._decision("velocity", velocity_ned_m_s=(0.0, 0.0, -self.cfg.abort_climb_rate_m_s),
-                                          events=tuple(events), height_above_deck_m=height)
-                return self._mpc(ref, deck_z, False, events, actions, height)
-            if self.phase == Phase.ALIGN:
-                ref = (pad.position_ned_m[0], pad.position_ned_m[1], deck_z - self.cfg.align_height_m)
-                return self._mpc(ref, deck_z, False, events, actions, height)
-
-        if self.phase == Phase.HANDBACK:
+                self._enter(go(Reason.AUTOSTART), c)
+        # The pilot or PX4 leaving OFFBOARD: stand down at once, this very tick, no setpoint.
+        if fc is not None and self.offboard.update(fc.flight_mode, fc.armed) and \
+                self.phase in TRANSITIONS[Reason.OFFBOARD_LEFT].sources:
+            self._enter(go(Reason.OFFBOARD_LEFT, mode=self.offboard.trip_mode), c)
+        if inp.deadman_tripped and self.phase in TRANSITIONS[Reason.DEADMAN].sources:
             self.offboard.release()
-            actions.append("hand_back")
-            self._goto(Phase.HANDED_BACK, t_s, events, "offboard stopped into Hold; pilot has the vehicle")
-            return self._decision(actions=tuple(actions), events=tuple(events), height_above_deck_m=height)
+            self._enter(go(Reason.DEADMAN), c)
 
-        return self._decision(events=tuple(events), actions=tuple(actions), height_above_deck_m=height)
+    def _guards(self, c: _Tick) -> None:
+        """Battery and the box around the deck, in every flying phase."""
+        if self.phase not in _FLYING:
+            return
+        fraction = c.fc.battery_fraction
+        level = battery_level(fraction, self.safety)
+        if level == "critical":
+            self._enter(go(Reason.BATTERY_CRITICAL, fraction=fraction), c)
+        elif level == "reserve" and self.phase in TRANSITIONS[Reason.BATTERY_RESERVE].sources:
+            self._enter(go(Reason.BATTERY_RESERVE, fraction=fraction), c)
+        elif c.pad is not None and box_excess_m(c.pos, c.pad.position_ned_m, self.safety) > self.safety.box_margin_m:
+            self._enter(go(Reason.BOX_BREACH), c)
+
+    def _watch_tag(self, c: _Tick) -> Reason | None:
+        """Tag out of view for longer than deck_pose_max_age_s in ALIGN/WAIT/LAND/ABORT → REACQUIRE (not below the
+        committed height in LAND: the camera is too close there)."""
+        committed = self.phase == Phase.LAND and math.isfinite(c.height) and \
+            c.height < self.cfg.landing_committed_height_m
+        if c.inp.pad_fresh:
+            self._tag.lost_since_s = None
+            return None
+        if committed:
+            return None
+        if self._tag.lost_since_s is None:
+            self._tag.lost_since_s = c.t_s
+        if c.t_s - self._tag.lost_since_s > self.cfg.deck_pose_max_age_s:
+            self._tag.resume_phase = Phase.ALIGN if self.phase == Phase.ABORT else self.phase
+            self._tag.hold_xy = (c.pos[0], c.pos[1])
+            return Reason.TAG_LOST
+        return None
+
+    # ------------------------------------------------------------------ phase handlers
+    def _idle(self, c: _Tick) -> MissionDecision:
+        """IDLE, STAND_DOWN and the terminal phases: nothing to send."""
+        return self._decide(c)
+
+    def _arming(self, c: _Tick) -> MissionDecision | Reason:
+        if c.fc.armed:
+            return Reason.ARMED
+        if c.fc.landed_state == LANDED_STATE_IN_AIR:
+            return Reason.DISARMED_IN_AIR
+        if not self.arm_allowed:
+            return self._decide(c)  # autopilot.arm_in_daemon false: the pilot arms; wait for it without a timeout
+        self._act(c, "arm")
+        if self._in_phase_s(c) > self.cfg.arm_timeout_s:
+            return Reason.ARM_TIMEOUT
+        return self._decide(c)
+
+    def _prestream(self, c: _Tick) -> MissionDecision | Go:
+        """Zero velocity for offboard_prestream_s (PX4 needs a setpoint stream before OFFBOARD), then ask for it."""
+        if self._engage.start_z_m is None:
+            self._engage.start_z_m = c.pos[2]
+            self._engage.heading_rad = c.v.yaw_rad
+        if self._in_phase_s(c) >= self.cfg.offboard_prestream_s:
+            self.offboard.expect_offboard()
+            self._act(c, "start_offboard", force=True)
+            return go(Reason.PRESTREAMED, prestream_s=self.cfg.offboard_prestream_s)
+        return self._decide(c, "velocity")
+
+    def _engaging(self, c: _Tick) -> MissionDecision | Reason | Go:
+        if c.fc.flight_mode == "OFFBOARD":
+            return Reason.OFFBOARD_ENGAGED
+        if self._in_phase_s(c) > self.cfg.engage_timeout_s:
+            self.offboard.release()
+            return go(Reason.ENGAGE_TIMEOUT, mode=c.fc.flight_mode)
+        self._act(c, "start_offboard")
+        return self._decide(c, "velocity")
+
+    def _search(self, c: _Tick) -> MissionDecision | Reason:
+        """Climb to search_height_m above the start point until the tag is seen."""
+        if c.inp.pad_fresh and c.pad is not None:
+            return Reason.TAG_FOUND
+        if self._in_phase_s(c) > self.cfg.search_timeout_s:
+            return Reason.SEARCH_TIMEOUT
+        target_z = self._engage.start_z_m - self.cfg.search_height_m
+        rate = self.cfg.search_climb_rate_m_s
+        vz = min(rate, max(-rate, target_z - c.pos[2]))
+        return self._decide(c, "velocity", velocity_ned_m_s=(0.0, 0.0, vz))
+
+    def _reacquire(self, c: _Tick) -> MissionDecision | Reason | Go:
+        """Hold over the last known pad position and climb (a wider view) until the tag is seen again; resume the
+        phase it was lost in, or ALIGN when too far off for WAIT/LAND; hand back after tag_loss_timeout_s."""
+        tag, pad = self._tag, c.pad
+        if tag.lost_since_s is None:
+            tag.lost_since_s = c.t_s
+        if self._latch.reacquire_z_m is None:
+            self._latch.reacquire_z_m = c.pos[2]
+        if c.inp.pad_fresh and pad is not None:
+            tag.lost_since_s = None
+            resume = tag.resume_phase
+            # Resume the landing if still roughly over the pad (MPC-NE gates J2 on its own x/y error, so the last
+            # metres are re-centred there); further off, align again first.
+            k = self.cfg.reacquire_resume_tolerance_ratio
+            if resume in (Phase.LAND, Phase.WAIT) and not self._settled(
+                    c.v, (pad.position_ned_m[0], pad.position_ned_m[1], 0.0), k * self.cfg.landing_xy_tolerance_m,
+                    k * self.cfg.landing_speed_tolerance_m_s):
+                resume = Phase.ALIGN
+            if resume == Phase.LAND and not c.inp.forecast_ready:
+                resume = Phase.WAIT
+            return _RESUME[resume]
+        if c.t_s - tag.lost_since_s > self.safety.tag_loss_timeout_s:
+            return go(Reason.TAG_LOSS_TIMEOUT, timeout_s=self.safety.tag_loss_timeout_s)
+        # The boat keeps station; the tag is usually lost because the vehicle drifted off it or tilted in a gust —
+        # MPC J1 fights the wind back over the pad while the climb widens the view.
+        climb = self.safety.tag_loss_climb_rate_m_s
+        ceiling = (pad.position_ned_m[2] if pad else c.pos[2]) - self.safety.tag_loss_max_height_m
+        z_ref = max(ceiling, self._latch.reacquire_z_m - climb * self._in_phase_s(c))
+        if pad is not None:
+            hx, hy = pad.position_ned_m[0], pad.position_ned_m[1]
+        else:
+            hx, hy = tag.hold_xy if tag.hold_xy is not None else (c.pos[0], c.pos[1])
+        if c.deck_z is None:
+            return self._decide(c, "velocity", velocity_ned_m_s=(0.0, 0.0, -climb))
+        return self._mpc(c, (hx, hy, z_ref), landing=False)
+
+    def _align(self, c: _Tick) -> MissionDecision | Reason | Go:
+        """Hover align_height_m above the pad until settled for align_settle_s."""
+        if self._in_phase_s(c) > self.cfg.align_timeout_s:
+            return Reason.ALIGN_TIMEOUT
+        ref = self._over_pad(c, self.cfg.align_height_m)
+        if self._settled(c.v, ref, self.cfg.align_tolerance_m, self.cfg.align_speed_tolerance_m_s,
+                         z_tol_m=self.cfg.align_height_tolerance_m):
+            if self._latch.settled_since_s is None:
+                self._latch.settled_since_s = c.t_s
+            if c.t_s - self._latch.settled_since_s >= self.cfg.align_settle_s:
+                return go(Reason.ALIGNED, height_m=self.cfg.align_height_m)
+        else:
+            self._latch.settled_since_s = None
+        return self._mpc(c, ref, landing=False)
+
+    def _wait(self, c: _Tick) -> MissionDecision | Reason | Go:
+        """Keep hovering over the pad while the forecaster collects deck motion; LAND once it is ready and x/y is
+        within the landing tolerances."""
+        ref = self._over_pad(c, self.cfg.align_height_m)
+        xy_ok = self._settled(c.v, ref, self.cfg.landing_xy_tolerance_m, self.cfg.landing_speed_tolerance_m_s)
+        if c.inp.forecast_ready and xy_ok:
+            return go(Reason.FORECAST_READY, attempt=self.attempt)
+        if self._in_phase_s(c) > self.cfg.forecast_timeout_s:
+            return Reason.FORECAST_TIMEOUT
+        return self._mpc(c, ref, landing=False)
+
+    def _land(self, c: _Tick) -> MissionDecision | Reason | Go:
+        """J2 on: MPC-NE holds in the waiting region and descends through a low-tilt window (paper "Landing
+        approach").  Committed below landing_committed_height_m; aborts on a forecast lapse longer than
+        forecast_loss_grace_s or no window within landing_window_timeout_s."""
+        cfg, latch, ready = self.cfg, self._latch, c.inp.forecast_ready
+        td = self._touchdown(c)
+        if td is not None:
+            self.touchdown = td
+            return go(Reason.TOUCHED_DOWN, how=td.reason, height_m=td.height_above_deck_m, sink_m_s=td.sink_m_s,
+                      offset_m=td.offset_m)
+        aim = self._over_pad(c, -cfg.landing_aim_below_deck_m)
+        if math.isfinite(c.height) and c.height < cfg.landing_committed_height_m:
+            # Committed: this close the descent is finished whatever the forecast or the camera says now.  A descent
+            # committed with J2 keeps J2 to the deck: the tag leaves the view near the deck and the forecast may lapse
+            # with it; dropping J2 then would slow the dive that J2 timed into a low-tilt window.  The core keeps
+            # feeding the forecaster's extrapolation.
+            if latch.committed_j2 is None:
+                latch.committed_j2 = bool(ready and latch.xy_gate_open)
+            return self._mpc(c, aim, landing=latch.committed_j2 or ready)
+        above = c.height > cfg.landing_committed_height_m
+        if not ready:
+            if latch.not_ready_since_s is None:
+                latch.not_ready_since_s = c.t_s
+                latch.lapse_hold_height_m = None
+            if c.t_s - latch.not_ready_since_s > cfg.forecast_loss_grace_s and above:
+                return Reason.FORECAST_LOST
+        else:
+            latch.not_ready_since_s = None
+        if self._in_phase_s(c) > cfg.landing_window_timeout_s and above:
+            return go(Reason.NO_WINDOW, timeout_s=cfg.landing_window_timeout_s)
+        # x/y gate with hysteresis (J2 only with a small x/y error, paper "Landing approach"): drifted off the pad,
+        # hold lapse_hold_height_m with J2 off and re-centre — lower down the pad would leave the camera's view.
+        err = math.hypot(c.pos[0] - c.pad.position_ned_m[0], c.pos[1] - c.pad.position_ned_m[1])
+        if latch.xy_gate_open and err > cfg.landing_xy_gate_close_ratio * cfg.landing_xy_tolerance_m:
+            latch.xy_gate_open = False
+            c.events.append(f"x/y error {err:.2f} m: holding {cfg.lapse_hold_height_m:g} m above the deck to "
+                            "re-centre (J2 off)")
+        elif not latch.xy_gate_open and err < cfg.landing_xy_tolerance_m:
+            latch.xy_gate_open = True
+        if ready:
+            if not latch.xy_gate_open:
+                return self._mpc(c, self._over_pad(c, cfg.lapse_hold_height_m), landing=False)
+            return self._mpc(c, aim, landing=True)
+        # No forecast, no J2: the deck reference would descend blind.  Hold the height where the lapse began (at
+        # least lapse_hold_height_m, above the MPC's waiting region) until it is ready again.
+        if latch.lapse_hold_height_m is None:
+            latch.lapse_hold_height_m = min(cfg.align_height_m, max(cfg.lapse_hold_height_m, c.height))
+        return self._mpc(c, self._over_pad(c, latch.lapse_hold_height_m), landing=False)
+
+    def _touchdown_phase(self, c: _Tick) -> MissionDecision | Reason:
+        """Press onto the deck and disarm (repeated every action_retry_s) until PX4 reports disarmed."""
+        if not c.fc.armed:
+            self.offboard.release()
+            return Reason.DISARMED_ON_DECK
+        if self.cfg.disarm_after_touchdown:
+            self._act(c, "disarm")
+        return self._decide(c, "velocity", velocity_ned_m_s=(0.0, 0.0, self.cfg.touchdown_press_m_s))
+
+    def _abort(self, c: _Tick) -> MissionDecision | Go:
+        """Climb to abort_height_m above the pad, then retry (ALIGN) or hand back when out of attempts."""
+        if c.deck_z is not None and c.height >= self.cfg.abort_height_m - self.cfg.abort_height_tolerance_m:
+            if self.attempt < self.cfg.max_attempts:
+                self.attempt += 1
+                return go(Reason.RETRY, attempt=self.attempt)
+            return go(Reason.OUT_OF_ATTEMPTS, attempt=self.attempt)
+        if c.pad is None:
+            return self._decide(c, "velocity", velocity_ned_m_s=(0.0, 0.0, -self.cfg.abort_climb_rate_m_s))
+        return self._mpc(c, self._over_pad(c, self.cfg.abort_height_m), landing=False)
+
+    def _handback(self, c: _Tick) -> Reason:
+        """Stop offboard into Hold: the pilot has the vehicle."""
+        self.offboard.release()
+        c.actions.append("hand_back")
+        return Reason.HANDED_BACK
+
+    _handlers = {
+        Phase.IDLE: _idle, Phase.STAND_DOWN: _idle, Phase.DONE: _idle, Phase.HANDED_BACK: _idle, Phase.FAILED: _idle,
+        Phase.ARMING: _arming, Phase.PRESTREAM: _prestream, Phase.ENGAGING: _engaging, Phase.SEARCH: _search,
+        Phase.REACQUIRE: _reacquire, Phase.ALIGN: _align, Phase.WAIT: _wait, Phase.LAND: _land,
+        Phase.TOUCHDOWN: _touchdown_phase, Phase.ABORT: _abort, Phase.HANDBACK: _handback,
+    }
 
     # ------------------------------------------------------------------ pieces
-    def _mpc(self, ref, deck_z, landing, events, actions, height) -> MissionDecision:
-        return self._decision("mpc", reference_ned_m=tuple(float(r) for r in ref), heading_rad=self._heading_rad,
-                              deck_z_ned_m=float(deck_z), landing=landing, events=tuple(events),
-                              actions=tuple(actions), height_above_deck_m=height)
+    def _in_phase_s(self, c: _Tick) -> float:
+        return c.t_s - self.phase_since_s
+
+    def _act(self, c: _Tick, action: str, force: bool = False) -> None:
+        """Ask the autopilot adapter for ``action``, at most once per action_retry_s unless ``force``."""
+        if force or c.t_s - self._engage.last_action_s > self.cfg.action_retry_s:
+            c.actions.append(action)
+            self._engage.last_action_s = c.t_s
+
+    def _over_pad(self, c: _Tick, height_m: float) -> tuple[float, float, float]:
+        """NED reference ``height_m`` (gear height) above the deck over the pad centre."""
+        p = c.pad.position_ned_m
+        return (p[0], p[1], c.deck_z - height_m)
+
+    def _decide(self, c: _Tick, mode: str = "none", **kw) -> MissionDecision:
+        return MissionDecision(phase=self.phase, mode=mode, attempt=self.attempt, events=tuple(c.events),
+                               actions=tuple(c.actions), height_above_deck_m=c.height, **kw)
+
+    def _mpc(self, c: _Tick, ref, landing: bool) -> MissionDecision:
+        return self._decide(c, "mpc", reference_ned_m=tuple(float(r) for r in ref),
+                            heading_rad=self._engage.heading_rad, deck_z_ned_m=float(c.deck_z), landing=landing)
 
     @staticmethod
     def _settled(v: VehicleState, ref, xy_tol_m: float, speed_tol_m_s: float, z_tol_m: float | None = None) -> bool:
@@ -480,26 +663,26 @@ class Mission:
             return False
         return True
 
-    def _touchdown(self, v: VehicleState, fc: FlightControllerStatus, height: float, pad: DeckPose | None,
-                   t_s: float) -> _Touchdown | None:
+    def _touchdown(self, c: _Tick) -> _Touchdown | None:
         """Deck contact from height above the deck (held touchdown_confirm_s), PX4 landed_state, or low thrust
         near the deck."""
+        cfg, v, fc, pad, height = self.cfg, c.v, c.fc, c.pad, c.height
         sink = float(v.velocity_ned_m_s[2])
         offset = math.hypot(v.position_ned_m[0] - pad.position_ned_m[0], v.position_ned_m[1] - pad.position_ned_m[1]) \
             if pad else float("nan")
         reason = None
-        if math.isfinite(height) and height <= self.cfg.touchdown_height_m:
-            if self._low_since_s is None:
-                self._low_since_s = t_s
-            if t_s - self._low_since_s >= self.cfg.touchdown_confirm_s:
+        if math.isfinite(height) and height <= cfg.touchdown_height_m:
+            if self._latch.low_since_s is None:
+                self._latch.low_since_s = c.t_s
+            if c.t_s - self._latch.low_since_s >= cfg.touchdown_confirm_s:
                 reason = "height above deck"
         else:
-            self._low_since_s = None
-        if reason is None and fc.landed_state == 1:
+            self._latch.low_since_s = None
+        if reason is None and fc.landed_state == LANDED_STATE_ON_GROUND:
             reason = "landed_state on ground"
-        if reason is None and math.isfinite(fc.thrust_fraction) and fc.thrust_fraction < 0.1 and \
-                math.isfinite(height) and height < 2 * self.cfg.touchdown_height_m:
+        if reason is None and math.isfinite(fc.thrust_fraction) and fc.thrust_fraction < cfg.touchdown_low_thrust_fraction \
+                and math.isfinite(height) and height < cfg.touchdown_low_thrust_height_m:
             reason = "thrust low near the deck"
         if reason is None:
             return None
-        return _Touchdown(t_s, reason, height, sink, offset)
+        return _Touchdown(c.t_s, reason, height, sink, offset)

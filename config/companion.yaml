@@ -228,6 +228,17 @@ mission:
   abort_climb_rate_m_s: 1.0
   deck_pose_max_age_s: 0.4
   reference_filter_tau_s: 0.5
+  arm_timeout_s: 10.0
+  engage_timeout_s: 5.0
+  action_retry_s: 1.0
+  align_height_tolerance_m: 0.5
+  landing_committed_height_m: 0.8
+  landing_aim_below_deck_m: 0.1
+  landing_xy_gate_close_ratio: 1.6
+  reacquire_resume_tolerance_ratio: 2.0
+  abort_height_tolerance_m: 0.3
+  touchdown_low_thrust_fraction: 0.1
+  touchdown_low_thrust_height_m: 0.24
 safety:
   deadman_s: 0.5
   deadman_handback_s: 1.0

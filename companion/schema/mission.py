@@ -15,6 +15,20 @@ class MissionConfig:
     position the FC reports (body origin); heights above the deck are of the gear.  ``lapse_hold_height_m``: while the
     forecast is not ready during LAND (up to ``forecast_loss_grace_s``, then abort) the vehicle holds the height it
     had, but at least this much (above the MPC's waiting region h_d).  Speeds in m/s, durations in s.
+
+    ``arm_timeout_s`` / ``engage_timeout_s``: how long ARMING waits for the vehicle to arm and ENGAGING for PX4 to
+    enter OFFBOARD; ``action_retry_s``: an unanswered arm / start-offboard / disarm request is repeated this often.
+    ``align_height_tolerance_m``: ALIGN counts as settled within this height error of align_height_m.
+    ``landing_committed_height_m``: below this gear height above the deck during LAND the descent is committed (the
+    camera may lose the tag this close and the forecast may lapse; the landing continues on the last pad pose).
+    ``landing_aim_below_deck_m``: the LAND reference lies this far below the gear-contact plane, so the descent ends
+    in contact, not in a hover.  ``landing_xy_gate_close_ratio``: in LAND the x/y gate (J2 only with a small x/y
+    error) closes above this multiple of landing_xy_tolerance_m and re-opens below 1×.
+    ``reacquire_resume_tolerance_ratio``: a re-acquired tag resumes WAIT/LAND directly if the vehicle is within this
+    multiple of the landing x/y and speed tolerances, else ALIGN first.  ``abort_height_tolerance_m``: ABORT is at
+    its safe height within this much of abort_height_m.  ``touchdown_low_thrust_fraction`` /
+    ``touchdown_low_thrust_height_m``: thrust below this fraction of the maximum while at most this gear height above
+    the deck also confirms contact.
     """
 
     autostart: bool = False
@@ -44,6 +58,17 @@ class MissionConfig:
     abort_climb_rate_m_s: float = 1.0
     deck_pose_max_age_s: float = 0.4
     reference_filter_tau_s: float = 0.5
+    arm_timeout_s: float = 10.0
+    engage_timeout_s: float = 5.0
+    action_retry_s: float = 1.0
+    align_height_tolerance_m: float = 0.5
+    landing_committed_height_m: float = 0.8
+    landing_aim_below_deck_m: float = 0.1
+    landing_xy_gate_close_ratio: float = 1.6
+    reacquire_resume_tolerance_ratio: float = 2.0
+    abort_height_tolerance_m: float = 0.3
+    touchdown_low_thrust_fraction: float = 0.1
+    touchdown_low_thrust_height_m: float = 0.24
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -52,15 +77,21 @@ class MissionConfig:
             "align_height_m", "align_tolerance_m", "align_speed_tolerance_m_s", "align_timeout_s",
             "forecast_timeout_s", "landing_xy_tolerance_m", "landing_speed_tolerance_m_s",
             "landing_window_timeout_s", "touchdown_height_m", "abort_height_m", "abort_climb_rate_m_s",
-            "deck_pose_max_age_s",
+            "deck_pose_max_age_s", "arm_timeout_s", "engage_timeout_s", "action_retry_s", "align_height_tolerance_m",
+            "landing_committed_height_m", "abort_height_tolerance_m",
         )
         for key in positive:
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
         for key in ("align_settle_s", "forecast_loss_grace_s", "touchdown_confirm_s", "touchdown_press_m_s",
-                    "gear_height_m", "reference_filter_tau_s"):
+                    "gear_height_m", "reference_filter_tau_s", "landing_aim_below_deck_m",
+                    "touchdown_low_thrust_fraction", "touchdown_low_thrust_height_m"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
+        if self.landing_xy_gate_close_ratio < 1.0:
+            problems.append(("landing_xy_gate_close_ratio", "must be >= 1 (the gate re-opens below 1x the tolerance)"))
+        if self.reacquire_resume_tolerance_ratio <= 0:
+            problems.append(("reacquire_resume_tolerance_ratio", "must be > 0"))
         if self.max_attempts < 1:
             problems.append(("max_attempts", "must be >= 1"))
         if self.offboard_prestream_s < 1.0 and self.offboard_prestream_s > 0:
