@@ -29,7 +29,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from companion.messages import DeckForecast, DeckObservation, DeckPose, FlightControllerStatus, Setpoint, VehicleState
-from companion.mission import PHASE_CODES, Mission, MissionInputs, Phase
+from companion.mission import PHASE_CODES, Mission, MissionInputs, Phase, camera_view_half_tan
 from companion.safety import box_filter, limit_setpoint
 
 #: Vehicle state older than this (s) is not used: the mission holds / sends nothing, the deadman and PX4 act.
@@ -109,7 +109,7 @@ class Core:
         self.forecaster = forecaster
         self.controller = controller
         self.mission = Mission(cfg.mission, cfg.safety, autostart=autostart or cfg.mission.autostart,
-                               arm_allowed=cfg.autopilot.arm_in_daemon)
+                               arm_allowed=cfg.autopilot.arm_in_daemon, view_half_tan=camera_view_half_tan(cfg.camera))
         self._ref_cls = mpc_reference_cls
         self._tilt_cls = deck_tilt_cls
         self._solve_clock = clock_for_solve

@@ -1,14 +1,16 @@
 """The landing mission: a finite-state automaton (paper §III intro and "Landing approach"; DESIGN.md §5).
 
     IDLE ──start──▶ ARMING ──armed──▶ PRESTREAM (zero velocity ≥ 1 s) ──start_offboard──▶ ENGAGING ──OFFBOARD──▶
-    SEARCH (climb until the tag is seen) ──▶ ALIGN (hover align_height_m above the pad) ──settled──▶
+    SEARCH (climb over the take-off point holding it against the wind, then an expanding square sized by the camera
+    footprint, until the tag is seen) ──▶ ALIGN (hover align_height_m above the pad) ──settled──▶
     WAIT (collect deck motion until the forecast is ready) ──ready & x/y settled──▶ LAND (J2 on: the MPC holds
     in the waiting region and descends through a near-zero-tilt window) ──contact──▶ TOUCHDOWN (press, disarm)
     ──disarmed──▶ DONE
 
     LAND ──no window in time / forecast lost──▶ ABORT (climb to abort_height_m above the pad) ──▶ ALIGN (retry)
                                                                                or HANDBACK when out of attempts
-    ALIGN/WAIT/LAND ──tag lost──▶ REACQUIRE (hold x/y, climb) ──tag seen──▶ ALIGN;  ──timeout──▶ HANDBACK
+    ALIGN/WAIT/LAND ──tag lost──▶ REACQUIRE (hold the predicted pad x/y, climb) ──tag seen──▶ ALIGN/WAIT/LAND;
+                                  ──timeout──▶ SEARCH around the predicted pad position (or HANDBACK)
     any engaged phase ──pilot/PX4 leaves OFFBOARD──▶ STAND_DOWN (no setpoints, latched until a new command)
     battery critical, box breach, search/align/forecast timeouts ──▶ HANDBACK (offboard stop into Hold) ──▶ HANDED_BACK
 
@@ -16,6 +18,10 @@ Pure and synchronous: :meth:`Mission.update` takes what the core knows at ``t_s`
 :class:`MissionDecision` — either an MPC reference (pad position, heading, deck height, whether J2 is on), a direct
 velocity command (climb, hold, press), or no setpoint at all — plus actions for the autopilot adapter
 (``arm``, ``start_offboard``, ``disarm``, ``hand_back``) and event strings for the flight record.
+
+Every phase change is a :class:`Reason` with one row in :data:`TRANSITIONS`; each phase has one handler method
+(:attr:`Mission._handlers`) that returns the tick's decision or a transition, after which the new phase's handler
+runs in the same tick.
 
 Touchdown (deck contact) is confirmed from any of: height above the deck ≤ touchdown_height_m for
 touchdown_confirm_s; PX4 ``landed_state`` = 1 (on ground); thrust fraction low while near the deck.
@@ -94,6 +100,7 @@ class Reason(str, Enum):
     REACQUIRED_WAIT = "reacquired_wait"
     REACQUIRED_LAND = "reacquired_land"
     TAG_LOSS_TIMEOUT = "tag_loss_timeout"
+    REACQUIRE_SEARCH = "reacquire_search"
     ALIGNED = "aligned"
     ALIGN_TIMEOUT = "align_timeout"
     FORECAST_READY = "forecast_ready"
@@ -153,6 +160,8 @@ TRANSITIONS: dict[Reason, Transition] = {
     Reason.REACQUIRED_WAIT: _row({Phase.REACQUIRE}, Phase.WAIT, "tag re-acquired; resuming WAIT"),
     Reason.REACQUIRED_LAND: _row({Phase.REACQUIRE}, Phase.LAND, "tag re-acquired; resuming LAND"),
     Reason.TAG_LOSS_TIMEOUT: _row({Phase.REACQUIRE}, Phase.HANDBACK, "tag not re-acquired within {timeout_s:g} s"),
+    Reason.REACQUIRE_SEARCH: _row({Phase.REACQUIRE}, Phase.SEARCH, "tag not re-acquired within {timeout_s:g} s: "
+                                                                   "searching around its predicted position"),
     # landing
     Reason.ALIGNED: _row({Phase.ALIGN}, Phase.WAIT, "hovering {height_m:g} m above the pad"),
     Reason.ALIGN_TIMEOUT: _row({Phase.ALIGN}, Phase.HANDBACK, "could not align above the pad in time"),
@@ -169,6 +178,46 @@ TRANSITIONS: dict[Reason, Transition] = {
 }
 
 _RESUME = {Phase.ALIGN: Reason.REACQUIRED_ALIGN, Phase.WAIT: Reason.REACQUIRED_WAIT, Phase.LAND: Reason.REACQUIRED_LAND}
+
+
+def camera_view_half_tan(camera) -> float:
+    """tan of the narrower half field of view of the camera (``companion.schema.camera.CameraConfig``): the pad
+    centre is in view within ``h · camera_view_half_tan`` of the point below a level camera at height h.  From the
+    calibration file when there is one, else the default intrinsics (fx = fy = width_px)."""
+    from companion.adapters.calibration import default_calibration, load_calibration
+
+    cal = load_calibration(camera.calibration_file) if camera.calibration_file else \
+        default_calibration(camera.width_px, camera.height_px)
+    if cal.width_px and (cal.width_px, cal.height_px) != (camera.width_px, camera.height_px):
+        cal = cal.scaled_to(camera.width_px, camera.height_px)
+    k = cal.K
+    w, h = camera.width_px, camera.height_px
+    return float(min(min(k[0, 2], w - k[0, 2]) / k[0, 0], min(k[1, 2], h - k[1, 2]) / k[1, 1]))
+
+
+def expanding_square_xy(s_m: float, spacing_m: float, radius_m: float) -> tuple[float, float]:
+    """The point at arc length ``s_m`` along an expanding square around the origin (legs north, east, south, west
+    of lengths 1, 1, 2, 2, 3, 3, … × ``spacing_m``: adjacent parallel legs ``spacing_m`` apart), restarting from
+    the origin once a leg would end beyond ``radius_m`` (Chebyshev distance).  NED x/y offsets in metres."""
+    dirs = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
+    legs = []
+    x = y = 0.0
+    k = 0
+    while True:
+        n = spacing_m * (k // 2 + 1)
+        dx, dy = dirs[k % 4]
+        if k > 0 and max(abs(x + dx * n), abs(y + dy * n)) > radius_m:
+            break
+        legs.append((x, y, dx, dy, n))
+        x, y = x + dx * n, y + dy * n
+        k += 1
+    total = sum(leg[4] for leg in legs)
+    s = s_m % total if total > 0 else 0.0
+    for x0, y0, dx, dy, n in legs:
+        if s <= n:
+            return x0 + dx * s, y0 + dy * s
+        s -= n
+    return x, y
 
 
 @dataclass(frozen=True)
@@ -269,6 +318,7 @@ class _EngageLatch:
 
     started: bool = False
     start_z_m: float | None = None
+    start_xy_m: tuple[float, float] | None = None
     heading_rad: float = 0.0
     last_action_s: float = -1e9
 
@@ -284,6 +334,16 @@ class _TagLatch:
 
 
 @dataclass
+class _PadTrack:
+    """The pad's horizontal velocity (NED m/s, first-order filter over successive fresh poses), to predict where
+    it is while the tag is out of view."""
+
+    t_s: float | None = None
+    xy_m: tuple[float, float] = (0.0, 0.0)
+    velocity_xy_m_s: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass
 class _PhaseLatch:
     """Timers and gates of the current phase; a fresh one on every phase change."""
 
@@ -294,6 +354,11 @@ class _PhaseLatch:
     xy_gate_open: bool = True                   # LAND: x/y error small enough for J2
     committed_j2: bool | None = None            # LAND: J2 when the descent was committed (None: not committed)
     reacquire_z_m: float | None = None          # REACQUIRE: height where the climb started
+    recentre_height_m: float | None = None      # LAND: height held while the x/y gate is closed
+    search_centre_xy_m: tuple[float, float] | None = None  # SEARCH: centre of the pattern
+    search_entry_z_m: float | None = None       # SEARCH: NED z where the climb started
+    search_s_m: float = 0.0                     # SEARCH: arc length flown along the pattern
+    search_prev_t_s: float | None = None        # SEARCH: previous tick on the pattern
 
 
 @dataclass
@@ -304,6 +369,7 @@ class Mission:
     safety: SafetyConfig
     autostart: bool = False
     arm_allowed: bool = True
+    view_half_tan: float = 0.28
     phase: Phase = Phase.IDLE
     phase_since_s: float = 0.0
     attempt: int = 1
@@ -313,6 +379,7 @@ class Mission:
     _last_pad: DeckPose | None = None
     _engage: _EngageLatch = field(default_factory=_EngageLatch)
     _tag: _TagLatch = field(default_factory=_TagLatch)
+    _pad_track: _PadTrack = field(default_factory=_PadTrack)
     _latch: _PhaseLatch = field(default_factory=_PhaseLatch)
 
     # ------------------------------------------------------------------ the tick
@@ -321,6 +388,7 @@ class Mission:
             self.phase_log.append((t_s, self.phase.value))
             self.phase_since_s = t_s
         if inp.pad is not None and inp.pad_fresh:
+            self._track_pad(inp.pad)
             self._last_pad = inp.pad
         c = self._tick(inp, t_s)
 
@@ -457,6 +525,7 @@ class Mission:
         """Zero velocity for offboard_prestream_s (PX4 needs a setpoint stream before OFFBOARD), then ask for it."""
         if self._engage.start_z_m is None:
             self._engage.start_z_m = c.pos[2]
+            self._engage.start_xy_m = (c.pos[0], c.pos[1])
             self._engage.heading_rad = c.v.yaw_rad
         if self._in_phase_s(c) >= self.cfg.offboard_prestream_s:
             self.offboard.expect_offboard()
@@ -474,15 +543,31 @@ class Mission:
         return self._decide(c, "velocity")
 
     def _search(self, c: _Tick) -> MissionDecision | Reason:
-        """Climb to search_height_m above the start point until the tag is seen."""
+        """Climb over the search centre (the predicted pad position, else the take-off point) holding it against
+        the wind, then fly an expanding square at the search height until the tag is seen."""
         if c.inp.pad_fresh and c.pad is not None:
             return Reason.TAG_FOUND
         if self._in_phase_s(c) > self.cfg.search_timeout_s:
             return Reason.SEARCH_TIMEOUT
-        target_z = self._engage.start_z_m - self.cfg.search_height_m
-        rate = self.cfg.search_climb_rate_m_s
-        vz = min(rate, max(-rate, target_z - c.pos[2]))
-        return self._decide(c, "velocity", velocity_ned_m_s=(0.0, 0.0, vz))
+        cfg, latch = self.cfg, self._latch
+        if latch.search_centre_xy_m is None:
+            latch.search_centre_xy_m = self._predicted_pad_xy(c.t_s) or self._engage.start_xy_m or (c.pos[0], c.pos[1])
+            latch.search_entry_z_m = c.pos[2]
+        deck_z = c.deck_z if c.deck_z is not None else self._engage.start_z_m
+        target_z = deck_z - cfg.search_height_m
+        climb = cfg.search_climb_rate_m_s * self._in_phase_s(c)
+        z_ref = latch.search_entry_z_m + max(-climb, min(climb, target_z - latch.search_entry_z_m))
+        cx, cy = latch.search_centre_xy_m
+        if abs(c.pos[2] - target_z) <= cfg.search_height_tolerance_m:
+            spacing = 2.0 * self._view_radius_m(cfg.search_height_m) * (1.0 - cfg.search_leg_overlap_ratio)
+            ox, oy = expanding_square_xy(latch.search_s_m, spacing, cfg.search_radius_m)
+            if latch.search_prev_t_s is not None and \
+                    math.hypot(c.pos[0] - cx - ox, c.pos[1] - cy - oy) <= cfg.search_track_tolerance_m:
+                latch.search_s_m += cfg.search_speed_m_s * (c.t_s - latch.search_prev_t_s)
+                ox, oy = expanding_square_xy(latch.search_s_m, spacing, cfg.search_radius_m)
+            latch.search_prev_t_s = c.t_s
+            cx, cy = cx + ox, cy + oy
+        return self._mpc(c, (cx, cy, z_ref), landing=False, deck_z=deck_z)
 
     def _reacquire(self, c: _Tick) -> MissionDecision | Reason | Go:
         """Hold over the last known pad position and climb (a wider view) until the tag is seen again; resume the
@@ -506,14 +591,16 @@ class Mission:
                 resume = Phase.WAIT
             return _RESUME[resume]
         if c.t_s - tag.lost_since_s > self.safety.tag_loss_timeout_s:
-            return go(Reason.TAG_LOSS_TIMEOUT, timeout_s=self.safety.tag_loss_timeout_s)
-        # The boat keeps station; the tag is usually lost because the vehicle drifted off it or tilted in a gust —
-        # MPC J1 fights the wind back over the pad while the climb widens the view.
+            why = Reason.REACQUIRE_SEARCH if self.cfg.reacquire_search else Reason.TAG_LOSS_TIMEOUT
+            return go(why, timeout_s=self.safety.tag_loss_timeout_s)
+        # The tag is usually lost because the vehicle drifted off it or tilted in a gust: MPC J1 holds the
+        # predicted pad position (last seen, extrapolated with the pad's velocity) against the wind while the climb
+        # widens the view.
         climb = self.safety.tag_loss_climb_rate_m_s
         ceiling = (pad.position_ned_m[2] if pad else c.pos[2]) - self.safety.tag_loss_max_height_m
         z_ref = max(ceiling, self._latch.reacquire_z_m - climb * self._in_phase_s(c))
         if pad is not None:
-            hx, hy = pad.position_ned_m[0], pad.position_ned_m[1]
+            hx, hy = self._predicted_pad_xy(c.t_s)
         else:
             hx, hy = tag.hold_xy if tag.hold_xy is not None else (c.pos[0], c.pos[1])
         if c.deck_z is None:
@@ -585,9 +672,15 @@ class Mission:
                             "re-centre (J2 off)")
         elif not latch.xy_gate_open and err < cfg.landing_xy_tolerance_m:
             latch.xy_gate_open = True
+        if latch.xy_gate_open:
+            latch.recentre_height_m = None
+        else:
+            # Re-centre at least as high as keeps the pad in the camera's view at this x/y error.
+            latch.recentre_height_m = min(cfg.align_height_m, max(latch.recentre_height_m or cfg.lapse_hold_height_m,
+                                                                  self._height_to_see_m(err)))
         if ready:
             if not latch.xy_gate_open:
-                return self._mpc(c, self._over_pad(c, cfg.lapse_hold_height_m), landing=False)
+                return self._mpc(c, self._over_pad(c, latch.recentre_height_m), landing=False)
             return self._mpc(c, aim, landing=True)
         # No forecast, no J2: the deck reference would descend blind.  Hold the height where the lapse began (at
         # least lapse_hold_height_m, above the MPC's waiting region) until it is ready again.
@@ -638,6 +731,35 @@ class Mission:
             c.actions.append(action)
             self._engage.last_action_s = c.t_s
 
+    def _track_pad(self, pad: DeckPose) -> None:
+        """Update the pad's horizontal velocity estimate with a fresh pose (first-order filter, pad_velocity_tau_s)."""
+        tr = self._pad_track
+        xy = (pad.position_ned_m[0], pad.position_ned_m[1])
+        if tr.t_s is not None and pad.t_s > tr.t_s:
+            dt = pad.t_s - tr.t_s
+            k = 1.0 - math.exp(-dt / self.cfg.pad_velocity_tau_s)
+            tr.velocity_xy_m_s = tuple(v + k * ((p - q) / dt - v) for v, p, q in zip(tr.velocity_xy_m_s, xy, tr.xy_m))
+        if tr.t_s is None or pad.t_s > tr.t_s:
+            tr.t_s, tr.xy_m = pad.t_s, xy
+
+    def _predicted_pad_xy(self, t_s: float) -> tuple[float, float] | None:
+        """Where the pad is now (NED x/y): last seen, moved on with its estimated velocity for at most
+        pad_extrapolation_max_s.  None before the pad was ever seen."""
+        tr = self._pad_track
+        if tr.t_s is None:
+            return None
+        dt = min(max(0.0, t_s - tr.t_s), self.cfg.pad_extrapolation_max_s)
+        return tr.xy_m[0] + tr.velocity_xy_m_s[0] * dt, tr.xy_m[1] + tr.velocity_xy_m_s[1] * dt
+
+    def _view_radius_m(self, height_m: float) -> float:
+        """Radius around the point below the vehicle within which the pad centre is in view, at gear height
+        ``height_m`` above the deck (camera taken at the body origin, level)."""
+        return max(0.0, (height_m + self.cfg.gear_height_m) * self.view_half_tan - self.cfg.view_margin_m)
+
+    def _height_to_see_m(self, xy_error_m: float) -> float:
+        """Gear height above the deck whose camera footprint contains the pad at horizontal error ``xy_error_m``."""
+        return (xy_error_m + self.cfg.view_margin_m) / max(self.view_half_tan, 1e-6) - self.cfg.gear_height_m
+
     def _over_pad(self, c: _Tick, height_m: float) -> tuple[float, float, float]:
         """NED reference ``height_m`` (gear height) above the deck over the pad centre."""
         p = c.pad.position_ned_m
@@ -647,9 +769,10 @@ class Mission:
         return MissionDecision(phase=self.phase, mode=mode, attempt=self.attempt, events=tuple(c.events),
                                actions=tuple(c.actions), height_above_deck_m=c.height, **kw)
 
-    def _mpc(self, c: _Tick, ref, landing: bool) -> MissionDecision:
+    def _mpc(self, c: _Tick, ref, landing: bool, deck_z: float | None = None) -> MissionDecision:
+        deck_z = c.deck_z if deck_z is None else deck_z
         return self._decide(c, "mpc", reference_ned_m=tuple(float(r) for r in ref),
-                            heading_rad=self._engage.heading_rad, deck_z_ned_m=float(c.deck_z), landing=landing)
+                            heading_rad=self._engage.heading_rad, deck_z_ned_m=float(deck_z), landing=landing)
 
     @staticmethod
     def _settled(v: VehicleState, ref, xy_tol_m: float, speed_tol_m_s: float, z_tol_m: float | None = None) -> bool:

@@ -239,6 +239,15 @@ mission:
   abort_height_tolerance_m: 0.3
   touchdown_low_thrust_fraction: 0.1
   touchdown_low_thrust_height_m: 0.24
+  search_speed_m_s: 1.5
+  search_leg_overlap_ratio: 0.3
+  search_radius_m: 10.0
+  search_height_tolerance_m: 1.0
+  search_track_tolerance_m: 2.0
+  reacquire_search: true
+  pad_velocity_tau_s: 2.0
+  pad_extrapolation_max_s: 5.0
+  view_margin_m: 0.2
 safety:
   deadman_s: 0.5
   deadman_handback_s: 1.0

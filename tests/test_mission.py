@@ -96,8 +96,27 @@ def test_tag_hidden_during_descent_climbs_and_reacquires():
     assert h.phases()[i + 1] == "LAND"
 
 
-def test_tag_lost_for_longer_than_the_timeout_hands_back():
-    h = Harness(cfg=_cfg(search_height_m=4.0), ready_after_n=10**6)
+def test_tag_lost_for_longer_than_the_timeout_searches_around_the_pad_then_hands_back():
+    cfg = _cfg(search_height_m=4.0, search_timeout_s=20.0)
+    h = Harness(cfg=cfg, ready_after_n=10**6)
+    h.run(200.0, until_phase="WAIT")
+    h.hidden = ((h.t_s, 1e9),)
+    h.run(h.cfg.safety.tag_loss_timeout_s + 2.0)
+    assert h.core.phase == Phase.SEARCH
+    assert any("searching around its predicted position" in e for _, e in h.events)
+    # The search pattern is centred on the pad (2, -1), not on the take-off point.
+    t_search = h.t_s
+    h.run(cfg.mission.search_timeout_s + 1.0)
+    refs = np.array([(o.record["ref_x_m"], o.record["ref_y_m"]) for t, o in h.outputs if t >= t_search
+                     and o.phase == "SEARCH"])
+    assert abs(refs[0, 0] - 2.0) < 0.1 and abs(refs[0, 1] + 1.0) < 0.1
+    assert np.max(np.hypot(refs[:, 0] - 2.0, refs[:, 1] + 1.0)) > 2.0, "no search pattern flown"
+    assert h.core.phase == Phase.HANDED_BACK
+    assert h.fc.mode == "HOLD"
+
+
+def test_tag_lost_for_longer_than_the_timeout_hands_back_without_the_search_fallback():
+    h = Harness(cfg=_cfg(search_height_m=4.0, reacquire_search=False), ready_after_n=10**6)
     h.run(200.0, until_phase="WAIT")
     h.hidden = ((h.t_s, 1e9),)
     h.run(h.cfg.safety.tag_loss_timeout_s + 2.0)

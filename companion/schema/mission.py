@@ -29,6 +29,20 @@ class MissionConfig:
     its safe height within this much of abort_height_m.  ``touchdown_low_thrust_fraction`` /
     ``touchdown_low_thrust_height_m``: thrust below this fraction of the maximum while at most this gear height above
     the deck also confirms contact.
+
+    SEARCH (and the REACQUIRE fallback) holds a position against the wind with the MPC: it climbs at
+    ``search_climb_rate_m_s`` over the search centre (the last known pad position, else the take-off point), then
+    flies an expanding square around it at ``search_speed_m_s`` whose leg spacing is the camera's ground footprint at
+    search_height_m (from the camera intrinsics) reduced by ``search_leg_overlap_ratio``, out to ``search_radius_m``
+    from the centre, then again from the centre.  The pattern starts once within ``search_height_tolerance_m`` of the
+    search height; its reference only advances while the vehicle is within ``search_track_tolerance_m`` of it (in a
+    gust the reference waits for the vehicle).  ``reacquire_search``: a tag not re-acquired within the safety
+    tag_loss_timeout_s is searched for around its predicted position (up to search_timeout_s more) instead of handing
+    back at once.  The pad's horizontal velocity is estimated from successive poses (first-order filter,
+    ``pad_velocity_tau_s``) and its position extrapolated over at most ``pad_extrapolation_max_s`` while the tag is
+    out of view.  ``view_margin_m``: the pad centre counts as in view when it is at least this far inside the camera
+    footprint; in LAND, with the x/y gate closed, the vehicle holds at least the height whose footprint keeps the pad
+    in view at the current x/y error (between lapse_hold_height_m and align_height_m).
     """
 
     autostart: bool = False
@@ -69,6 +83,15 @@ class MissionConfig:
     abort_height_tolerance_m: float = 0.3
     touchdown_low_thrust_fraction: float = 0.1
     touchdown_low_thrust_height_m: float = 0.24
+    search_speed_m_s: float = 1.5
+    search_leg_overlap_ratio: float = 0.3
+    search_radius_m: float = 10.0
+    search_height_tolerance_m: float = 1.0
+    search_track_tolerance_m: float = 2.0
+    reacquire_search: bool = True
+    pad_velocity_tau_s: float = 2.0
+    pad_extrapolation_max_s: float = 5.0
+    view_margin_m: float = 0.2
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -78,20 +101,24 @@ class MissionConfig:
             "forecast_timeout_s", "landing_xy_tolerance_m", "landing_speed_tolerance_m_s",
             "landing_window_timeout_s", "touchdown_height_m", "abort_height_m", "abort_climb_rate_m_s",
             "deck_pose_max_age_s", "arm_timeout_s", "engage_timeout_s", "action_retry_s", "align_height_tolerance_m",
-            "landing_committed_height_m", "abort_height_tolerance_m",
+            "landing_committed_height_m", "abort_height_tolerance_m", "search_speed_m_s", "search_radius_m",
+            "search_height_tolerance_m", "search_track_tolerance_m", "pad_velocity_tau_s",
         )
         for key in positive:
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
         for key in ("align_settle_s", "forecast_loss_grace_s", "touchdown_confirm_s", "touchdown_press_m_s",
                     "gear_height_m", "reference_filter_tau_s", "landing_aim_below_deck_m",
-                    "touchdown_low_thrust_fraction", "touchdown_low_thrust_height_m"):
+                    "touchdown_low_thrust_fraction", "touchdown_low_thrust_height_m", "pad_extrapolation_max_s",
+                    "view_margin_m"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
         if self.landing_xy_gate_close_ratio < 1.0:
             problems.append(("landing_xy_gate_close_ratio", "must be >= 1 (the gate re-opens below 1x the tolerance)"))
         if self.reacquire_resume_tolerance_ratio <= 0:
             problems.append(("reacquire_resume_tolerance_ratio", "must be > 0"))
+        if not 0 <= self.search_leg_overlap_ratio < 1:
+            problems.append(("search_leg_overlap_ratio", "must be in [0, 1)"))
         if self.max_attempts < 1:
             problems.append(("max_attempts", "must be >= 1"))
         if self.offboard_prestream_s < 1.0 and self.offboard_prestream_s > 0:
