@@ -29,7 +29,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from companion.messages import DeckForecast, DeckObservation, DeckPose, FlightControllerStatus, Setpoint, VehicleState
-from companion.mission import PHASE_CODES, Mission, MissionInputs, Phase, camera_view_half_tan
+from companion.mission import PHASE_CODES, Mission, MissionInputs, Phase, camera_view
 from companion.pipeline.mpc.types import DeckTilt, MpcReference
 from companion.safety import box_filter, limit_setpoint
 
@@ -136,7 +136,7 @@ class Core:
         self.forecaster = forecaster
         self.controller = controller
         self.mission = Mission(cfg.mission, cfg.safety, autostart=autostart or cfg.mission.autostart,
-                               arm_allowed=cfg.autopilot.arm_in_daemon, view_half_tan=camera_view_half_tan(cfg.camera))
+                               arm_allowed=cfg.autopilot.arm_in_daemon, camera=camera_view(cfg.camera))
         self._solve_clock = clock_for_solve
         self._controller_attempt: int | None = None
         self.last_pose: DeckPose | None = None

@@ -87,6 +87,7 @@ class Reason(str, Enum):
     BATTERY_CRITICAL = "battery_critical"
     BATTERY_RESERVE = "battery_reserve"
     BOX_BREACH = "box_breach"
+    WIND_ENVELOPE = "wind_envelope"
     ARMED = "armed"
     DISARMED_IN_AIR = "disarmed_in_air"
     ARM_TIMEOUT = "arm_timeout"
@@ -145,6 +146,9 @@ TRANSITIONS: dict[Reason, Transition] = {
     Reason.BATTERY_RESERVE: _row(_FLYING - {Phase.LAND}, Phase.HANDBACK,
                                  "battery below reserve ({fraction:.0%}): no new attempt"),
     Reason.BOX_BREACH: _row(_FLYING, Phase.HANDBACK, "left the box around the deck"),
+    Reason.WIND_ENVELOPE: _row(_FLYING - {Phase.LAND}, Phase.HANDBACK,
+                               "wind beyond the vehicle's envelope: tilted {tilt_deg:.0f} deg for {held_s:.0f} s and "
+                               "{drift_m:.1f} m off the hold point"),
     # engaging
     Reason.ARMED: _row({Phase.ARMING}, Phase.PRESTREAM, "armed"),
     Reason.DISARMED_IN_AIR: _row({Phase.ARMING}, Phase.FAILED, "in air but disarmed"),
@@ -180,11 +184,21 @@ TRANSITIONS: dict[Reason, Transition] = {
 _RESUME = {Phase.ALIGN: Reason.REACQUIRED_ALIGN, Phase.WAIT: Reason.REACQUIRED_WAIT, Phase.LAND: Reason.REACQUIRED_LAND}
 
 
-def camera_view_half_tan(camera) -> float:
-    """tan of the narrower half field of view of the camera (``companion.schema.camera.CameraConfig``): the pad
-    centre is in view within ``h · camera_view_half_tan`` of the point below a level camera at height h.  From the
-    calibration file when there is one, else the default intrinsics (fx = fy = width_px)."""
+@dataclass(frozen=True)
+class CameraView:
+    """What the mission knows of the camera: ``half_tan``, tan of the narrower half field of view (the pad centre
+    is in view within ``h · half_tan`` of the boresight's ground point at depth h), and ``boresight_body``, the
+    optical axis as a unit vector in the body FRD frame."""
+
+    half_tan: float = 0.28
+    boresight_body: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+
+def camera_view(camera) -> CameraView:
+    """The :class:`CameraView` of a ``companion.schema.camera.CameraConfig``: intrinsics from the calibration file
+    when there is one, else the default (fx = fy = width_px); boresight from the extrinsic rotation."""
     from companion.adapters.calibration import default_calibration, load_calibration
+    from companion.pipeline.geometry import rpy_to_matrix
 
     cal = load_calibration(camera.calibration_file) if camera.calibration_file else \
         default_calibration(camera.width_px, camera.height_px)
@@ -192,7 +206,10 @@ def camera_view_half_tan(camera) -> float:
         cal = cal.scaled_to(camera.width_px, camera.height_px)
     k = cal.K
     w, h = camera.width_px, camera.height_px
-    return float(min(min(k[0, 2], w - k[0, 2]) / k[0, 0], min(k[1, 2], h - k[1, 2]) / k[1, 1]))
+    half_tan = float(min(min(k[0, 2], w - k[0, 2]) / k[0, 0], min(k[1, 2], h - k[1, 2]) / k[1, 1]))
+    r, p, y = (math.radians(float(a)) for a in camera.extrinsic_rpy_deg)
+    axis = rpy_to_matrix(r, p, y)[:, 2]
+    return CameraView(half_tan, (float(axis[0]), float(axis[1]), float(axis[2])))
 
 
 def expanding_square_xy(s_m: float, spacing_m: float, radius_m: float) -> tuple[float, float]:
@@ -369,7 +386,7 @@ class Mission:
     safety: SafetyConfig
     autostart: bool = False
     arm_allowed: bool = True
-    view_half_tan: float = 0.28
+    camera: CameraView = field(default_factory=CameraView)
     phase: Phase = Phase.IDLE
     phase_since_s: float = 0.0
     attempt: int = 1
@@ -380,6 +397,10 @@ class Mission:
     _engage: _EngageLatch = field(default_factory=_EngageLatch)
     _tag: _TagLatch = field(default_factory=_TagLatch)
     _pad_track: _PadTrack = field(default_factory=_PadTrack)
+    _view_shift: tuple[float, float] | None = None   # low-passed boresight ground offset per metre of depth (NED x/y)
+    _view_shift_t_s: float | None = None
+    _tilt_lp_rad: float | None = None                # low-passed vehicle tilt (view_shift_tau_s)
+    _saturated_since_s: float | None = None          # tilt at least wind_hold_tilt_max_deg since
     _latch: _PhaseLatch = field(default_factory=_PhaseLatch)
 
     # ------------------------------------------------------------------ the tick
@@ -390,6 +411,8 @@ class Mission:
         if inp.pad is not None and inp.pad_fresh:
             self._track_pad(inp.pad)
             self._last_pad = inp.pad
+        if inp.vehicle is not None:
+            self._track_view(inp.vehicle, t_s)
         c = self._tick(inp, t_s)
 
         self._commands(c)
@@ -485,10 +508,28 @@ class Mission:
             self._enter(go(Reason.BATTERY_RESERVE, fraction=fraction), c)
         elif c.pad is not None and box_excess_m(c.pos, c.pad.position_ned_m, self.safety) > self.safety.box_margin_m:
             self._enter(go(Reason.BOX_BREACH), c)
+        elif self.phase in TRANSITIONS[Reason.WIND_ENVELOPE].sources:
+            self._watch_wind(c)
+
+    def _watch_wind(self, c: _Tick) -> None:
+        """A vehicle that leans at its tilt limit and is still blown off the point it holds cannot hold against
+        this wind: hand back (no landing can follow)."""
+        cfg = self.cfg
+        tilt = self._tilt_lp_rad
+        if tilt is None or tilt < math.radians(cfg.wind_hold_tilt_max_deg):
+            self._saturated_since_s = None
+            return
+        if self._saturated_since_s is None:
+            self._saturated_since_s = c.t_s
+        hold = self._predicted_pad_xy(c.t_s) or self._engage.start_xy_m or (c.pos[0], c.pos[1])
+        drift = math.hypot(c.pos[0] - hold[0], c.pos[1] - hold[1])
+        held = c.t_s - self._saturated_since_s
+        if held >= cfg.wind_hold_saturated_s and drift > cfg.wind_hold_drift_m:
+            self._enter(go(Reason.WIND_ENVELOPE, tilt_deg=math.degrees(tilt), held_s=held, drift_m=drift), c)
 
     def _watch_tag(self, c: _Tick) -> Reason | None:
-        """Tag out of view for longer than deck_pose_max_age_s in ALIGN/WAIT/LAND/ABORT → REACQUIRE (not below the
-        committed height in LAND: the camera is too close there)."""
+        """Tag out of view for longer than deck_pose_max_age_s in ALIGN/WAIT/ABORT, landing_tag_loss_grace_s in LAND
+        → REACQUIRE (never below the committed height in LAND: the camera is too close there)."""
         committed = self.phase == Phase.LAND and math.isfinite(c.height) and \
             c.height < self.cfg.landing_committed_height_m
         if c.inp.pad_fresh:
@@ -498,7 +539,8 @@ class Mission:
             return None
         if self._tag.lost_since_s is None:
             self._tag.lost_since_s = c.t_s
-        if c.t_s - self._tag.lost_since_s > self.cfg.deck_pose_max_age_s:
+        grace_s = self.cfg.landing_tag_loss_grace_s if self.phase == Phase.LAND else self.cfg.deck_pose_max_age_s
+        if c.t_s - self._tag.lost_since_s > grace_s:
             self._tag.resume_phase = Phase.ALIGN if self.phase == Phase.ABORT else self.phase
             self._tag.hold_xy = (c.pos[0], c.pos[1])
             return Reason.TAG_LOST
@@ -567,6 +609,7 @@ class Mission:
                 ox, oy = expanding_square_xy(latch.search_s_m, spacing, cfg.search_radius_m)
             latch.search_prev_t_s = c.t_s
             cx, cy = cx + ox, cy + oy
+        cx, cy = self._viewing_xy((cx, cy), deck_z - c.pos[2], 0.0)
         return self._mpc(c, (cx, cy, z_ref), landing=False, deck_z=deck_z)
 
     def _reacquire(self, c: _Tick) -> MissionDecision | Reason | Go:
@@ -600,7 +643,7 @@ class Mission:
         ceiling = (pad.position_ned_m[2] if pad else c.pos[2]) - self.safety.tag_loss_max_height_m
         z_ref = max(ceiling, self._latch.reacquire_z_m - climb * self._in_phase_s(c))
         if pad is not None:
-            hx, hy = self._predicted_pad_xy(c.t_s)
+            hx, hy = self._viewing_xy(self._predicted_pad_xy(c.t_s), c.height, self.cfg.view_keep_ratio)
         else:
             hx, hy = tag.hold_xy if tag.hold_xy is not None else (c.pos[0], c.pos[1])
         if c.deck_z is None:
@@ -611,7 +654,7 @@ class Mission:
         """Hover align_height_m above the pad until settled for align_settle_s."""
         if self._in_phase_s(c) > self.cfg.align_timeout_s:
             return Reason.ALIGN_TIMEOUT
-        ref = self._over_pad(c, self.cfg.align_height_m)
+        ref = self._over_pad(c, self.cfg.align_height_m, view=True)
         if self._settled(c.v, ref, self.cfg.align_tolerance_m, self.cfg.align_speed_tolerance_m_s,
                          z_tol_m=self.cfg.align_height_tolerance_m):
             if self._latch.settled_since_s is None:
@@ -625,7 +668,7 @@ class Mission:
     def _wait(self, c: _Tick) -> MissionDecision | Reason | Go:
         """Keep hovering over the pad while the forecaster collects deck motion; LAND once it is ready and x/y is
         within the landing tolerances."""
-        ref = self._over_pad(c, self.cfg.align_height_m)
+        ref = self._over_pad(c, self.cfg.align_height_m, view=True)
         xy_ok = self._settled(c.v, ref, self.cfg.landing_xy_tolerance_m, self.cfg.landing_speed_tolerance_m_s)
         if c.inp.forecast_ready and xy_ok:
             return go(Reason.FORECAST_READY, attempt=self.attempt)
@@ -643,7 +686,15 @@ class Mission:
             self.touchdown = td
             return go(Reason.TOUCHED_DOWN, how=td.reason, height_m=td.height_above_deck_m, sink_m_s=td.sink_m_s,
                       offset_m=td.offset_m)
-        aim = self._over_pad(c, -cfg.landing_aim_below_deck_m)
+        # Aim below the contact plane (the descent ends in contact, not a hover).  x/y: where the pad stays in view
+        # while holding at lapse_hold_height_m and above, the pad centre from the committed height down, linearly
+        # in between — the dive ends centred and the camera (looking downwind) sees the pad while J2 waits.
+        pad_xy = (c.pad.position_ned_m[0], c.pad.position_ned_m[1])
+        view_xy = self._viewing_xy(pad_xy, c.height, cfg.view_keep_ratio)
+        lo, hi = cfg.landing_committed_height_m, cfg.lapse_hold_height_m
+        f = min(1.0, max(0.0, (c.height - lo) / (hi - lo))) if math.isfinite(c.height) and hi > lo else 1.0
+        view_xy = (pad_xy[0] + f * (view_xy[0] - pad_xy[0]), pad_xy[1] + f * (view_xy[1] - pad_xy[1]))
+        aim = (view_xy[0], view_xy[1], c.deck_z + cfg.landing_aim_below_deck_m)
         if math.isfinite(c.height) and c.height < cfg.landing_committed_height_m:
             # Committed: this close the descent is finished whatever the forecast or the camera says now.  A descent
             # committed with J2 keeps J2 to the deck: the tag leaves the view near the deck and the forecast may lapse
@@ -665,11 +716,10 @@ class Mission:
             return go(Reason.NO_WINDOW, timeout_s=cfg.landing_window_timeout_s)
         # x/y gate with hysteresis (J2 only with a small x/y error, paper "Landing approach"): drifted off the pad,
         # hold lapse_hold_height_m with J2 off and re-centre — lower down the pad would leave the camera's view.
-        err = math.hypot(c.pos[0] - c.pad.position_ned_m[0], c.pos[1] - c.pad.position_ned_m[1])
-        if latch.xy_gate_open and err > cfg.landing_xy_gate_close_ratio * cfg.landing_xy_tolerance_m:
+        err = math.hypot(c.pos[0] - view_xy[0], c.pos[1] - view_xy[1])
+        closing = latch.xy_gate_open and err > cfg.landing_xy_gate_close_ratio * cfg.landing_xy_tolerance_m
+        if closing:
             latch.xy_gate_open = False
-            c.events.append(f"x/y error {err:.2f} m: holding {cfg.lapse_hold_height_m:g} m above the deck to "
-                            "re-centre (J2 off)")
         elif not latch.xy_gate_open and err < cfg.landing_xy_tolerance_m:
             latch.xy_gate_open = True
         if latch.xy_gate_open:
@@ -678,15 +728,18 @@ class Mission:
             # Re-centre at least as high as keeps the pad in the camera's view at this x/y error.
             latch.recentre_height_m = min(cfg.align_height_m, max(latch.recentre_height_m or cfg.lapse_hold_height_m,
                                                                   self._height_to_see_m(err)))
+        if closing:
+            c.events.append(f"x/y error {err:.2f} m: holding {latch.recentre_height_m:.1f} m above the deck to "
+                            "re-centre (J2 off)")
         if ready:
             if not latch.xy_gate_open:
-                return self._mpc(c, self._over_pad(c, latch.recentre_height_m), landing=False)
+                return self._mpc(c, self._over_pad(c, latch.recentre_height_m, view=True), landing=False)
             return self._mpc(c, aim, landing=True)
         # No forecast, no J2: the deck reference would descend blind.  Hold the height where the lapse began (at
         # least lapse_hold_height_m, above the MPC's waiting region) until it is ready again.
         if latch.lapse_hold_height_m is None:
             latch.lapse_hold_height_m = min(cfg.align_height_m, max(cfg.lapse_hold_height_m, c.height))
-        return self._mpc(c, self._over_pad(c, latch.lapse_hold_height_m), landing=False)
+        return self._mpc(c, self._over_pad(c, latch.lapse_hold_height_m, view=True), landing=False)
 
     def _touchdown_phase(self, c: _Tick) -> MissionDecision | Reason:
         """Press onto the deck and disarm (repeated every action_retry_s) until PX4 reports disarmed."""
@@ -706,7 +759,7 @@ class Mission:
             return go(Reason.OUT_OF_ATTEMPTS, attempt=self.attempt)
         if c.pad is None:
             return self._decide(c, "velocity", velocity_ned_m_s=(0.0, 0.0, -self.cfg.abort_climb_rate_m_s))
-        return self._mpc(c, self._over_pad(c, self.cfg.abort_height_m), landing=False)
+        return self._mpc(c, self._over_pad(c, self.cfg.abort_height_m, view=True), landing=False)
 
     def _handback(self, c: _Tick) -> Reason:
         """Stop offboard into Hold: the pilot has the vehicle."""
@@ -751,19 +804,64 @@ class Mission:
         dt = min(max(0.0, t_s - tr.t_s), self.cfg.pad_extrapolation_max_s)
         return tr.xy_m[0] + tr.velocity_xy_m_s[0] * dt, tr.xy_m[1] + tr.velocity_xy_m_s[1] * dt
 
+    def _track_view(self, v: VehicleState, t_s: float) -> None:
+        """Low-pass (view_shift_tau_s) where the camera looks: the boresight b = R_world_body · b_body meets the
+        ground (b_x / b_z, b_y / b_z) metres away horizontally per metre of depth — a vehicle leaning into the wind
+        looks downwind."""
+        w, x, y, z = v.attitude_q
+        b = self.camera.boresight_body
+        r = ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+             (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+             (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+        tilt = math.acos(max(-1.0, min(1.0, r[2][2])))
+        if math.isfinite(tilt):
+            if self._tilt_lp_rad is None or self._view_shift_t_s is None:
+                self._tilt_lp_rad = tilt
+            else:
+                k = 1.0 - math.exp(-max(0.0, t_s - self._view_shift_t_s) / self.cfg.view_shift_tau_s)
+                self._tilt_lp_rad += k * (tilt - self._tilt_lp_rad)
+        bw = [sum(r[i][j] * b[j] for j in range(3)) for i in range(3)]
+        if not all(math.isfinite(a) for a in bw) or bw[2] < 0.3:
+            return
+        shift = (bw[0] / bw[2], bw[1] / bw[2])
+        if self._view_shift is None or self._view_shift_t_s is None:
+            self._view_shift = shift
+        else:
+            k = 1.0 - math.exp(-max(0.0, t_s - self._view_shift_t_s) / self.cfg.view_shift_tau_s)
+            self._view_shift = tuple(a + k * (s_ - a) for a, s_ in zip(self._view_shift, shift))
+        self._view_shift_t_s = t_s
+
+    def _viewing_xy(self, target_xy, height_m: float, keep_ratio: float) -> tuple[float, float]:
+        """Where to hold (NED x/y) so that ``target_xy`` lies within ``keep_ratio`` of the footprint radius from the
+        centre of the camera's view at gear height ``height_m`` — the least move from over the target that does."""
+        if self._view_shift is None or not math.isfinite(height_m):
+            return target_xy
+        depth = max(0.0, height_m) + self.cfg.gear_height_m
+        dx, dy = self._view_shift[0] * depth, self._view_shift[1] * depth
+        d = math.hypot(dx, dy)
+        keep = keep_ratio * depth * self.camera.half_tan
+        if d <= keep:
+            return target_xy
+        f = (d - keep) / d
+        return target_xy[0] - f * dx, target_xy[1] - f * dy
+
     def _view_radius_m(self, height_m: float) -> float:
         """Radius around the point below the vehicle within which the pad centre is in view, at gear height
         ``height_m`` above the deck (camera taken at the body origin, level)."""
-        return max(0.0, (height_m + self.cfg.gear_height_m) * self.view_half_tan - self.cfg.view_margin_m)
+        return max(0.0, (height_m + self.cfg.gear_height_m) * self.camera.half_tan - self.cfg.view_margin_m)
 
     def _height_to_see_m(self, xy_error_m: float) -> float:
         """Gear height above the deck whose camera footprint contains the pad at horizontal error ``xy_error_m``."""
-        return (xy_error_m + self.cfg.view_margin_m) / max(self.view_half_tan, 1e-6) - self.cfg.gear_height_m
+        return (xy_error_m + self.cfg.view_margin_m) / max(self.camera.half_tan, 1e-6) - self.cfg.gear_height_m
 
-    def _over_pad(self, c: _Tick, height_m: float) -> tuple[float, float, float]:
-        """NED reference ``height_m`` (gear height) above the deck over the pad centre."""
+    def _over_pad(self, c: _Tick, height_m: float, view: bool = False) -> tuple[float, float, float]:
+        """NED reference ``height_m`` (gear height) above the deck over the pad centre — with ``view``, moved (upwind
+        when the vehicle leans into the wind) so that the pad stays within view_keep_ratio of the footprint."""
         p = c.pad.position_ned_m
-        return (p[0], p[1], c.deck_z - height_m)
+        x, y = (p[0], p[1])
+        if view:
+            x, y = self._viewing_xy((x, y), height_m, self.cfg.view_keep_ratio)
+        return (x, y, c.deck_z - height_m)
 
     def _decide(self, c: _Tick, mode: str = "none", **kw) -> MissionDecision:
         return MissionDecision(phase=self.phase, mode=mode, attempt=self.attempt, events=tuple(c.events),
@@ -787,14 +885,14 @@ class Mission:
         return True
 
     def _touchdown(self, c: _Tick) -> _Touchdown | None:
-        """Deck contact from height above the deck (held touchdown_confirm_s), PX4 landed_state, or low thrust
-        near the deck."""
+        """Deck contact from height above the deck (held touchdown_confirm_s while the descent is arrested), PX4
+        landed_state, or low thrust near the deck."""
         cfg, v, fc, pad, height = self.cfg, c.v, c.fc, c.pad, c.height
         sink = float(v.velocity_ned_m_s[2])
         offset = math.hypot(v.position_ned_m[0] - pad.position_ned_m[0], v.position_ned_m[1] - pad.position_ned_m[1]) \
             if pad else float("nan")
         reason = None
-        if math.isfinite(height) and height <= cfg.touchdown_height_m:
+        if math.isfinite(height) and height <= cfg.touchdown_height_m and sink <= cfg.touchdown_confirm_max_sink_m_s:
             if self._latch.low_since_s is None:
                 self._latch.low_since_s = c.t_s
             if c.t_s - self._latch.low_since_s >= cfg.touchdown_confirm_s:

@@ -245,6 +245,7 @@ mission:
   abort_height_tolerance_m: 0.3
   touchdown_low_thrust_fraction: 0.1
   touchdown_low_thrust_height_m: 0.24
+  touchdown_confirm_max_sink_m_s: 0.2
   search_speed_m_s: 1.5
   search_leg_overlap_ratio: 0.3
   search_radius_m: 10.0
@@ -254,6 +255,12 @@ mission:
   pad_velocity_tau_s: 2.0
   pad_extrapolation_max_s: 5.0
   view_margin_m: 0.2
+  view_keep_ratio: 0.7
+  view_shift_tau_s: 2.0
+  landing_tag_loss_grace_s: 2.0
+  wind_hold_tilt_max_deg: 40.0
+  wind_hold_saturated_s: 4.0
+  wind_hold_drift_m: 4.0
 safety:
   deadman_s: 0.5
   deadman_handback_s: 1.0

@@ -83,12 +83,15 @@ def test_tag_hidden_during_descent_climbs_and_reacquires():
     t0 = h.t_s
     # Hide the tag for 5 s while still well above the deck.
     h.hidden = ((t0, t0 + 5.0),)
-    z_before = h.fc.position_ned_m[2]
     h.run(5.0)
     phases = h.phases()
     assert "REACQUIRE" in phases
     i = len(phases) - 1 - phases[::-1].index("REACQUIRE")
-    assert h.fc.position_ned_m[2] < z_before - 0.5, "did not climb while the tag was lost"
+    # LAND tolerates landing_tag_loss_grace_s without the tag, then REACQUIRE climbs.
+    z_lost = next(o.record["z_m"] for t, o in h.outputs if t >= t0 and o.phase == "REACQUIRE")
+    t_lost = next(t for t, o in h.outputs if t >= t0 and o.phase == "REACQUIRE")
+    assert t_lost - t0 >= h.cfg.mission.landing_tag_loss_grace_s
+    assert h.fc.position_ned_m[2] < z_lost - 0.5, "did not climb while the tag was lost"
     # Re-acquired: the landing resumes where it was (LAND, the forecast is still ready) and completes.
     out = h.run(200.0, until_phase="DONE")
     assert any("tag re-acquired; resuming LAND" in e for _, e in h.events)

@@ -28,7 +28,9 @@ class MissionConfig:
     multiple of the landing x/y and speed tolerances, else ALIGN first.  ``abort_height_tolerance_m``: ABORT is at
     its safe height within this much of abort_height_m.  ``touchdown_low_thrust_fraction`` /
     ``touchdown_low_thrust_height_m``: thrust below this fraction of the maximum while at most this gear height above
-    the deck also confirms contact.
+    the deck also confirms contact.  ``touchdown_confirm_max_sink_m_s``: the height criterion counts only while the
+    vehicle sinks no faster than this (contact arrests the descent; a stale deck height near the deck, where the tag
+    is out of view, must not declare contact in mid-air).
 
     SEARCH (and the REACQUIRE fallback) holds a position against the wind with the MPC: it climbs at
     ``search_climb_rate_m_s`` over the search centre (the last known pad position, else the take-off point), then
@@ -42,7 +44,15 @@ class MissionConfig:
     ``pad_velocity_tau_s``) and its position extrapolated over at most ``pad_extrapolation_max_s`` while the tag is
     out of view.  ``view_margin_m``: the pad centre counts as in view when it is at least this far inside the camera
     footprint; in LAND, with the x/y gate closed, the vehicle holds at least the height whose footprint keeps the pad
-    in view at the current x/y error (between lapse_hold_height_m and align_height_m).
+    in view at the current x/y error (between lapse_hold_height_m and align_height_m).  A vehicle leaning into the
+    wind looks downwind: in ALIGN, WAIT, REACQUIRE, ABORT and the LAND holds the reference moves (upwind) just
+    enough that the pad stays within ``view_keep_ratio`` of the footprint radius from the centre of the view (the
+    view direction low-passed with ``view_shift_tau_s``); SEARCH centres the view on its pattern point.
+    In LAND the viewing offset tapers linearly to zero between lapse_hold_height_m and landing_committed_height_m
+    (the dive ends over the pad centre).  ``landing_tag_loss_grace_s``: in LAND the tag may be out of view this long (the landing continues on the last pad
+    pose and the forecast) before REACQUIRE.  The wind envelope: a vehicle whose tilt (low-passed, view_shift_tau_s)
+    stays at least ``wind_hold_tilt_max_deg`` (just under PX4's MPC_TILTMAX_AIR) for ``wind_hold_saturated_s`` while
+    more than ``wind_hold_drift_m`` off the pad (or the take-off point) cannot hold against the wind: hand back.
     """
 
     autostart: bool = False
@@ -83,6 +93,7 @@ class MissionConfig:
     abort_height_tolerance_m: float = 0.3
     touchdown_low_thrust_fraction: float = 0.1
     touchdown_low_thrust_height_m: float = 0.24
+    touchdown_confirm_max_sink_m_s: float = 0.2
     search_speed_m_s: float = 1.5
     search_leg_overlap_ratio: float = 0.3
     search_radius_m: float = 10.0
@@ -92,6 +103,12 @@ class MissionConfig:
     pad_velocity_tau_s: float = 2.0
     pad_extrapolation_max_s: float = 5.0
     view_margin_m: float = 0.2
+    view_keep_ratio: float = 0.7
+    view_shift_tau_s: float = 2.0
+    landing_tag_loss_grace_s: float = 2.0
+    wind_hold_tilt_max_deg: float = 40.0
+    wind_hold_saturated_s: float = 4.0
+    wind_hold_drift_m: float = 4.0
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -110,6 +127,8 @@ class MissionConfig:
         for key in ("align_settle_s", "forecast_loss_grace_s", "touchdown_confirm_s", "touchdown_press_m_s",
                     "gear_height_m", "reference_filter_tau_s", "landing_aim_below_deck_m",
                     "touchdown_low_thrust_fraction", "touchdown_low_thrust_height_m", "pad_extrapolation_max_s",
+                    "touchdown_confirm_max_sink_m_s", "view_shift_tau_s", "landing_tag_loss_grace_s",
+                    "wind_hold_saturated_s", "wind_hold_drift_m",
                     "view_margin_m"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
@@ -117,6 +136,10 @@ class MissionConfig:
             problems.append(("landing_xy_gate_close_ratio", "must be >= 1 (the gate re-opens below 1x the tolerance)"))
         if self.reacquire_resume_tolerance_ratio <= 0:
             problems.append(("reacquire_resume_tolerance_ratio", "must be > 0"))
+        if not 0 < self.wind_hold_tilt_max_deg < 90:
+            problems.append(("wind_hold_tilt_max_deg", "must be in (0, 90)"))
+        if not 0 <= self.view_keep_ratio <= 1:
+            problems.append(("view_keep_ratio", "must be in [0, 1]"))
         if not 0 <= self.search_leg_overlap_ratio < 1:
             problems.append(("search_leg_overlap_ratio", "must be in [0, 1)"))
         if self.max_attempts < 1:
