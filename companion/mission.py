@@ -12,7 +12,13 @@
     ALIGN/WAIT/LAND ──tag lost──▶ REACQUIRE (hold the predicted pad x/y, climb) ──tag seen──▶ ALIGN/WAIT/LAND;
                                   ──timeout──▶ SEARCH around the predicted pad position (or HANDBACK)
     any engaged phase ──pilot/PX4 leaves OFFBOARD──▶ STAND_DOWN (no setpoints, latched until a new command)
-    battery critical, box breach, search/align/forecast timeouts ──▶ HANDBACK (offboard stop into Hold) ──▶ HANDED_BACK
+    battery critical, box breach, wind beyond the airframe's envelope (at the tilt limit and still blown off),
+    search/align/forecast timeouts ──▶ HANDBACK (offboard stop into Hold) ──▶ HANDED_BACK
+
+The camera looks along the body axis, so a vehicle leaning into the wind looks downwind of the point below it.
+Holds over the pad are moved (upwind) just enough that the pad stays in view (the boresight's ground offset from
+the attitude, low-passed, against the footprint from the camera intrinsics); the LAND reference slides back to the
+pad centre below lapse_hold_height_m so the descent ends centred.
 
 Pure and synchronous: :meth:`Mission.update` takes what the core knows at ``t_s`` and returns a
 :class:`MissionDecision` — either an MPC reference (pad position, heading, deck height, whether J2 is on), a direct
@@ -24,7 +30,8 @@ Every phase change is a :class:`Reason` with one row in :data:`TRANSITIONS`; eac
 runs in the same tick.
 
 Touchdown (deck contact) is confirmed from any of: height above the deck ≤ touchdown_height_m for
-touchdown_confirm_s; PX4 ``landed_state`` = 1 (on ground); thrust fraction low while near the deck.
+touchdown_confirm_s while sinking at most touchdown_confirm_max_sink_m_s; PX4 ``landed_state`` = 1 (on ground);
+thrust fraction low while near the deck.
 
 Frames: NED metres; heights above the deck are of the landing gear: ``z_pad − gear_height_m − z`` (up positive);
 the deck height handed to MPC-NE (``deck_z_ned_m``, for z̃) is that gear-contact plane.  Seconds; radians.
