@@ -9,7 +9,7 @@
 
     LAND ──no window in time / forecast lost──▶ ABORT (climb to abort_height_m above the pad) ──▶ ALIGN (retry)
                                                                                or HANDBACK when out of attempts
-    ALIGN/WAIT/LAND ──tag lost──▶ REACQUIRE (hold the predicted pad x/y, climb) ──tag seen──▶ ALIGN/WAIT/LAND;
+    ALIGN/WAIT/LAND/ABORT ──tag lost──▶ REACQUIRE (hold the predicted pad x/y, climb) ──tag seen──▶ the same phase (ALIGN if far off);
                                   ──timeout──▶ SEARCH around the predicted pad position (or HANDBACK)
     any engaged phase ──pilot/PX4 leaves OFFBOARD──▶ STAND_DOWN (no setpoints, latched until a new command)
     battery critical, box breach, wind beyond the airframe's envelope (at the tilt limit and still blown off),
@@ -107,6 +107,7 @@ class Reason(str, Enum):
     REACQUIRED_ALIGN = "reacquired_align"
     REACQUIRED_WAIT = "reacquired_wait"
     REACQUIRED_LAND = "reacquired_land"
+    REACQUIRED_ABORT = "reacquired_abort"
     TAG_LOSS_TIMEOUT = "tag_loss_timeout"
     REACQUIRE_SEARCH = "reacquire_search"
     ALIGNED = "aligned"
@@ -170,6 +171,7 @@ TRANSITIONS: dict[Reason, Transition] = {
     Reason.REACQUIRED_ALIGN: _row({Phase.REACQUIRE}, Phase.ALIGN, "tag re-acquired; resuming ALIGN"),
     Reason.REACQUIRED_WAIT: _row({Phase.REACQUIRE}, Phase.WAIT, "tag re-acquired; resuming WAIT"),
     Reason.REACQUIRED_LAND: _row({Phase.REACQUIRE}, Phase.LAND, "tag re-acquired; resuming LAND"),
+    Reason.REACQUIRED_ABORT: _row({Phase.REACQUIRE}, Phase.ABORT, "tag re-acquired; resuming ABORT"),
     Reason.TAG_LOSS_TIMEOUT: _row({Phase.REACQUIRE}, Phase.HANDBACK, "tag not re-acquired within {timeout_s:g} s"),
     Reason.REACQUIRE_SEARCH: _row({Phase.REACQUIRE}, Phase.SEARCH, "tag not re-acquired within {timeout_s:g} s: "
                                                                    "searching around its predicted position"),
@@ -188,7 +190,8 @@ TRANSITIONS: dict[Reason, Transition] = {
     Reason.HANDED_BACK: _row({Phase.HANDBACK}, Phase.HANDED_BACK, "offboard stopped into Hold; pilot has the vehicle"),
 }
 
-_RESUME = {Phase.ALIGN: Reason.REACQUIRED_ALIGN, Phase.WAIT: Reason.REACQUIRED_WAIT, Phase.LAND: Reason.REACQUIRED_LAND}
+_RESUME = {Phase.ALIGN: Reason.REACQUIRED_ALIGN, Phase.WAIT: Reason.REACQUIRED_WAIT, Phase.LAND: Reason.REACQUIRED_LAND,
+           Phase.ABORT: Reason.REACQUIRED_ABORT}
 
 
 @dataclass(frozen=True)
@@ -548,7 +551,8 @@ class Mission:
             self._tag.lost_since_s = c.t_s
         grace_s = self.cfg.landing_tag_loss_grace_s if self.phase == Phase.LAND else self.cfg.deck_pose_max_age_s
         if c.t_s - self._tag.lost_since_s > grace_s:
-            self._tag.resume_phase = Phase.ALIGN if self.phase == Phase.ABORT else self.phase
+            # ABORT resumes ABORT: its climb ends in the retry (counted) or the hand-back.
+            self._tag.resume_phase = self.phase
             self._tag.hold_xy = (c.pos[0], c.pos[1])
             return Reason.TAG_LOST
         return None

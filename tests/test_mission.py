@@ -267,3 +267,16 @@ def test_a_descent_committed_with_j2_keeps_j2_to_the_deck_when_the_forecast_laps
     assert after, "touched down on the very tick of commitment"
     assert not any(o.record["forecast_ready"] for o in after[1:])  # the lapse did happen
     assert all(o.record["landing_j2"] == 1 for o in after)
+
+
+def test_a_tag_lost_during_abort_resumes_the_abort_so_the_retry_is_counted():
+    cfg = _cfg(search_height_m=4.0, landing_window_timeout_s=6.0, max_attempts=2)
+    h = Harness(cfg=cfg, controller=PController(window_rad=-1.0))
+    h.run(200.0, until_phase="ABORT")
+    assert h.core.mission.attempt == 1
+    h.hidden = ((h.t_s, h.t_s + 1.5),)
+    h.run(60.0, until_phase="ALIGN")
+    phases = h.phases()
+    assert phases[-4:] == ["ABORT", "REACQUIRE", "ABORT", "ALIGN"], phases
+    assert h.core.mission.attempt == 2
+    assert any("tag re-acquired; resuming ABORT" in e for _, e in h.events)
