@@ -30,7 +30,8 @@ Every phase change is a :class:`Reason` with one row in :data:`TRANSITIONS`; eac
 runs in the same tick.
 
 Touchdown (deck contact) is confirmed from any of: height above the deck ≤ touchdown_height_m for
-touchdown_confirm_s while sinking at most touchdown_confirm_max_sink_m_s with a fresh deck pose; PX4 ``landed_state`` = 1 (on ground);
+touchdown_confirm_s while sinking at most touchdown_confirm_max_sink_m_s (touchdown_blind_confirm_s at rest
+vertically when the deck pose is stale); PX4 ``landed_state`` = 1 (on ground);
 thrust fraction low while near the deck.
 
 Frames: NED metres; heights above the deck are of the landing gear: ``z_pad − gear_height_m − z`` (up positive);
@@ -896,19 +897,22 @@ class Mission:
         return True
 
     def _touchdown(self, c: _Tick) -> _Touchdown | None:
-        """Deck contact from height above the deck (held touchdown_confirm_s while the descent is arrested, and only
-        with a fresh deck pose: the deck heaves on while the tag is out of view), PX4 landed_state, or low thrust
-        near the deck."""
+        """Deck contact from height above the deck (held touchdown_confirm_s while the descent is arrested, or
+        touchdown_blind_confirm_s at rest vertically with a stale deck pose), PX4 landed_state, or low thrust near
+        the deck."""
         cfg, v, fc, pad, height = self.cfg, c.v, c.fc, c.pad, c.height
         sink = float(v.velocity_ned_m_s[2])
         offset = math.hypot(v.position_ned_m[0] - pad.position_ned_m[0], v.position_ned_m[1] - pad.position_ned_m[1]) \
             if pad else float("nan")
         reason = None
-        if c.inp.pad_fresh and math.isfinite(height) and height <= cfg.touchdown_height_m and \
-                sink <= cfg.touchdown_confirm_max_sink_m_s:
+        # With the tag out of view (normal this close) the deck height is a stale pose or the forecast's heave:
+        # contact must then hold longer, with the vehicle at rest vertically (the deck heaves on meanwhile).
+        fresh = c.inp.pad_fresh
+        arrested = sink <= cfg.touchdown_confirm_max_sink_m_s if fresh else abs(sink) <= cfg.touchdown_confirm_max_sink_m_s
+        if math.isfinite(height) and height <= cfg.touchdown_height_m and arrested:
             if self._latch.low_since_s is None:
                 self._latch.low_since_s = c.t_s
-            if c.t_s - self._latch.low_since_s >= cfg.touchdown_confirm_s:
+            if c.t_s - self._latch.low_since_s >= (cfg.touchdown_confirm_s if fresh else cfg.touchdown_blind_confirm_s):
                 reason = "height above deck"
         else:
             self._latch.low_since_s = None

@@ -18,6 +18,7 @@ from companion.config import CompanionConfig
 from companion.core import Core, CoreInputs
 from companion.messages import DeckPose, FlightControllerStatus, VehicleState
 from companion.pipeline.geometry import quat_to_matrix, rpy_to_matrix
+from sitl.scenario import load_scenario
 from sitl.world import World
 
 SCENARIO = "paper-harsh-wind10"
@@ -64,7 +65,7 @@ class WindRun:
     """Core + World in lockstep; the daemon's camera config is the scenario camera's (its calibration file written
     into ``calib_dir``, as ``companion sim`` does)."""
 
-    def __init__(self, seed: int, calib_dir, scenario: str = SCENARIO):
+    def __init__(self, seed: int, calib_dir, scenario=SCENARIO):
         self.world = World(scenario, seed=seed)
         sc = self.world.scenario
         calib = str(calib_dir / "camera.yaml")
@@ -97,7 +98,8 @@ class WindRun:
             if out.setpoint is not None:
                 w.send_velocity_ned(out.setpoint.velocity_ned_m_s, out.setpoint.yaw_rate_rad_s)
             for a in out.actions:
-                {"arm": w.arm, "start_offboard": lambda: w.set_mode("OFFBOARD"), "disarm": w.disarm,
+                {"arm": w.arm, "start_offboard": lambda: w.set_mode("OFFBOARD"),
+                 "disarm": lambda: w.disarm(force=self.cfg.autopilot.force_disarm_on_touchdown),
                  "hand_back": w.hold}[a]()
             self.rows.append(out.record)
             self.events.extend((t, e) for e in out.events)
@@ -114,10 +116,10 @@ def _dist_xy(r: dict, xy) -> float:
     return math.hypot(r["x_m"] - xy[0], r["y_m"] - xy[1])
 
 
-def test_search_holds_against_a_crosswind_and_finds_the_pad(tmp_path):
-    """paper-harsh: 6 m/s wind from 250 deg with 1.5 m/s gusts, a crosswind for the vehicle heading north; the
-    airframe leans about 30 deg into it, so its camera looks well downwind of the point below it."""
-    run = WindRun(101, tmp_path, "paper-harsh")
+def test_search_holds_against_a_10_m_s_crosswind_and_finds_the_pad(tmp_path):
+    """paper-harsh-wind10: 10 m/s from 250 deg with 2 m/s gusts, a crosswind for the vehicle heading north; the
+    vehicle leans about 20 deg into it, so its camera looks downwind of the point below it."""
+    run = WindRun(101, tmp_path)
     run.run(70.0, until=lambda r: r.core.phase.value == "ALIGN")
     assert run.core.phase.value == "ALIGN", [e for _, e in run.events if "phase" in e]
     search = run.phase_rows("SEARCH")
@@ -144,9 +146,10 @@ def test_a_tag_lost_in_the_wind_is_reacquired_over_the_pad_and_the_landing_compl
 
 
 def test_wind_beyond_the_airframe_envelope_hands_back_with_that_reason_not_a_lost_pad(tmp_path):
-    """paper-harsh-wind10 (10 m/s, 2 m/s gusts): the SITL airframe (SIH: linear drag 1 1/s, tilt limit 45 deg)
-    needs about 45 deg of tilt to stand still in it and is blown off any point it holds."""
-    run = WindRun(103, tmp_path, SCENARIO)
+    """paper-harsh-wind10 flown by the SIH airframe (linear drag 1 1/s, tilt limit 45 deg): it needs about 45 deg
+    of tilt to stand still in 10 m/s and is blown off any point it holds."""
+    sc = load_scenario(SCENARIO)
+    run = WindRun(103, tmp_path, dataclasses.replace(sc, vehicle=dataclasses.replace(sc.vehicle, drag_lin_1_s=1.0)))
     run.run(120.0)
     assert run.core.phase.value == "HANDED_BACK"
     reasons = [e for _, e in run.events if "-> HANDBACK" in e]
