@@ -908,7 +908,7 @@ class Mission:
         # With the tag out of view (normal this close) the deck height is a stale pose or the forecast's heave:
         # contact must then hold longer, with the vehicle at rest vertically (the deck heaves on meanwhile).
         fresh = c.inp.pad_fresh
-        arrested = sink <= cfg.touchdown_confirm_max_sink_m_s if fresh else abs(sink) <= cfg.touchdown_confirm_max_sink_m_s
+        arrested = sink <= cfg.touchdown_confirm_max_sink_m_s if fresh else abs(sink) <= cfg.touchdown_blind_max_speed_m_s
         if math.isfinite(height) and height <= cfg.touchdown_height_m and arrested:
             if self._latch.low_since_s is None:
                 self._latch.low_since_s = c.t_s

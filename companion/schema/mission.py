@@ -31,7 +31,7 @@ class MissionConfig:
     the deck also confirms contact.  ``touchdown_confirm_max_sink_m_s``: the height criterion counts only while the
     vehicle sinks no faster than this (contact arrests the descent; a stale deck height near the deck, where the tag
     is out of view, must not declare contact in mid-air); with a stale deck pose the height criterion needs
-    ``touchdown_blind_confirm_s`` at rest vertically (|vz| at most that speed).
+    ``touchdown_blind_confirm_s`` at rest vertically (|vz| at most ``touchdown_blind_max_speed_m_s``).
 
     SEARCH (and the REACQUIRE fallback) holds a position against the wind with the MPC: it climbs at
     ``search_climb_rate_m_s`` over the search centre (the last known pad position, else the take-off point), then
@@ -96,6 +96,7 @@ class MissionConfig:
     touchdown_low_thrust_height_m: float = 0.24
     touchdown_confirm_max_sink_m_s: float = 0.2
     touchdown_blind_confirm_s: float = 1.0
+    touchdown_blind_max_speed_m_s: float = 0.05
     search_speed_m_s: float = 1.5
     search_leg_overlap_ratio: float = 0.3
     search_radius_m: float = 10.0
@@ -129,7 +130,8 @@ class MissionConfig:
         for key in ("align_settle_s", "forecast_loss_grace_s", "touchdown_confirm_s", "touchdown_press_m_s",
                     "gear_height_m", "reference_filter_tau_s", "landing_aim_below_deck_m",
                     "touchdown_low_thrust_fraction", "touchdown_low_thrust_height_m", "pad_extrapolation_max_s",
-                    "touchdown_confirm_max_sink_m_s", "touchdown_blind_confirm_s", "view_shift_tau_s", "landing_tag_loss_grace_s",
+                    "touchdown_confirm_max_sink_m_s", "touchdown_blind_confirm_s", "touchdown_blind_max_speed_m_s",
+                    "view_shift_tau_s", "landing_tag_loss_grace_s",
                     "wind_hold_saturated_s", "wind_hold_drift_m",
                     "view_margin_m"):
             if getattr(self, key) < 0:
