@@ -227,7 +227,7 @@ mission:
   forecast_loss_grace_s: 8.0
   lapse_hold_height_m: 1.5
   touchdown_height_m: 0.12
-  touchdown_confirm_s: 0.15
+  touchdown_confirm_s: 0.5
   touchdown_press_m_s: 0.5
   gear_height_m: 0.15
   disarm_after_touchdown: true

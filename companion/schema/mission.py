@@ -74,7 +74,7 @@ class MissionConfig:
     forecast_loss_grace_s: float = 8.0
     lapse_hold_height_m: float = 1.5
     touchdown_height_m: float = 0.12
-    touchdown_confirm_s: float = 0.15
+    touchdown_confirm_s: float = 0.5
     touchdown_press_m_s: float = 0.5
     gear_height_m: float = 0.15
     disarm_after_touchdown: bool = True
