@@ -242,7 +242,7 @@ mission:
   forecast_loss_grace_s: 8.0
   lapse_hold_height_m: 1.5
   touchdown_height_m: 0.12
-  touchdown_confirm_s: 0.15
+  touchdown_confirm_s: 0.5
   touchdown_press_m_s: 0.5
   gear_height_m: 0.15
   disarm_after_touchdown: true
@@ -251,6 +251,35 @@ mission:
   abort_climb_rate_m_s: 1.0
   deck_pose_max_age_s: 0.4
   reference_filter_tau_s: 0.5
+  arm_timeout_s: 10.0
+  engage_timeout_s: 5.0
+  action_retry_s: 1.0
+  align_height_tolerance_m: 0.5
+  landing_committed_height_m: 0.8
+  landing_aim_below_deck_m: 0.1
+  landing_xy_gate_close_ratio: 1.6
+  reacquire_resume_tolerance_ratio: 2.0
+  abort_height_tolerance_m: 0.3
+  touchdown_low_thrust_fraction: 0.1
+  touchdown_low_thrust_height_m: 0.24
+  touchdown_confirm_max_sink_m_s: 0.2
+  touchdown_blind_confirm_s: 1.0
+  touchdown_blind_max_speed_m_s: 0.05
+  search_speed_m_s: 1.5
+  search_leg_overlap_ratio: 0.3
+  search_radius_m: 10.0
+  search_height_tolerance_m: 1.0
+  search_track_tolerance_m: 2.0
+  reacquire_search: true
+  pad_velocity_tau_s: 2.0
+  pad_extrapolation_max_s: 5.0
+  view_margin_m: 0.2
+  view_keep_ratio: 0.7
+  view_shift_tau_s: 2.0
+  landing_tag_loss_grace_s: 2.0
+  wind_hold_tilt_max_deg: 40.0
+  wind_hold_saturated_s: 4.0
+  wind_hold_drift_m: 4.0
 safety:
   deadman_s: 0.5
   deadman_handback_s: 1.0

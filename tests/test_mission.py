@@ -82,12 +82,15 @@ def test_tag_hidden_during_descent_climbs_and_reacquires():
     t0 = h.t_s
     # Hide the tag for 5 s while still well above the deck.
     h.hidden = ((t0, t0 + 5.0),)
-    z_before = h.fc.position_ned_m[2]
     h.run(5.0)
     phases = h.phases()
     assert "REACQUIRE" in phases
     i = len(phases) - 1 - phases[::-1].index("REACQUIRE")
-    assert h.fc.position_ned_m[2] < z_before - 0.5, "did not climb while the tag was lost"
+    # LAND tolerates landing_tag_loss_grace_s without the tag, then REACQUIRE climbs.
+    z_lost = next(o.record["z_m"] for t, o in h.outputs if t >= t0 and o.phase == "REACQUIRE")
+    t_lost = next(t for t, o in h.outputs if t >= t0 and o.phase == "REACQUIRE")
+    assert t_lost - t0 >= h.cfg.mission.landing_tag_loss_grace_s
+    assert h.fc.position_ned_m[2] < z_lost - 0.5, "did not climb while the tag was lost"
     # Re-acquired: the landing resumes where it was (LAND, the forecast is still ready) and completes.
     out = h.run(200.0, until_phase="DONE")
     assert any("tag re-acquired; resuming LAND" in e for _, e in h.events)
@@ -95,8 +98,27 @@ def test_tag_hidden_during_descent_climbs_and_reacquires():
     assert h.phases()[i + 1] == "LAND"
 
 
-def test_tag_lost_for_longer_than_the_timeout_hands_back():
-    h = Harness(cfg=_cfg(search_height_m=4.0), ready_after_n=10**6)
+def test_tag_lost_for_longer_than_the_timeout_searches_around_the_pad_then_hands_back():
+    cfg = _cfg(search_height_m=4.0, search_timeout_s=20.0)
+    h = Harness(cfg=cfg, ready_after_n=10**6)
+    h.run(200.0, until_phase="WAIT")
+    h.hidden = ((h.t_s, 1e9),)
+    h.run(h.cfg.safety.tag_loss_timeout_s + 2.0)
+    assert h.core.phase == Phase.SEARCH
+    assert any("searching around its predicted position" in e for _, e in h.events)
+    # The search pattern is centred on the pad (2, -1), not on the take-off point.
+    t_search = h.t_s
+    h.run(cfg.mission.search_timeout_s + 1.0)
+    refs = np.array([(o.record["ref_x_m"], o.record["ref_y_m"]) for t, o in h.outputs if t >= t_search
+                     and o.phase == "SEARCH"])
+    assert abs(refs[0, 0] - 2.0) < 0.1 and abs(refs[0, 1] + 1.0) < 0.1
+    assert np.max(np.hypot(refs[:, 0] - 2.0, refs[:, 1] + 1.0)) > 2.0, "no search pattern flown"
+    assert h.core.phase == Phase.HANDED_BACK
+    assert h.fc.mode == "HOLD"
+
+
+def test_tag_lost_for_longer_than_the_timeout_hands_back_without_the_search_fallback():
+    h = Harness(cfg=_cfg(search_height_m=4.0, reacquire_search=False), ready_after_n=10**6)
     h.run(200.0, until_phase="WAIT")
     h.hidden = ((h.t_s, 1e9),)
     h.run(h.cfg.safety.tag_loss_timeout_s + 2.0)
@@ -244,3 +266,16 @@ def test_a_descent_committed_with_j2_keeps_j2_to_the_deck_when_the_forecast_laps
     assert after, "touched down on the very tick of commitment"
     assert not any(o.record["forecast_ready"] for o in after[1:])  # the lapse did happen
     assert all(o.record["landing_j2"] == 1 for o in after)
+
+
+def test_a_tag_lost_during_abort_resumes_the_abort_so_the_retry_is_counted():
+    cfg = _cfg(search_height_m=4.0, landing_window_timeout_s=6.0, max_attempts=2)
+    h = Harness(cfg=cfg, controller=PController(window_rad=-1.0))
+    h.run(200.0, until_phase="ABORT")
+    assert h.core.mission.attempt == 1
+    h.hidden = ((h.t_s, h.t_s + 1.5),)
+    h.run(60.0, until_phase="ALIGN")
+    phases = h.phases()
+    assert phases[-4:] == ["ABORT", "REACQUIRE", "ABORT", "ALIGN"], phases
+    assert h.core.mission.attempt == 2
+    assert any("tag re-acquired; resuming ABORT" in e for _, e in h.events)

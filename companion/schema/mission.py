@@ -15,6 +15,45 @@ class MissionConfig:
     position the FC reports (body origin); heights above the deck are of the gear.  ``lapse_hold_height_m``: while the
     forecast is not ready during LAND (up to ``forecast_loss_grace_s``, then abort) the vehicle holds the height it
     had, but at least this much (above the MPC's waiting region h_d).  Speeds in m/s, durations in s.
+
+    ``arm_timeout_s`` / ``engage_timeout_s``: how long ARMING waits for the vehicle to arm and ENGAGING for PX4 to
+    enter OFFBOARD; ``action_retry_s``: an unanswered arm / start-offboard / disarm request is repeated this often.
+    ``align_height_tolerance_m``: ALIGN counts as settled within this height error of align_height_m.
+    ``landing_committed_height_m``: below this gear height above the deck during LAND the descent is committed (the
+    camera may lose the tag this close and the forecast may lapse; the landing continues on the last pad pose).
+    ``landing_aim_below_deck_m``: the LAND reference lies this far below the gear-contact plane, so the descent ends
+    in contact, not in a hover.  ``landing_xy_gate_close_ratio``: in LAND the x/y gate (J2 only with a small x/y
+    error) closes above this multiple of landing_xy_tolerance_m and re-opens below 1×.
+    ``reacquire_resume_tolerance_ratio``: a re-acquired tag resumes WAIT/LAND directly if the vehicle is within this
+    multiple of the landing x/y and speed tolerances, else ALIGN first.  ``abort_height_tolerance_m``: ABORT is at
+    its safe height within this much of abort_height_m.  ``touchdown_low_thrust_fraction`` /
+    ``touchdown_low_thrust_height_m``: thrust below this fraction of the maximum while at most this gear height above
+    the deck also confirms contact.  ``touchdown_confirm_max_sink_m_s``: the height criterion counts only while the
+    vehicle sinks no faster than this (contact arrests the descent; a stale deck height near the deck, where the tag
+    is out of view, must not declare contact in mid-air); with a stale deck pose the height criterion needs
+    ``touchdown_blind_confirm_s`` at rest vertically (|vz| at most ``touchdown_blind_max_speed_m_s``).
+
+    SEARCH (and the REACQUIRE fallback) holds a position against the wind with the MPC: it climbs at
+    ``search_climb_rate_m_s`` over the search centre (the last known pad position, else the take-off point), then
+    flies an expanding square around it at ``search_speed_m_s`` whose leg spacing is the camera's ground footprint at
+    search_height_m (from the camera intrinsics) reduced by ``search_leg_overlap_ratio``, out to ``search_radius_m``
+    from the centre, then again from the centre.  The pattern starts once within ``search_height_tolerance_m`` of the
+    search height; its reference only advances while the vehicle is within ``search_track_tolerance_m`` of it (in a
+    gust the reference waits for the vehicle).  ``reacquire_search``: a tag not re-acquired within the safety
+    tag_loss_timeout_s is searched for around its predicted position (up to search_timeout_s more) instead of handing
+    back at once.  The pad's horizontal velocity is estimated from successive poses (first-order filter,
+    ``pad_velocity_tau_s``) and its position extrapolated over at most ``pad_extrapolation_max_s`` while the tag is
+    out of view.  ``view_margin_m``: the pad centre counts as in view when it is at least this far inside the camera
+    footprint; in LAND, with the x/y gate closed, the vehicle holds at least the height whose footprint keeps the pad
+    in view at the current x/y error (between lapse_hold_height_m and align_height_m).  A vehicle leaning into the
+    wind looks downwind: in ALIGN, WAIT, REACQUIRE, ABORT and the LAND holds the reference moves (upwind) just
+    enough that the pad stays within ``view_keep_ratio`` of the footprint radius from the centre of the view (the
+    view direction low-passed with ``view_shift_tau_s``); SEARCH centres the view on its pattern point.
+    In LAND the viewing offset tapers linearly to zero between lapse_hold_height_m and landing_committed_height_m
+    (the dive ends over the pad centre).  ``landing_tag_loss_grace_s``: in LAND the tag may be out of view this long (the landing continues on the last pad
+    pose and the forecast) before REACQUIRE.  The wind envelope: a vehicle whose tilt (low-passed, view_shift_tau_s)
+    stays at least ``wind_hold_tilt_max_deg`` (just under PX4's MPC_TILTMAX_AIR) for ``wind_hold_saturated_s`` while
+    more than ``wind_hold_drift_m`` off the pad (or the take-off point) cannot hold against the wind: hand back.
     """
 
     autostart: bool = False
@@ -35,7 +74,7 @@ class MissionConfig:
     forecast_loss_grace_s: float = 8.0
     lapse_hold_height_m: float = 1.5
     touchdown_height_m: float = 0.12
-    touchdown_confirm_s: float = 0.15
+    touchdown_confirm_s: float = 0.5
     touchdown_press_m_s: float = 0.5
     gear_height_m: float = 0.15
     disarm_after_touchdown: bool = True
@@ -44,6 +83,35 @@ class MissionConfig:
     abort_climb_rate_m_s: float = 1.0
     deck_pose_max_age_s: float = 0.4
     reference_filter_tau_s: float = 0.5
+    arm_timeout_s: float = 10.0
+    engage_timeout_s: float = 5.0
+    action_retry_s: float = 1.0
+    align_height_tolerance_m: float = 0.5
+    landing_committed_height_m: float = 0.8
+    landing_aim_below_deck_m: float = 0.1
+    landing_xy_gate_close_ratio: float = 1.6
+    reacquire_resume_tolerance_ratio: float = 2.0
+    abort_height_tolerance_m: float = 0.3
+    touchdown_low_thrust_fraction: float = 0.1
+    touchdown_low_thrust_height_m: float = 0.24
+    touchdown_confirm_max_sink_m_s: float = 0.2
+    touchdown_blind_confirm_s: float = 1.0
+    touchdown_blind_max_speed_m_s: float = 0.05
+    search_speed_m_s: float = 1.5
+    search_leg_overlap_ratio: float = 0.3
+    search_radius_m: float = 10.0
+    search_height_tolerance_m: float = 1.0
+    search_track_tolerance_m: float = 2.0
+    reacquire_search: bool = True
+    pad_velocity_tau_s: float = 2.0
+    pad_extrapolation_max_s: float = 5.0
+    view_margin_m: float = 0.2
+    view_keep_ratio: float = 0.7
+    view_shift_tau_s: float = 2.0
+    landing_tag_loss_grace_s: float = 2.0
+    wind_hold_tilt_max_deg: float = 40.0
+    wind_hold_saturated_s: float = 4.0
+    wind_hold_drift_m: float = 4.0
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -52,15 +120,32 @@ class MissionConfig:
             "align_height_m", "align_tolerance_m", "align_speed_tolerance_m_s", "align_timeout_s",
             "forecast_timeout_s", "landing_xy_tolerance_m", "landing_speed_tolerance_m_s",
             "landing_window_timeout_s", "touchdown_height_m", "abort_height_m", "abort_climb_rate_m_s",
-            "deck_pose_max_age_s",
+            "deck_pose_max_age_s", "arm_timeout_s", "engage_timeout_s", "action_retry_s", "align_height_tolerance_m",
+            "landing_committed_height_m", "abort_height_tolerance_m", "search_speed_m_s", "search_radius_m",
+            "search_height_tolerance_m", "search_track_tolerance_m", "pad_velocity_tau_s",
         )
         for key in positive:
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
         for key in ("align_settle_s", "forecast_loss_grace_s", "touchdown_confirm_s", "touchdown_press_m_s",
-                    "gear_height_m", "reference_filter_tau_s"):
+                    "gear_height_m", "reference_filter_tau_s", "landing_aim_below_deck_m",
+                    "touchdown_low_thrust_fraction", "touchdown_low_thrust_height_m", "pad_extrapolation_max_s",
+                    "touchdown_confirm_max_sink_m_s", "touchdown_blind_confirm_s", "touchdown_blind_max_speed_m_s",
+                    "view_shift_tau_s", "landing_tag_loss_grace_s",
+                    "wind_hold_saturated_s", "wind_hold_drift_m",
+                    "view_margin_m"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
+        if self.landing_xy_gate_close_ratio < 1.0:
+            problems.append(("landing_xy_gate_close_ratio", "must be >= 1 (the gate re-opens below 1x the tolerance)"))
+        if self.reacquire_resume_tolerance_ratio <= 0:
+            problems.append(("reacquire_resume_tolerance_ratio", "must be > 0"))
+        if not 0 < self.wind_hold_tilt_max_deg < 90:
+            problems.append(("wind_hold_tilt_max_deg", "must be in (0, 90)"))
+        if not 0 <= self.view_keep_ratio <= 1:
+            problems.append(("view_keep_ratio", "must be in [0, 1]"))
+        if not 0 <= self.search_leg_overlap_ratio < 1:
+            problems.append(("search_leg_overlap_ratio", "must be in [0, 1)"))
         if self.max_attempts < 1:
             problems.append(("max_attempts", "must be >= 1"))
         if self.offboard_prestream_s < 1.0 and self.offboard_prestream_s > 0:
