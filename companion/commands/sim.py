@@ -107,16 +107,20 @@ def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float 
     world = World(scenario, seed=seed)
     scenario = scenario_label(scenario)
     intr = world.camera().intrinsics()
+    from companion.adapters.calibration import write_opencv_calibration
+
     rec = None
-    calibration_file = None
+    scratch = None
     if record_dir:
-        from companion.adapters.calibration import write_opencv_calibration
         from companion.recorder import Recorder
 
         rec = Recorder(record_dir, f"lockstep-{scenario}")
         calibration_file = str(rec.dir / "camera.yaml")
-        write_opencv_calibration(calibration_file, _intrinsic_matrix(intr), np.zeros(5), intr["width_px"],
-                                 intr["height_px"])
+    else:  # the daemon's config names the camera's calibration in every run (the mission sizes views with it)
+        scratch = tempfile.TemporaryDirectory(prefix="lockstep-")
+        calibration_file = str(Path(scratch.name) / "camera.yaml")
+    write_opencv_calibration(calibration_file, _intrinsic_matrix(intr), np.zeros(5), intr["width_px"],
+                             intr["height_px"])
     cfg = sitl_config(base_cfg, intr, calibration_file=calibration_file)
     if rec is not None:
         import yaml
@@ -184,6 +188,8 @@ def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float 
         rec.write_summary(summary)
         (rec.dir / "landing.json").write_text(json.dumps(report, indent=2) + "\n")
         rec.close()
+    if scratch is not None:
+        scratch.cleanup()
     return report
 
 
