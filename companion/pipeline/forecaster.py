@@ -75,8 +75,7 @@ from companion.schema.forecast import ForecastConfig
 
 AXES = ("roll", "pitch")
 MAX_SCORE_GAP_S = 0.5
-# warm-up search effort (measured on 6 seeds of the harsh and the irregular sea: fewer candidates and a cold
-# start at every second warm-up identification of an axis cost 15 % less with the same nRMSE and readiness)
+# warm-up search effort: candidates tried per growth step, and how often a warm-up identification starts cold
 WARM_SPLIT = 1  # mode splits tried per growth step
 WARM_RESID = 1  # residual-spectrum peaks tried per growth step
 COLD_EVERY = 2  # the cold start (FFT peaks alone) at every COLD_EVERY-th warm-up identification of an axis
@@ -473,10 +472,9 @@ class FftKalmanForecaster(_ForecasterBase):
 
     Background pace (set by :class:`AutoForecaster` through ``throttled``, on a broadband sea where AR(p)
     measures better): the cheap search tries no new modes, and during the warm-up the interval stays
-    ``warmup_interval_s`` but, while its last held-back check failed, the search is the cheap one (on 24 harsh
-    seeds an axis still unidentified at 20 s needed the pace, and the thorough search once its model passed
-    the held-back check: seed 19's pitch, 1 s nRMSE 0.079 with the cheap search, 0.032 with the thorough
-    one).  Past the warm-up, an axis on the background pace whose held-back check fails is **suspended**: its
+    ``warmup_interval_s`` but, while its last held-back check failed, the search is the cheap one (an axis whose
+    model has passed the held-back check keeps the thorough search: the cheap one can leave a mode of a multi-sine
+    sea unresolved).  Past the warm-up, an axis on the background pace whose held-back check fails is **suspended**: its
     observer carries the offset only, its forecasts are not scored, and auto forecasts it with AR(p); with
     both axes suspended the observer idles (its cost is mostly per call, not per mode).  Its identifications
     go on at the steady pace from its last frequencies, every ``PROBE_EVERY``-th nonlinear one from the FFT
@@ -599,7 +597,7 @@ class FftKalmanForecaster(_ForecasterBase):
             return
         self.holdback_nrmse[i] = score
         # the held-back model's frequencies re-fitted on the whole window during warm-up, unless they already
-        # passed the held-back check (then a linear re-fit; measured: same nRMSE, steadier readiness)
+        # passed the held-back check (then a linear re-fit of the amplitudes and phases: frequencies kept)
         if cfg.reid_frequencies == "refit" and warm and not score <= cfg.ready_nrmse:
             modes = identify_modes(tw, y, fit_rate_hz=cfg.resample_rate_hz, amp_gate=cfg.amp_gate,
                                    max_modes=cfg.max_modes, min_freq_hz=cfg.min_freq_hz,

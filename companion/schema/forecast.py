@@ -70,7 +70,7 @@ class ForecastConfig:
     ar_order: int = 30
     ar_rate_hz: float = 10.0
     ar_window_s: float = 60.0
-    # a 60 s window moved by 2 s instead of 1 s: the same nRMSE on the irregular sea (measured, 4 seeds)
+    # the window is refitted every ar_refit_interval_s (a sea's AR coefficients change over minutes, not seconds)
     ar_refit_interval_s: float = 2.0
     # ridge × mean diagonal of the normal matrix (from 1e-10 if 0), raised tenfold while the solve is singular
     # or the fit unstable: a 10 Hz grid of a smooth sea makes the normal matrix nearly singular, and any fixed

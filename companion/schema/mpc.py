@@ -73,9 +73,8 @@ class MpcConfig:
     # tick (solver_tick_max_evals bounds all runs of one tick together: warm start, probes and continuations;
     # the rare bounded re-solve gets what is left, at least 2 * solver_probe_evals), and the probe screen: a
     # basin probe is run only if its start's objective is at most (1 + solver_probe_screen) times the best
-    # plan so far (measured: winning probes start <= 1.42x).  Tick budget measured with `companion bench mpc`
-    # (3 landings, 286 re-solved ticks): 30 evaluations give objective gap mean 2.6e-5, max 6.1e-3; 36 give
-    # mean 7e-6, max 6.4e-4 (p99 solve time +0.2 ms).
+    # plan so far.  `companion bench mpc` prints the objective gap against the oracle and the solve times that
+    # these budgets trade off.
     solver_algorithm: Literal["LD_LBFGS", "LD_SLSQP", "LD_MMA", "LD_CCSAQ"] = "LD_LBFGS"
     solver_ftol_rel: float = 1.0e-4
     solver_max_evals: int = 40
