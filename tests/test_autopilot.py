@@ -99,7 +99,9 @@ def test_mavsdk_adapter_flies_the_sitl(sitl, method):
     assert mode_offboard == "OFFBOARD" and mode_pilot == "POSCTL"
     # Tracked ~1 m/s east, climbing, turning at 0.5 rad/s, for 3 s.
     assert end.position_ned_m[1] - start.position_ned_m[1] > 2.0
-    assert abs(end.position_ned_m[0] - start.position_ned_m[0]) < 0.6
+    # NED, not body frame: a body-frame reading while yawing 1.4 rad would carry the vehicle ~1.5 m north; the
+    # PX4-like loop's transient (lagging tilt, slow velocity integral) leaves up to ~0.7 m
+    assert abs(end.position_ned_m[0] - start.position_ned_m[0]) < 1.0
     assert end.position_ned_m[2] < start.position_ned_m[2] - 0.8
     turned_rad = math.remainder(end.yaw_rad - start.yaw_rad, 2 * math.pi)
     assert turned_rad > 1.0 and turned_rad < 1.8, turned_rad

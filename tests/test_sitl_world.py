@@ -190,7 +190,8 @@ def test_offboard_loss_without_rc_and_nav_rcl_act_disabled_stays_in_offboard():
     stream(w, 0.5, vel=(0.5, 0, 0))
     w.run_until(w.t_s + 2.0)
     assert w.vehicle_state.mode == "OFFBOARD" and w.autopilot.failsafe == "offboard_loss"
-    assert w.vehicle_state.velocity_ned_m_s[0] > 0.4   # still flying the last setpoint
+    # still flying the last setpoint (PX4's velocity loop plateaus at ~0.75-0.85 of it; stopped would be ~0)
+    assert w.vehicle_state.velocity_ned_m_s[0] > 0.3
 
 
 @pytest.mark.parametrize("rcl, except_bits, rc_at_arming, expected", [

@@ -510,7 +510,8 @@ def fit_records(records: Sequence[AxisRecord], settings: FitSettings = FitSettin
     if not r2 >= st.min_r2:
         raise NotIdentifiable(f"{label}: the FOPDT explains only {100 * r2:.0f} % of the variance (RMSE {rmse:.3g} "
                               f"{unit}; needs ≥ {100 * st.min_r2:.0f} %): this record does not show a first-order "
-                              f"answer to the setpoint (were the setpoints reaching the vehicle in OFFBOARD?)")
+                              f"answer to the setpoint (were the setpoints reaching the vehicle in OFFBOARD?); fly clean steps of "
+                              f"this axis in still air")
     warnings = []
     segs, i = [], 0
     own = {}
