@@ -201,22 +201,41 @@ def test_stalled_loop_deadman_zeroes_and_hands_back(flights):
     assert summary["deadman_state"] == "handed_back" and summary["final_phase"] == "STAND_DOWN"
 
 
-def test_tag_hidden_5_s_during_descent_climbs_and_reacquires(flights):
+def test_tag_hidden_5_s_during_descent_climbs_and_reacquires_or_lands_committed(flights):
+    """The tag hidden for 5 s once the descent has begun.  Two outcomes are safe, and which one happens depends on
+    where the occlusion catches the vehicle: above the commit height and past the LAND grace the mission climbs
+    (REACQUIRE) and resumes when the tag is back; below it the committed descent goes on to a touchdown under 20°.
+    Anything else — a hand-back, a failure, leaving OFFBOARD before the touchdown — fails."""
     f = flights()
     cols = f.wait_descending()
     n0 = len(cols["t_s"])
     assert f.sitl.control({"event": "tag_occlusion", "duration_s": 5.0, "fraction": 1.0})["ok"]
-    cols = f.wait_for(lambda c: "REACQUIRE" in c["phase"][n0:], 30.0, "REACQUIRE")
-    cols = f.wait_for(lambda c: "REACQUIRE" in c["phase"][n0:] and c["phase"][-1] != "REACQUIRE", 60.0,
-                      "re-acquisition")
+
+    def settled(c):
+        after = c["phase"][n0:]
+        return "REACQUIRE" in after or after[-1:] == ["DONE"]
+    try:
+        cols = f.wait_for(settled, 30.0, "REACQUIRE or a committed touchdown")
+    except AssertionError:
+        if f.daemon.poll() is None:
+            raise
+        cols = f.ticks()  # the daemon finished its mission (DONE) between two polls
     phases = cols["phase"][n0:]
-    z = cols["z_m"][n0:]
-    i0 = phases.index("REACQUIRE")
-    i1 = max(k for k, p in enumerate(phases) if p == "REACQUIRE")
-    assert min(z[i0: i1 + 1]) < z[i0] - 0.5, "did not climb while the tag was hidden"
-    assert phases[i1 + 1] in ("LAND", "WAIT", "ALIGN")
-    assert any("tag re-acquired" in e for _, e in read_events(f.run_dir))
-    assert f.sitl.state()["mode"] == "OFFBOARD"
+    assert not {"HANDBACK", "HANDED_BACK", "FAILED", "STAND_DOWN"} & set(phases), sorted(set(phases))
+    if "REACQUIRE" in phases:
+        cols = f.wait_for(lambda c: "REACQUIRE" in c["phase"][n0:] and c["phase"][-1] != "REACQUIRE", 60.0,
+                          "re-acquisition")
+        phases = cols["phase"][n0:]
+        z = cols["z_m"][n0:]
+        i0 = phases.index("REACQUIRE")
+        i1 = max(k for k, p in enumerate(phases) if p == "REACQUIRE")
+        assert min(z[i0: i1 + 1]) < z[i0] - 0.5, "did not climb while the tag was hidden"
+        assert phases[i1 + 1] in ("LAND", "WAIT", "ALIGN")
+        assert any("tag re-acquired" in e for _, e in read_events(f.run_dir))
+        assert f.sitl.state()["mode"] == "OFFBOARD"
+    else:
+        touchdowns = f.sitl.state()["touchdowns"]
+        assert touchdowns and touchdowns[0]["success"] and touchdowns[0]["deck_tilt_deg"] < 20.0, touchdowns
 
 
 def test_kill_9_mid_descent_failsafe_takes_over_and_record_is_intact(flights):
