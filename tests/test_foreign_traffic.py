@@ -22,18 +22,12 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion.adapters.autopilot import MavsdkAutopilot, SourceFilter, is_autopilot_heartbeat
 from companion.config import CompanionConfig
+from udp_ports import free_udp_port
 
 pytestmark = pytest.mark.timeout(120)
 
 ARMED_OFFBOARD = (mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6 << 16)
 
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class Link:

@@ -9,7 +9,6 @@ up by a gear height so that both stubs' decks are the same plane."""
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -18,17 +17,11 @@ import pytest
 import yaml
 
 from companion.recorder import read_events
+from udp_ports import free_udp_port
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(420)]
 ROOT = Path(__file__).resolve().parent.parent
 
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def scenario_file(tmp: Path, name: str, deck_z_m: float) -> Path:

@@ -1,0 +1,14 @@
+"""Loopback UDP helpers shared by the tests that start MAVLink peers."""
+
+from __future__ import annotations
+
+import socket
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that the OS had free a moment ago (bound, read, released)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
