@@ -10,12 +10,14 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from companion.adapters.autopilot import FakeAutopilot
+from companion.adapters.autopilot import AUDIT_PARAMS, FakeAutopilot
 from companion.messages import Setpoint
 from companion.safety import (
     Deadman, OffboardWatch, audit_parameters, battery_level, box_excess_m, box_filter, limit_setpoint, predict_failsafes,
 )
 from companion.schema.safety import SafetyConfig
+from sitl.scenario import available_scenarios, load_scenario
+from sitl.vehicle import DEFAULT_PARAMS
 
 CFG = SafetyConfig()
 anyfloat = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64), st.floats(-50, 50))
@@ -205,3 +207,13 @@ def test_deadman_thread_acts_on_the_fake_autopilot_when_the_loop_stalls():
     assert fc.sent[-1].velocity_ned_m_s == (0.0, 0.0, 0.0)
     assert fc.mode == "HOLD"
     assert np.allclose(fc._sp.velocity_ned_m_s, 0.0)
+
+
+@pytest.mark.parametrize("name", available_scenarios())
+def test_every_bundled_scenario_passes_the_audit_without_rc(name):
+    """The stub plays PX4 with its default parameters plus the scenario's: a bundled scenario that forgot the sea
+    set-up (COM_OBL_RC_ACT 5) would be refused by the daemon before take-off (exit 3)."""
+    params = {k: v for k, (v, _) in DEFAULT_PARAMS.items()}
+    params.update(load_scenario(name).params)
+    r = audit_parameters({k: params.get(k) for k in AUDIT_PARAMS}, RATES, CFG, rc_present=False)
+    assert not r.refusals, [f.message for f in r.refusals]
