@@ -90,7 +90,7 @@ mpc:
   jerk_max_m_s3: 100.0
   heading_jerk_max_rad_s3: 100.0
   landing_reference_below_deck_m: 0.3
-  landing_contact_speed_weight: 10.0
+  landing_contact_speed_weight: 1.0
   landing_reference_max_step_m: 1.2
   landing_xy_error_max_m: 0.3
   landing_horizontal_speed_max_m_s: 0.3

@@ -185,7 +185,7 @@ def test_landing_plan_on_a_heaving_deck_is_relative_to_the_deck():
     rate = -0.4  # deck rising at 0.4 m/s (NED z decreasing)
     t = 0.01 * np.arange(CFG.prediction_steps + 1)
     deck = DeckTilt(0.01, np.zeros(t.size), np.zeros(t.size), True, 0.0 + rate * t)
-    ctrl = make_controller(CFG)
+    ctrl = make_controller(dataclasses.replace(CFG, landing_contact_speed_weight=10.0))  # J3 clearly on
     state = np.zeros(12)
     state[6], state[7] = -0.4, 0.5  # 0.4 m above the deck, sinking at 0.5 m/s: 0.9 m/s towards it
     sol = ctrl.solve(state, MpcReference(np.zeros(3), 0.0, 0.0), deck, True, t_s=0.0)

@@ -61,8 +61,10 @@ class MpcConfig:
     # J1's pull does not overwhelm J2's barrier.
     landing_reference_below_deck_m: float = 0.3
     # Contact term J3 = w Σ φ(z̃) v² while J2 is on (s²/m² per step; companion.pipeline.mpc.landing_solver):
-    # prices the vertical speed relative to the deck at and after contact (0 = the paper's J1 + J2 only).
-    landing_contact_speed_weight: float = 10.0
+    # prices the vertical speed relative to the deck at and after contact (0 = the paper's J1 + J2 only).  A
+    # heavier weight slows the last centimetres and so moves the contact away from the window J2 chose:
+    # `companion sim --lockstep --seeds N --config ...` with a few weights shows that trade-off.
+    landing_contact_speed_weight: float = 1.0
     landing_reference_max_step_m: float = 1.2
     landing_xy_error_max_m: float = 0.3
     landing_horizontal_speed_max_m_s: float = 0.3
