@@ -66,7 +66,7 @@ def test_mismatch_knobs_move_gain_rise_and_dead_time():
     for seg in ("vx+1", "vz+0.5", "yawrate+0.5"):
         b = base[seg]["stub"]
         slow_ratio = slow[seg]["stub"]["rise63_s"] / b["rise63_s"]
-        assert 1.7 < slow_ratio < 2.6, (seg, slow[seg]["stub"], b)
+        assert slow_ratio > 1.7 and slow_ratio < 2.6, (seg, slow[seg]["stub"], b)
         assert 0.4 < fast[seg]["stub"]["rise63_s"] / b["rise63_s"] < 0.65, (seg, fast[seg]["stub"], b)
         assert 0.6 < weak[seg]["stub"]["K"] / b["K"] < 0.8, (seg, weak[seg]["stub"], b)
         assert 0.07 < late[seg]["stub"]["dead_s"] - b["dead_s"] < 0.13, (seg, late[seg]["stub"], b)
