@@ -125,16 +125,15 @@ def test_mavsdk_connects_arms_takes_off_offboard_step_loss_and_lands():
             assert max(v for _, v in ve) < 1.3
             assert 0.75 < ve[-1][1] < 1.05          # PX4 on SIH: a plateau below the command, then a slow creep
             await off.set_velocity_ned(VelocityNedYaw(0.0, -1.0, 0.0, 0.0))   # back over the deck
-            await asyncio.sleep(3.3)
+            await until(tel.subscribe_position_velocity_ned, lambda pv: pv.position.east_m <= 0.3, 10.0)
             await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-            await asyncio.sleep(0.5)
+            await until(tel.subscribe_velocity_ned, lambda v: abs(v.east_m_s) < 0.3, 5.0)
             # over the deck again (the return leg starts at +0.8 m/s and creeps, so it does not cancel exactly)
             assert abs(srv.world.vehicle_state.position_ned_m[1]) < 2.0
 
             # The link drops for 2.5 s: COM_OF_LOSS_T (1 s) later the vehicle holds (COM_OBL_RC_ACT 5).
             srv.inject("link_loss", duration_s=2.5)
-            await asyncio.sleep(3.0)
-            await until(tel.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 3.0)
+            await until(tel.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 6.0)
             assert srv.world.autopilot.failsafe == "offboard_loss"
             await off.stop()
 
