@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import math
+import time
 
 import pytest
 
@@ -138,7 +139,10 @@ def test_adapter_sends_our_own_heartbeat_as_an_onboard_controller():
         ap = MavsdkAutopilot(cfg)
         await ap.connect()
         await ap.wait_healthy(5.0)
-        await asyncio.sleep(2.5)
+        deadline = time.monotonic() + 20.0                  # wait for both facts, not for a fixed time
+        while not (ap.status.get().value.flight_mode == "POSCTL" and any(t == 18 for _, _, t in seen)):
+            assert time.monotonic() < deadline, (ap.status.get().value.flight_mode, seen[-3:])
+            await asyncio.sleep(0.02)
         mode = ap.status.get().value.flight_mode
         await ap.close()
         return mode

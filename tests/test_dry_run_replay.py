@@ -1,4 +1,4 @@
-"""`companion dry-run --flight` over a recorded SITL flight gives the setpoints that flight sent, tick by tick.
+"""`companion dry-run --video RUN_DIR` (= `--flight RUN_DIR`) over a recorded SITL flight gives the setpoints that flight sent, tick by tick.
 
 The flight: `companion sim --lockstep` in paper-harsh (seed 1) with the rendered camera, recorded with every camera
 frame (lossless): take-off gates, search, align, the wait for the forecast, the descent with J2 on, touchdown and
@@ -42,7 +42,8 @@ def flight(tmp_path_factory):
 def test_dry_run_of_a_recorded_flight_gives_its_setpoints_tick_by_tick(flight, tmp_path):
     run_dir, report = flight
     out = tmp_path / "dry"
-    p = subprocess.run([sys.executable, "-m", "companion", "dry-run", "--flight", str(run_dir), "--output", str(out),
+    # `--video RUN_DIR`: the recorder's camera recording of that flight (read as `--flight RUN_DIR`)
+    p = subprocess.run([sys.executable, "-m", "companion", "dry-run", "--video", str(run_dir), "--output", str(out),
                         "--json"], capture_output=True, text=True, cwd=ROOT, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
     summary = json.loads(p.stdout)

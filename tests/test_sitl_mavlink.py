@@ -54,6 +54,14 @@ async def until(agen_factory, pred, timeout_s: float):
     return await asyncio.wait_for(run(), timeout_s)
 
 
+async def until_true(pred, timeout_s: float, what: str):
+    """Wait for a condition on the stub's own state (polled every 10 ms), not for a fixed time."""
+    deadline = time.monotonic() + timeout_s
+    while not pred():
+        assert time.monotonic() < deadline, f"timed out after {timeout_s} s waiting for {what}"
+        await asyncio.sleep(0.01)
+
+
 async def sample(agen_factory, seconds: float) -> list[tuple[float, object]]:
     out = []
 
@@ -188,8 +196,9 @@ def test_mavlink_direct_stream_local_ned_and_fallback_after_com_of_loss_t():
                     "target_system": 1, "target_component": 1, "command": 176, "confirmation": 0,
                     "param1": 1, "param2": 6, "param3": 0, "param4": 0, "param5": 0, "param6": 0, "param7": 0})))
 
+            n_commands = len(srv.endpoint.commands_seen)
             await send_set_mode_offboard()                             # no stream yet: refused
-            await asyncio.sleep(0.5)
+            await until_true(lambda: len(srv.endpoint.commands_seen) > n_commands, 5.0, "the DO_SET_MODE answer")
             assert srv.world.vehicle_state.mode == "HOLD"
             assert srv.endpoint.commands_seen[-1][1:] == (176, 2)
             for _ in range(25):                                        # 1.25 s at 20 Hz
@@ -206,8 +215,7 @@ def test_mavlink_direct_stream_local_ned_and_fallback_after_com_of_loss_t():
             assert abs(v.east_m_s - 1.0) < 0.15
             assert abs(srv.world.vehicle_state.body_rates_rad_s[2] - 0.5) < 0.1
             t_stop = srv.world.t_s
-            await asyncio.sleep(0.6)
-            assert srv.world.vehicle_state.mode == "OFFBOARD"          # < COM_OF_LOSS_T: still offboard
+            # still OFFBOARD for COM_OF_LOSS_T after the last setpoint: measured on the simulation clock below
             await until(tel.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 4.0)
             t_hold = next(t for t, m in srv.world.autopilot.mode_history if t > t_stop - 0.2 and m == "HOLD")
             t_last = srv.world.autopilot.last_setpoint_s                    # simulation clock, exact
@@ -232,13 +240,16 @@ def test_pilot_takeover_is_seen_by_mavsdk():
             await until(tel.subscribe_health, lambda h: h.is_armable, 10.0)
             await action.arm()
             await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, -1.0, 0.0))
-            await asyncio.sleep(1.2)
+            await until_true(lambda: srv.world.autopilot.last_setpoint_s is not None, 5.0, "a setpoint at the stub")
             await off.start()                                          # offboard from the deck: climbs
             await until(tel.subscribe_landed_state, lambda s: s == LandedState.IN_AIR, 6.0)
             srv.inject("pilot_takeover", mode="POSCTL")
             await until(tel.subscribe_flight_mode, lambda m: m == FlightMode.POSCTL, 3.0)
-            await asyncio.sleep(1.0)
-            assert srv.world.vehicle_state.mode == "POSCTL"            # streaming setpoints does not take it back
+            t_takeover_s = srv.world.t_s
+            n_setpoints = srv.world.autopilot.setpoints_received
+            await until_true(lambda: srv.world.t_s > t_takeover_s + 1.0, 10.0, "1 s of simulation after the takeover")
+            assert srv.world.autopilot.setpoints_received > n_setpoints    # MAVSDK kept streaming ...
+            assert srv.world.vehicle_state.mode == "POSCTL"            # ... and that does not take it back
             assert await tel.rc_status() is not None
         finally:
             mav.destroy()

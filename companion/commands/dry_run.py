@@ -1,7 +1,7 @@
 """`companion dry-run`: what the daemon would have commanded over a recorded video, commanding nothing.
 
     companion dry-run --video FILE [--calib FILE] [--telemetry FILE] [--output DIR] [--json] [--config FILE]
-    companion dry-run --flight RUN_DIR [--output DIR] [--json]
+    companion dry-run --flight RUN_DIR [--output DIR] [--json]      (--video RUN_DIR does the same)
 
 The daemon's own tick (:class:`companion.runner.TickRunner`: pose intake, the forecaster driven inline with the
 daemon's update rule, the mission with all its gates, MPC-NE, the safety filter) runs at the control rate on the
@@ -64,7 +64,8 @@ class InputError(Exception):
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--video", help="video file, image directory or glob of images (required without --flight)")
+    parser.add_argument("--video", help="video file, image directory or glob of images (required without --flight); "
+                                        "a flight record directory is read as --flight")
     parser.add_argument("--flight", help="a flight record directory (recorded with the camera) to replay")
     parser.add_argument("--calib", help="OpenCV or ROS calibration YAML (default: config camera.calibration_file)")
     parser.add_argument("--telemetry", help="vehicle pose: CSV or MAVLink .tlog (default: level and still)")
@@ -291,9 +292,17 @@ def _forecast_at(fc, t_s: float):
     return (float("nan"),) * 3
 
 
+def _is_flight_record(path: Path) -> bool:
+    """A flight record directory recorded with the camera (``ticks.csv`` and ``camera/frames.csv``)."""
+    return path.is_dir() and (path / "ticks.csv").is_file() and (path / "camera" / "frames.csv").is_file()
+
+
 def _inputs(args: argparse.Namespace):
     """Config, frame source, calibration, telemetry and (for --flight) the recorded ticks and FC status."""
     flight = Path(args.flight) if args.flight else None
+    if flight is None and args.video and _is_flight_record(Path(args.video)):
+        args.flight, args.video = args.video, None      # --video RUN_DIR: the recorder's camera recording
+        flight = Path(args.flight)
     if flight is None and not args.video:
         raise InputError("--video or --flight is required")
     if flight is not None and not (flight / "ticks.csv").is_file():
