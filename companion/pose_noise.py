@@ -151,10 +151,27 @@ class PoseNoiseSource:
         self.pending: list = []
         self.frames = 0
         self.seen = 0
+        self._corners_pad: np.ndarray | None = None
+
+    def _any_tag_in_view(self, cam, R_cam_pad: np.ndarray, t_cam_pad: np.ndarray) -> bool:
+        """Whether some tag has all four corners in front of the camera and inside the image (pinhole ``K``, no
+        distortion: the same test as projecting with :func:`sitl.render.project_tag_corners`), for all tags at
+        once: (n_tags·4) pad-frame corners → camera frame → pixels."""
+        if self._corners_pad is None:
+            from sitl.render import _as_tags, tag_corners_pad
+
+            self._corners_pad = np.concatenate([tag_corners_pad(tg) for tg in _as_tags(cam.tags)], axis=0)
+        p_cam = self._corners_pad @ np.asarray(R_cam_pad, float).T + np.asarray(t_cam_pad, float).reshape(3)
+        z = p_cam[:, 2]
+        w, h = cam.size
+        with np.errstate(divide="ignore", invalid="ignore"):
+            px = p_cam @ np.asarray(cam.K, float).T
+            u, v = px[:, 0] / z, px[:, 1] / z
+        ok = (z > 1e-6) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+        return bool(np.any(ok.reshape(-1, 4).all(axis=1)))
 
     def __call__(self, world, t_s: float) -> list:
         from companion.messages import DeckPose, deck_tilt_rad
-        from sitl.render import project_tag_corners
 
         cam = world.camera()
         cc = world.scenario.camera
@@ -164,9 +181,7 @@ class PoseNoiseSource:
             self.frames += 1
             deck = world.deck.state(t_cap)
             R, t = cam.pad_in_camera(veh, deck)
-            w, h = cam.size
-            in_view = any(np.all((c[:, 0] >= 0) & (c[:, 0] <= w - 1) & (c[:, 1] >= 0) & (c[:, 1] <= h - 1))
-                          for c in project_tag_corners(cam.K, None, cam.tags, R, t).values())
+            in_view = self._any_tag_in_view(cam, R, t)
             height_m = float(deck.centre_ned_m[2] - veh.position_ned_m[2])
             # the draws happen for every frame (in view or not) so that one frame's fate does not shift the next's
             u = self.rng.random()

@@ -99,3 +99,27 @@ def test_a_pose_noise_landing_through_the_campaign_worker():
     row = campaign.run_one(spec)
     assert row["error"] is None, row["error"]
     assert row["landed"] and not row["failure"] and row["tilt_deg"] < 10.0 and row["attempts"] == 1
+
+
+def test_in_view_test_matches_the_renderers_projection():
+    """The vectorised in-view test gives the answer of projecting every tag with the renderer's own
+    `project_tag_corners` (all four corners inside the image), over vehicle poses around and beside the pad."""
+    from sitl.render import project_tag_corners
+
+    world = World(load_scenario("paper-harsh"), seed=3)
+    cam = world.camera()
+    src = PoseNoiseSource(model_for(load_scenario("paper-harsh")), 3)
+    rng = np.random.default_rng(7)
+    deck = world.deck.state(0.0)
+    w, h = cam.size
+    answers = []
+    for _ in range(300):
+        veh = dataclasses.replace(world.vehicle_state,
+                                  position_ned_m=tuple(np.asarray(deck.centre_ned_m) + rng.uniform([-6, -6, -12], [6, 6, -0.3])),
+                                  yaw_rad=float(rng.uniform(-math.pi, math.pi)))
+        R, t = cam.pad_in_camera(veh, deck)
+        ref = any(np.all((c[:, 0] >= 0) & (c[:, 0] <= w - 1) & (c[:, 1] >= 0) & (c[:, 1] <= h - 1))
+                  for c in project_tag_corners(cam.K, None, cam.tags, R, t).values())
+        assert src._any_tag_in_view(cam, R, t) == ref
+        answers.append(ref)
+    assert 30 < sum(answers) < 270                      # both answers exercised
