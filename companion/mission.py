@@ -67,12 +67,13 @@ class Phase(str, Enum):
     HANDED_BACK = "HANDED_BACK"
     STAND_DOWN = "STAND_DOWN"
     FAILED = "FAILED"
+    IDENTIFY = "IDENTIFY"
 
 
 PHASE_CODES = {p.value: i for i, p in enumerate(Phase)}
 #: Phases in which we stream setpoints while PX4 is (or is about to be) in OFFBOARD.
 ENGAGED = frozenset({Phase.SEARCH, Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.TOUCHDOWN, Phase.ABORT,
-                     Phase.REACQUIRE})
+                     Phase.REACQUIRE, Phase.IDENTIFY})
 TERMINAL = frozenset({Phase.DONE, Phase.HANDED_BACK, Phase.FAILED})
 #: Phases that watch the tag: losing it for longer than deck_pose_max_age_s enters REACQUIRE.
 TAG_WATCHED = frozenset({Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.ABORT})
@@ -112,6 +113,8 @@ class Reason(str, Enum):
     TAG_LOSS_TIMEOUT = "tag_loss_timeout"
     REACQUIRE_SEARCH = "reacquire_search"
     ALIGNED = "aligned"
+    IDENTIFY_START = "identify_start"
+    IDENTIFIED = "identified"
     ALIGN_TIMEOUT = "align_timeout"
     FORECAST_READY = "forecast_ready"
     FORECAST_TIMEOUT = "forecast_timeout"
@@ -144,7 +147,7 @@ TRANSITIONS: dict[Reason, Transition] = {
     # operator, pilot, watchdogs
     Reason.START: _row({Phase.IDLE, Phase.STAND_DOWN, Phase.HANDED_BACK, Phase.FAILED}, Phase.ARMING, "start command"),
     Reason.AUTOSTART: _row({Phase.IDLE}, Phase.ARMING, "autostart"),
-    Reason.OPERATOR_ABORT_CLIMB: _row({Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.REACQUIRE}, Phase.ABORT,
+    Reason.OPERATOR_ABORT_CLIMB: _row({Phase.ALIGN, Phase.WAIT, Phase.LAND, Phase.REACQUIRE, Phase.IDENTIFY}, Phase.ABORT,
                                       "operator abort: climbing to the safe height, then hand back"),
     Reason.OPERATOR_ABORT: _row(_FLYING, Phase.HANDBACK, "operator abort"),
     Reason.OFFBOARD_LEFT: _row(ENGAGED | {Phase.ENGAGING}, Phase.STAND_DOWN,
@@ -179,6 +182,9 @@ TRANSITIONS: dict[Reason, Transition] = {
     # landing
     Reason.ALIGNED: _row({Phase.ALIGN}, Phase.WAIT, "hovering {height_m:g} m above the pad"),
     Reason.ALIGN_TIMEOUT: _row({Phase.ALIGN}, Phase.HANDBACK, "could not align above the pad in time"),
+    Reason.IDENTIFY_START: _row({Phase.ALIGN}, Phase.IDENTIFY, "aligned; flying the identification steps "
+                                                              "({duration_s:.0f} s) {height_m:g} m above the deck"),
+    Reason.IDENTIFIED: _row({Phase.IDENTIFY}, Phase.ALIGN, "identification steps flown; re-aligning to land"),
     Reason.FORECAST_READY: _row({Phase.WAIT}, Phase.LAND, "forecast ready; attempt {attempt}: J2 on"),
     Reason.FORECAST_TIMEOUT: _row({Phase.WAIT}, Phase.HANDBACK, "forecast not ready in time"),
     Reason.TOUCHED_DOWN: _row({Phase.LAND}, Phase.TOUCHDOWN, "touchdown ({how}): height {height_m:.3f} m, "
@@ -387,6 +393,8 @@ class _PhaseLatch:
     search_entry_z_m: float | None = None       # SEARCH: NED z where the climb started
     search_s_m: float = 0.0                     # SEARCH: arc length flown along the pattern
     search_prev_t_s: float | None = None        # SEARCH: previous tick on the pattern
+    steps_since_s: float | None = None          # IDENTIFY: the step sequence started (None: still climbing)
+    steps_start_xy_m: tuple[float, float] | None = None  # IDENTIFY: vehicle x/y where the steps started
 
 
 @dataclass
@@ -413,6 +421,7 @@ class Mission:
     _tilt_lp_rad: float | None = None                # low-passed vehicle tilt (view_shift_tau_s)
     _saturated_since_s: float | None = None          # tilt at least wind_hold_tilt_max_deg since
     _latch: _PhaseLatch = field(default_factory=_PhaseLatch)
+    _identified: bool = False                        # the identification steps were flown in this run
 
     # ------------------------------------------------------------------ the tick
     def update(self, inp: MissionInputs, t_s: float) -> MissionDecision:
@@ -672,10 +681,51 @@ class Mission:
             if self._latch.settled_since_s is None:
                 self._latch.settled_since_s = c.t_s
             if c.t_s - self._latch.settled_since_s >= self.cfg.align_settle_s:
+                if self.cfg.identify_steps and not self._identified:
+                    seq = self.step_sequence()
+                    return go(Reason.IDENTIFY_START, duration_s=seq.duration_s, height_m=self.cfg.identify_height_m)
                 return go(Reason.ALIGNED, height_m=self.cfg.align_height_m)
         else:
             self._latch.settled_since_s = None
         return self._mpc(c, ref, landing=False)
+
+    def step_sequence(self):
+        """The identification flight (:mod:`companion.pipeline.step_sequence`) from the ``identify_*`` keys: per
+        axis a step and its opposite, each held and then rested; guarded to stay ``identify_min_height_m`` above
+        the deck and ``identify_max_excursion_m`` from where the steps started."""
+        from companion.pipeline.step_sequence import StepSequence, default_steps
+
+        cfg = self.cfg
+        return StepSequence(
+            steps=default_steps(cfg.identify_horizontal_m_s, cfg.identify_vertical_m_s, cfg.identify_yaw_rate_rad_s,
+                                cfg.identify_hold_s, cfg.identify_hold_s, cfg.identify_hold_s),
+            lead_in_s=cfg.identify_lead_in_s, min_height_m=cfg.identify_min_height_m,
+            max_height_m=cfg.identify_height_m + 10.0, max_excursion_m=cfg.identify_max_excursion_m)
+
+    def _identify(self, c: _Tick) -> MissionDecision | Reason:
+        """Climb to identify_height_m over the pad (MPC), then fly the step sequence open loop (velocity setpoints,
+        the safety filter still applies), then re-align and land.  The pad leaves the camera's view during the
+        horizontal steps: this phase does not watch the tag."""
+        cfg, latch = self.cfg, self._latch
+        if latch.steps_since_s is None:
+            if c.pad is None or c.deck_z is None:
+                return self._decide(c, "velocity")
+            ref = self._over_pad(c, cfg.identify_height_m)
+            if not self._settled(c.v, ref, cfg.align_tolerance_m, cfg.align_speed_tolerance_m_s,
+                                 z_tol_m=cfg.align_height_tolerance_m):
+                return self._mpc(c, ref, landing=False)
+            latch.steps_since_s = c.t_s
+            latch.steps_start_xy_m = (c.pos[0], c.pos[1])
+        from companion.pipeline.step_sequence import setpoint_at
+
+        x0, y0 = latch.steps_start_xy_m
+        sp = setpoint_at(self.step_sequence(), c.t_s - latch.steps_since_s, c.height, (c.pos[0] - x0, c.pos[1] - y0))
+        if sp.done:
+            self._identified = True
+            return Reason.IDENTIFIED
+        if sp.guarded:
+            c.events.append(f"identification step {sp.label}: guarded on {', '.join(sp.guarded)}")
+        return self._decide(c, "velocity", velocity_ned_m_s=sp.velocity_ned_m_s, yaw_rate_rad_s=sp.yaw_rate_rad_s)
 
     def _wait(self, c: _Tick) -> MissionDecision | Reason | Go:
         """Keep hovering over the pad while the forecaster collects deck motion; LAND once it is ready and x/y is
@@ -784,6 +834,7 @@ class Mission:
         Phase.ARMING: _arming, Phase.PRESTREAM: _prestream, Phase.ENGAGING: _engaging, Phase.SEARCH: _search,
         Phase.REACQUIRE: _reacquire, Phase.ALIGN: _align, Phase.WAIT: _wait, Phase.LAND: _land,
         Phase.TOUCHDOWN: _touchdown_phase, Phase.ABORT: _abort, Phase.HANDBACK: _handback,
+        Phase.IDENTIFY: _identify,
     }
 
     # ------------------------------------------------------------------ pieces

@@ -280,6 +280,15 @@ mission:
   wind_hold_tilt_max_deg: 40.0
   wind_hold_saturated_s: 4.0
   wind_hold_drift_m: 4.0
+  identify_steps: false
+  identify_height_m: 8.0
+  identify_min_height_m: 4.0
+  identify_max_excursion_m: 8.0
+  identify_horizontal_m_s: 1.0
+  identify_vertical_m_s: 0.5
+  identify_yaw_rate_rad_s: 0.5
+  identify_hold_s: 5.0
+  identify_lead_in_s: 3.0
 safety:
   deadman_s: 0.5
   deadman_handback_s: 1.0

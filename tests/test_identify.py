@@ -303,3 +303,42 @@ def test_lockstep_flight_record_is_parsed_and_fitted(tmp_path, capsys):
         assert msg.startswith(axis) and "fly" in msg
     for axis, f in res["fits"].items():
         assert all(math.isfinite(f[k]) for k in ("gain", "time_constant_s", "dead_time_s", "rmse")), axis
+
+
+def test_mission_flies_the_identification_steps_and_identify_fits_them(tmp_path, capsys):
+    """`mission.identify_steps`: once aligned, the mission climbs to identify_height_m and flies the step sequence
+    (phase IDENTIFY, velocity setpoints), staying above identify_min_height_m and near where it started; then it
+    re-aligns.  `companion identify` on that record fits every axis, close to the stub's PX4-like response (the
+    shipped defaults come from the PX4 recording the stub is built to match)."""
+    import dataclasses
+
+    from companion.commands.sim import run_lockstep
+    from companion.config import CompanionConfig
+    from companion.recorder import read_events, read_ticks
+
+    from sitl.scenario import WindConfig, load_scenario
+
+    base = CompanionConfig()
+    cfg = dataclasses.replace(base, mission=dataclasses.replace(base.mission, identify_steps=True))
+    still = dataclasses.replace(load_scenario("calm"), wind=WindConfig(mean_m_s=0.0, gust_std_m_s=0.0))  # still air
+    report = run_lockstep(cfg, still, seed=1, duration_s=130.0, camera=False, record_dir=str(tmp_path))
+    run_dir = Path(report["run_dir"])
+    events = [e for _, e in read_events(run_dir)]
+    assert any("-> IDENTIFY" in e for e in events) and any("IDENTIFY -> ALIGN" in e for e in events), events
+    ticks = read_ticks(run_dir)
+    phase = np.array(ticks["phase"])
+    ident = phase == "IDENTIFY"
+    height = np.asarray(ticks["height_above_deck_m"], float)[ident]
+    steps = np.argmax(height > cfg.mission.identify_height_m - cfg.mission.align_height_tolerance_m)
+    assert steps > 0 and np.nanmin(height[steps:]) > cfg.mission.identify_min_height_m - 0.5  # climbed, then stayed up
+    x, y = (np.asarray(ticks[k], float)[ident][steps:] for k in ("x_m", "y_m"))
+    assert np.max(np.hypot(x - x[0], y - y[0])) < cfg.mission.identify_max_excursion_m + 2.0
+    sp = np.asarray(ticks["sp_vx_m_s"], float)[ident]
+    assert np.isclose(np.nanmax(sp), cfg.mission.identify_horizontal_m_s)        # the steps were flown unguarded
+    rc, out, err = run_cli(["identify", "--input", str(run_dir), "--json", "--no-segments"], capsys)
+    assert rc == 0, err
+    fits = json.loads(out)["fits"]
+    for axis in ("xy", "z", "heading"):
+        f = fits[axis]
+        assert f["r2"] > 0.9 and 0.7 < f["gain"] < 1.2, (axis, f)
+    assert 0.3 < fits["xy"]["time_constant_s"] < 1.2 and fits["xy"]["dead_time_s"] < 0.4, fits["xy"]

@@ -54,6 +54,15 @@ class MissionConfig:
     pose and the forecast) before REACQUIRE.  The wind envelope: a vehicle whose tilt (low-passed, view_shift_tau_s)
     stays at least ``wind_hold_tilt_max_deg`` (just under PX4's MPC_TILTMAX_AIR) for ``wind_hold_saturated_s`` while
     more than ``wind_hold_drift_m`` off the pad (or the take-off point) cannot hold against the wind: hand back.
+
+    Identifying the airframe (``companion identify``): with ``identify_steps`` the mission, once aligned the first
+    time, climbs to ``identify_height_m`` above the deck and flies the step sequence of
+    :mod:`companion.pipeline.step_sequence` in phase IDENTIFY: after ``identify_lead_in_s`` at zero, per axis a step
+    and its opposite (x and y at ``identify_horizontal_m_s``, z at ``identify_vertical_m_s``, heading at
+    ``identify_yaw_rate_rad_s``), each held ``identify_hold_s`` and followed by as long at zero.  Guards: no
+    descending step below ``identify_min_height_m`` above the deck, no horizontal step further out once
+    ``identify_max_excursion_m`` from where the steps started (keep it inside the safety box).  Then it re-aligns
+    and lands as usual; ``companion identify --input RUN_DIR`` fits the IDENTIFY segment of the record.
     """
 
     autostart: bool = False
@@ -112,6 +121,15 @@ class MissionConfig:
     wind_hold_tilt_max_deg: float = 40.0
     wind_hold_saturated_s: float = 4.0
     wind_hold_drift_m: float = 4.0
+    identify_steps: bool = False
+    identify_height_m: float = 8.0
+    identify_min_height_m: float = 4.0
+    identify_max_excursion_m: float = 8.0
+    identify_horizontal_m_s: float = 1.0
+    identify_vertical_m_s: float = 0.5
+    identify_yaw_rate_rad_s: float = 0.5
+    identify_hold_s: float = 5.0
+    identify_lead_in_s: float = 3.0
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -123,6 +141,8 @@ class MissionConfig:
             "deck_pose_max_age_s", "arm_timeout_s", "engage_timeout_s", "action_retry_s", "align_height_tolerance_m",
             "landing_committed_height_m", "abort_height_tolerance_m", "search_speed_m_s", "search_radius_m",
             "search_height_tolerance_m", "search_track_tolerance_m", "pad_velocity_tau_s",
+            "identify_height_m", "identify_min_height_m", "identify_max_excursion_m", "identify_horizontal_m_s",
+            "identify_vertical_m_s", "identify_yaw_rate_rad_s", "identify_hold_s",
         )
         for key in positive:
             if getattr(self, key) <= 0:
@@ -152,6 +172,16 @@ class MissionConfig:
             problems.append(("offboard_prestream_s", "PX4 needs setpoints for about 1 s before OFFBOARD: must be >= 1.0"))
         if not 0 < self.lapse_hold_height_m <= self.align_height_m:
             problems.append(("lapse_hold_height_m", f"must be in (0, align_height_m = {self.align_height_m}]"))
+        if self.identify_min_height_m + 2.0 * self.identify_vertical_m_s * self.identify_hold_s > self.identify_height_m \
+                and self.identify_steps:
+            problems.append(("identify_height_m", "must leave room for the descending step: at least "
+                             "identify_min_height_m + identify_vertical_m_s * identify_hold_s (twice, for margin)"))
+        for key, limit in (("identify_horizontal_m_s", 2.0), ("identify_vertical_m_s", 1.0),
+                           ("identify_yaw_rate_rad_s", 1.0)):
+            if getattr(self, key) > limit:
+                problems.append((key, f"identification steps are limited to {limit:g} (the step sequence's limit)"))
+        if self.identify_lead_in_s < 0:
+            problems.append(("identify_lead_in_s", "must be >= 0"))
         if self.abort_height_m < self.align_height_m:
             problems.append(("abort_height_m", f"must be >= align_height_m ({self.align_height_m})"))
         return problems
