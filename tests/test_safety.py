@@ -217,3 +217,26 @@ def test_every_bundled_scenario_passes_the_audit_without_rc(name):
     params.update(load_scenario(name).params)
     r = audit_parameters({k: params.get(k) for k in AUDIT_PARAMS}, RATES, CFG, rc_present=False)
     assert not r.refusals, [f.message for f in r.refusals]
+
+
+@pytest.mark.parametrize("obl, rc, mode", [(5, False, "HOLD"), (4, False, "LAND"), (0, True, "POSCTL"),
+                                           (0, False, "RTL"), (3, True, "RTL")])
+def test_fake_autopilot_takes_the_failsafe_chains_action_on_offboard_loss(obl, rc, mode):
+    """The test double resolves offboard loss like the stub and PX4 (predict_failsafes): COM_OBL_RC_ACT, and
+    without RC Position falls through to NAV_RCL_ACT (2: Return).  One fresh setpoint is enough to enter OFFBOARD."""
+    from companion.adapters.autopilot import FakeAutopilot, FakeParams
+    from companion.messages import Setpoint
+    from companion.vehicle_port import Action
+
+    fa = FakeAutopilot(params=FakeParams(COM_OBL_RC_ACT=float(obl)), rc_present=rc)
+    assert fa.perform(Action.START_OFFBOARD).accepted is False          # not armed, no setpoint
+    assert fa.perform(Action.ARM).accepted
+    assert fa.perform(Action.START_OFFBOARD).accepted is False          # no offboard signal
+    fa.apply_setpoint(Setpoint(fa.t_s, (0.0, 0.0, -1.0), 0.0))
+    assert fa.perform(Action.START_OFFBOARD).accepted and fa.mode == "OFFBOARD"
+    for _ in range(9):
+        fa.step(0.1)
+    assert fa.mode == "OFFBOARD"                                  # 0.9 s < COM_OF_LOSS_T
+    for _ in range(3):
+        fa.step(0.1)
+    assert fa.mode == mode

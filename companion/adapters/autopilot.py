@@ -590,7 +590,9 @@ class MavsdkAutopilot:
 MAV_LANDED_STATE_ON_GROUND = 1
 MAV_LANDED_STATE_IN_AIR = 2
 #: PX4 COM_OBL_RC_ACT (offboard loss with RC) → the mode PX4 switches to.
-COM_OBL_RC_ACT_MODE = {0: "POSCTL", 3: "RTL", 4: "LAND", 5: "HOLD"}
+#: The mode each failsafe action of :func:`companion.safety.predict_failsafes` leaves PX4 in (None: disarmed).
+FAILSAFE_ACTION_MODE = {"Position": "POSCTL", "Altitude": "ALTCTL", "Stabilized": "STABILIZED", "Hold": "HOLD",
+                        "Return": "RTL", "Land": "LAND", "Terminate": None, "Disarm": None}
 
 
 @dataclass
@@ -615,9 +617,11 @@ class FakeAutopilot:
     """In-process PX4-like vehicle for tests (lockstep: call :meth:`step`; or async: :meth:`run_realtime`).
 
     Velocity tracking: v̇ = (v_sp − v)/tau_s in OFFBOARD, v → 0 in HOLD/POSCTL; the vehicle cannot go below
-    ``deck_z_fn(t)`` − gear_height_m (NED z of the deck, minus the gear); ``landed_state`` 1 when resting on it.  OFFBOARD is accepted only after
-    setpoints at > 2 Hz for the last ~1 s; in OFFBOARD a setpoint gap longer than COM_OF_LOSS_T switches to the
-    COM_OBL_RC_ACT mode (5 → HOLD, 0 → POSCTL, 4 → LAND).  :meth:`pilot_takeover` switches to POSCTL.
+    ``deck_z_fn(t)`` − gear_height_m (NED z of the deck, minus the gear); ``landed_state`` 1 when resting on it.
+    OFFBOARD is accepted while armed with a setpoint younger than COM_OF_LOSS_T (PX4's offboard signal, as in
+    ``sitl.vehicle``); in OFFBOARD a setpoint gap longer than COM_OF_LOSS_T takes the action PX4's failsafe chain
+    resolves (:func:`companion.safety.predict_failsafes` with ``rc_present``: COM_OBL_RC_ACT, falling through to
+    NAV_RCL_ACT without RC; "stale" keeps OFFBOARD on the last setpoint).  :meth:`pilot_takeover` switches to POSCTL.
     """
 
     t_s: float = 0.0
@@ -645,7 +649,7 @@ class FakeAutopilot:
         self.status: Mailbox[FlightControllerStatus] = Mailbox("fc_status")
         self.vehicle_listeners: list[Callable[[VehicleState], None]] = []
         self._sp: Setpoint | None = None
-        self._sp_times: list[float] = []
+        self._offboard_lost = False
         self._lock = threading.Lock()
         self.publish()
 
@@ -661,8 +665,10 @@ class FakeAutopilot:
         with self._lock:
             self.t_s += dt_s
             self.battery_fraction = max(0.0, self.battery_fraction - self.battery_drain_per_s * dt_s)
-            if self.mode == "OFFBOARD" and self._sp is not None and self.t_s - self._sp.t_s > self.params.COM_OF_LOSS_T:
-                self.mode = COM_OBL_RC_ACT_MODE.get(int(self.params.COM_OBL_RC_ACT), "HOLD")
+            if self.mode == "OFFBOARD" and self._sp is not None and self.t_s - self._sp.t_s > self.params.COM_OF_LOSS_T \
+                    and not self._offboard_lost:
+                self._offboard_lost = True
+                self._offboard_loss_action()
             if self.mode == "OFFBOARD" and self._sp is not None:
                 target = np.asarray(self._sp.velocity_ned_m_s, dtype=float)
                 yaw_rate = self._sp.yaw_rate_rad_s
@@ -682,6 +688,20 @@ class FakeAutopilot:
                 self.position_ned_m[2] = deck
                 self.velocity_ned_m_s = np.array([0.0, 0.0, 0.0])
         self.publish()
+
+    def _offboard_loss_action(self) -> None:
+        """PX4's action on offboard loss for these parameters (caller holds the lock)."""
+        from companion.safety import predict_failsafes
+
+        p = {k: float(v) for k, v in vars(self.params).items()}
+        action = next(f.action for f in predict_failsafes(p, bool(self.rc_present)) if f.trigger == "offboard")
+        if action == "stale":
+            return                                   # no failsafe: OFFBOARD on the last setpoint
+        mode = FAILSAFE_ACTION_MODE.get(action, "HOLD")
+        if mode is None:
+            self.armed = False
+        else:
+            self.mode = mode
 
     def publish(self) -> None:
         q = (math.cos(self.yaw_rad / 2), 0.0, 0.0, math.sin(self.yaw_rad / 2))
@@ -710,8 +730,7 @@ class FakeAutopilot:
             raise ValueError("non-finite setpoint reached the autopilot")
         with self._lock:
             self._sp = replace(sp, t_s=self.t_s)
-            self._sp_times.append(self.t_s)
-            self._sp_times = [t for t in self._sp_times if self.t_s - t <= 1.0]
+            self._offboard_lost = False
             self.sent.append(self._sp)
 
     def perform(self, action: Action, force: bool = False) -> ActionResult:
@@ -732,7 +751,7 @@ class FakeAutopilot:
                 else:
                     detail = "disarm refused: in air"
             elif action is Action.START_OFFBOARD:
-                streamed = len(self._sp_times) >= 3 and self.t_s - self._sp_times[0] >= 0.8
+                streamed = self._sp is not None and self.t_s - self._sp.t_s <= self.params.COM_OF_LOSS_T
                 ok = bool(self.armed and streamed)
                 if ok:
                     self.mode = "OFFBOARD"
