@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sitl.contact import Deck, DeckState, GearContact, TouchdownRecord
+from sitl.contact import ARM_HEIGHT_M, Deck, DeckState, GearContact, TouchdownRecord
 from sitl.physics import (Airframe, AttitudeThrustCommand, Battery, VelocityController, Wind, euler_from_matrix,
                           euler_to_quaternion, rotation_matrix)
 from sitl.scenario import EventConfig, Scenario, load_scenario
@@ -35,6 +35,9 @@ from sitl.sea import scenario_sea
 from sitl.vehicle import DEFAULT_PARAMS, KinematicState, SimulatedPx4
 
 PHYSICS_DT_S = 0.004
+#: A bound on the vehicle's acceleration (m/s²) for the deck-clearance test of World._clear_through_step (well
+#: above what the airframe can do: thrust-to-weight ~2 plus gravity).
+ACCEL_BOUND_M_S2 = 40.0
 
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
@@ -112,6 +115,8 @@ class World:
         self.ditched = False
         self._deck_now = d0
         self._deck_bound = None
+        self._rate_bound = None
+        self._clear_ref: tuple[float, float, float, float] | None = None
         if st.on_deck and not external:
             self.contact.attach(d0, (st.position_ned_m[0], st.position_ned_m[1], float(d0.centre_ned_m[2])),
                                 math.radians(st.yaw_deg))
@@ -249,7 +254,45 @@ class World:
             return True                                   # not above the deck at all
         horiz = min(horiz + reach + pivot_shift, half_diag + pivot_shift)
         z_deck_top = m[2] - heave - horiz * tan_t
-        return z_deck_top - (p[2] + reach) > 1.0
+        if z_deck_top - (p[2] + reach) > 1.0:
+            return True
+        return self._clear_through_step()
+
+    def _clear_through_step(self) -> bool:
+        """True when the vehicle cannot reach the deck plane before the end of the next substep, from the exact
+        deck at a reference time and bounds on how fast the gap can close since: the distance D = n·(x − c) of
+        the CoM to the plane changes at most at ω·|x − c| + |ċ| (ω ≤ |roll rate| + |pitch rate|, ċ ≤ heave rate +
+        pivot depth·ω, all bounded by the sea's mode amplitudes, frequencies and drift) plus the vehicle's speed,
+        which grows at most at ACCEL_BOUND_M_S2.  The reference is re-taken (one sea evaluation) only when the
+        bound no longer clears ARM_HEIGHT_M + 0.05 m, so the contact check runs at every substep near the deck and
+        the result of the step is unchanged."""
+        rb = self._rate_bound
+        if rb is None:
+            sea = self.sea
+            w2 = 2.0 * math.pi * np.asarray(sea._f, float)
+            per_mode = np.abs(sea._a) * (abs(sea._da) * abs(sea._omega) + (1.0 + abs(sea._da)) * w2 * (1.0 + abs(sea._df)))
+            r = np.bincount(sea._seg, per_mode, minlength=3)
+            omega = float(r[0] + r[1])
+            rb = self._rate_bound = (omega, float(r[2]) + self.scenario.deck.pivot_depth_m * omega)
+        omega, c_dot = rb
+        t_end = self.t_s + PHYSICS_DT_S
+        need = ARM_HEIGHT_M + 0.05
+        for fresh in (False, True):
+            ref = self._clear_ref
+            if fresh or ref is None:
+                d = self.deck.state(self.t_s)
+                x = np.asarray(self.airframe.pos, float)
+                reach = self.contact.gear_height_m + 2.0 * float(np.abs(self.contact.feet_body[0, :2]).sum())
+                lever = float(np.linalg.norm(x - d.centre_ned_m)) + reach
+                ref = self._clear_ref = (self.t_s, d.height_above(x) - reach, lever,
+                                         math.sqrt(sum(v * v for v in self.airframe.vel)))
+            t_ref, gap, lever, speed = ref
+            dt = t_end - t_ref
+            travel = speed * dt + 0.5 * ACCEL_BOUND_M_S2 * dt * dt            # the vehicle's, at most
+            closing = (omega * (lever + travel) + c_dot) * dt + travel       # the gap's, at most
+            if gap - closing > need:
+                return True
+        return False
 
     def _apply_attached(self, d: DeckState, h: float) -> None:
         af = self.airframe

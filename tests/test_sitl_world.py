@@ -466,3 +466,23 @@ def test_a_hop_after_touchdown_rests_on_the_deck_again_without_a_new_record():
     w.run_until(w.t_s + 2.0)
     assert w.contact.attached and not w.ditched and not w.crashed
     assert len(w.touchdowns) == 1
+
+
+def test_deck_clearance_shortcut_changes_no_landing(monkeypatch):
+    """World._clear_through_step skips the sea evaluation while the deck provably cannot be reached within the
+    substep; a whole landing is bit-identical with the shortcut disabled (the contact check then runs at every
+    substep near the deck, as before)."""
+    from companion.commands.sim import run_lockstep
+    from companion.config import CompanionConfig
+    from sitl.world import World
+
+    def land():
+        r = run_lockstep(CompanionConfig(), "paper-harsh", seed=2, duration_s=60.0, camera=False)
+        return r["touchdown"], r["sim_time_s"], r["phases"]
+
+    fast = land()
+    calls = []
+    monkeypatch.setattr(World, "_clear_through_step", lambda self: calls.append(1) or False)
+    slow = land()
+    assert calls and fast[0] is not None
+    assert fast == slow
