@@ -692,7 +692,8 @@ class Mission:
     def step_sequence(self):
         """The identification flight (:mod:`companion.pipeline.step_sequence`) from the ``identify_*`` keys: per
         axis a step and its opposite, each held and then rested; guarded to stay ``identify_min_height_m`` above
-        the deck and ``identify_max_excursion_m`` from where the steps started."""
+        the deck, below the safety box's height and within ``identify_max_excursion_m`` of where the steps
+        started."""
         from companion.pipeline.step_sequence import StepSequence, default_steps
 
         cfg = self.cfg
@@ -700,7 +701,7 @@ class Mission:
             steps=default_steps(cfg.identify_horizontal_m_s, cfg.identify_vertical_m_s, cfg.identify_yaw_rate_rad_s,
                                 cfg.identify_hold_s, cfg.identify_hold_s, cfg.identify_hold_s),
             lead_in_s=cfg.identify_lead_in_s, min_height_m=cfg.identify_min_height_m,
-            max_height_m=cfg.identify_height_m + 10.0, max_excursion_m=cfg.identify_max_excursion_m)
+            max_height_m=self.safety.box_height_m, max_excursion_m=cfg.identify_max_excursion_m)
 
     def _identify(self, c: _Tick) -> MissionDecision | Reason:
         """Climb to identify_height_m over the pad (MPC), then fly the step sequence open loop (velocity setpoints,
