@@ -247,8 +247,9 @@ class VelocityController:
     exactly those of y(t/s).
     """
 
-    def __init__(self, cfg: VehicleConfig, tilt_max_rad: float | None = None):
+    def __init__(self, cfg: VehicleConfig, tilt_max_rad: float | None = None, land_speed_m_s: float = 0.7):
         self.cfg = cfg
+        self.land_speed_m_s = land_speed_m_s                  # MPC_LAND_SPEED: the z-feedback blend's full-weight speed
         self.tilt_max = tilt_max_rad if tilt_max_rad is not None else math.radians(cfg.tilt_max_deg)
         s = cfg.response_time_scale
         self.kp = (cfg.vel_xy_p_acc_1_s / s, cfg.vel_xy_p_acc_1_s / s, cfg.vel_z_p_acc_1_s / s)
@@ -275,7 +276,12 @@ class VelocityController:
         self._queue: deque = deque()
         self._vq_xy: deque = deque()
         self._vq_z: deque = deque()
-        self.velocity_estimate = None                         # the velocity the loop fed back last (NED m/s)
+        self.velocity_estimate = None                         # the estimator's velocity at the last update (NED m/s)
+        # EKF2's height-rate output (vehicle_local_position.z_deriv, the derivative of its height estimate) minus
+        # its vertical velocity (vz), m/s.  In the stub both come from the same truth, so 0; a replay of a recorded
+        # flight sets it from the recording (their difference is the real estimator's, not a function of setpoints).
+        self.height_rate_offset_m_s = 0.0
+        self.vz_feedback = None                               # the vertical velocity the loop fed back last (m/s)
 
     @staticmethod
     def _delay_line(q: deque, now: float, delay: float, value):
@@ -316,8 +322,16 @@ class VelocityController:
             vd[1] += ((vy - vp[1]) / dt_s - vd[1]) * kf
             vd[2] += ((vz - vp[2]) / dt_s - vd[2]) * kf
         self._v_prev = (vx, vy, vz)
+        # PX4 mc_pos_control: while a vertical velocity is demanded (|v_sp,z| > 0, no altitude setpoint) the loop
+        # feeds back the height-rate output z_deriv instead of vz, blended in over the landing-speed range:
+        # v_fb,z = w z_deriv + (1 − w) vz,  w = min(|v_sp,z| / MPC_LAND_SPEED, 1).
+        vz_fb = vz
+        if vz_sp != 0.0 and self.height_rate_offset_m_s != 0.0:
+            w = abs(vz_sp) / self.land_speed_m_s
+            vz_fb = vz + (1.0 if w > 1.0 else w) * self.height_rate_offset_m_s
+        self.vz_feedback = vz_fb
         kp, ki, kd, integ = self.kp, self.ki, self.kd, self.integ
-        ex, ey, ez = vx_sp - vx, vy_sp - vy, vz_sp - vz
+        ex, ey, ez = vx_sp - vx, vy_sp - vy, vz_sp - vz_fb
         dc = self._drag_comp
         ax = kp[0] * ex + integ[0] - kd[0] * vd[0] + acc_ff[0] + dc * vx
         ay = kp[1] * ey + integ[1] - kd[1] * vd[1] + acc_ff[1] + dc * vy

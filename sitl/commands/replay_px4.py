@@ -130,10 +130,26 @@ def load_recording(path: str | Path) -> Recording:
 # ---------------------------------------------------------------------------------------------------------------
 # Replay through the stub
 
-def replay(rec: Recording, vehicle: dict | None = None, setpoint_lag_s: float = SETPOINT_LAG_S) -> dict:
+def height_rate_offset(rec: Recording) -> np.ndarray:
+    """PX4's height-rate output minus its vertical velocity estimate at each ``pos`` instant (m/s): the centred
+    difference of the recorded height z, (z[i+1] − z[i−1]) / (t[i+1] − t[i−1]) (EKF2's z_deriv is the derivative
+    of that height estimate), minus the recorded vz (0 at the two ends)."""
+    t, z = rec.t_pos, rec.pos[:, 2]
+    d = np.zeros_like(z)
+    if len(z) >= 3:
+        d[1:-1] = (z[2:] - z[:-2]) / np.maximum(t[2:] - t[:-2], 1e-6) - rec.vel[1:-1, 2]
+    return d
+
+
+def replay(rec: Recording, vehicle: dict | None = None, setpoint_lag_s: float = SETPOINT_LAG_S,
+           estimator: bool = True) -> dict:
     """Fly the recording's setpoints (from its ``hold`` segment on, until ``land``) through a lockstep World;
     returns the stub's velocity at PX4's ``pos`` instants and its body yaw rate at the ``att`` instants, on
-    PX4's clock: ``{"t_pos", "vel", "t_att", "yaw_rate", "t_end"}``."""
+    PX4's clock: ``{"t_pos", "vel", "t_att", "yaw_rate", "t_end"}``.
+
+    ``estimator``: also replay PX4's height-rate − vz discrepancy (:func:`height_rate_offset`, held from each
+    ``pos`` instant to the next) into the stub's velocity loop, which (as PX4's) feeds back the height rate
+    while a vertical velocity is demanded; the stub's own estimator has no such error."""
     from sitl.scenario import scenario_from_dict
     from sitl.world import World
 
@@ -159,10 +175,14 @@ def replay(rec: Recording, vehicle: dict | None = None, setpoint_lag_s: float = 
     vel_at, yr_at = {}, {}
     pos_set = set(rec.t_pos.tolist())
     att_set = set(rec.t_att.tolist())
+    hro = height_rate_offset(rec) if estimator else None
     for t in events:
         dt = (t - t0) - w.t_s
         if dt > 1e-9:
             w.step(dt)
+        if hro is not None:   # the discrepancy PX4 reported last (at or before t), for the next interval
+            k = int(np.searchsorted(rec.t_pos, t + 1e-12)) - 1
+            w.controller.height_rate_offset_m_s = float(hro[k]) if k >= 0 else 0.0
         while j < len(sp_t) and sp_t[j] <= t + 1e-12:
             s = rec.sp[j]
             w.send_velocity_ned((float(s[0]), float(s[1]), float(s[2])), float(s[3]))
@@ -322,10 +342,11 @@ def format_table(res: dict) -> str:
     return "\n".join(lines)
 
 
-def run(path: str | Path = DEFAULT_INPUT, vehicle: dict | None = None, setpoint_lag_s: float = SETPOINT_LAG_S) -> dict:
+def run(path: str | Path = DEFAULT_INPUT, vehicle: dict | None = None, setpoint_lag_s: float = SETPOINT_LAG_S,
+        estimator: bool = True) -> dict:
     """Load, replay and compare (the command's work, for tests and other tools)."""
     rec = load_recording(path)
-    return compare(rec, replay(rec, vehicle, setpoint_lag_s), setpoint_lag_s)
+    return compare(rec, replay(rec, vehicle, setpoint_lag_s, estimator), setpoint_lag_s)
 
 
 def _parse_overrides(items: list[str]) -> dict:
