@@ -13,7 +13,10 @@ offboard velocity control — no smoothing or jerk limit sits between the MAVLin
     (a_sp,z h/g − h)/cos(tilt) with h the hover thrust (PX4's hover-thrust estimate, converged to the truth);
     thrust limits MPC_THR_MIN/MAX, vertical priority keeping MPC_THR_XY_MARG horizontally, vertical anti-windup
     (integration stops while saturated), horizontal tracking anti-windup (error − 2/K_P · (a_sp − a_limited)),
-    vertical integral bounded by g.
+    vertical integral bounded by g.  Vertical feedback as PX4's mc_pos_control: while a vertical velocity is
+    demanded (v_sp,z ≠ 0) the loop feeds back w·z_deriv + (1 − w)·v_z, w = min(|v_sp,z| / MPC_LAND_SPEED, 1), with
+    z_deriv the estimator's height rate; in the stub z_deriv = v_z (``height_rate_offset_m_s`` = 0) unless a replay
+    of a real flight supplies the real estimator's z_deriv − v_z.
 Attitude (:class:`Airframe`, PX4 mc_att_control + mc_rate_control on SIH's rigid body): rate setpoint
 ω_sp = MC_ROLL_P (φ_sp − φ) (pitch alike) limited to MC_ROLLRATE_MAX; the closed rate loop as a first-order lag
 (``rate_tau_s``); the yaw rate follows its setpoint (offboard yaw rate is a feed-forward, the yaw setpoint tracks

@@ -27,9 +27,11 @@ def _by_segment(res: dict) -> dict:
     return {s["segment"]: s for s in res["steps"]}
 
 
-def test_horizontal_and_yaw_steps_meet_the_target(nominal):
+def test_steps_meet_the_target(nominal):
+    """The issue's target (rise within 15 %, overshoot within 15 % or 0.03, RMSE ≤ 10 % of the step) on every step
+    whose PX4 response is the airframe's and controller's, not its estimator's (see the two tests below)."""
     steps = _by_segment(nominal)
-    for seg in ("vx+1", "vx-2", "yawrate+0.5"):
+    for seg in ("vx+1", "vx-2", "vz+1.0", "yawrate+0.5"):
         s = steps[seg]
         assert all(s["pass"].values()), (seg, s["pass"], s["px4"], s["stub"])
         assert abs(s["stub"]["dead_s"] - s["px4"]["dead_s"]) < 0.05, (seg, s["px4"]["dead_s"], s["stub"]["dead_s"])
@@ -43,18 +45,49 @@ def test_frequency_sweep_gain_and_phase_follow_px4(nominal):
         assert abs(s["stub"]["phase_deg"] - s["px4"]["phase_deg"]) < 10.0, s
 
 
-def test_steps_the_stub_cannot_fully_match_stay_where_they_are(nominal):
-    """vy+1 (PX4's y step rises faster and overshoots where its x steps do not — on a symmetric airframe with
-    identical gains) and the vertical steps (PX4's reported vz rises twice as fast down as up: its EKF vz estimate
-    drifts from its position derivative by up to 0.2 m/s, while the SIH plant is linear) are outside the 15 %
-    target; this keeps them from getting worse than the current figures."""
+def test_vertical_steps_follow_px4s_height_rate_feedback(nominal):
+    """PX4 feeds back its height rate z_deriv (not the vz it reports) while a vertical velocity is demanded; the
+    recording's z_deriv − vz reaches 0.2–0.4 m/s.  Replayed into the stub's identical switch, the reported vz follows
+    PX4's on every vertical step (down fast with overshoot at +0.5, slow at −0.5 and +1.0); without it the stub
+    answers all three alike, as the linear SIH plant does."""
     steps = _by_segment(nominal)
-    for seg in ("vy+1", "vz+0.5", "vz-0.5", "vz+1.0"):
+    bare = _by_segment(run(_data(), estimator=False))
+    for seg in ("vz+0.5", "vz-0.5", "vz+1.0"):
         s = steps[seg]
-        assert abs(s["stub"]["rise63_s"] / s["px4"]["rise63_s"] - 1.0) < 0.40, (seg, s["px4"], s["stub"])
-        assert s["rmse_frac"] < 0.20, (seg, s["rmse_frac"])
-        assert abs(s["stub"]["dead_s"] - s["px4"]["dead_s"]) < 0.08, seg
-    assert steps["vz+0.5"]["pass"]["rmse"]
+        assert s["px4_attitude_consistency_m_s"] > 0.15, (seg, s["px4_attitude_consistency_m_s"])
+        assert abs(s["stub"]["K"] - s["px4"]["K"]) < 0.1, (seg, s["px4"]["K"], s["stub"]["K"])
+        assert abs(s["stub"]["dead_s"] - s["px4"]["dead_s"]) < 0.06, seg
+        assert s["rmse_frac"] < bare[seg]["rmse_frac"], (seg, s["rmse_frac"], bare[seg]["rmse_frac"])
+    assert steps["vz+0.5"]["pass"]["rmse"] and steps["vz+1.0"]["pass"]["rmse"]
+    assert steps["vz-0.5"]["rmse_frac"] < 0.12
+    # +0.5 down: PX4 overshoots 26 % (its z_deriv read 0.05–0.1 m/s slower than vz); the stub overshoots too.
+    assert steps["vz+0.5"]["stub"]["overshoot"] > 0.10
+    assert abs(steps["vz+0.5"]["stub"]["rise63_s"] / steps["vz+0.5"]["px4"]["rise63_s"] - 1.0) < 0.25
+    # −0.5 up: both plateau near 0.6 of the step (PX4 0.58–0.64, the stub 0.50) before the integral creeps on,
+    # so the 63 % crossing time is ill-conditioned (0.46 s vs 1.6 s); the plateau is what is held here.
+    for bare_seg in ("vz-0.5", "vz+1.0"):
+        assert bare[bare_seg]["rmse_frac"] > 0.10, bare_seg
+
+
+def test_the_y_step_is_px4s_estimator_and_the_stub_stays_symmetric(nominal):
+    """PX4's vy+1 rises faster, overshoots 11 % and settles at 1.05 where its x steps settle at 0.87 — on an
+    airframe (SIH: equal inertia, arms and drag on both axes) and controller (one set of xy gains) that are
+    symmetric.  Its own roll says otherwise: integrated through SIH's equations of motion it implies a vy that
+    peaks near 0.55 m/s and sinks to 0.3, 0.7 m/s below the reported one (x steps: within 0.15), and in the zero
+    segment after the step the estimated y position moves 3.5 m against its own velocity — the estimator, not the
+    vehicle, produced that response.  The stub keeps its y step equal to its x step, not fitted to the artefact."""
+    steps = _by_segment(nominal)
+    y = steps["vy+1"]
+    assert y["px4_attitude_consistency_m_s"] > 0.5, y["px4_attitude_consistency_m_s"]
+    for seg in ("vx+1", "vx-2"):
+        s = steps[seg]
+        assert s["px4_attitude_consistency_m_s"] < 0.1 * abs(s["step"]), (seg, s["px4_attitude_consistency_m_s"])
+    x = steps["vx+1"]
+    for k in ("rise63_s", "dead_s", "K", "steady"):
+        assert abs(y["stub"][k] - x["stub"][k]) < 0.02, (k, y["stub"], x["stub"])
+    assert abs(y["stub"]["rise63_s"] / y["px4"]["rise63_s"] - 1.0) < 0.35, (y["px4"], y["stub"])
+    assert y["rmse_frac"] < 0.12, y["rmse_frac"]
+    assert abs(y["stub"]["dead_s"] - y["px4"]["dead_s"]) < 0.05
 
 
 def test_mismatch_knobs_move_gain_rise_and_dead_time():

@@ -18,7 +18,17 @@ the 0.3 s before the step, smoothed by a centred 5-sample moving average):
 - ``dead_s``, ``K``, ``tau_s``: first-order-plus-dead-time fit y_n = K (1 − e^(−(t−θ)/τ)) for t > θ over the step;
 - ``overshoot``: max(0, max y_n − 1) (fraction of the step); ``steady``: mean y_n over the step's last second;
 - ``rmse_m_s`` (rad/s for yaw): RMS of stub − PX4 on that axis over the step and the zero segment after it, also
-  as a fraction of |Δ| (``rmse_frac``).
+  as a fraction of |Δ| (``rmse_frac``);
+- ``px4_attitude_consistency_m_s`` (column "PX4 est gap", m/s), a check of the recording, not of the stub.
+  Horizontal steps: the largest gap over the step between PX4's reported velocity and the velocity its own reported
+  attitude implies on SIH's equations of motion (:func:`attitude_implied_velocity`); a large gap means PX4's
+  estimator, not its airframe or controller, moved the reported velocity (the stub cannot and should not follow).
+  Vertical steps: the largest |height rate − vz| of PX4's estimator over the step (:func:`height_rate_offset`).
+
+The vertical feedback: while a vertical velocity is demanded PX4 feeds back its height-rate output z_deriv (blended
+in by |v_sp,z| / MPC_LAND_SPEED), not the vz it reports; the two differ by up to 0.3 m/s for seconds in the
+recording.  The replay feeds that recorded difference (:func:`height_rate_offset`) to the stub's loop, which has
+the same switch (``--no-estimator-replay``: leave it out).
 Per sine segment (vx = A sin 2πft): gain |Y|/|U| and phase lag of the least-squares fit y ≈ a sin + b cos + c
 (first 2 s dropped).
 
@@ -65,6 +75,7 @@ class Recording:
     pos: np.ndarray                   # (n, 3) NED m
     t_att: np.ndarray                 # ATTITUDE instants
     yaw_rate: np.ndarray              # body yaw rate, rad/s
+    att: np.ndarray                   # (k, 3) roll, pitch, yaw (rad, ZYX Euler, PX4's estimate)
     t_sp: np.ndarray                  # setpoint send instants mapped to PX4's clock
     sp: np.ndarray                    # (m, 4) vx, vy, vz (NED m/s), yaw rate (rad/s)
     segments: list[tuple[str, float, float]] = field(default_factory=list)  # (name, first sp t, next segment's first sp t)
@@ -84,7 +95,7 @@ def load_recording(path: str | Path) -> Recording:
     if not p.is_file():
         raise RecordingError(f"{path}: no such file (the PX4 SIH recording; pass --input PATH, default "
                              f"{DEFAULT_INPUT} relative to the current directory)")
-    t_pos, vel, pos, t_att, yr, t_sp, sp, seg_names = [], [], [], [], [], [], [], []
+    t_pos, vel, pos, t_att, yr, att, t_sp, sp, seg_names = [], [], [], [], [], [], [], [], []
     with p.open(newline="") as fh:
         lines = [(i + 1, ln) for i, ln in enumerate(fh) if not ln.startswith("#")]
     if not lines:
@@ -105,6 +116,7 @@ def load_recording(path: str | Path) -> Recording:
         elif kind == "att":
             t_att.append(t)
             yr.append(_f(row, "yawspeed_rad_s", path, line))
+            att.append([_f(row, k, path, line) for k in ("roll_rad", "pitch_rad", "yaw_rad")])
         elif kind == "sp":
             t_sp.append(t)
             sp.append([_f(row, k, path, line) for k in ("sp_vx_m_s", "sp_vy_m_s", "sp_vz_m_s", "sp_yaw_rate_rad_s")])
@@ -114,7 +126,7 @@ def load_recording(path: str | Path) -> Recording:
     if len(t_sp) < 2 or len(t_pos) < 2 or len(t_att) < 2:
         raise RecordingError(f"{path}: needs pos, att and sp rows")
     rec = Recording(path, np.array(t_pos), np.array(vel), np.array(pos), np.array(t_att), np.array(yr),
-                    np.array(t_sp), np.array(sp))
+                    np.array(att), np.array(t_sp), np.array(sp))
     order = np.argsort(rec.t_sp, kind="stable")
     rec.t_sp, rec.sp = rec.t_sp[order], rec.sp[order]
     seg_names = [seg_names[i] for i in order]
@@ -265,6 +277,37 @@ def sine_figures(t: np.ndarray, y: np.ndarray, f_hz: float, t_a: float, t_b: flo
     return {"gain": float(math.hypot(c[0], c[1]) / amp), "phase_deg": float(math.degrees(math.atan2(c[1], c[0])))}
 
 
+def attitude_implied_velocity(rec: Recording, axis: int, t_a: float, t_b: float, drag_1_s: float = 1.0,
+                              dt_s: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """The horizontal velocity (world NED axis 0/1, m/s) PX4's own attitude estimate implies on SIH's equations
+    of motion over [t_a, t_b): v̇ = −T z_b(φ, θ, ψ)·e_axis − c v + b, with T = (g − v̇_z)/(cθ cφ) (vertical
+    balance, v̇_z from the recorded vz), c the SIH linear drag, b the constant that balances the 0.5 s before t_a
+    (the attitude estimate's offset), started from the recorded velocity at t_a.  Returns (t, v_implied).  Where
+    the recorded velocity departs from it, PX4's velocity (or attitude) estimate departs from the physics."""
+    g = 9.80665
+    t = np.arange(t_a - 0.5, t_b, dt_s)
+    r = np.interp(t, rec.t_att, rec.att[:, 0])
+    p = np.interp(t, rec.t_att, rec.att[:, 1])
+    y = np.interp(t, rec.t_att, np.unwrap(rec.att[:, 2]))
+    v = np.interp(t, rec.t_pos, rec.vel[:, axis])
+    az = np.gradient(np.interp(t, rec.t_pos, rec.vel[:, 2]), dt_s)
+    thrust = (g - az) / (np.cos(p) * np.cos(r))
+    if axis == 0:
+        zb = np.cos(y) * np.sin(p) * np.cos(r) + np.sin(y) * np.sin(r)
+    else:
+        zb = np.sin(y) * np.sin(p) * np.cos(r) - np.cos(y) * np.sin(r)
+    f = -thrust * zb
+    pre = t < t_a
+    b = float(np.mean(f[pre] - drag_1_s * v[pre] - np.gradient(v, dt_s)[pre])) if pre.any() else 0.0
+    k0 = int(np.searchsorted(t, t_a))
+    out = np.empty(len(t) - k0)
+    out[0] = v[k0]
+    for i in range(1, len(out)):
+        j = k0 + i - 1
+        out[i] = out[i - 1] + (f[j] - b - drag_1_s * out[i - 1]) * dt_s
+    return t[k0:], out
+
+
 def _axis_of(name: str) -> int | None:
     for i, a in enumerate(("vx", "vy", "vz")):
         if name.startswith(a) and not name.startswith("sine"):
@@ -297,8 +340,15 @@ def compare(rec: Recording, stub: dict, setpoint_lag_s: float = SETPOINT_LAG_S) 
             rmse = float(np.sqrt(np.mean((ys_on_p - yp[mp]) ** 2)))
             rise_ok = abs(fs["rise63_s"] - fp["rise63_s"]) <= RISE_TOL * fp["rise63_s"]
             os_ok = abs(fs["overshoot"] - fp["overshoot"]) <= max(OVERSHOOT_TOL * fp["overshoot"], OVERSHOOT_ABS_TOL)
+            est_dev = None
+            if ax in (0, 1):   # PX4's estimate against its own attitude on SIH's physics (see the function)
+                ti, vi = attitude_implied_velocity(rec, ax, a_l, b_l)
+                est_dev = float(np.max(np.abs(np.interp(ti, tp, yp) - vi)))
+            elif ax == 2:      # PX4's two vertical estimates: its height rate against its vz
+                mz = (rec.t_pos >= a_l) & (rec.t_pos < b_l)
+                est_dev = float(np.max(np.abs(height_rate_offset(rec)[mz])))
             steps.append({"segment": name, "axis": AXES[ax], "step": delta, "px4": fp, "stub": fs,
-                          "rmse": rmse, "rmse_frac": rmse / abs(delta),
+                          "rmse": rmse, "rmse_frac": rmse / abs(delta), "px4_attitude_consistency_m_s": est_dev,
                           "pass": {"rise63": bool(rise_ok), "overshoot": bool(os_ok),
                                    "rmse": bool(rmse <= RMSE_TOL * abs(delta))}})
         elif name.startswith("sine"):
@@ -321,7 +371,7 @@ def format_table(res: dict) -> str:
     mark = {True: "ok", False: "XX"}
     lines = [f"PX4 recording {res['input']}",
              "segment      axis     step | rise63 s px4/stub    | dead s px4/stub | K px4/stub  | tau s px4/stub | "
-             "overshoot px4/stub   | steady px4/stub | RMSE (of step)"]
+             "overshoot px4/stub   | steady px4/stub | RMSE (of step)    | PX4 est gap"]
     for s in res["steps"]:
         p, q, ok = s["px4"], s["stub"], s["pass"]
         lines.append(
@@ -330,7 +380,8 @@ def format_table(res: dict) -> str:
             f"{p['dead_s']:5.2f} / {q['dead_s']:5.2f} | {p['K']:4.2f} / {q['K']:4.2f} | "
             f"{p['tau_s']:5.2f} / {q['tau_s']:5.2f}  | {100 * p['overshoot']:5.1f}% / {100 * q['overshoot']:5.1f}% "
             f"{mark[ok['overshoot']]} | {p['steady']:5.2f} / {q['steady']:5.2f}  | "
-            f"{s['rmse']:.3f} ({100 * s['rmse_frac']:4.1f}%) {mark[ok['rmse']]}")
+            f"{s['rmse']:.3f} ({100 * s['rmse_frac']:4.1f}%) {mark[ok['rmse']]} | "
+            + ("    -" if s["px4_attitude_consistency_m_s"] is None else f"{s['px4_attitude_consistency_m_s']:5.2f}"))
     lines.append("sine         axis   f Hz  | gain px4/stub | phase deg px4/stub | RMSE (of amplitude)")
     for s in res["sines"]:
         p, q = s["px4"], s["stub"]
@@ -368,6 +419,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     parser.add_argument("--vehicle", action="append", default=[], metavar="KEY=VALUE",
                         help="override a scenario vehicle key (e.g. response_time_scale=2); repeatable")
+    parser.add_argument("--no-estimator-replay", action="store_true",
+                        help="do not feed the recording's height-rate − vz discrepancy into the stub's vertical loop")
     parser.add_argument("--setpoint-lag-s", type=float, default=SETPOINT_LAG_S,
                         help=f"delay of the recorded setpoint times to PX4's reception (default {SETPOINT_LAG_S})")
 
@@ -377,7 +430,7 @@ def main(args: argparse.Namespace) -> int:
 
     try:
         overrides = _parse_overrides(args.vehicle)
-        res = run(args.input, overrides, args.setpoint_lag_s)
+        res = run(args.input, overrides, args.setpoint_lag_s, not args.no_estimator_replay)
     except (RecordingError, ScenarioError, ValueError) as exc:
         print(f"companion-sitl replay-px4: {exc}", file=sys.stderr)
         return 2
