@@ -33,6 +33,7 @@ BENCHES: dict[str, str] = {
     "landing-numeric": "the paper's numerical landing experiment (MPC-NE vs standard MPC)",
     "vision": "tag detectors: accuracy, false positives, time per frame",
     "pipeline": "frame-to-setpoint latency and CPU share",
+    "hover": "hover hold error over the pad in wind (MPC disturbance observer; mission held in WAIT)",
 }
 
 
