@@ -20,6 +20,7 @@ def test_hover_bench_holds_wait_and_measures(capsys):
     for key in ("xy_rms_m", "xy_max_m", "z_rms_m", "rms_3d_m"):
         assert math.isfinite(run["ref"][key]) and run["ref"][key] >= 0.0, key
     assert run["ref"]["xy_rms_m"] <= run["ref"]["xy_max_m"]
+    assert math.isfinite(run["pad"]["reference_shift_mean_m"]) and run["pad"]["xy_rms_m"] <= run["pad"]["xy_max_m"]
     assert run["ref"]["rms_3d_m"] < 1.0                   # a hover, not a drift (the figure itself is the bench's)
     assert run["tag_in_view"] is None                     # no camera: not measured
     assert 4.0 < run["wind"]["mean_speed_m_s"] < 8.0

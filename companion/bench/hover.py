@@ -17,7 +17,8 @@ Measured from ``--settle-s`` after WAIT first begins, for ``--seconds`` of simul
 
 - ``ref``: the hold error against the mission's reference (the point over the pad the MPC is told to hold; with
   the viewing shift it sits a little upwind of the pad): horizontal RMS and max, vertical RMS, 3-D RMS (m);
-- ``pad``: the horizontal distance from the true pad centre: RMS, max (m);
+- ``pad``: the horizontal distance from the true pad centre: RMS, max (m), and the mean distance of the reference
+  from the pad centre (``reference_shift_mean_m``: the mission's upwind viewing shift, by design);
 - ``tag_in_view``: the share of camera frames in which the pad was detected (``--no-camera``: not measured);
 - ``phases``: the share of the measured ticks per mission phase (a tag lost in a gust shows as REACQUIRE);
 - the wind the world blew (mean speed, gust std measured).
@@ -140,7 +141,7 @@ def hover_run(base_cfg, scenario, seed: int, *, height_m: float, seconds: float,
     next_frame = 0.0
     wait_t0 = None
     t_end = None
-    err_ref, err_pad, phases, winds = [], [], {}, []
+    err_ref, err_pad, phases, winds, shift = [], [], {}, [], []
     frames = detected = 0
     k = 0
     while True:
@@ -179,9 +180,10 @@ def hover_run(base_cfg, scenario, seed: int, *, height_m: float, seconds: float,
             rec = res.output.record
             ref = np.array([rec.get("ref_x_m", math.nan), rec.get("ref_y_m", math.nan), rec.get("ref_z_m", math.nan)],
                            dtype=float)
+            pad = np.asarray(world.deck_state.centre_ned_m, dtype=float)
             if np.all(np.isfinite(ref)):
                 err_ref.append(pos - ref)
-            pad = np.asarray(world.deck_state.centre_ned_m, dtype=float)
+                shift.append(float(np.hypot(ref[0] - pad[0], ref[1] - pad[1])))
             err_pad.append(pos[:2] - pad[:2])
             phases[phase] = phases.get(phase, 0) + 1
             winds.append(world.wind_ned_m_s)
@@ -204,7 +206,8 @@ def hover_run(base_cfg, scenario, seed: int, *, height_m: float, seconds: float,
                 "z_rms_m": float(np.sqrt(np.mean(er[:, 2] ** 2))) if len(er) else math.nan,
                 "rms_3d_m": float(np.sqrt(np.mean(np.sum(er ** 2, axis=1)))) if len(er) else math.nan,
                 "xy_mean_offset_m": [float(x) for x in er[:, :2].mean(axis=0)] if len(er) else [math.nan] * 2},
-        "pad": {"xy_rms_m": float(np.sqrt(np.mean(h_pad ** 2))), "xy_max_m": float(np.max(h_pad))},
+        "pad": {"xy_rms_m": float(np.sqrt(np.mean(h_pad ** 2))), "xy_max_m": float(np.max(h_pad)),
+                "reference_shift_mean_m": float(np.mean(shift)) if shift else math.nan},
         "tag_in_view": (detected / frames) if frames else None,
         "phases": {p: c / n for p, c in sorted(phases.items())},
         "wind": {"mean_speed_m_s": float(np.mean(speed)), "speed_std_m_s": float(np.std(speed)),
@@ -267,7 +270,8 @@ def main(args: argparse.Namespace) -> int:
               f"{conf['wind_m_s']:g} m/s from {conf['wind_from_deg']:g}° gusts σ {conf['gust_m_s']:g} m/s "
               f"(τ {conf['gust_tau_s']:g} s, clip {conf['wind_max_m_s']:g}), {args.seconds:g} s after "
               f"{args.settle_s:g} s settling, camera {'on' if conf['camera'] else 'off'}")
-        print("seed | ref xy RMS / max m | ref z RMS m | 3-D RMS m | pad xy RMS / max m | tag in view | wind mean/max m/s | phases")
+        print("seed | ref xy RMS / max m | ref z RMS m | 3-D RMS m | pad xy RMS / max m (ref shift) | tag in view | "
+              "wind mean/max m/s | phases")
         for r in runs:
             if "ref" not in r:
                 print(f"{r['seed']:4d} | no hover measured (WAIT reached: {r['reached_wait']})")
@@ -276,7 +280,8 @@ def main(args: argparse.Namespace) -> int:
             tag = "-" if r["tag_in_view"] is None else f"{100 * r['tag_in_view']:5.1f} %"
             ph = ", ".join(f"{k} {100 * v:.0f} %" for k, v in r["phases"].items())
             print(f"{r['seed']:4d} | {f['xy_rms_m']:.3f} / {f['xy_max_m']:.3f} | {f['z_rms_m']:.3f} | {f['rms_3d_m']:.3f} | "
-                  f"{p['xy_rms_m']:.3f} / {p['xy_max_m']:.3f} | {tag} | {r['wind']['mean_speed_m_s']:.1f} / "
+                  f"{p['xy_rms_m']:.3f} / {p['xy_max_m']:.3f} ({p['reference_shift_mean_m']:.2f}) | {tag} | "
+                  f"{r['wind']['mean_speed_m_s']:.1f} / "
                   f"{r['wind']['max_speed_m_s']:.1f} | {ph}")
         m = result["median"]
         if m:
