@@ -347,6 +347,10 @@ def summary_markdown(summary: dict) -> str:
                 lines.append(f"| {w} | {c} | {s['runs']} | {_pct(s['under_deg']['10'])} "
                              f"{_ci(s['wilson_95']['under_deg']['10'])} | {s['failures']} | "
                              f"{_pct(s['landed_within_50s'])} {_ci(s['wilson_95']['landed_within_50s'])} |")
+    if summary.get("faults"):
+        from companion.faults import faults_markdown
+
+        lines += [""] + faults_markdown(summary["faults"]).rstrip("\n").split("\n")
     plots = meta.get("plots") or []
     if plots:
         lines += ["", "## Plots", ""] + [f"![{Path(p).stem}]({Path(p).name})" for p in plots]
@@ -511,6 +515,10 @@ def main(base_cfg, args, record_dir: str) -> int:
             **({"pose_noise": model.describe()} if model else {}),
             "wall_s": round(time.perf_counter() - t0, 1)}
     summary = summarise(rows, meta)
+    if getattr(args, "faults", None) is not None:  # the fault table in the same run directory and summary
+        from companion import faults
+
+        summary["faults"] = faults.run_faults(args.faults or None, base_cfg, out_dir / "faults", jobs)
     if not args.no_plots:
         meta["plots"] = list(PLOTS)
         if "wind_sweep" in summary and None not in winds:

@@ -28,6 +28,7 @@ import socket
 import struct
 from urllib.parse import urlparse
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.physics import rotation_matrix
@@ -119,6 +120,11 @@ class UdpLink:
         self.down = False
         self.loss = 0.0
         self.latency_s = 0.0
+        # Fault injection (world events ``duplicate`` / ``reorder`` / ``fuzz``, set by Px4Endpoint.poll): the
+        # probability that a packet sent is sent twice, held back behind the next one, or has one byte flipped.
+        self.duplicate = self.reorder = self.corrupt = 0.0
+        self._held: bytes | None = None
+        self.duplicated = self.reordered = self.corrupted = 0
         self._delayed: list[tuple[float, int, str, bytes, tuple | None]] = []
         self._seq = 0
         self.sent = self.received = self.dropped = 0
@@ -168,6 +174,29 @@ class UdpLink:
             self._sendto(bytes(buf))
 
     def _sendto(self, buf: bytes) -> None:
+        if self.remote is None:
+            return
+        if self.corrupt > 0 and float(self.rng.random()) < self.corrupt and len(buf) > 1:
+            i = int(self.rng.integers(0, len(buf)))
+            buf = buf[:i] + bytes([buf[i] ^ 0xFF]) + buf[i + 1:]
+            self.corrupted += 1
+        if self._held is None and self.reorder > 0 and float(self.rng.random()) < self.reorder:
+            self._held = buf      # sent right after the next packet
+            self.reordered += 1
+            return
+        self._wire(buf)
+        if self.duplicate > 0 and float(self.rng.random()) < self.duplicate:
+            self._wire(buf)
+            self.duplicated += 1
+        if self._held is not None:
+            held, self._held = self._held, None
+            self._wire(held)
+
+    def send_junk(self, buf: bytes) -> None:
+        """A datagram as is (fuzzing: malformed bytes), no impairment."""
+        self._wire(buf)
+
+    def _wire(self, buf: bytes) -> None:
         if self.remote is None:
             return
         try:
@@ -235,6 +264,10 @@ class Px4Endpoint:
         self.unsupported_requests: set[int] = set()
         self.unhandled_messages: dict[str, int] = {}
         self.commands_seen: list[tuple[float, int, int]] = []   # (t, command, result)
+        # Fault injection: another vehicle on the companion link (system 2), malformed datagrams.
+        self.foreign_mav = mavlink.MAVLink(None, srcSystem=2, srcComponent=1)
+        self._foreign_due = 0.0
+        self.foreign_sent = self.junk_sent = 0
 
     @property
     def companion(self) -> UdpLink:
@@ -251,10 +284,17 @@ class Px4Endpoint:
         w = self.world
         t = w.t_s
         down, loss, lat = w.link_impairment()
+        faults = w.link_faults()
         for link in self.links:
             link.down, link.loss, link.latency_s = down, loss, lat
+            link.duplicate, link.reorder, link.corrupt = faults["duplicate"], faults["reorder"], faults["fuzz"]
             for msg in link.receive(t):
                 self.handle(link, msg)
+        if faults["fuzz"] > 0 and not down:
+            self._fuzz(faults["fuzz"])
+        if faults["foreign_system"] > 0 and not down and t >= self._foreign_due:
+            self._foreign(t)
+            self._foreign_due = t + 0.1
         msgs = w.autopilot.messages
         if msgs:
             for sev, text in msgs:
@@ -351,6 +391,43 @@ class Px4Endpoint:
             return m.autopilot_version_encode(CAPABILITIES, (1 << 24) | (15 << 16) | (0 << 8) | 255, 0, 0, 0,
                                               [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x0011, 0x5354_4C00_0000_0001)
         return None
+
+    # --------------------------------------------------------------------------------------------- faults
+    def _fuzz(self, fraction: float) -> None:
+        """With probability ``fraction``, one malformed datagram to the companion: random bytes (half of them
+        starting with the MAVLink 2 magic byte), a valid frame with one byte flipped, or a truncated frame."""
+        link = self.companion
+        rng = link.rng
+        if float(rng.random()) >= fraction:
+            return
+        kind = int(rng.integers(0, 3))
+        if kind == 0:
+            junk = bytes(rng.integers(0, 256, int(rng.integers(1, 300)), dtype=np.uint8))
+            if rng.random() < 0.5:
+                junk = b"\xfd" + junk
+        else:
+            frame = link.mav.local_position_ned_encode(int(self.world.t_s * 1000) & 0xFFFFFFFF, 100.0, 100.0,
+                                                       -50.0, 9.0, 9.0, 9.0).pack(link.mav)
+            if kind == 1:
+                i = int(rng.integers(10, len(frame)))
+                junk = frame[:i] + bytes([frame[i] ^ 0x5A]) + frame[i + 1:]
+            else:
+                junk = frame[:int(rng.integers(1, len(frame) - 1))]
+        link.send_junk(junk)
+        self.junk_sent += 1
+
+    def _foreign(self, t: float) -> None:
+        """Another vehicle (system 2, component 1) on the companion link: HEARTBEAT armed in OFFBOARD, a position
+        100 m away, 3 % battery — what a daemon that believed it would act on."""
+        m = self.foreign_mav
+        base, main, sub = 128 | 1 | 4 | 8 | 16, MODES["OFFBOARD"][0], MODES["OFFBOARD"][1]
+        ms = int(t * 1000) & 0xFFFFFFFF
+        for msg in (m.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
+                                       (main << 16) | (sub << 24), mavlink.MAV_STATE_ACTIVE),
+                    m.local_position_ned_encode(ms, 100.0, -100.0, -30.0, 5.0, 5.0, 1.0),
+                    m.sys_status_encode(SENSORS, SENSORS, SENSORS, 500, 10000, 100, 3, 0, 0, 0, 0, 0, 0)):
+            self.companion.send_junk(msg.pack(m))
+            self.foreign_sent += 1
 
     # --------------------------------------------------------------------------------------------- handling
     def _for_us(self, msg) -> bool:

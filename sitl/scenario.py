@@ -180,7 +180,11 @@ class LinkConfig:
     latency_s: float = 0.0
 
 
-EVENT_TYPES = ("pilot_takeover", "battery_low", "link_loss", "packet_loss", "latency", "tag_occlusion", "rc_loss")
+EVENT_TYPES = ("pilot_takeover", "battery_low", "link_loss", "packet_loss", "latency", "tag_occlusion", "rc_loss",
+               "camera_freeze", "camera_unplug", "duplicate", "reorder", "fuzz", "foreign_system")
+# Events that last ``duration_s`` (> 0) from their start.
+WINDOW_EVENT_TYPES = ("link_loss", "packet_loss", "latency", "tag_occlusion", "camera_freeze", "camera_unplug",
+                      "duplicate", "reorder", "fuzz", "foreign_system")
 
 
 @dataclass(frozen=True)
@@ -194,6 +198,14 @@ class EventConfig:
     - ``packet_loss``: drop ``fraction`` of the packets for ``duration_s``.
     - ``latency``: add ``latency_s`` one-way for ``duration_s``.
     - ``tag_occlusion``: cover ``fraction`` of the pad in the camera image for ``duration_s``.
+    - ``camera_freeze``: the camera repeats its last image (same pixels, new capture times) for ``duration_s``.
+    - ``camera_unplug``: the camera delivers no frame for ``duration_s`` (then comes back).
+    - ``duplicate``: every MAVLink packet the stub sends is sent twice with probability ``fraction``.
+    - ``reorder``: with probability ``fraction`` a packet the stub sends is held back and sent after the next one.
+    - ``fuzz``: with probability ``fraction`` per link poll (~50 Hz) a malformed datagram (random bytes, a frame with
+      a flipped byte, a truncated frame) is sent, and the same share of real packets has one byte flipped.
+    - ``foreign_system``: another vehicle (system id 2) speaks on the companion link at 10 Hz: HEARTBEAT armed in
+      OFFBOARD, a LOCAL_POSITION_NED 100 m away, SYS_STATUS with 3 % battery.
     """
 
     t_s: float
@@ -339,7 +351,7 @@ def _check(sc: Scenario, src: str) -> None:
             raise ScenarioError(f"{src}: {key}.type {ev.type!r} unknown; known: {', '.join(EVENT_TYPES)}")
         if ev.t_s < 0:
             raise ScenarioError(f"{src}: {key}.t_s must be >= 0")
-        if ev.type in ("link_loss", "packet_loss", "latency", "tag_occlusion") and ev.duration_s <= 0:
+        if ev.type in WINDOW_EVENT_TYPES and ev.duration_s <= 0:
             raise ScenarioError(f"{src}: {key}.duration_s must be > 0 for {ev.type}")
         if not 0.0 <= ev.fraction <= 1.0:
             raise ScenarioError(f"{src}: {key}.fraction must be in [0, 1]")

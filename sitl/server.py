@@ -16,7 +16,9 @@ In-process use (tests, the daemon's e2e harness)::
 
 Control channel (``control_port``; UDP JSON datagrams to 127.0.0.1, one reply each):
 ``{"event": "link_loss", "duration_s": 5}`` (any scenario event type and its fields),
-``{"param": "COM_OF_LOSS_T", "value": 2.0}``, ``{"query": "state"}`` → vehicle, deck, touchdown records.
+``{"param": "COM_OF_LOSS_T", "value": 2.0}``, ``{"query": "state"}`` → vehicle, deck, touchdown records,
+``{"query": "evidence"}`` → what the vehicle received and did (setpoint figures and gaps, mode changes, events,
+touchdowns, link fault counters: :meth:`SitlServer.evidence`, for scoring fault runs).
 
 External-autopilot mode (``external_url``): no PX4 emulation; the vehicle pose is followed from an external
 autopilot's LOCAL_POSITION_NED + ATTITUDE (e.g. PX4 SITL with SIH), the deck at its ground level, the camera
@@ -240,6 +242,8 @@ class SitlServer:
                     reply = {"ok": True}
                 elif req.get("query") == "state":
                     reply = {"ok": True, "state": self.state_dict()}
+                elif req.get("query") == "evidence":
+                    reply = {"ok": True, "evidence": self.evidence()}
                 else:
                     reply = {"ok": False, "error": "expected event, param or query"}
             except (ValueError, TypeError, KeyError) as exc:
@@ -270,6 +274,18 @@ class SitlServer:
                 "touchdowns": [r.as_dict() for r in tds], "touchdowns_total": len(w.touchdowns),
                 "crashed": w.crashed, "ditched": w.ditched}
 
+    def evidence(self) -> dict:
+        """:meth:`sitl.world.World.evidence` plus the MAVLink fault counters of the companion link (for scoring a
+        fault run: what the vehicle received and did)."""
+        ev = self.world.evidence()
+        ep = self.endpoint
+        if isinstance(ep, Px4Endpoint):
+            c = ep.companion
+            ev["link"] = {"sent": c.sent, "received": c.received, "dropped": c.dropped, "duplicated": c.duplicated,
+                          "reordered": c.reordered, "corrupted": c.corrupted, "junk_sent": ep.junk_sent,
+                          "foreign_sent": ep.foreign_sent}
+        return ev
+
     def _reply_bytes(self, reply: dict) -> bytes:
         data = json.dumps(reply).encode()
         if len(data) > self.REPLY_MAX_BYTES:  # never crash the server on a reply: say it did not fit
@@ -293,6 +309,8 @@ class SitlServer:
             self._next_capture = t_cap + max(0.25 * self._cam_period, self._cam_period + jitter)
             if not cs.has_clients or w.t_s - t_cap > self._cam_period:
                 continue  # nobody watching, or we are late: skip the frame like a real camera would
+            if w.camera_fault() == "unplug":
+                continue  # the camera is unplugged: no frame until it is back
             r0 = time.perf_counter()
             img = w.render_camera()
             fmt = FORMAT_JPEG if cam.jpeg else FORMAT_MONO8

@@ -134,6 +134,12 @@ class World:
         self._windows: list[tuple[float, float, EventConfig]] = []
         self.event_log: list[tuple[float, str]] = []
         self._last_guidance = None
+        # Fault evidence (what the vehicle received and did, on the simulation clock): every velocity setpoint
+        # received (t, frame, vx, vy, vz, yaw_rate; m/s, rad/s), every change of (mode, armed), the peak wind.
+        self.setpoint_log: list[tuple[float, int, float, float, float, float]] = []
+        self.mode_log: list[tuple[float, str, bool]] = []
+        self.wind_peak_m_s = 0.0
+        self._last_image: np.ndarray | None = None
 
     # ------------------------------------------------------------------------------------------------ stepping
     def step(self, dt_s: float) -> None:
@@ -151,6 +157,9 @@ class World:
 
     def _substep(self, h: float) -> None:
         self._fire_events()
+        ap_mode = getattr(self, "_external_mode", self.autopilot.mode) if self.external else self.autopilot.mode
+        if not self.mode_log or self.mode_log[-1][1] != ap_mode or self.mode_log[-1][2] != self.autopilot.armed:
+            self.mode_log.append((self.t_s, ap_mode, bool(self.autopilot.armed)))
         if self._cam_on and self.t_s >= self._cam_next:
             self._capture()
         t = self.t_s
@@ -166,6 +175,7 @@ class World:
         g = ap.update(h, kin)
         self._last_guidance = g
         wind = self.wind.step(h)
+        self.wind_peak_m_s = max(self.wind_peak_m_s, math.hypot(wind[0], wind[1]))
         t1 = t + h
         far = not self.contact.attached and self._far_from_deck()
         d1 = None if far else self.deck.state(t1)
@@ -321,6 +331,19 @@ class World:
         lat = self.scenario.link.latency_s + sum(e.latency_s for e in self._active("latency"))
         return down, loss, lat
 
+    def camera_fault(self) -> str | None:
+        """The camera fault active now: ``"unplug"`` (no frames), ``"freeze"`` (the last image repeated) or None."""
+        if self._active("camera_unplug"):
+            return "unplug"
+        if self._active("camera_freeze"):
+            return "freeze"
+        return None
+
+    def link_faults(self) -> dict[str, float]:
+        """The MAVLink faults active now (fractions 0..1; 0 = off): duplicate, reorder, fuzz, foreign_system."""
+        return {k: max([0.0] + [e.fraction for e in self._active(k)])
+                for k in ("duplicate", "reorder", "fuzz", "foreign_system")}
+
     def occlusion_fraction(self) -> float:
         """Fraction of the pad covered in the camera image right now (tag_occlusion events)."""
         return max([0.0] + [e.fraction for e in self._active("tag_occlusion")])
@@ -403,7 +426,9 @@ class World:
 
     def send_setpoint(self, frame: int, type_mask: int, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
                       accel=(0.0, 0.0, 0.0), yaw: float = 0.0, yaw_rate: float = 0.0) -> bool:
-        """SET_POSITION_TARGET_LOCAL_NED, received now."""
+        """SET_POSITION_TARGET_LOCAL_NED, received now (logged in ``setpoint_log``)."""
+        self.setpoint_log.append((self.t_s, int(frame), float(velocity[0]), float(velocity[1]), float(velocity[2]),
+                                  float(yaw_rate)))
         return self.autopilot.on_setpoint(self.t_s, frame, type_mask, position, velocity, accel, yaw, yaw_rate)
 
     def send_velocity_ned(self, velocity_ned_m_s, yaw_rate_rad_s: float) -> bool:
@@ -483,8 +508,12 @@ class World:
         return self._camera
 
     def render_camera(self) -> np.ndarray:
-        """Render the downward camera at the current pose (uint8 grey image)."""
-        return self.camera().render(self.vehicle_state, self.deck_state, self.occlusion_fraction())
+        """Render the downward camera at the current pose (uint8 grey image); during a ``camera_freeze`` event the
+        last image rendered before it, unchanged."""
+        if self._last_image is not None and self.camera_fault() == "freeze":
+            return self._last_image
+        self._last_image = self.camera().render(self.vehicle_state, self.deck_state, self.occlusion_fraction())
+        return self._last_image
 
     def enable_camera(self, on: bool = True) -> None:
         """Lockstep camera: while on, frames are rendered at the scenario's capture instants (fps with Gaussian
@@ -499,6 +528,8 @@ class World:
         period = 1.0 / cam.fps
         jitter = float(self._cam_rng.normal(0.0, cam.jitter_s)) if cam.jitter_s > 0 else 0.0
         self._cam_next = t_cap + max(0.25 * period, period + jitter)
+        if self.camera_fault() == "unplug":
+            return  # no frame while the camera is unplugged
         self._cam_seq += 1
         self._cam_queue.append((t_cap + cam.latency_s, t_cap, self._cam_seq, self.render_camera()))
 
@@ -508,6 +539,64 @@ class World:
         out = [(t_cap, seq, img) for due, t_cap, seq, img in self._cam_queue if due <= self.t_s + 1e-9]
         self._cam_queue = [f for f in self._cam_queue if f[0] > self.t_s + 1e-9]
         return out
+
+    def evidence(self, gap_s: float = 0.2, last_n: int = 60) -> dict:
+        """What the vehicle received and did, for scoring a fault run (simulation clock, s; SI units): the setpoint
+        stream's figures (count, non-finite count, the largest horizontal speed, |vz| and |yaw rate| received), the
+        gaps longer than ``gap_s`` between setpoints received in OFFBOARD (start, length, and how long after the
+        gap's start the vehicle left OFFBOARD, None if it did not during the gap), the (mode, armed) changes, the
+        event log (the last ``last_n`` of each), the touchdowns, crash/ditch flags, the final pose against the deck
+        centre and the peak horizontal wind.  ``left_offboard_after_s``: from the gap's start to the first change out
+        of armed OFFBOARD (a mode change or a disarm) within the gap.  Bounded in size (fits a control-channel datagram)."""
+        sps = self.setpoint_log
+        finite = [s for s in sps if all(math.isfinite(x) for x in s[2:])]
+        modes = self.mode_log
+
+        def flying_offboard_at(t: float) -> bool:
+            state = (modes[0][1], modes[0][2]) if modes else (self.autopilot.mode, self.autopilot.armed)
+            for tm, name, armed in modes:
+                if tm > t:
+                    break
+                state = (name, armed)
+            return state == ("OFFBOARD", True)
+
+        def handed_back_after(t: float) -> float | None:
+            """The first change after ``t`` out of armed OFFBOARD (a mode change or a disarm)."""
+            for tm, name, armed in modes:
+                if tm > t and (name != "OFFBOARD" or not armed):
+                    return tm
+            return None
+
+        gaps = []
+        # a gap: from a setpoint received while armed in OFFBOARD to the next one (or to now, if none came)
+        ends = [s[0] for s in sps[1:]] + [self.t_s]
+        for s, t_next in zip(sps, ends):
+            if t_next - s[0] > gap_s and flying_offboard_at(s[0]):
+                left = handed_back_after(s[0])
+                gaps.append({"t_s": round(s[0], 3), "length_s": round(t_next - s[0], 3),
+                             "left_offboard_after_s": None if left is None or left > t_next
+                             else round(left - s[0], 3)})
+        v, d = self.vehicle_state, self.deck_state
+        return {
+            "t_s": round(self.t_s, 3),
+            "setpoints": {"count": len(sps), "non_finite": len(sps) - len(finite),
+                          "max_horizontal_m_s": round(max([math.hypot(s[2], s[3]) for s in finite], default=0.0), 4),
+                          "max_vertical_m_s": round(max([abs(s[4]) for s in finite], default=0.0), 4),
+                          "max_yaw_rate_rad_s": round(max([abs(s[5]) for s in finite], default=0.0), 4),
+                          "last_t_s": round(sps[-1][0], 3) if sps else None},
+            "gaps": gaps[-last_n:], "gaps_total": len(gaps),
+            "modes": [[round(t, 3), m, a] for t, m, a in modes[-last_n:]],
+            "modes_ever": sorted({m for _, m, _ in modes}),
+            "events": [[round(t, 3), e] for t, e in self.event_log[-last_n:]],
+            "touchdowns": [r.as_dict() for r in self.contact.touchdowns[:4]],
+            "touchdowns_total": len(self.contact.touchdowns),
+            "crashed": bool(self.crashed), "ditched": bool(self.ditched),
+            "final": {"mode": v.mode, "armed": bool(v.armed), "landed_state": v.landed_state,
+                      "offset_from_deck_m": round(math.hypot(v.position_ned_m[0] - float(d.centre_ned_m[0]),
+                                                             v.position_ned_m[1] - float(d.centre_ned_m[1])), 3),
+                      "height_above_deck_m": round(float(d.centre_ned_m[2]) - v.position_ned_m[2], 3)},
+            "wind_peak_m_s": round(self.wind_peak_m_s, 2),
+        }
 
     def link_rng(self) -> np.random.Generator:
         return np.random.default_rng(self._link_ss)

@@ -68,6 +68,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "(default: the bundled fit)")
     parser.add_argument("--output", default=None,
                         help="campaign: run directory (default <record-dir>/<UTC time>-campaign-<scenario>)")
+    parser.add_argument("--faults", nargs="*", default=None, metavar="NAME",
+                        help="the fault table (companion.faults): run the named faults (none named: all), score each "
+                             "safe or not, write summary.json/summary.md in --output (with --seeds: into the "
+                             "campaign's summary)")
     from companion.commands import sim_external
 
     sim_external.configure(parser)
@@ -82,7 +86,7 @@ LOCKSTEP_SETTLE_S = 3.0
 
 def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float = 300.0,
                  camera: bool = True, record_dir: str | None = None, noise_rad: float = 0.005,
-                 record_camera: bool = False, deck_source=None) -> dict:
+                 record_camera: bool = False, deck_source=None, on_tick=None) -> dict:
     """The daemon's tick (:class:`companion.runner.TickRunner`: real forecaster driven inline, real MPC, mission,
     safety filter) against :class:`sitl.world.World` through :class:`companion.adapters.sitl_world.WorldPort`, on
     the simulation clock: one tick every 1/control_rate_hz; deck poses from the rendered camera through the vision
@@ -90,7 +94,8 @@ def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float 
     true deck plus Gaussian noise (``noise_rad``).  With ``record_dir`` the run is recorded like a daemon run
     (ticks, events, telemetry of every tick, config, calibration; ``record_camera``: every frame, lossless, for
     ``companion dry-run --flight``).  ``deck_source(world, t_s) -> [DeckPose]`` (without ``camera``) replaces the
-    true deck + noise (e.g. :class:`companion.pose_noise.PoseNoiseSource`).  ``scenario``: a bundled name, a YAML path or a loaded
+    true deck + noise (e.g. :class:`companion.pose_noise.PoseNoiseSource`).  ``on_tick(world, runner, result, t_s)``
+    after every tick (fault injection: :mod:`companion.faults`).  ``scenario``: a bundled name, a YAML path or a loaded
     :class:`sitl.scenario.Scenario`; the run is named by :func:`scenario_label`.  Returns the landing report
     (:func:`companion.runner.landing_report`) with the world's ``crashed`` / ``ditched`` flags."""
     import numpy as np
@@ -170,7 +175,9 @@ def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float 
                 p = d.pitch_rad + rng.normal(0.0, noise_rad)
                 poses.append(DeckPose(t, tuple(float(x) for x in d.centre_ned_m), r, p, 0.0, deck_tilt_rad(r, p)))
                 next_frame += 1.0 / intr["fps"]
-        runner.tick(TickInputs(t, tuple(poses)))
+        result = runner.tick(TickInputs(t, tuple(poses)))
+        if on_tick is not None:
+            on_tick(world, runner, result, t)
         if runner.exit_reason(t, stand_down_final=True) is not None:
             break
     # The mission may confirm a touchdown (and disarm) a few centimetres above the deck: the world goes on until
@@ -532,6 +539,10 @@ def main(args: argparse.Namespace) -> int:
         from companion.commands import sim_external
 
         return sim_external.main(args, base, record_dir)
+    if args.faults is not None and args.seeds <= 0:
+        from companion import faults
+
+        return faults.main(base, args, record_dir)
     if args.seeds > 0:
         problem = campaign_args_problem(args)
         if problem:
