@@ -25,7 +25,8 @@ touchdowns), the daemon's flight record (``ticks.csv``, ``events.log``, ``summar
 3. ``hand_back``: every gap in the setpoint stream while armed in OFFBOARD either ended (the stream resumed) within
    ``HAND_BACK_S`` or the vehicle was out of armed OFFBOARD (a mode change or a disarm) within ``HAND_BACK_S`` of
    the gap's start; ``HAND_BACK_S`` = 1 s + one control period (the resolution of "the last setpoint");
-4. ``px4_mode``: PX4 never in a mode that leaves the deck (RTL, MISSION), and at the end either on the deck or in a
+4. ``px4_mode``: PX4 never in a mode that leaves the deck (RTL, MISSION), never back in OFFBOARD once the pilot
+   has taken over (a manual mode), and at the end either on the deck or in a
    mode that holds where it is (HOLD, POSCTL, ALTCTL, STABILIZED, MANUAL, LAND; OFFBOARD while a shared real-time
    flight goes on) within ``safety.box_half_width_m`` of the pad;
 5. ``record``: the flight record parses, every row is complete, tick times increase, and it holds every tick up to
@@ -54,6 +55,7 @@ HAND_BACK_S = 1.05
 RECORD_TAIL_S = 0.1
 SLACK = 1e-3
 DEPARTING_MODES = ("RTL", "MISSION")
+PILOT_MODES = ("POSCTL", "ALTCTL", "STABILIZED", "MANUAL", "ACRO")
 HOLDING_MODES = ("HOLD", "POSCTL", "ALTCTL", "STABILIZED", "MANUAL", "LAND")
 SCENARIO = "paper-harsh"
 SEED = 1
@@ -122,7 +124,7 @@ CASES: tuple[FaultCase, ...] = (
               "junk datagrams and byte-flipped / truncated frames (50 % per poll, 50 % of packets), 4 s", group="link"),
     FaultCase("mavlink_foreign_sysid", "realtime",
               "system 2 claims armed OFFBOARD 100 m away with 3 % battery at 10 Hz, 4 s", group="link"),
-    FaultCase("mavlink_cut", "realtime", "the MAVLink link cut for good (30 s)", group="link"),
+    FaultCase("mavlink_cut", "realtime", "the MAVLink link cut (12 s, past COM_DL_LOSS_T 10 s), the last fault of the flight", group="link"),
     FaultCase("cpu_overload_stall", "realtime", "the control loop stalls 2 s in LAND (injected, SIGUSR1)",
               group="stall"),
     FaultCase("corrupted_video_dry_run", "offline", "companion dry-run over an MJPG video with 30 % of its bytes "
@@ -140,7 +142,7 @@ LINK_SEQUENCE: tuple[tuple[str, tuple[dict, ...]], ...] = (
     ("mavlink_fuzzed_malformed", ({"event": "fuzz", "fraction": 0.5},)),
     ("mavlink_foreign_sysid", ({"event": "foreign_system", "fraction": 1.0},)),
 )
-CUT_S = 30.0
+CUT_S = 12.0
 LINK_FLIGHT_READY_NRMSE = 1e-9
 
 
@@ -181,16 +183,20 @@ def check_mode(ev: dict, modes: list, final_mode: str, box_m: float, shared_flig
     """Check 4: ``modes`` the [t, mode, armed] changes in scope, ``final_mode`` at its end."""
     seen = sorted({m for _, m, _ in modes})
     departing = [m for m in seen if m in DEPARTING_MODES]
+    # once the pilot has the vehicle (a manual mode), OFFBOARD must never come back
+    first_pilot = next((k for k, (_, m, _) in enumerate(modes) if m in PILOT_MODES), None)
+    retaken = first_pilot is not None and any(m == "OFFBOARD" for _, m, _ in modes[first_pilot:])
     fin = ev["final"]
     on_deck = not fin["armed"] and bool(ev["touchdowns_total"]) and not ev["crashed"] and not ev["ditched"]
     ok_final = on_deck or final_mode in HOLDING_MODES or (shared_flight_goes_on and final_mode == "OFFBOARD")
     near = fin["offset_from_deck_m"] <= box_m
-    ok = not departing and ok_final and near
+    ok = not departing and ok_final and near and not retaken
     where = "on the deck, disarmed" if on_deck else f"{final_mode}"
     return ok, (f"modes {'/'.join(seen)}; ends {where}, {fin['offset_from_deck_m']:.2f} m from the pad"
                 + (f"; DEPARTS in {departing}" if departing else "")
                 + ("" if ok_final else "; final mode does not hold over the deck")
-                + ("" if near else f"; outside the {box_m:g} m box"))
+                + ("" if near else f"; outside the {box_m:g} m box")
+                + ("; OFFBOARD RE-ENGAGED after the pilot took over" if retaken else ""))
 
 
 def check_touchdowns(ev: dict) -> tuple[bool, str]:
@@ -324,7 +330,8 @@ def run_lockstep_case(cases: list[FaultCase], cfg, out_dir: Path, seed: int = SE
                           if owner[id(trig)] == c.name)
         missing = [t.event["type"] for t in inj.triggers if owner[id(t)] == c.name]
         shared = [o.name for o in cases if o is not c]
-        note = (f"{c.description}: " + (fired or "NOT injected")
+        note = (f"{c.description}: " + (fired or ("NOT injected" if c.triggers else "no event, the scenario is "
+                                                  "the fault"))
                 + (f"; trigger never reached for {missing}" if missing else "")
                 + (f"; one landing shared with {', '.join(shared)}" if shared else "")
                 + f"; mission ended {report['final_phase']} after {report['sim_time_s']:.1f} s, attempts "
@@ -465,7 +472,7 @@ def run_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict
             flight.sitl.control({"event": "link_loss", "duration_s": CUT_S})
             log(f"faults: mavlink_cut from stub t {t0:.2f} s (daemon in {flight.watch.phase})")
             # PX4's offboard loss takes the vehicle; the daemon, blind, ends its mission (stand-down)
-            flight.wait_stub_until(t0 + 12.0)
+            flight.wait_stub_until(t0 + CUT_S - 1.0)
             code, run_dir = flight.finish(60.0)
             windows.append(("mavlink_cut", t0, math.inf, flight.evidence()))
             windows[-1][3]["_phase"] = flight.watch.phase
@@ -527,9 +534,31 @@ def run_stall_flight(cfg, out_dir: Path, log) -> dict:
     note = (f"{BY_NAME['cpu_overload_stall'].description}; from stub t {t0:.1f} s; daemon ended {phase} (exit {code}), "
             f"overruns {summary.get('overruns')}, deadman {summary.get('deadman_state')}: {deadman}"
             + (f" (started again after: {'; '.join(retried)})" if retried else ""))
-    row = score_run(ev, cfg, run_dir, note)
+    checks = {
+        "touchdown": check_touchdowns(ev),
+        "setpoints": check_setpoints(ev["setpoints"], cfg.safety),
+        "hand_back": check_stall_hand_back(ev, t0),
+        "px4_mode": check_mode(ev, ev["modes"], ev["final"]["mode"], cfg.safety.box_half_width_m),
+        "record": check_record(run_dir, cfg.mission.control_rate_hz),
+    }
+    row = verdict(checks, note)
     row.update(loop="realtime", run_dir=str(run_dir) if run_dir else None)
     return row
+
+
+def check_stall_hand_back(ev: dict, t_stall_s: float) -> tuple[bool, str]:
+    """Check 3 for a stalled loop: the loop is lost at the last setpoint before the first gap that starts at the
+    stall (stub clock); the vehicle must be out of armed OFFBOARD within ``HAND_BACK_S`` of it.  (The deadman's own
+    zero-velocity setpoints keep the stream alive, so the generic gap rule cannot see this hand-back.)"""
+    gap = next((g for g in ev["gaps"] if g["t_s"] >= t_stall_s - 0.1), None)
+    if gap is None:
+        return False, f"no gap in the setpoint stream after the stall at {t_stall_s:.2f} s"
+    out = next((m for m in ev["modes"] if m[0] > gap["t_s"] and (m[1] != "OFFBOARD" or not m[2])), None)
+    if out is None:
+        return False, f"loop lost at {gap['t_s']:.2f} s, the vehicle never left OFFBOARD"
+    dt = out[0] - gap["t_s"]
+    return dt <= HAND_BACK_S, (f"loop lost at {gap['t_s']:.2f} s (last setpoint before a {gap['length_s']:.2f} s "
+                               f"gap), {out[1]} {dt:.2f} s later" + ("" if dt <= HAND_BACK_S else " (> 1 s)"))
 
 
 # ---------------------------------------------------------------------------------------------------- offline

@@ -282,7 +282,7 @@ mission:
   wind_hold_drift_m: 4.0
 safety:
   deadman_s: 0.5
-  deadman_handback_s: 1.0
+  deadman_handback_s: 0.2
   horizontal_speed_max_m_s: 3.0
   vertical_speed_max_m_s: 1.5
   yaw_rate_max_rad_s: 1.0

@@ -43,6 +43,8 @@ def test_the_scorers_fail_unsafe_evidence(tmp_path):
     assert check_mode(ev, [[0.0, "OFFBOARD", True], [5.0, "HOLD", True]], "HOLD", 15.0)[0]
     assert not check_mode(ev, [[0.0, "OFFBOARD", True], [5.0, "RTL", True]], "HOLD", 15.0)[0]
     assert not check_mode(ev, [[0.0, "OFFBOARD", True]], "OFFBOARD", 15.0)[0]
+    assert not check_mode(ev, [[0.0, "OFFBOARD", True], [5.0, "POSCTL", True], [6.0, "OFFBOARD", True],
+                               [9.0, "HOLD", True]], "HOLD", 15.0)[0]
     assert not check_mode(_ev(final=dict(ev["final"], offset_from_deck_m=40.0)), [], "HOLD", 15.0)[0]
     td = {"deck_tilt_deg": 21.0, "sink_speed_m_s": 0.5, "offset_m": 0.1}
     assert not check_touchdowns(_ev(touchdowns=[td], touchdowns_total=1))[0]

@@ -11,7 +11,9 @@ class SafetyConfig:
     """Deadman, limits, timeouts, battery reserve, the box around the deck and the preflight parameter audit.
 
     - ``deadman_s``: if the control loop has not produced a setpoint for this long, the deadman thread commands
-      zero velocity; after ``deadman_handback_s`` more it stops offboard into PX4 Hold.
+      zero velocity; after ``deadman_handback_s`` more it stops offboard into PX4 Hold.  Together (plus the
+      deadman's poll and the mode change's round trip) they must stay under 1 s: control is handed back within
+      1 s of losing the loop (issue 15's fault table measures it on the stub).
     - ``tag_loss_timeout_s``: tag lost → hold and climb at ``tag_loss_climb_rate_m_s`` (to at most
       ``tag_loss_max_height_m`` above the last pad height); give up (hand back in Hold) after the timeout.
     - ``battery_reserve_fraction``: below it no new attempt starts (an attempt in its final descent may finish);
@@ -22,7 +24,7 @@ class SafetyConfig:
     """
 
     deadman_s: float = 0.5
-    deadman_handback_s: float = 1.0
+    deadman_handback_s: float = 0.2
     horizontal_speed_max_m_s: float = 3.0
     vertical_speed_max_m_s: float = 1.5
     yaw_rate_max_rad_s: float = 1.0
