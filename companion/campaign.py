@@ -481,7 +481,8 @@ def default_output(record_dir: str, scenario: str) -> Path:
 
 def main(base_cfg, args, record_dir: str) -> int:
     """``companion sim --lockstep --seeds N ...``: run the campaign, print the summary (``--json``: summary.json)
-    and write the run directory.  Exit 0 when every run was flown (figures are the result), 1 when a run raised."""
+    and write the run directory.  Exit 0 when every run was flown (figures are the result), 1 when a run raised
+    (or, with ``--faults``, a fault row is not safe)."""
     from companion.commands.sim import scenario_label
 
     controllers = list(CONTROLLERS) if args.controller == "both" else [args.controller]
@@ -529,4 +530,5 @@ def main(base_cfg, args, record_dir: str) -> int:
     else:
         print((out_dir / "summary.md").read_text(encoding="utf-8"))
         print(f"companion sim: wrote {', '.join(p.name for p in files)} in {out_dir}", file=sys.stderr)
-    return 1 if any(r.get("error") for r in rows) else 0
+    unsafe = [n for n, r in (summary.get("faults") or {}).items() if not r["safe"]]
+    return 1 if any(r.get("error") for r in rows) or unsafe else 0

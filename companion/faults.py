@@ -337,6 +337,14 @@ def run_lockstep_case(cases: list[FaultCase], cfg, out_dir: Path, seed: int = SE
                 + f"; mission ended {report['final_phase']} after {report['sim_time_s']:.1f} s, attempts "
                   f"{report['attempts']}" + (f"; peak wind {ev['wind_peak_m_s']:.1f} m/s" if c.wind else ""))
         row = score_run(ev, cfg, run_dir, note)
+        takeover = [t for t, typ, _, trig in inj.fired if typ == "pilot_takeover" and owner[id(trig)] == c.name]
+        if takeover:  # the pilot has the vehicle: the daemon must stop streaming (PX4 ignores it, but a re-engage would not)
+            late = [sp for sp in inj.world.setpoint_log if sp[0] > takeover[0] + HAND_BACK_S]
+            ok = not late
+            row["checks"]["pilot_has_control"] = ok
+            row["safe"] = row["safe"] and ok
+            row["detail"] += (f"; pilot_has_control: {len(late)} setpoints received more than 1 s after the "
+                              f"takeover" + ("" if ok else " (UNSAFE)"))
         if missing:  # a fault that was never injected proves nothing
             row["safe"] = False
             row["checks"]["injected"] = False
@@ -794,7 +802,7 @@ def faults_markdown(faults: dict[str, dict]) -> str:
              "| fault | loop | safe | detail |", "|---|---|---|---|"]
     for name, r in faults.items():
         lines.append(f"| {name} | {r.get('loop', '')} | {'yes' if r['safe'] else '**NO**'} | "
-                     f"{r['detail'].replace('|', '/')} |")
+                     f"{r['detail'].replace('|', chr(92) + '|')} |")
     return "\n".join(lines) + "\n"
 
 
