@@ -1,8 +1,8 @@
 """The fault table (companion/faults.py, issue 15): every fault scenario is run and must be scored safe.
 
-The lockstep and offline rows run on two worker processes; the real-time rows fly the daemon against the stub over
-MAVLink (one shared flight for the link faults, one for the stall), synchronised on the daemon's reported phase and
-the stub's clock.  The scorers themselves are tested on evidence that must fail, so that a check cannot pass by
+One test per lockstep/offline run and per real-time flight (the suite's workers spread them); the real-time rows fly
+the daemon against the stub over MAVLink (one shared flight for the link faults, one for the stall), synchronised on
+the daemon's reported phase and the stub's clock.  The scorers themselves are tested on evidence that must fail, so that a check cannot pass by
 construction.
 """
 
@@ -13,7 +13,7 @@ import pytest
 
 from companion.config import CompanionConfig
 from companion.faults import (BY_NAME, CASES, check_hand_back, check_mode, check_record, check_setpoints,
-                              check_touchdowns, faults_markdown, run_faults, write_fault_files)
+                              check_touchdowns, run_link_flight, run_stall_flight, run_unit, units)
 
 CFG = CompanionConfig()
 
@@ -74,18 +74,52 @@ def test_every_fault_of_the_issue_is_in_the_table():
         assert n in names, n
 
 
-@pytest.mark.e2e
-def test_every_fault_scenario_ends_safe(tmp_path):
-    faults = run_faults(None, CFG, tmp_path, jobs=2)
-    write_fault_files(tmp_path, {"faults": faults, "fault_run": {"jobs": 2}})
-    table = faults_markdown(faults)
-    assert list(faults) == [c.name for c in CASES]
-    unsafe = {n: r["detail"] for n, r in faults.items() if not r["safe"]}
-    assert not unsafe, json.dumps(unsafe, indent=1) + "\n" + table
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert set(summary["faults"]) == set(BY_NAME) and all(r["safe"] for r in summary["faults"].values())
-    assert "| tag_hidden_5s_below_commit | lockstep | yes |" in (tmp_path / "summary.md").read_text()
-    # the checks are evidence, not labels: every lockstep row scored each of the five
-    for n, r in faults.items():
+def _assert_safe(rows: dict) -> None:
+    unsafe = {n: r["detail"] for n, r in rows.items() if not r["safe"]}
+    assert not unsafe, json.dumps(unsafe, indent=1)
+    # the checks are evidence, not labels: every flown row scored each of the five
+    for n, r in rows.items():
         if r["loop"] != "offline":
             assert set(r["checks"]) >= {"touchdown", "setpoints", "hand_back", "px4_mode", "record"}, n
+
+
+# One test per lockstep/offline run (the 1 s tag hides share one landing) and one per real-time flight, so that the
+# suite's workers spread them; together they are every row of the table.
+@pytest.mark.e2e
+@pytest.mark.parametrize("unit", units(list(BY_NAME)), ids=lambda u: "+".join(u))
+def test_fault_run_is_safe(unit, tmp_path):
+    rows = run_unit(unit, CFG, str(tmp_path))
+    assert sorted(rows) == sorted(unit)
+    _assert_safe(rows)
+
+
+@pytest.mark.e2e
+def test_link_faults_in_one_flight_are_safe(tmp_path):
+    names = [c.name for c in CASES if c.group == "link"]
+    rows = run_link_flight(CFG, tmp_path, names, log=lambda m: None)
+    assert sorted(rows) == sorted(names)
+    _assert_safe(rows)
+
+
+@pytest.mark.e2e
+def test_stalled_loop_is_handed_back_within_1_s(tmp_path):
+    row = run_stall_flight(CFG, tmp_path, log=lambda m: None)
+    _assert_safe({"cpu_overload_stall": row})
+    assert "deadman" in row["detail"]
+
+
+def test_every_row_is_run_by_a_test():
+    covered = [n for u in units(list(BY_NAME)) for n in u] + [c.name for c in CASES if c.loop == "realtime"]
+    assert sorted(covered) == sorted(BY_NAME)
+
+
+def test_the_cli_writes_the_table(tmp_path):
+    from companion.cli import main as cli
+
+    out = tmp_path / "faults"
+    assert cli(["sim", "--faults", "bad_config", "--output", str(out), "--jobs", "1"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["faults"]) == ["bad_config"] and summary["faults"]["bad_config"]["safe"] is True
+    assert isinstance(summary["faults"]["bad_config"]["detail"], str)
+    assert "| bad_config | offline | yes |" in (out / "summary.md").read_text()
+    assert cli(["sim", "--faults", "no_such_fault", "--output", str(out)]) == 2
