@@ -442,12 +442,13 @@ class RealtimeFlight:
 
 
 def _window(ev: dict, t0: float, t1: float) -> tuple[list, str, list]:
-    """The mode changes and gaps of ``ev`` within [t0, t1] (with the mode in force at t0) and the mode at t1."""
+    """The mode changes of ``ev`` within [t0, t1] (with the mode in force at t0), the stream gaps overlapping it (a
+    cut's gap starts at the last setpoint before it) and the mode at t1."""
     modes = ev["modes"]
     before = [m for m in modes if m[0] <= t0]
     inside = ([before[-1]] if before else []) + [m for m in modes if t0 < m[0] <= t1]
     final = inside[-1][1] if inside else ev["final"]["mode"]
-    gaps = [g for g in ev["gaps"] if t0 <= g["t_s"] <= t1]
+    gaps = [g for g in ev["gaps"] if g["t_s"] + g["length_s"] > t0 and g["t_s"] <= t1]  # overlapping the window
     return inside, final, gaps
 
 
@@ -507,6 +508,8 @@ def run_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict
                         goes_on=name != "mavlink_cut")
         # a fault that reached a vehicle already on the deck (or not under the daemon) proves nothing
         start = modes[0] if modes else None
+        if name == "mavlink_cut" and not any(g["length_s"] > HAND_BACK_S for g in gaps):
+            start = None  # a cut that did not stop the stream at the vehicle was not a cut
         if not (start and start[1] == "OFFBOARD" and start[2]):
             row["safe"] = False
             row["checks"]["exercised"] = False
