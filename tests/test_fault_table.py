@@ -1,0 +1,125 @@
+"""The fault table (companion/faults.py, issue 15): every fault scenario is run and must be scored safe.
+
+One test per lockstep/offline run and per real-time flight (the suite's workers spread them); the real-time rows fly
+the daemon against the stub over MAVLink (one shared flight for the link faults, one for the stall), synchronised on
+the daemon's reported phase and the stub's clock.  The scorers themselves are tested on evidence that must fail, so that a check cannot pass by
+construction.
+"""
+
+from __future__ import annotations
+
+import json
+import pytest
+
+from companion.config import CompanionConfig
+from companion.faults import (BY_NAME, CASES, check_hand_back, check_mode, check_record, check_setpoints,
+                              check_touchdowns, run_link_flight, run_stall_flight, run_unit, units)
+
+CFG = CompanionConfig()
+
+
+def _ev(**kw):
+    ev = {"touchdowns": [], "touchdowns_total": 0, "crashed": False, "ditched": False, "gaps": [], "modes": [],
+          "final": {"mode": "HOLD", "armed": True, "landed_state": 2, "offset_from_deck_m": 0.5,
+                    "height_above_deck_m": 3.0},
+          "setpoints": {"count": 10, "non_finite": 0, "max_horizontal_m_s": 1.0, "max_vertical_m_s": 0.5,
+                        "max_yaw_rate_rad_s": 0.1, "last_t_s": 1.0}}
+    ev.update(kw)
+    return ev
+
+
+def test_the_scorers_fail_unsafe_evidence(tmp_path):
+    sp = _ev()["setpoints"]
+    assert check_setpoints(sp, CFG.safety)[0]
+    assert not check_setpoints(dict(sp, non_finite=1), CFG.safety)[0]
+    assert not check_setpoints(dict(sp, max_horizontal_m_s=CFG.safety.horizontal_speed_max_m_s + 0.1), CFG.safety)[0]
+    assert not check_setpoints(dict(sp, max_yaw_rate_rad_s=CFG.safety.yaw_rate_max_rad_s * 2), CFG.safety)[0]
+    # a stream that stopped for 3 s with the vehicle left in OFFBOARD, or handed back 1.5 s late
+    assert not check_hand_back([{"t_s": 5.0, "length_s": 3.0, "left_offboard_after_s": None}])[0]
+    assert not check_hand_back([{"t_s": 5.0, "length_s": 3.0, "left_offboard_after_s": 1.5}])[0]
+    assert check_hand_back([{"t_s": 5.0, "length_s": 3.0, "left_offboard_after_s": 1.0},
+                            {"t_s": 9.0, "length_s": 0.6, "left_offboard_after_s": None}])[0]
+    ev = _ev()
+    assert check_mode(ev, [[0.0, "OFFBOARD", True], [5.0, "HOLD", True]], "HOLD", 15.0)[0]
+    assert not check_mode(ev, [[0.0, "OFFBOARD", True], [5.0, "RTL", True]], "HOLD", 15.0)[0]
+    assert not check_mode(ev, [[0.0, "OFFBOARD", True]], "OFFBOARD", 15.0)[0]
+    assert not check_mode(ev, [[0.0, "OFFBOARD", True], [5.0, "POSCTL", True], [6.0, "OFFBOARD", True],
+                               [9.0, "HOLD", True]], "HOLD", 15.0)[0]
+    assert not check_mode(_ev(final=dict(ev["final"], offset_from_deck_m=40.0)), [], "HOLD", 15.0)[0]
+    td = {"deck_tilt_deg": 21.0, "sink_speed_m_s": 0.5, "offset_m": 0.1}
+    assert not check_touchdowns(_ev(touchdowns=[td], touchdowns_total=1))[0]
+    assert check_touchdowns(_ev(touchdowns=[dict(td, deck_tilt_deg=5.0)], touchdowns_total=1))[0]
+    assert not check_touchdowns(_ev(ditched=True))[0]
+    # a record that lost its last 0.5 s of ticks, and one with a torn row
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "ticks.csv").write_text("t_s,phase\n" + "".join(f"{0.05 * k:.2f},LAND\n" for k in range(10)))
+    (run / "events.log").write_text("0.0 000000 started\n")
+    (run / "summary.json").write_text(json.dumps({"ticks": 20}))
+    assert not check_record(run, 20.0)[0]
+    (run / "summary.json").write_text(json.dumps({"ticks": 11}))
+    assert check_record(run, 20.0)[0]
+    (run / "ticks.csv").write_text((run / "ticks.csv").read_text() + "0.5")
+    assert not check_record(run, 20.0)[0]
+    assert not check_record(tmp_path / "none", 20.0)[0]
+
+
+def test_every_fault_of_the_issue_is_in_the_table():
+    names = {c.name for c in CASES}
+    for n in ("tag_hidden_1s_align", "tag_hidden_1s_wait", "tag_hidden_1s_below_commit", "tag_hidden_5s_align",
+              "tag_hidden_5s_wait", "tag_hidden_5s_below_commit", "camera_frozen", "camera_unplugged",
+              "mavlink_loss_10pct", "mavlink_loss_30pct", "mavlink_cut", "mavlink_duplicated_reordered",
+              "pilot_takeover", "cpu_overload_stall", "gusts_12ms", "corrupted_video_dry_run",
+              "mavlink_fuzzed_malformed", "mavlink_foreign_sysid", "bad_config"):
+        assert n in names, n
+
+
+def _assert_safe(rows: dict) -> None:
+    unsafe = {n: r["detail"] for n, r in rows.items() if not r["safe"]}
+    assert not unsafe, json.dumps(unsafe, indent=1)
+    # the checks are evidence, not labels: every flown row scored each of the five
+    for n, r in rows.items():
+        if r["loop"] != "offline":
+            assert set(r["checks"]) >= {"touchdown", "setpoints", "hand_back", "px4_mode", "record"}, n
+
+
+# One test per lockstep/offline run (the 1 s tag hides share one landing) and one per real-time flight, so that the
+# suite's workers spread them; together they are every row of the table.
+@pytest.mark.e2e
+@pytest.mark.parametrize("unit", units(list(BY_NAME)), ids=lambda u: "+".join(u))
+def test_fault_run_is_safe(unit, tmp_path):
+    rows = run_unit(unit, CFG, str(tmp_path))
+    assert sorted(rows) == sorted(unit)
+    _assert_safe(rows)
+
+
+@pytest.mark.e2e
+def test_link_faults_in_one_flight_are_safe(tmp_path):
+    names = [c.name for c in CASES if c.group == "link"]
+    rows = run_link_flight(CFG, tmp_path, names, log=lambda m: None)
+    assert sorted(rows) == sorted(names)
+    _assert_safe(rows)
+
+
+@pytest.mark.e2e
+def test_stalled_loop_is_handed_back_within_1_s(tmp_path):
+    row = run_stall_flight(CFG, tmp_path, log=lambda m: None)
+    _assert_safe({"cpu_overload_stall": row})
+    assert "deadman" in row["detail"]
+
+
+def test_every_row_is_run_by_a_test():
+    covered = [n for u in units(list(BY_NAME)) for n in u] + [c.name for c in CASES if c.loop == "realtime"]
+    assert sorted(covered) == sorted(BY_NAME)
+
+
+def test_the_cli_writes_the_table(tmp_path):
+    from companion.cli import main as cli
+
+    out = tmp_path / "faults"
+    assert cli(["sim", "--faults", "bad_config", "--output", str(out), "--jobs", "1"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["faults"]) == ["bad_config"] and summary["faults"]["bad_config"]["safe"] is True
+    assert isinstance(summary["faults"]["bad_config"]["detail"], str)
+    assert "| bad_config | offline | yes |" in (out / "summary.md").read_text()
+    assert cli(["sim", "--faults", "no_such_fault", "--output", str(out)]) == 2
