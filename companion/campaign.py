@@ -13,7 +13,9 @@ Figures (:func:`group_stats`; DESIGN.md §7, issue 15): over the ``runs`` of a g
 50 s after the forecast became ready), ``first_attempt`` (landed on the first attempt); ``failures`` (a count: a
 touchdown at ≥ 20° deck tilt, a crash or a ditching); median and 95th percentile (numpy's linear interpolation) of
 the time from forecast-ready to touchdown ``ready_s``, of the sink speed relative to the deck ``sink_m_s`` and of
-the offset from the pad centre ``offset_m`` over the landed runs; the median LAND phase duration ``land_phase_s``.
+the offset from the pad centre ``offset_m`` over the landed runs; the median LAND phase duration ``land_phase_s``;
+``tag_lost``, the share of runs that entered REACQUIRE (the tag out of view too long in ALIGN, WAIT, LAND or ABORT).
+``realtime_factor``: simulated seconds per CPU second of a worker (``realtime_factor_wall``: per wall-clock second).
 Every share carries its 95 % Wilson score interval (``wilson_95``: ``scipy.stats.binomtest(k, n).proportion_ci(
 method="wilson")``), so that 20 runs and 200 runs are read correctly.
 
@@ -45,8 +47,8 @@ CONFIDENCE = 0.95
 PLOTS = ("tilt_histogram.png", "sink_offset.png", "ready_to_touchdown_cdf.png")
 
 RUN_COLUMNS = ("scenario", "seed", "controller", "wind_m_s", "landed", "final_phase", "attempts", "tilt_deg",
-               "sink_m_s", "offset_m", "ready_s", "land_phase_s", "crashed", "ditched", "failure", "sim_time_s",
-               "wall_s", "error")
+               "sink_m_s", "offset_m", "ready_s", "land_phase_s", "reacquire_s", "crashed", "ditched", "failure",
+               "sim_time_s", "wall_s", "cpu_s", "error")
 
 
 @dataclass(frozen=True)
@@ -88,7 +90,7 @@ def run_one(spec: RunSpec) -> dict:
     row: dict[str, Any] = {k: None for k in RUN_COLUMNS}
     row.update(scenario=scenario_label(spec.scenario), seed=spec.seed, controller=spec.controller,
                wind_m_s=spec.wind_m_s)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         source = None
         if spec.camera == "pose-noise":
@@ -99,9 +101,10 @@ def run_one(spec: RunSpec) -> dict:
                               camera=spec.camera == "render", deck_source=source)
     except Exception as exc:  # one broken run must not lose the campaign; it is counted as not landed
         row.update(landed=False, failure=False, error=f"{type(exc).__name__}: {exc}",
-                   wall_s=round(time.perf_counter() - t0, 3))
+                   wall_s=round(time.perf_counter() - t0, 3), cpu_s=round(time.process_time() - c0, 3))
         return row
     row["wall_s"] = round(time.perf_counter() - t0, 3)
+    row["cpu_s"] = round(time.process_time() - c0, 3)       # this worker process's CPU time (all its threads)
     return dict(row, **row_from_report(report))
 
 
@@ -115,7 +118,8 @@ def row_from_report(report: dict) -> dict:
         "landed": bool(report.get("landed")), "final_phase": report.get("final_phase"),
         "attempts": report.get("attempts"), "tilt_deg": tilt, "sink_m_s": td.get("sink_m_s"),
         "offset_m": td.get("offset_m"), "ready_s": td.get("time_since_ready_s"),
-        "land_phase_s": (report.get("phases") or {}).get("LAND"), "crashed": crashed, "ditched": ditched,
+        "land_phase_s": (report.get("phases") or {}).get("LAND"),
+        "reacquire_s": (report.get("phases") or {}).get("REACQUIRE", 0.0), "crashed": crashed, "ditched": ditched,
         "failure": bool(crashed or ditched or (tilt is not None and tilt >= FAILURE_TILT_DEG)),
         "sim_time_s": report.get("sim_time_s"),
     }
@@ -153,6 +157,7 @@ def group_stats(rows: Sequence[dict]) -> dict:
         "under_deg": {str(d): sum(1 for r in landed if r["tilt_deg"] < d) for d in TILT_LIMITS_DEG},
         "landed_within_50s": sum(1 for r in landed if r.get("ready_s") is not None and r["ready_s"] <= WITHIN_S),
         "first_attempt": sum(1 for r in landed if r.get("attempts") == 1),
+        "tag_lost": sum(1 for r in rows if (r.get("reacquire_s") or 0.0) > 0.0),
     }
 
     def share(k: int) -> float | None:
@@ -170,6 +175,7 @@ def group_stats(rows: Sequence[dict]) -> dict:
         "sink_m_s": _med_p95([r.get("sink_m_s") for r in landed]),
         "offset_m": _med_p95([r.get("offset_m") for r in landed]),
         "land_phase_s": {"median": land["median"]},
+        "tag_lost": share(counts["tag_lost"]),
         "errors": sum(1 for r in rows if r.get("error")),
         "counts": counts,
         "wilson_95": {
@@ -182,11 +188,13 @@ def group_stats(rows: Sequence[dict]) -> dict:
     }
 
 
-def realtime_factor(rows: Sequence[dict]) -> float | None:
-    """Simulated seconds per wall-clock second of one worker (per core), over all runs."""
-    sim = sum(r["sim_time_s"] for r in rows if r.get("sim_time_s"))
-    wall = sum(r["wall_s"] for r in rows if r.get("wall_s"))
-    return round(sim / wall, 2) if wall > 0 else None
+def realtime_factor(rows: Sequence[dict], clock: str = "cpu_s") -> float | None:
+    """Simulated seconds per second of one worker (per core), over all runs: per second of the worker's CPU time
+    (``cpu_s``, what one core delivers whatever else the machine runs) or of wall-clock time (``wall_s``, which
+    also counts the time other processes had the core)."""
+    sim = sum(r["sim_time_s"] for r in rows if r.get("sim_time_s") and r.get(clock))
+    spent = sum(r[clock] for r in rows if r.get("sim_time_s") and r.get(clock))
+    return round(sim / spent, 2) if spent > 0 else None
 
 
 def summarise(rows: Sequence[dict], meta: dict | None = None) -> dict:
@@ -197,6 +205,7 @@ def summarise(rows: Sequence[dict], meta: dict | None = None) -> dict:
     for c in ctrls:
         out[c] = group_stats([r for r in rows if r["controller"] == c])
     out["realtime_factor"] = realtime_factor(rows)
+    out["realtime_factor_wall"] = realtime_factor(rows, "wall_s")
     winds = list(dict.fromkeys(r.get("wind_m_s") for r in rows))
     if len(winds) > 1:
         out["wind_sweep"] = {_wind_key(w): {c: group_stats([r for r in rows if r["controller"] == c
@@ -315,8 +324,9 @@ def summary_markdown(summary: dict) -> str:
                                       if meta.get("winds", [None]) == [None] else
                                       f"{', '.join(_wind_key(w) for w in meta['winds'])} m/s (the scenario's: "
                                       f"{meta.get('scenario_wind_m_s')} m/s)")),
-                  f"- real-time factor per core: {summary.get('realtime_factor')}; wall time "
-                  f"{meta.get('wall_s')} s", ""]
+                  f"- real-time factor per core: {summary.get('realtime_factor')} (simulated s per CPU s of a "
+                  f"worker; per wall-clock s on this machine's load: {summary.get('realtime_factor_wall')}); wall "
+                  f"time {meta.get('wall_s')} s", ""]
     lines += ["Shares are fractions of all runs; [a, b] is the 95 % Wilson score interval. A failure is a "
               f"touchdown at ≥ {FAILURE_TILT_DEG:g}° deck tilt, a crash or a ditching.", ""]
     lines += ["| figure | " + " | ".join(ctrls) + " |", "|---|" + "---|" * len(ctrls)]
@@ -337,6 +347,7 @@ def summary_markdown(summary: dict) -> str:
     row("sink m/s (median / p95)", lambda s: f"{_fmt(s['sink_m_s']['median'])} / {_fmt(s['sink_m_s']['p95'])}")
     row("offset m (median / p95)", lambda s: f"{_fmt(s['offset_m']['median'])} / {_fmt(s['offset_m']['p95'])}")
     row("LAND phase s (median)", lambda s: _fmt(s["land_phase_s"]["median"], ".1f"))
+    row("tag lost (REACQUIRE entered)", lambda s: _pct(s["tag_lost"]))
     row("runs that raised", lambda s: str(s["errors"]))
     sweep = summary.get("wind_sweep")
     if sweep:

@@ -40,13 +40,14 @@ def test_wilson_interval_of_no_runs_is_none():
 
 
 def _row(controller="mpc_ne", landed=True, tilt=3.0, sink=0.5, offset=0.1, ready=10.0, land=5.0, attempts=1,
-         crashed=False, ditched=False, seed=1):
+         crashed=False, ditched=False, seed=1, reacquire=0.0):
     failure = crashed or ditched or (tilt is not None and tilt >= 20.0)
     return {"scenario": "x", "seed": seed, "controller": controller, "wind_m_s": None, "landed": landed,
             "final_phase": "DONE" if landed else "FAILED", "attempts": attempts, "tilt_deg": tilt if landed else None,
             "sink_m_s": sink if landed else None, "offset_m": offset if landed else None,
             "ready_s": ready if landed else None, "land_phase_s": land, "crashed": crashed, "ditched": ditched,
-            "failure": failure, "sim_time_s": 40.0, "wall_s": 10.0, "error": None}
+            "failure": failure, "sim_time_s": 40.0, "wall_s": 10.0, "cpu_s": 5.0, "reacquire_s": reacquire,
+            "error": None}
 
 
 def test_group_stats_on_given_rows():
@@ -82,7 +83,9 @@ def test_summarise_splits_controllers_and_winds():
     assert set(s["wind_sweep"]) == {"0", "9"}
     assert s["wind_sweep"]["9"]["standard"]["landed"] == 0.0
     assert s["wind_sweep"]["0"]["mpc_ne"]["under_deg"]["10"] == 1.0
-    assert s["realtime_factor"] == pytest.approx(4.0)
+    assert s["realtime_factor"] == pytest.approx(8.0) and s["realtime_factor_wall"] == pytest.approx(4.0)
+    assert s["mpc_ne"]["tag_lost"] == 0.0
+    assert campaign.summarise([_row(reacquire=3.5), _row(seed=2)])["mpc_ne"]["tag_lost"] == pytest.approx(0.5)
     line = campaign.progress_line(rows, 8)
     assert line.startswith("campaign 4/8") and "mpc_ne: landed 2/2, <10° 1/2" in line and "standard: landed 1/2" in line
 
