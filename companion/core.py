@@ -8,11 +8,15 @@ One tick:
 
 1. feed every new deck pose (capture time ``t_s``, world NED) to the forecaster as a
    :class:`~companion.messages.DeckObservation` (roll b4, pitch b5, heave = pad NED z);
-2. forecast the deck tilt from ``t_s`` over the horizon (paper eq. 12) when the forecaster has data;
-3. run the mission state machine (:mod:`companion.mission`);
+2. forecast the deck tilt from ``t_s`` over the horizon (paper eq. 12) when the forecaster has data; its
+   measured landing mode (:mod:`companion.pipeline.forecast_quality`) passes a hysteresis
+   (:class:`~companion.pipeline.forecast_quality.LandingModeLatch`, ``forecast.landing_mode_dwell_s``);
+3. run the mission state machine (:mod:`companion.mission`) with readiness, landing mode and window;
 4. if the mission asks for MPC: build the 12-state [x, vx, ax, y, vy, ay, z, vz, az, ψ, ψ̇, ψ̈] (paper eq. 13),
-   the reference (pad position, heading, deck height for z̃) and — only in LAND with a ready forecast — the
-   deck tilt over the horizon for J2 (paper eq. 17-18); solve MPC-NE; its first-step velocity and heading rate
+   the reference (pad position, heading, deck height for z̃) and — only in LAND — the deck tilt over the
+   horizon for J2 (paper eq. 17-18): with a ready forecast in ``forecast`` mode (J2 over the forecast's
+   trusted horizon), with J2's tilt weight off for the ``window`` and ``tilt_agnostic`` descents, none for
+   ``hold`` (MPC-NE holds above its waiting region); solve MPC-NE; its first-step velocity and heading rate
    are the setpoint;
 5. safety filter: NaN guard, speed and yaw-rate limits, the box around the deck (:mod:`companion.safety`).
 
@@ -22,6 +26,7 @@ event is recorded.  The returned :class:`CoreOutputs` carries one flight-record 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -30,6 +35,7 @@ import numpy as np
 
 from companion.messages import DeckForecast, DeckObservation, DeckPose, FlightControllerStatus, Setpoint, VehicleState
 from companion.mission import PHASE_CODES, Mission, MissionInputs, Phase, camera_view
+from companion.pipeline.forecast_quality import LandingModeLatch
 from companion.pipeline.mpc.types import DeckTilt, MpcReference
 from companion.safety import box_filter, limit_setpoint
 from companion.vehicle_port import Action
@@ -47,7 +53,8 @@ RECORD_COLUMNS: tuple[str, ...] = (
     "deck_t_s", "deck_age_s", "deck_x_m", "deck_y_m", "deck_z_m", "deck_roll_rad", "deck_pitch_rad", "deck_tilt_rad",
     "deck_obs_new", "height_above_deck_m",
     "forecast_ready", "forecast_model", "forecast_tilt_now_rad", "forecast_tilt_min_rad", "forecast_tilt_1s_rad",
-    "ref_x_m", "ref_y_m", "ref_z_m", "deck_z_ref_m", "landing_j2",
+    "forecast_mode", "forecast_trusted_horizon_s", "forecast_window_now",
+    "ref_x_m", "ref_y_m", "ref_z_m", "deck_z_ref_m", "landing_j2", "landing_how",
     "mpc_status", "mpc_j1", "mpc_j2", "mpc_iterations", "mpc_solve_ms", "mpc_fallback",
     "sp_sent", "sp_vx_m_s", "sp_vy_m_s", "sp_vz_m_s", "sp_yaw_rate_rad_s", "safety_flags",
     "actions", "tick_late_ms", "tick_overruns",
@@ -156,6 +163,8 @@ class Core:
         self.forecast_ready_since_s: float | None = None
         self.forecast_first_ready_s: float | None = None
         self._ready_prev = False
+        self.landing_mode_latch = LandingModeLatch(cfg.forecast.landing_mode_dwell_s)
+        self._mode_prev = ""
 
     @classmethod
     def from_config(cls, cfg, autostart: bool = False, clock_for_solve=None, forecaster: Forecaster | None = None) -> "Core":
@@ -220,6 +229,14 @@ class Core:
         elif not ready and self._ready_prev:
             events.append("forecast no longer ready")
         self._ready_prev = ready
+        # the measured landing mode, through the hysteresis; a stale forecast counts as none
+        usable = forecast is not None and t_s - forecast.t0_s <= FORECAST_MAX_AGE_S
+        measured = usable and bool(getattr(forecast, "quality_measured", False)) and bool(forecast.landing_mode)
+        mode, why = self.landing_mode_latch.update(t_s, forecast.landing_mode if measured else "",
+                                                   forecast.landing_mode_reason if measured else "")
+        if mode != self._mode_prev:
+            events.append(f"landing mode {mode}: {why}" if mode else "landing mode not measured")
+            self._mode_prev = mode
 
         vehicle = inputs.vehicle
         if vehicle is not None and t_s - vehicle.t_s > VEHICLE_MAX_AGE_S:
@@ -238,7 +255,8 @@ class Core:
             deck_z = float(forecast.heave_m[0])
         decision = self.mission.update(
             MissionInputs(vehicle, inputs.fc, pad_pose, fresh, ready, inputs.command, inputs.deadman_tripped,
-                          inputs.audit_ok, deck_z), t_s)
+                          inputs.audit_ok, deck_z, mode, why, bool(measured and forecast.window_now),
+                          float(forecast.trusted_horizon_s) if measured else 0.0), t_s)
         events.extend(decision.events)
 
         sp: Setpoint | None = None
@@ -246,7 +264,7 @@ class Core:
                                    "mpc_solve_ms": "", "mpc_fallback": ""}
         flags: tuple[str, ...] = ()
         if decision.mode == "mpc" and vehicle is not None:
-            sp, mpc_row, ev = self._solve(vehicle, decision, forecast if ready else None, t_s)
+            sp, mpc_row, ev = self._solve(vehicle, decision, forecast if usable else None, ready, t_s)
             events.extend(ev)
         elif decision.mode == "velocity":
             sp = Setpoint(t_s, decision.velocity_ned_m_s, decision.yaw_rate_rad_s)
@@ -265,7 +283,29 @@ class Core:
         return CoreOutputs(sp, tuple(Action(a) for a in decision.actions), decision.phase.value, tuple(events), record,
                            forecast)
 
-    def _solve(self, vehicle: VehicleState, decision, forecast: DeckForecast | None, t_s: float):
+    def _deck_for(self, decision, forecast: DeckForecast | None, ready: bool, t_s: float) -> DeckTilt | None:
+        """The deck tilt MPC-NE gets this tick (None: no J2; while landing, MPC-NE then holds above its waiting
+        region): ``forecast`` / "" — the ready forecast, J2 over its trusted horizon when it measures one;
+        ``window`` / ``tilt_agnostic`` — J2's tilt weight off (trusted horizon 0; the forecast's heave kept for
+        the z plan when there is one); ``hold`` — none."""
+        if not decision.landing:
+            return None
+        how = decision.landing_mode
+        if how in ("", "forecast"):
+            if forecast is None or not ready:
+                return None
+            trusted = float(forecast.trusted_horizon_s) if forecast.landing_mode else None
+            return DeckTilt.from_forecast(forecast, t_s, trusted_horizon_s=trusted)
+        if how in ("window", "tilt_agnostic"):
+            if forecast is not None:
+                deck = DeckTilt.from_forecast(forecast, t_s, trusted_horizon_s=0.0)
+                if np.all(np.isfinite(deck.roll_rad)) and np.all(np.isfinite(deck.pitch_rad)):
+                    return dataclasses.replace(deck, ready=True)
+            zeros = np.zeros(101)
+            return DeckTilt(0.01, zeros, zeros, True, None, 0.0)
+        return None
+
+    def _solve(self, vehicle: VehicleState, decision, forecast: DeckForecast | None, ready: bool, t_s: float):
         events: list[str] = []
         state = vehicle_state_vector(vehicle)
         row: dict[str, Any] = {"mpc_status": "", "mpc_j1": "", "mpc_j2": "", "mpc_iterations": "", "mpc_solve_ms": "",
@@ -274,9 +314,7 @@ class Core:
         heading_ref = state[9] + math.remainder(decision.heading_rad - state[9], 2.0 * math.pi)
         reference = MpcReference(np.asarray(decision.reference_ned_m, dtype=float), float(heading_ref),
                                  float(decision.deck_z_ned_m))
-        deck = None
-        if decision.landing and forecast is not None:
-            deck = DeckTilt.from_forecast(forecast, t_s)
+        deck = self._deck_for(decision, forecast, ready, t_s)
         t0 = self._solve_clock() if self._solve_clock else None
         try:
             landing = bool(decision.landing and deck is not None)
@@ -328,12 +366,14 @@ class Core:
             k1 = min(len(tilt) - 1, int(round((1.0 + lag) / forecast.step_s))) if forecast.step_s > 0 else len(tilt) - 1
             row.update(forecast_model=forecast.model or getattr(self.forecaster, "model_name", ""),
                        forecast_tilt_now_rad=_num(tilt[k0]), forecast_tilt_min_rad=_num(float(np.min(tilt[k0:]))),
-                       forecast_tilt_1s_rad=_num(tilt[k1]))
+                       forecast_tilt_1s_rad=_num(tilt[k1]), forecast_mode=self.landing_mode_latch.mode,
+                       forecast_trusted_horizon_s=_num(forecast.trusted_horizon_s),
+                       forecast_window_now=int(forecast.window_now))
         if decision.reference_ned_m is not None:
             row.update(ref_x_m=_num(decision.reference_ned_m[0]), ref_y_m=_num(decision.reference_ned_m[1]),
                        ref_z_m=_num(decision.reference_ned_m[2]),
                        deck_z_ref_m=_num(decision.deck_z_ned_m) if decision.deck_z_ned_m is not None else "",
-                       landing_j2=int(decision.landing))
+                       landing_j2=int(decision.landing), landing_how=decision.landing_mode)
         row.update(mpc_row)
         row["sp_sent"] = int(sp is not None)
         if sp is not None:

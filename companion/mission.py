@@ -41,6 +41,7 @@ the deck height handed to MPC-NE (``deck_z_ned_m``, for z̃) is that gear-contac
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -114,6 +115,10 @@ class Reason(str, Enum):
     ALIGNED = "aligned"
     ALIGN_TIMEOUT = "align_timeout"
     FORECAST_READY = "forecast_ready"
+    LANDING_WINDOW = "landing_window"
+    LANDING_TILT_AGNOSTIC = "landing_tilt_agnostic"
+    LANDING_MODE_ABORT = "landing_mode_abort"
+    LANDING_MODE_HANDBACK = "landing_mode_handback"
     FORECAST_TIMEOUT = "forecast_timeout"
     TOUCHED_DOWN = "touched_down"
     FORECAST_LOST = "forecast_lost"
@@ -180,10 +185,19 @@ TRANSITIONS: dict[Reason, Transition] = {
     Reason.ALIGNED: _row({Phase.ALIGN}, Phase.WAIT, "hovering {height_m:g} m above the pad"),
     Reason.ALIGN_TIMEOUT: _row({Phase.ALIGN}, Phase.HANDBACK, "could not align above the pad in time"),
     Reason.FORECAST_READY: _row({Phase.WAIT}, Phase.LAND, "forecast ready; attempt {attempt}: J2 on"),
-    Reason.FORECAST_TIMEOUT: _row({Phase.WAIT}, Phase.HANDBACK, "forecast not ready in time"),
+    Reason.LANDING_WINDOW: _row({Phase.WAIT}, Phase.LAND, "landing mode window ({why}); attempt {attempt}: holding at "
+                                                          "the wait height until a predicted window opens"),
+    Reason.LANDING_TILT_AGNOSTIC: _row({Phase.WAIT}, Phase.LAND, "landing mode tilt_agnostic ({why}); attempt {attempt}: "
+                                                                 "J2 off, deck tilt at most {tilt_deg:.1f} deg over the "
+                                                                 "last {window_s:g} s"),
+    Reason.LANDING_MODE_ABORT: _row({Phase.WAIT, Phase.LAND}, Phase.ABORT,
+                                    "landing mode abort: no landing on this sea ({why}); climbing to the safe height"),
+    Reason.LANDING_MODE_HANDBACK: _row({Phase.ABORT}, Phase.HANDBACK, "at safe height; handing back: landing mode "
+                                                                      "abort ({why})"),
+    Reason.FORECAST_TIMEOUT: _row({Phase.WAIT}, Phase.HANDBACK, "forecast not ready in time ({why})"),
     Reason.TOUCHED_DOWN: _row({Phase.LAND}, Phase.TOUCHDOWN, "touchdown ({how}): height {height_m:.3f} m, "
                                                              "sink {sink_m_s:.2f} m/s, offset {offset_m:.2f} m"),
-    Reason.FORECAST_LOST: _row({Phase.LAND}, Phase.ABORT, "forecast lost confidence"),
+    Reason.FORECAST_LOST: _row({Phase.LAND}, Phase.ABORT, "forecast lost confidence ({why})"),
     Reason.NO_WINDOW: _row({Phase.LAND}, Phase.ABORT, "no landing window within {timeout_s:g} s"),
     Reason.RETRY: _row({Phase.ABORT}, Phase.ALIGN, "at safe height; retry, attempt {attempt}"),
     Reason.OUT_OF_ATTEMPTS: _row({Phase.ABORT}, Phase.HANDBACK, "no landing after {attempt} attempt(s)"),
@@ -267,6 +281,12 @@ class MissionInputs:
     ``pad``: the newest deck pose, ``pad_fresh``: whether it is at most deck_pose_max_age_s old.  ``command``:
     an operator command this tick (``start`` or ``abort``) or None.  ``deadman_tripped``: our deadman acted.
     ``audit_ok``: the preflight parameter audit passed (or policy ``warn``).
+
+    The forecast's measured quality (:mod:`companion.pipeline.forecast_quality`, with the core's hysteresis):
+    ``landing_mode`` — ``forecast`` / ``window`` / ``tilt_agnostic`` / ``abort``, or "" when the forecaster does
+    not measure it (then ``forecast_ready`` alone decides, as before) — with ``landing_mode_reason``;
+    ``window_now``: the forecast predicts a landing window at the touchdown time (tilt bound below the window
+    threshold); ``trusted_horizon_s``: how far ahead its measured nRMSE is acceptable.
     """
 
     vehicle: VehicleState | None
@@ -278,6 +298,10 @@ class MissionInputs:
     deadman_tripped: bool = False
     audit_ok: bool = True
     deck_z_ned_m: float | None = None
+    landing_mode: str = ""
+    landing_mode_reason: str = ""
+    window_now: bool = False
+    trusted_horizon_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -286,6 +310,11 @@ class MissionDecision:
 
     ``mode``: ``mpc`` (solve MPC-NE toward ``reference_ned_m``/``heading_rad`` with J2 iff ``landing``),
     ``velocity`` (send ``velocity_ned_m_s``/``yaw_rate_rad_s`` directly), or ``none`` (send nothing).
+
+    ``landing_mode`` (with ``landing``) tells the core how to land this tick: "" or ``forecast`` — J2 with the
+    ready forecast (over its trusted horizon); ``hold`` — landing requested, no J2: MPC-NE holds above its
+    waiting region (window mode waiting for a predicted window); ``window`` — the committed descent through a
+    predicted window and ``tilt_agnostic`` — a plain descent, both with J2 off (its tilt weight zero).
     """
 
     phase: Phase
@@ -300,6 +329,7 @@ class MissionDecision:
     events: tuple[str, ...] = ()
     height_above_deck_m: float = float("nan")
     attempt: int = 0
+    landing_mode: str = ""
 
 
 @dataclass
@@ -381,6 +411,8 @@ class _PhaseLatch:
     lapse_hold_height_m: float | None = None    # LAND: height held while the forecast lapses
     xy_gate_open: bool = True                   # LAND: x/y error small enough for J2
     committed_j2: bool | None = None            # LAND: J2 when the descent was committed (None: not committed)
+    committed_how: str | None = None            # LAND: how it was landing when the descent was committed
+    window_committed: bool = False              # LAND (window mode): descending through a predicted window
     reacquire_z_m: float | None = None          # REACQUIRE: height where the climb started
     recentre_height_m: float | None = None      # LAND: height held while the x/y gate is closed
     search_centre_xy_m: tuple[float, float] | None = None  # SEARCH: centre of the pattern
@@ -412,6 +444,8 @@ class Mission:
     _view_shift_t_s: float | None = None
     _tilt_lp_rad: float | None = None                # low-passed vehicle tilt (view_shift_tau_s)
     _saturated_since_s: float | None = None          # tilt at least wind_hold_tilt_max_deg since
+    _deck_tilts: deque = field(default_factory=deque)  # (t_s, deck tilt rad) of fresh poses, tilt_agnostic_window_s
+    _mode_abort_why: str | None = None               # the landing mode "abort" ended the landing (its reason)
     _latch: _PhaseLatch = field(default_factory=_PhaseLatch)
 
     # ------------------------------------------------------------------ the tick
@@ -421,6 +455,7 @@ class Mission:
             self.phase_since_s = t_s
         if inp.pad is not None and inp.pad_fresh:
             self._track_pad(inp.pad)
+            self._track_deck_tilt(inp.pad)
             self._last_pad = inp.pad
         if inp.vehicle is not None:
             self._track_view(inp.vehicle, t_s)
@@ -678,21 +713,94 @@ class Mission:
         return self._mpc(c, ref, landing=False)
 
     def _wait(self, c: _Tick) -> MissionDecision | Reason | Go:
-        """Keep hovering over the pad while the forecaster collects deck motion; LAND once it is ready and x/y is
-        within the landing tolerances."""
-        ref = self._over_pad(c, self.cfg.align_height_m, view=True)
-        xy_ok = self._settled(c.v, ref, self.cfg.landing_xy_tolerance_m, self.cfg.landing_speed_tolerance_m_s)
-        if c.inp.forecast_ready and xy_ok:
+        """Keep hovering over the pad while the forecaster collects deck motion; LAND once x/y is within the
+        landing tolerances and the forecast's landing mode allows it (docs/landing-modes.md):
+
+        - no measured mode (""), or ``forecast``: once the forecast is ready (J2 on, as in the paper);
+        - ``forecast`` not (yet) ready, or ``window``: at once — LAND then holds at the wait height until the
+          forecast predicts a window (or J2 gets a ready forecast);
+        - ``tilt_agnostic``: once the deck's measured tilt stayed within the envelope
+          (tilt_agnostic_max_deck_tilt_deg over tilt_agnostic_window_s);
+        - ``abort``: after landing_mode_abort_after_s in WAIT still ``abort`` → ABORT (climb, hand back) with
+          the mode's reason.
+        """
+        cfg, inp = self.cfg, c.inp
+        ref = self._over_pad(c, cfg.align_height_m, view=True)
+        xy_ok = self._settled(c.v, ref, cfg.landing_xy_tolerance_m, cfg.landing_speed_tolerance_m_s)
+        mode, why = inp.landing_mode, inp.landing_mode_reason
+        if inp.forecast_ready and xy_ok and mode in ("", "forecast"):
             return go(Reason.FORECAST_READY, attempt=self.attempt)
-        if self._in_phase_s(c) > self.cfg.forecast_timeout_s:
-            return Reason.FORECAST_TIMEOUT
+        if xy_ok and mode in ("forecast", "window"):
+            return go(Reason.LANDING_WINDOW, attempt=self.attempt, why=why)
+        if mode == "tilt_agnostic" and xy_ok:
+            tilt = self._recent_deck_tilt_max_rad(c.t_s)
+            if tilt is not None and tilt <= math.radians(cfg.tilt_agnostic_max_deck_tilt_deg):
+                return go(Reason.LANDING_TILT_AGNOSTIC, attempt=self.attempt, why=why, tilt_deg=math.degrees(tilt),
+                          window_s=cfg.tilt_agnostic_window_s)
+        if mode == "abort" and self._in_phase_s(c) >= cfg.landing_mode_abort_after_s:
+            self._mode_abort_why = why
+            return go(Reason.LANDING_MODE_ABORT, why=why)
+        if self._in_phase_s(c) > cfg.forecast_timeout_s:
+            return go(Reason.FORECAST_TIMEOUT, why=self._mode_text(c))
         return self._mpc(c, ref, landing=False)
+
+    def _mode_text(self, c: _Tick) -> str:
+        """The landing mode and its reason for an event text (tilt_agnostic: with the measured deck tilt)."""
+        inp = c.inp
+        if not inp.landing_mode:
+            return "landing mode not measured"
+        text = f"landing mode {inp.landing_mode}: {inp.landing_mode_reason}"
+        if inp.landing_mode == "tilt_agnostic":
+            tilt = self._recent_deck_tilt_max_rad(c.t_s)
+            text += (f"; deck tilt up to {math.degrees(tilt):.1f} deg > "
+                     f"{self.cfg.tilt_agnostic_max_deck_tilt_deg:g} deg" if tilt is not None else
+                     f"; less than {self.cfg.tilt_agnostic_window_s:g} s of deck tilt measured")
+        return text
+
+    def _land_how(self, c: _Tick) -> str | Go | None:
+        """How LAND may land this tick, from the forecast's landing mode (docs/landing-modes.md):
+
+        - ``forecast``: J2 with the ready forecast (also with no measured mode, "", as before);
+        - ``window``: the committed descent through a predicted window (J2 off): committed when the forecast
+          predicts one (``window_now``) with the x/y gate open at most window_commit_max_height_m above the deck,
+          kept until the gate closes;
+        - ``hold``: window mode (or ``forecast`` not ready) waiting for a predicted window at the wait height;
+        - ``tilt_agnostic``: a plain descent (J2 off) while the deck's measured tilt is within the envelope;
+        - a :class:`Go` (LANDING_MODE_ABORT) for ``abort``;
+        - None: nothing to land with (no forecast, or tilt_agnostic outside its envelope): hold, and abort after
+          forecast_loss_grace_s (FORECAST_LOST).
+        """
+        cfg, inp, latch = self.cfg, c.inp, self._latch
+        mode = inp.landing_mode
+        if not latch.xy_gate_open:
+            latch.window_committed = False
+        if mode == "abort" and not latch.window_committed:
+            self._mode_abort_why = inp.landing_mode_reason
+            return go(Reason.LANDING_MODE_ABORT, why=inp.landing_mode_reason)
+        if latch.window_committed:
+            return "window"
+        if mode in ("forecast", "window"):
+            if inp.window_now and latch.xy_gate_open and math.isfinite(c.height) and \
+                    c.height <= cfg.window_commit_max_height_m:
+                latch.window_committed = True
+                c.events.append(f"predicted landing window at the touchdown time (forecast trusted to "
+                                f"{inp.trusted_horizon_s:g} s): committing to the descent (J2 off)")
+                return "window"
+            if mode == "forecast" and inp.forecast_ready:
+                return "forecast"
+            return "hold"
+        if mode == "tilt_agnostic":
+            tilt = self._recent_deck_tilt_max_rad(c.t_s)
+            if tilt is not None and tilt <= math.radians(cfg.tilt_agnostic_max_deck_tilt_deg):
+                return "tilt_agnostic"
+            return None
+        return "forecast" if inp.forecast_ready else None
 
     def _land(self, c: _Tick) -> MissionDecision | Reason | Go:
         """J2 on: MPC-NE holds in the waiting region and descends through a low-tilt window (paper "Landing
         approach").  Committed below landing_committed_height_m; aborts on a forecast lapse longer than
         forecast_loss_grace_s or no window within landing_window_timeout_s."""
-        cfg, latch, ready = self.cfg, self._latch, c.inp.forecast_ready
+        cfg, latch = self.cfg, self._latch
         td = self._touchdown(c)
         if td is not None:
             self.touchdown = td
@@ -707,6 +815,10 @@ class Mission:
         f = min(1.0, max(0.0, (c.height - lo) / (hi - lo))) if math.isfinite(c.height) and hi > lo else 1.0
         view_xy = (pad_xy[0] + f * (view_xy[0] - pad_xy[0]), pad_xy[1] + f * (view_xy[1] - pad_xy[1]))
         aim = (view_xy[0], view_xy[1], c.deck_z + cfg.landing_aim_below_deck_m)
+        how = self._land_how(c)
+        if isinstance(how, Go):
+            return how
+        ready = how is not None
         if math.isfinite(c.height) and c.height < cfg.landing_committed_height_m:
             # Committed: this close the descent is finished whatever the forecast or the camera says now.  A descent
             # committed with J2 keeps J2 to the deck: the tag leaves the view near the deck and the forecast may lapse
@@ -714,6 +826,10 @@ class Mission:
             # feeding the forecaster's extrapolation.
             if latch.committed_j2 is None:
                 latch.committed_j2 = bool(ready and latch.xy_gate_open)
+                latch.committed_how = how if latch.committed_j2 else None
+            use = latch.committed_how or how
+            if use in ("window", "tilt_agnostic", "forecast"):
+                return self._mpc(c, aim, landing=True, landing_mode=use)
             return self._mpc(c, aim, landing=latch.committed_j2 or ready)
         above = c.height > cfg.landing_committed_height_m
         if not ready:
@@ -721,7 +837,7 @@ class Mission:
                 latch.not_ready_since_s = c.t_s
                 latch.lapse_hold_height_m = None
             if c.t_s - latch.not_ready_since_s > cfg.forecast_loss_grace_s and above:
-                return Reason.FORECAST_LOST
+                return go(Reason.FORECAST_LOST, why=self._mode_text(c))
         else:
             latch.not_ready_since_s = None
         if self._in_phase_s(c) > cfg.landing_window_timeout_s and above:
@@ -746,7 +862,7 @@ class Mission:
         if ready:
             if not latch.xy_gate_open:
                 return self._mpc(c, self._over_pad(c, latch.recentre_height_m, view=True), landing=False)
-            return self._mpc(c, aim, landing=True)
+            return self._mpc(c, aim, landing=True, landing_mode=how)
         # No forecast, no J2: the deck reference would descend blind.  Hold the height where the lapse began (at
         # least lapse_hold_height_m, above the MPC's waiting region) until it is ready again.
         if latch.lapse_hold_height_m is None:
@@ -765,6 +881,8 @@ class Mission:
     def _abort(self, c: _Tick) -> MissionDecision | Go:
         """Climb to abort_height_m above the pad, then retry (ALIGN) or hand back when out of attempts."""
         if c.deck_z is not None and c.height >= self.cfg.abort_height_m - self.cfg.abort_height_tolerance_m:
+            if self._mode_abort_why is not None:
+                return go(Reason.LANDING_MODE_HANDBACK, why=self._mode_abort_why)
             if self.attempt < self.cfg.max_attempts:
                 self.attempt += 1
                 return go(Reason.RETRY, attempt=self.attempt)
@@ -879,10 +997,29 @@ class Mission:
         return MissionDecision(phase=self.phase, mode=mode, attempt=self.attempt, events=tuple(c.events),
                                actions=tuple(c.actions), height_above_deck_m=c.height, **kw)
 
-    def _mpc(self, c: _Tick, ref, landing: bool, deck_z: float | None = None) -> MissionDecision:
+    def _mpc(self, c: _Tick, ref, landing: bool, deck_z: float | None = None, landing_mode: str = "") -> MissionDecision:
         deck_z = c.deck_z if deck_z is None else deck_z
         return self._decide(c, "mpc", reference_ned_m=tuple(float(r) for r in ref),
-                            heading_rad=self._engage.heading_rad, deck_z_ned_m=float(deck_z), landing=landing)
+                            heading_rad=self._engage.heading_rad, deck_z_ned_m=float(deck_z), landing=landing,
+                            landing_mode=landing_mode if landing else "")
+
+    def _track_deck_tilt(self, pad: DeckPose) -> None:
+        """Keep the measured deck tilt of fresh poses over the last tilt_agnostic_window_s (the tilt_agnostic
+        envelope)."""
+        q = self._deck_tilts
+        if math.isfinite(pad.tilt_rad) and (not q or pad.t_s > q[-1][0]):
+            q.append((pad.t_s, abs(pad.tilt_rad)))
+        while q and q[0][0] < pad.t_s - 2.0 * self.cfg.tilt_agnostic_window_s:
+            q.popleft()
+
+    def _recent_deck_tilt_max_rad(self, t_s: float) -> float | None:
+        """Largest measured deck tilt (rad) over the last tilt_agnostic_window_s, or None unless the poses kept
+        reach back to the start of that window (within deck_pose_max_age_s)."""
+        q = self._deck_tilts
+        lo = t_s - self.cfg.tilt_agnostic_window_s
+        if not q or q[0][0] > lo + self.cfg.deck_pose_max_age_s:
+            return None
+        return max(tilt for t, tilt in q if t >= lo)
 
     @staticmethod
     def _settled(v: VehicleState, ref, xy_tol_m: float, speed_tol_m_s: float, z_tol_m: float | None = None) -> bool:

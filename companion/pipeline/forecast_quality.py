@@ -104,6 +104,7 @@ class ForecastQuality:
         self._scale_arr = np.ones((2, nh))
         self._scale_dirty = False
         self._min_n = max(1, int(math.ceil(cfg.quality_min_scored_s / cfg.quality_interval_s)))
+        self.min_scored_count = self._min_n  # scored records (one per quality_interval_s) before the figures count
         self._min_n_fast = max(1, int(math.ceil(0.5 * cfg.trust_window_s / cfg.quality_interval_s)))
         self._cache_key: tuple | None = None
         self._cache: dict | None = None
@@ -276,3 +277,33 @@ class ForecastQuality:
                + ("n/a" if prec is None else f"{prec:.2f}") + f" over {w['predicted']} predicted windows "
                f"(need >= {cfg.window_min_precision:g} over >= {need})")
         return cfg.landing_fallback, why
+
+
+class LandingModeLatch:
+    """Hysteresis on the landing mode, so that it does not chatter when the figures sit near a threshold.
+
+    :meth:`update` takes, at each time ``t_s`` (s), the mode the figures support now (``""`` = not measured
+    yet) and its reason, and returns the mode to act on: the first measured mode is adopted at once; after that
+    a different mode is adopted only once it has been proposed without interruption for ``dwell_s``
+    (``landing_mode_dwell_s``); "" (no measured forecast, e.g. a stale one) resets the latch.  While a change
+    is pending the held mode keeps its last reason.
+    """
+
+    def __init__(self, dwell_s: float):
+        self.dwell_s = float(dwell_s)
+        self.mode = ""
+        self.reason = ""
+        self._candidate = ""
+        self._since_s = math.nan
+
+    def update(self, t_s: float, mode: str, reason: str) -> tuple[str, str]:
+        if mode not in MODES:
+            self.mode, self.reason, self._candidate = "", reason, ""
+        elif not self.mode or mode == self.mode:
+            self.mode, self.reason, self._candidate = mode, reason, ""
+        else:
+            if mode != self._candidate:
+                self._candidate, self._since_s = mode, t_s
+            if t_s - self._since_s >= self.dwell_s:
+                self.mode, self.reason, self._candidate = mode, reason, ""
+        return self.mode, self.reason

@@ -870,16 +870,22 @@ def _quality_kwargs(q: ForecastQuality, signal_std: np.ndarray, tau_s: np.ndarra
     whether the touchdown time is a predicted window, window precision/recall."""
     cfg = q.cfg
     sig = [q.sigma(i, tau_s, vars_[i]) for i in range(2)]
-    k = min(int(round(cfg.touchdown_horizon_s / cfg.step_s)), len(tau_s) - 1)  # the grid step at touchdown
-    at = [float(a[k]) for a in (means[0], means[1], sig[0], sig[1])]
-    now = bool(tilt_upper_rad(at[0], at[1], at[2], at[3], cfg.window_sigma_k) < cfg.window_tilt_threshold_rad)
+    # the grid steps within window_halfwidth_s of the touchdown (one step when 0): the bound must hold at each
+    last = len(tau_s) - 1
+    k0 = min(max(int(round((cfg.touchdown_horizon_s - cfg.window_halfwidth_s) / cfg.step_s)), 0), last)
+    k1 = min(max(int(round((cfg.touchdown_horizon_s + cfg.window_halfwidth_s) / cfg.step_s)), k0), last)
+    sl = slice(k0, k1 + 1)
+    ub = tilt_upper_rad(np.asarray(means[0][sl]), np.asarray(means[1][sl]), sig[0][sl], sig[1][sl],
+                        cfg.window_sigma_k)
+    now = bool(np.all(ub < cfg.window_tilt_threshold_rad))
     fig = q.figures(signal_std)
     mode, why = q.mode(signal_std)
     w = fig["window"]
     return dict(roll_sigma_rad=sig[0], pitch_sigma_rad=sig[1], trusted_horizon_s=fig["trusted_horizon_s"],
                 landing_mode=mode, landing_mode_reason=why, window_now=now,
                 window_precision=math.nan if w["precision"] is None else w["precision"],
-                window_recall=math.nan if w["recall"] is None else w["recall"])
+                window_recall=math.nan if w["recall"] is None else w["recall"],
+                quality_measured=bool(w["scored"] >= q.min_scored_count))
 
 
 def make_forecaster(cfg: ForecastConfig, model: str | None = None) -> DeckForecaster:

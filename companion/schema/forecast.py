@@ -104,10 +104,10 @@ class ForecastConfig:
     trust_window_s: float = 10.0
     # the descent from the wait height: the touchdown is this far ahead when the landing is committed
     touchdown_horizon_s: float = 1.0
-    # a landing window: tilt below window_tilt_threshold_rad (5°) at the touchdown; the forecast predicts one
+    # a landing window: tilt below window_tilt_threshold_rad (8°) at the touchdown; the forecast predicts one
     # when the tilt bound with window_sigma_k calibrated σ on roll and pitch is below it
-    window_tilt_threshold_rad: float = 0.08726646259971647  # 5°
-    window_sigma_k: float = 2.0
+    window_tilt_threshold_rad: float = 0.13962634015954636  # 8°
+    window_sigma_k: float = 1.0
     # mode "window" (land only through predicted windows) needs this measured precision over at least
     # window_min_predicted_s worth of predicted windows
     window_min_precision: float = 0.9
@@ -115,6 +115,12 @@ class ForecastConfig:
     # when the forecast supports neither mode: land ignoring the tilt forecast within the mission's envelope
     # ("tilt_agnostic") or do not land ("abort")
     landing_fallback: Literal["tilt_agnostic", "abort"] = "tilt_agnostic"
+    # hysteresis: a new landing mode is acted on once the figures have supported it for landing_mode_dwell_s
+    # without interruption (the first measured mode at once)
+    landing_mode_dwell_s: float = 2.0
+    # window_now (the mission commits a window-mode descent on it) needs the tilt bound below the threshold at
+    # every forecast step within window_halfwidth_s of the touchdown horizon (0: at the touchdown step only)
+    window_halfwidth_s: float = 0.2
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -128,7 +134,8 @@ class ForecastConfig:
             if getattr(self, key) <= 0:
                 problems.append((key, "must be > 0"))
         for key in ("min_freq_hz", "ready_min_scored_s", "ar_ridge", "auto_background_after_s",
-                    "ar_forgetting_s", "quality_min_scored_s", "window_min_predicted_s"):
+                    "ar_forgetting_s", "quality_min_scored_s", "window_min_predicted_s", "landing_mode_dwell_s",
+                    "window_halfwidth_s"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
         if not 0 <= self.amp_gate < 1:

@@ -151,8 +151,8 @@ class MpcNe:
         return True, None, (x0, pos, heading_ref, deck_z)
 
     def _tilt_weight(self, deck: DeckTilt | None) -> np.ndarray | None:
-        """α_L (b4² + b5²) at t + mΔ, m = 1..Mp, or None when the forecast is unusable (missing, not ready,
-        non-finite).  A forecast on the MPC's own grid is sliced; any other grid is interpolated
+        """α_L (b4² + b5²) at t + mΔ, m = 1..Mp (0 beyond ``deck.trusted_horizon_s`` when given), or None when
+        the forecast is unusable (missing, not ready, non-finite).  A forecast on the MPC's own grid is sliced; any other grid is interpolated
         (:meth:`DeckTilt.sample`, end values held)."""
         if deck is None or not deck.ready:
             return None
@@ -173,6 +173,9 @@ class MpcNe:
         w *= self.cfg.alpha_landing
         if w.shape != self._times.shape or not math.isfinite(float(w.dot(self._ones_mp))):
             return None
+        trusted = getattr(deck, "trusted_horizon_s", None)
+        if trusted is not None:
+            w[self._times > float(trusted) + 1e-9] = 0.0  # J2 only over the forecast's trusted lead times
         return w
 
     def _landing_mode(self, x0, pos, w, landing) -> LandingMode:

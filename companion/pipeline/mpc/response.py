@@ -91,7 +91,9 @@ class ResponseCompensatedMpc:
         except (TypeError, ValueError):
             return deck
         heave = deck.sample_heave(times)
-        return DeckTilt(deck.step_s, roll, pitch, deck.ready, heave)
+        trusted = getattr(deck, "trusted_horizon_s", None)
+        trusted = None if trusted is None else max(0.0, float(trusted) - shift_s)
+        return DeckTilt(deck.step_s, roll, pitch, deck.ready, heave, trusted)
 
     def solve(self, state: np.ndarray, reference: MpcReference, deck: DeckTilt | None, landing: bool,
               t_s: float | None = None, state_t_s: float | None = None) -> MpcSolution:

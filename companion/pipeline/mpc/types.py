@@ -43,6 +43,9 @@ class DeckTilt:
     is held (and before the first, the first).  ``ready`` carries the forecaster's readiness: J2 is never
     switched on with a forecast that is not ready.  The heave (when given and finite) lets the controller
     plan the z axis relative to the moving deck (:mod:`companion.pipeline.mpc.response`).
+    ``trusted_horizon_s`` (s, None = the whole horizon): J2 counts only the steps mΔ ≤ trusted_horizon_s, the
+    lead times over which the forecast's measured error is acceptable (:mod:`companion.pipeline.forecast_quality`);
+    0 switches J2's tilt weight off while keeping the landing objective's other terms.
     """
 
     step_s: float
@@ -50,9 +53,11 @@ class DeckTilt:
     pitch_rad: np.ndarray
     ready: bool = True
     heave_m: np.ndarray | None = None
+    trusted_horizon_s: float | None = None
 
     @classmethod
-    def from_forecast(cls, forecast, t_s: float | None = None, step_s: float = 0.01, steps: int = 101) -> "DeckTilt":
+    def from_forecast(cls, forecast, t_s: float | None = None, step_s: float = 0.01, steps: int = 101,
+                      trusted_horizon_s: float | None = None) -> "DeckTilt":
         """Resample a :class:`companion.messages.DeckForecast` onto the grid t_s + k·step_s, k = 0..steps−1.
 
         ``t_s`` is the solve time (default: the forecast's ``t0_s``).  The forecast may start slightly before
@@ -73,7 +78,7 @@ class DeckTilt:
             h = np.asarray(forecast.heave_m, dtype=float)
             if h.shape == roll.shape and np.all(np.isfinite(h)):
                 heave = np.interp(grid, src, h)
-        return cls(step_s, np.interp(grid, src, roll), np.interp(grid, src, pitch), ready, heave)
+        return cls(step_s, np.interp(grid, src, roll), np.interp(grid, src, pitch), ready, heave, trusted_horizon_s)
 
     def sample(self, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Roll and pitch (rad) at times after the solve time (s), interpolated, end values held."""
