@@ -285,17 +285,21 @@ class Core:
 
     def _deck_for(self, decision, forecast: DeckForecast | None, ready: bool, t_s: float) -> DeckTilt | None:
         """The deck tilt MPC-NE gets this tick (None: no J2; while landing, MPC-NE then holds above its waiting
-        region): ``forecast`` / "" — the ready forecast, J2 over its trusted horizon when it measures one;
+        region): "" — the ready forecast (no measured landing mode); ``forecast`` — the forecast, J2 over its
+        trusted horizon;
         ``window`` / ``tilt_agnostic`` — J2's tilt weight off (trusted horizon 0; the forecast's heave kept for
         the z plan when there is one); ``hold`` — none."""
         if not decision.landing:
             return None
         how = decision.landing_mode
-        if how in ("", "forecast"):
-            if forecast is None or not ready:
+        if how == "":
+            return DeckTilt.from_forecast(forecast, t_s) if forecast is not None and ready else None
+        if how == "forecast":
+            # the measured landing mode (not the readiness threshold) allows J2, over the trusted horizon
+            if forecast is None:
                 return None
-            trusted = float(forecast.trusted_horizon_s) if forecast.landing_mode else None
-            return DeckTilt.from_forecast(forecast, t_s, trusted_horizon_s=trusted)
+            deck = DeckTilt.from_forecast(forecast, t_s, trusted_horizon_s=float(forecast.trusted_horizon_s))
+            return dataclasses.replace(deck, ready=True)
         if how in ("window", "tilt_agnostic"):
             if forecast is not None:
                 deck = DeckTilt.from_forecast(forecast, t_s, trusted_horizon_s=0.0)

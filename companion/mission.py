@@ -115,6 +115,7 @@ class Reason(str, Enum):
     ALIGNED = "aligned"
     ALIGN_TIMEOUT = "align_timeout"
     FORECAST_READY = "forecast_ready"
+    LANDING_FORECAST = "landing_forecast"
     LANDING_WINDOW = "landing_window"
     LANDING_TILT_AGNOSTIC = "landing_tilt_agnostic"
     LANDING_MODE_ABORT = "landing_mode_abort"
@@ -185,6 +186,8 @@ TRANSITIONS: dict[Reason, Transition] = {
     Reason.ALIGNED: _row({Phase.ALIGN}, Phase.WAIT, "hovering {height_m:g} m above the pad"),
     Reason.ALIGN_TIMEOUT: _row({Phase.ALIGN}, Phase.HANDBACK, "could not align above the pad in time"),
     Reason.FORECAST_READY: _row({Phase.WAIT}, Phase.LAND, "forecast ready; attempt {attempt}: J2 on"),
+    Reason.LANDING_FORECAST: _row({Phase.WAIT}, Phase.LAND, "landing mode forecast ({why}); attempt {attempt}: J2 on "
+                                                            "over the trusted horizon"),
     Reason.LANDING_WINDOW: _row({Phase.WAIT}, Phase.LAND, "landing mode window ({why}); attempt {attempt}: holding at "
                                                           "the wait height until a predicted window opens"),
     Reason.LANDING_TILT_AGNOSTIC: _row({Phase.WAIT}, Phase.LAND, "landing mode tilt_agnostic ({why}); attempt {attempt}: "
@@ -411,7 +414,6 @@ class _PhaseLatch:
     lapse_hold_height_m: float | None = None    # LAND: height held while the forecast lapses
     xy_gate_open: bool = True                   # LAND: x/y error small enough for J2
     committed_j2: bool | None = None            # LAND: J2 when the descent was committed (None: not committed)
-    committed_how: str | None = None            # LAND: how it was landing when the descent was committed
     window_committed: bool = False              # LAND (window mode): descending through a predicted window
     reacquire_z_m: float | None = None          # REACQUIRE: height where the climb started
     recentre_height_m: float | None = None      # LAND: height held while the x/y gate is closed
@@ -716,9 +718,10 @@ class Mission:
         """Keep hovering over the pad while the forecaster collects deck motion; LAND once x/y is within the
         landing tolerances and the forecast's landing mode allows it (docs/landing-modes.md):
 
-        - no measured mode (""), or ``forecast``: once the forecast is ready (J2 on, as in the paper);
-        - ``forecast`` not (yet) ready, or ``window``: at once — LAND then holds at the wait height until the
-          forecast predicts a window (or J2 gets a ready forecast);
+        - no measured mode (""): once the forecast is ready (J2 on, as in the paper);
+        - ``forecast``: at once (J2 over the trusted horizon: the measured figures, not the readiness threshold,
+          decide);
+        - ``window``: at once — LAND then holds at the wait height until the forecast predicts a window;
         - ``tilt_agnostic``: once the deck's measured tilt stayed within the envelope
           (tilt_agnostic_max_deck_tilt_deg over tilt_agnostic_window_s);
         - ``abort``: after landing_mode_abort_after_s in WAIT still ``abort`` → ABORT (climb, hand back) with
@@ -728,9 +731,11 @@ class Mission:
         ref = self._over_pad(c, cfg.align_height_m, view=True)
         xy_ok = self._settled(c.v, ref, cfg.landing_xy_tolerance_m, cfg.landing_speed_tolerance_m_s)
         mode, why = inp.landing_mode, inp.landing_mode_reason
-        if inp.forecast_ready and xy_ok and mode in ("", "forecast"):
+        if inp.forecast_ready and xy_ok and mode == "":
             return go(Reason.FORECAST_READY, attempt=self.attempt)
-        if xy_ok and mode in ("forecast", "window"):
+        if xy_ok and mode == "forecast":
+            return go(Reason.LANDING_FORECAST, attempt=self.attempt, why=why)
+        if xy_ok and mode == "window":
             return go(Reason.LANDING_WINDOW, attempt=self.attempt, why=why)
         if mode == "tilt_agnostic" and xy_ok:
             tilt = self._recent_deck_tilt_max_rad(c.t_s)
@@ -757,16 +762,17 @@ class Mission:
                      f"; less than {self.cfg.tilt_agnostic_window_s:g} s of deck tilt measured")
         return text
 
-    def _land_how(self, c: _Tick) -> str | Go | None:
+    def _land_how(self, c: _Tick, committed: bool) -> str | Go | None:
         """How LAND may land this tick, from the forecast's landing mode (docs/landing-modes.md):
 
-        - ``forecast``: J2 with the ready forecast (also with no measured mode, "", as before);
+        - ``forecast``: J2 with the forecast over its trusted horizon (mode ``forecast``), or with the ready
+          forecast when no mode is measured ("", as before);
         - ``window``: the committed descent through a predicted window (J2 off): committed when the forecast
           predicts one (``window_now``) with the x/y gate open at most window_commit_max_height_m above the deck,
           kept until the gate closes;
-        - ``hold``: window mode (or ``forecast`` not ready) waiting for a predicted window at the wait height;
+        - ``hold``: window mode waiting for a predicted window at the wait height;
         - ``tilt_agnostic``: a plain descent (J2 off) while the deck's measured tilt is within the envelope;
-        - a :class:`Go` (LANDING_MODE_ABORT) for ``abort``;
+        - a :class:`Go` (LANDING_MODE_ABORT) for ``abort`` (not once the descent is ``committed``);
         - None: nothing to land with (no forecast, or tilt_agnostic outside its envelope): hold, and abort after
           forecast_loss_grace_s (FORECAST_LOST).
         """
@@ -774,7 +780,7 @@ class Mission:
         mode = inp.landing_mode
         if not latch.xy_gate_open:
             latch.window_committed = False
-        if mode == "abort" and not latch.window_committed:
+        if mode == "abort" and not latch.window_committed and not committed:
             self._mode_abort_why = inp.landing_mode_reason
             return go(Reason.LANDING_MODE_ABORT, why=inp.landing_mode_reason)
         if latch.window_committed:
@@ -786,9 +792,7 @@ class Mission:
                 c.events.append(f"predicted landing window at the touchdown time (forecast trusted to "
                                 f"{inp.trusted_horizon_s:g} s): committing to the descent (J2 off)")
                 return "window"
-            if mode == "forecast" and inp.forecast_ready:
-                return "forecast"
-            return "hold"
+            return "forecast" if mode == "forecast" else "hold"
         if mode == "tilt_agnostic":
             tilt = self._recent_deck_tilt_max_rad(c.t_s)
             if tilt is not None and tilt <= math.radians(cfg.tilt_agnostic_max_deck_tilt_deg):
@@ -815,21 +819,23 @@ class Mission:
         f = min(1.0, max(0.0, (c.height - lo) / (hi - lo))) if math.isfinite(c.height) and hi > lo else 1.0
         view_xy = (pad_xy[0] + f * (view_xy[0] - pad_xy[0]), pad_xy[1] + f * (view_xy[1] - pad_xy[1]))
         aim = (view_xy[0], view_xy[1], c.deck_z + cfg.landing_aim_below_deck_m)
-        how = self._land_how(c)
+        below = math.isfinite(c.height) and c.height < cfg.landing_committed_height_m
+        how = self._land_how(c, below)
         if isinstance(how, Go):
             return how
         ready = how is not None
-        if math.isfinite(c.height) and c.height < cfg.landing_committed_height_m:
+        if below and c.inp.landing_mode:
+            # Committed with a measured landing mode: finish the descent — J2 while the mode is forecast, else
+            # with J2 off (a hold or an unready forecast must not stop a dive this close to the deck).
+            return self._mpc(c, aim, landing=True,
+                             landing_mode=how if how in ("forecast", "window", "tilt_agnostic") else "window")
+        if below:
             # Committed: this close the descent is finished whatever the forecast or the camera says now.  A descent
             # committed with J2 keeps J2 to the deck: the tag leaves the view near the deck and the forecast may lapse
             # with it; dropping J2 then would slow the dive that J2 timed into a low-tilt window.  The core keeps
             # feeding the forecaster's extrapolation.
             if latch.committed_j2 is None:
                 latch.committed_j2 = bool(ready and latch.xy_gate_open)
-                latch.committed_how = how if latch.committed_j2 else None
-            use = latch.committed_how or how
-            if use in ("window", "tilt_agnostic", "forecast"):
-                return self._mpc(c, aim, landing=True, landing_mode=use)
             return self._mpc(c, aim, landing=latch.committed_j2 or ready)
         above = c.height > cfg.landing_committed_height_m
         if not ready:
