@@ -255,7 +255,7 @@ class Core:
             deck_z = float(forecast.heave_m[0])
         decision = self.mission.update(
             MissionInputs(vehicle, inputs.fc, pad_pose, fresh, ready, inputs.command, inputs.deadman_tripped,
-                          inputs.audit_ok, deck_z, mode, why, bool(measured and forecast.window_now),
+                          inputs.audit_ok, deck_z, mode, why, self._window_now(forecast, measured),
                           float(forecast.trusted_horizon_s) if measured else 0.0), t_s)
         events.extend(decision.events)
 
@@ -282,6 +282,14 @@ class Core:
         record = self._record(t_s, vehicle, inputs.fc, pose, new_obs, decision, forecast, ready, sp, flags, mpc_row)
         return CoreOutputs(sp, tuple(Action(a) for a in decision.actions), decision.phase.value, tuple(events), record,
                            forecast)
+
+    def _window_now(self, forecast: DeckForecast | None, measured: bool) -> bool:
+        """The forecast predicts a landing window at the touchdown time and its predicted windows have been right
+        often enough (measured precision at least forecast.window_min_precision)."""
+        if not measured or not forecast.window_now:
+            return False
+        p = float(forecast.window_precision)
+        return math.isfinite(p) and p >= self.cfg.forecast.window_min_precision
 
     def _deck_for(self, decision, forecast: DeckForecast | None, ready: bool, t_s: float) -> DeckTilt | None:
         """The deck tilt MPC-NE gets this tick (None: no J2; while landing, MPC-NE then holds above its waiting

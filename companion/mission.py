@@ -718,7 +718,7 @@ class Mission:
         """Keep hovering over the pad while the forecaster collects deck motion; LAND once x/y is within the
         landing tolerances and the forecast's landing mode allows it (docs/landing-modes.md):
 
-        - no measured mode (""): once the forecast is ready (J2 on, as in the paper);
+        - whatever the mode: once the forecast is ready (J2 on, as in the paper);
         - ``forecast``: at once (J2 over the trusted horizon: the measured figures, not the readiness threshold,
           decide);
         - ``window``: at once — LAND then holds at the wait height until the forecast predicts a window;
@@ -731,7 +731,7 @@ class Mission:
         ref = self._over_pad(c, cfg.align_height_m, view=True)
         xy_ok = self._settled(c.v, ref, cfg.landing_xy_tolerance_m, cfg.landing_speed_tolerance_m_s)
         mode, why = inp.landing_mode, inp.landing_mode_reason
-        if inp.forecast_ready and xy_ok and mode == "":
+        if inp.forecast_ready and xy_ok:
             return go(Reason.FORECAST_READY, attempt=self.attempt)
         if xy_ok and mode == "forecast":
             return go(Reason.LANDING_FORECAST, attempt=self.attempt, why=why)
@@ -742,7 +742,7 @@ class Mission:
             if tilt is not None and tilt <= math.radians(cfg.tilt_agnostic_max_deck_tilt_deg):
                 return go(Reason.LANDING_TILT_AGNOSTIC, attempt=self.attempt, why=why, tilt_deg=math.degrees(tilt),
                           window_s=cfg.tilt_agnostic_window_s)
-        if mode == "abort" and self._in_phase_s(c) >= cfg.landing_mode_abort_after_s:
+        if mode == "abort" and not inp.forecast_ready and self._in_phase_s(c) >= cfg.landing_mode_abort_after_s:
             self._mode_abort_why = why
             return go(Reason.LANDING_MODE_ABORT, why=why)
         if self._in_phase_s(c) > cfg.forecast_timeout_s:
@@ -763,42 +763,50 @@ class Mission:
         return text
 
     def _land_how(self, c: _Tick, committed: bool) -> str | Go | None:
-        """How LAND may land this tick, from the forecast's landing mode (docs/landing-modes.md):
+        """How LAND may land this tick (docs/landing-modes.md).  The forecast's measured landing mode adds ways to
+        land to the paper's (J2 once the forecast is ready), which stays:
 
-        - ``forecast``: J2 with the forecast over its trusted horizon (mode ``forecast``), or with the ready
-          forecast when no mode is measured ("", as before);
+        - ``ready``: J2 with the ready forecast over the whole horizon (any mode, or none measured);
+        - ``forecast``: mode ``forecast``, not ready: J2 with the forecast over its trusted horizon — for
+          j2_window_fallback_after_s of LAND, then (J2 having found no window) as ``window`` mode;
         - ``window``: the committed descent through a predicted window (J2 off): committed when the forecast
           predicts one (``window_now``) with the x/y gate open at most window_commit_max_height_m above the deck,
           kept until the gate closes;
-        - ``hold``: window mode waiting for a predicted window at the wait height;
+        - ``hold``: waiting for a predicted window at window_hold_height_m (J2 off);
         - ``tilt_agnostic``: a plain descent (J2 off) while the deck's measured tilt is within the envelope;
-        - a :class:`Go` (LANDING_MODE_ABORT) for ``abort`` (not once the descent is ``committed``);
+        - a :class:`Go` (LANDING_MODE_ABORT) for ``abort`` with the forecast not ready (not once the descent is
+          ``committed``);
         - None: nothing to land with (no forecast, or tilt_agnostic outside its envelope): hold, and abort after
           forecast_loss_grace_s (FORECAST_LOST).
         """
         cfg, inp, latch = self.cfg, c.inp, self._latch
-        mode = inp.landing_mode
+        mode, ready = inp.landing_mode, inp.forecast_ready
         if not latch.xy_gate_open:
             latch.window_committed = False
-        if mode == "abort" and not latch.window_committed and not committed:
-            self._mode_abort_why = inp.landing_mode_reason
-            return go(Reason.LANDING_MODE_ABORT, why=inp.landing_mode_reason)
         if latch.window_committed:
             return "window"
-        if mode in ("forecast", "window"):
+        if mode == "abort" and not ready and not committed:
+            self._mode_abort_why = inp.landing_mode_reason
+            return go(Reason.LANDING_MODE_ABORT, why=inp.landing_mode_reason)
+        j2_first = self._in_phase_s(c) < cfg.j2_window_fallback_after_s
+        if mode == "window" or (mode == "forecast" and not j2_first):
             if inp.window_now and latch.xy_gate_open and math.isfinite(c.height) and \
                     c.height <= cfg.window_commit_max_height_m:
                 latch.window_committed = True
                 c.events.append(f"predicted landing window at the touchdown time (forecast trusted to "
                                 f"{inp.trusted_horizon_s:g} s): committing to the descent (J2 off)")
                 return "window"
-            return "forecast" if mode == "forecast" else "hold"
+        if ready and (mode != "forecast" or j2_first):
+            return "ready"
+        if mode == "forecast" and j2_first:
+            return "forecast"
+        if mode in ("forecast", "window"):
+            return "hold"
         if mode == "tilt_agnostic":
             tilt = self._recent_deck_tilt_max_rad(c.t_s)
             if tilt is not None and tilt <= math.radians(cfg.tilt_agnostic_max_deck_tilt_deg):
                 return "tilt_agnostic"
-            return None
-        return "forecast" if inp.forecast_ready else None
+        return None
 
     def _land(self, c: _Tick) -> MissionDecision | Reason | Go:
         """J2 on: MPC-NE holds in the waiting region and descends through a low-tilt window (paper "Landing
@@ -827,8 +835,8 @@ class Mission:
         if below and c.inp.landing_mode:
             # Committed with a measured landing mode: finish the descent — J2 while the mode is forecast, else
             # with J2 off (a hold or an unready forecast must not stop a dive this close to the deck).
-            return self._mpc(c, aim, landing=True,
-                             landing_mode=how if how in ("forecast", "window", "tilt_agnostic") else "window")
+            use = {"ready": "", "forecast": "forecast", "tilt_agnostic": "tilt_agnostic"}.get(how, "window")
+            return self._mpc(c, aim, landing=True, landing_mode=use)
         if below:
             # Committed: this close the descent is finished whatever the forecast or the camera says now.  A descent
             # committed with J2 keeps J2 to the deck: the tag leaves the view near the deck and the forecast may lapse
@@ -868,7 +876,15 @@ class Mission:
         if ready:
             if not latch.xy_gate_open:
                 return self._mpc(c, self._over_pad(c, latch.recentre_height_m, view=True), landing=False)
-            return self._mpc(c, aim, landing=True, landing_mode=how)
+            if how == "hold":
+                # window mode: hover window_hold_height_m above the deck (J2 off) until a window is predicted;
+                # x/y tapered toward the pad centre like the descent's aim
+                h_hold = cfg.window_hold_height_m
+                f_hold = min(1.0, max(0.0, (h_hold - lo) / (hi - lo))) if hi > lo else 1.0
+                v_hold = self._viewing_xy(pad_xy, h_hold, cfg.view_keep_ratio)
+                hold_xy = (pad_xy[0] + f_hold * (v_hold[0] - pad_xy[0]), pad_xy[1] + f_hold * (v_hold[1] - pad_xy[1]))
+                return self._mpc(c, (hold_xy[0], hold_xy[1], c.deck_z - cfg.window_hold_height_m), landing=False)
+            return self._mpc(c, aim, landing=True, landing_mode="" if how == "ready" else how)
         # No forecast, no J2: the deck reference would descend blind.  Hold the height where the lapse began (at
         # least lapse_hold_height_m, above the MPC's waiting region) until it is ready again.
         if latch.lapse_hold_height_m is None:
@@ -1025,7 +1041,7 @@ class Mission:
         lo = t_s - self.cfg.tilt_agnostic_window_s
         if not q or q[0][0] > lo + self.cfg.deck_pose_max_age_s:
             return None
-        return max(tilt for t, tilt in q if t >= lo)
+        return max((tilt for t, tilt in q if t >= lo), default=None)
 
     @staticmethod
     def _settled(v: VehicleState, ref, xy_tol_m: float, speed_tol_m_s: float, z_tol_m: float | None = None) -> bool:

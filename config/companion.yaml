@@ -5,7 +5,7 @@
 version: 1
 forecast:
   model: auto
-  horizon_s: 1.0
+  horizon_s: 1.5
   step_s: 0.01
   window_s: 60.0
   min_window_s: 6.0
@@ -54,11 +54,11 @@ forecast:
   quality_min_scored_s: 10.0
   trust_nrmse: 0.3
   trust_window_s: 10.0
-  touchdown_horizon_s: 1.0
+  touchdown_horizon_s: 1.3
   window_tilt_threshold_rad: 0.13962634015954636
-  window_sigma_k: 1.0
+  window_sigma_k: 0.5
   window_min_precision: 0.9
-  window_min_predicted_s: 5.0
+  window_min_predicted_s: 2.0
   landing_fallback: tilt_agnostic
   landing_mode_dwell_s: 2.0
   window_halfwidth_s: 0.2
@@ -282,10 +282,12 @@ mission:
   wind_hold_tilt_max_deg: 40.0
   wind_hold_saturated_s: 4.0
   wind_hold_drift_m: 4.0
-  window_commit_max_height_m: 1.7
+  window_hold_height_m: 1.0
+  window_commit_max_height_m: 1.2
   tilt_agnostic_max_deck_tilt_deg: 8.0
   tilt_agnostic_window_s: 20.0
   landing_mode_abort_after_s: 30.0
+  j2_window_fallback_after_s: 30.0
 safety:
   deadman_s: 0.5
   deadman_handback_s: 1.0

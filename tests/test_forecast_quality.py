@@ -127,7 +127,8 @@ def test_published_sigma_is_calibrated_on_a_gaussian_process():
 def test_white_noise_is_never_trusted_and_falls_back_as_configured():
     rng = np.random.default_rng(11)
     t = np.arange(0.0, 60.0, 1 / 30)
-    roll, pitch = rng.normal(0, 0.05, len(t)), rng.normal(0, 0.05, len(t))
+    # (0.15 rad per axis: the deck is below the window threshold too rarely for a window mode)
+    roll, pitch = rng.normal(0, 0.15, len(t)), rng.normal(0, 0.15, len(t))
     for fallback in ("tilt_agnostic", "abort"):
         f, fc, modes = run(ForecastConfig(landing_fallback=fallback), t, roll, pitch, model="ar")
         assert not f.ready and fc.trusted_horizon_s == 0.0
@@ -142,7 +143,7 @@ def test_a_clean_sinusoid_sea_is_trusted_over_the_descent():
     pitch = 0.05 * np.sin(2 * np.pi * 0.13 * t + 1.0) + rng.normal(0, 0.002, len(t))
     f, fc, modes = run(ForecastConfig(), t, roll, pitch)
     assert f.ready and fc.ready
-    assert fc.trusted_horizon_s == 1.0 and fc.landing_mode == "forecast"
+    assert fc.trusted_horizon_s == ForecastConfig().touchdown_horizon_s and fc.landing_mode == "forecast"
     assert modes[-100:] == ["forecast"] * 100  # the last 30 s of forecasts
     w = f.quality_figures()["window"]
     assert w["predicted"] > 0 and w["precision"] >= 0.95
@@ -158,10 +159,14 @@ def test_a_sea_forecast_only_to_half_a_second_lands_through_predicted_windows():
     assert fc.landing_mode == "window", fc.landing_mode_reason
     assert modes.count("window") > 0.7 * len(modes)
     assert fc.window_precision >= 0.9 and 0 < fc.window_recall < 1
-    # window_now agrees with the published bound at the touchdown step
-    k = int(round(1.0 / fc.step_s))
-    bound = tilt_upper_rad(fc.roll_rad[k], fc.pitch_rad[k], fc.roll_sigma_rad[k], fc.pitch_sigma_rad[k], 2.0)
-    assert fc.window_now == (bound < ForecastConfig().window_tilt_threshold_rad)
+    # window_now agrees with the published bound at every step within window_halfwidth_s of the touchdown
+    cfg = ForecastConfig()
+    k0 = int(round((cfg.touchdown_horizon_s - cfg.window_halfwidth_s) / fc.step_s))
+    k1 = min(int(round((cfg.touchdown_horizon_s + cfg.window_halfwidth_s) / fc.step_s)), len(fc.roll_rad) - 1)
+    sl = slice(k0, k1 + 1)
+    bound = tilt_upper_rad(fc.roll_rad[sl], fc.pitch_rad[sl], fc.roll_sigma_rad[sl], fc.pitch_sigma_rad[sl],
+                           cfg.window_sigma_k)
+    assert fc.window_now == bool(np.all(bound < cfg.window_tilt_threshold_rad))
 
 
 def test_tilt_bound_and_deck_forecast_defaults():
@@ -179,7 +184,7 @@ def test_quality_config_rules():
     base = ForecastConfig()
     keys = {k for k, _ in replace(base, quality_horizons_s=(0.5, 2.0)).validate()}
     assert "quality_horizons_s" in keys
-    assert "touchdown_horizon_s" in {k for k, _ in replace(base, touchdown_horizon_s=1.5).validate()}
+    assert "touchdown_horizon_s" in {k for k, _ in replace(base, touchdown_horizon_s=base.horizon_s + 0.1).validate()}
     assert "window_min_precision" in {k for k, _ in replace(base, window_min_precision=0.0).validate()}
     assert "quality_min_scored_s" in {k for k, _ in replace(base, quality_min_scored_s=100.0).validate()}
     assert base.validate() == []

@@ -51,7 +51,8 @@ def test_json_shape_counts_and_readiness(deck_csv, capsys):
         assert 0 < axis["ready_s"] <= 20.0
         assert 0.3 < axis["ready_share"] <= 1.0  # ready within 20 s of a 40 s log
     w = res["window"]
-    assert w["threshold_deg"] == pytest.approx(5.0, abs=0.01) and w["horizon_s"] == 1.0
+    assert w["threshold_deg"] == pytest.approx(math.degrees(ForecastConfig().window_tilt_threshold_rad), abs=0.01)
+    assert w["horizon_s"] == ForecastConfig().touchdown_horizon_s
     assert w["precision"] is None or 0 <= w["precision"] <= 1
     assert w["scored"] > 0 and w["predicted"] <= w["scored"] and w["true"] <= w["scored"]
     assert set(res["landing_mode_share"]) <= {"forecast", "window", "tilt_agnostic", "abort"}
@@ -79,7 +80,7 @@ def test_text_report(deck_csv, capsys):
     code, out, _ = run(["predict", "--input", str(deck_csv), "--model", "persistence"], capsys)
     assert code == 0
     assert "model persistence" in out and "roll" in out and "cost: update" in out
-    assert "inside 1σ/2σ" in out and "landing window (tilt < 5" in out and "landing mode:" in out
+    assert "inside 1σ/2σ" in out and "landing window (tilt < 8" in out and "landing mode:" in out
     assert "of the time" in out  # the ready share
 
 

@@ -18,7 +18,9 @@ class ForecastConfig:
     # which forecaster: FFT modes + Kalman observer, sliding-window AR(p), or "auto" (per axis, online by the
     # recent measured forecast error of both)
     model: Literal["fft_kalman", "ar", "auto"] = "auto"
-    horizon_s: float = 1.0
+    # the forecast's horizon: covers MPC-NE's (mpc.prediction_steps × mpc.step_s = 1 s) and the landing window
+    # around the touchdown (touchdown_horizon_s ± window_halfwidth_s)
+    horizon_s: float = 1.5
     step_s: float = 0.01
     # --- mode identification (modes.py): the window grows from min_window_s up to window_s
     window_s: float = 60.0
@@ -102,16 +104,17 @@ class ForecastConfig:
     # <= trust_nrmse on both axes
     trust_nrmse: float = 0.3
     trust_window_s: float = 10.0
-    # the descent from the wait height: the touchdown is this far ahead when the landing is committed
-    touchdown_horizon_s: float = 1.0
+    # the descent from the window-mode hold (mission.window_hold_height_m): the touchdown is this far ahead when
+    # the landing is committed (about 1.3 s from 1 m in the SITL stub)
+    touchdown_horizon_s: float = 1.3
     # a landing window: tilt below window_tilt_threshold_rad (8°) at the touchdown; the forecast predicts one
     # when the tilt bound with window_sigma_k calibrated σ on roll and pitch is below it
     window_tilt_threshold_rad: float = 0.13962634015954636  # 8°
-    window_sigma_k: float = 1.0
+    window_sigma_k: float = 0.5
     # mode "window" (land only through predicted windows) needs this measured precision over at least
     # window_min_predicted_s worth of predicted windows
     window_min_precision: float = 0.9
-    window_min_predicted_s: float = 5.0
+    window_min_predicted_s: float = 2.0
     # when the forecast supports neither mode: land ignoring the tilt forecast within the mission's envelope
     # ("tilt_agnostic") or do not land ("abort")
     landing_fallback: Literal["tilt_agnostic", "abort"] = "tilt_agnostic"

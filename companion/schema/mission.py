@@ -56,14 +56,16 @@ class MissionConfig:
     more than ``wind_hold_drift_m`` off the pad (or the take-off point) cannot hold against the wind: hand back.
 
     Landing modes (the forecast's measured quality, ``forecast.landing_fallback``; docs/landing-modes.md):
-    ``window_commit_max_height_m``: in window mode LAND holds at MPC-NE's waiting height (mpc.wait_height_m +
-    mpc.hold_height_margin_m) and commits to the descent when the forecast predicts a window at the touchdown
-    time, only from at most this gear height above the deck (the descent then takes about
-    forecast.touchdown_horizon_s).  ``tilt_agnostic_max_deck_tilt_deg`` / ``tilt_agnostic_window_s``: the
+    ``window_hold_height_m`` / ``window_commit_max_height_m``: in window mode LAND hovers this gear height above
+    the deck (J2 off) and commits to the descent when the forecast predicts a window at the touchdown time, only
+    from at most the commit height (the descent from there takes about forecast.touchdown_horizon_s, within
+    forecast.window_halfwidth_s).  ``tilt_agnostic_max_deck_tilt_deg`` / ``tilt_agnostic_window_s``: the
     tilt-agnostic landing (J2 off) happens only while the deck's measured tilt stayed at most this over the last
     this many seconds (its envelope; outside it the mission keeps waiting and times out with the reason).
     ``landing_mode_abort_after_s``: the mode ``abort`` ends the landing (ABORT: climb to abort_height_m, then
-    hand back, with the mode's reason) once WAIT has lasted this long.
+    hand back, with the mode's reason) once WAIT has lasted this long.  ``j2_window_fallback_after_s``: in mode
+    ``forecast`` LAND gives J2 this long to find its window, then holds at window_hold_height_m and commits
+    through predicted windows (J2 off) — a ready forecast keeps J2 on (the paper's landing) in any mode.
     """
 
     autostart: bool = False
@@ -122,10 +124,12 @@ class MissionConfig:
     wind_hold_tilt_max_deg: float = 40.0
     wind_hold_saturated_s: float = 4.0
     wind_hold_drift_m: float = 4.0
-    window_commit_max_height_m: float = 1.7
+    window_hold_height_m: float = 1.0
+    window_commit_max_height_m: float = 1.2
     tilt_agnostic_max_deck_tilt_deg: float = 8.0
     tilt_agnostic_window_s: float = 20.0
     landing_mode_abort_after_s: float = 30.0
+    j2_window_fallback_after_s: float = 30.0
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -137,7 +141,7 @@ class MissionConfig:
             "deck_pose_max_age_s", "arm_timeout_s", "engage_timeout_s", "action_retry_s", "align_height_tolerance_m",
             "landing_committed_height_m", "abort_height_tolerance_m", "search_speed_m_s", "search_radius_m",
             "search_height_tolerance_m", "search_track_tolerance_m", "pad_velocity_tau_s",
-            "window_commit_max_height_m", "tilt_agnostic_window_s",
+            "window_hold_height_m", "window_commit_max_height_m", "tilt_agnostic_window_s",
         )
         for key in positive:
             if getattr(self, key) <= 0:
@@ -148,7 +152,8 @@ class MissionConfig:
                     "touchdown_confirm_max_sink_m_s", "touchdown_blind_confirm_s", "touchdown_blind_max_speed_m_s",
                     "view_shift_tau_s", "landing_tag_loss_grace_s",
                     "wind_hold_saturated_s", "wind_hold_drift_m",
-                    "view_margin_m", "landing_mode_abort_after_s"):
+                    "view_margin_m", "landing_mode_abort_after_s",
+                    "j2_window_fallback_after_s"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
         if self.landing_xy_gate_close_ratio < 1.0:
