@@ -314,10 +314,10 @@ class MissionDecision:
     ``mode``: ``mpc`` (solve MPC-NE toward ``reference_ned_m``/``heading_rad`` with J2 iff ``landing``),
     ``velocity`` (send ``velocity_ned_m_s``/``yaw_rate_rad_s`` directly), or ``none`` (send nothing).
 
-    ``landing_mode`` (with ``landing``) tells the core how to land this tick: "" or ``forecast`` — J2 with the
-    ready forecast (over its trusted horizon); ``hold`` — landing requested, no J2: MPC-NE holds above its
-    waiting region (window mode waiting for a predicted window); ``window`` — the committed descent through a
-    predicted window and ``tilt_agnostic`` — a plain descent, both with J2 off (its tilt weight zero).
+    ``landing_mode`` (with ``landing``) tells the core how to land this tick: "" — J2 with the ready forecast (as before); ``forecast`` — J2 with the
+    forecast over its trusted horizon (mode forecast); ``window`` — the committed descent through a predicted
+    window and ``tilt_agnostic`` — a plain descent, both with J2 off (its tilt weight zero).  ``hold`` (with
+    ``landing`` false, for the record): hovering at the window-mode hold height, waiting for a window.
     """
 
     phase: Phase
@@ -883,7 +883,8 @@ class Mission:
                 f_hold = min(1.0, max(0.0, (h_hold - lo) / (hi - lo))) if hi > lo else 1.0
                 v_hold = self._viewing_xy(pad_xy, h_hold, cfg.view_keep_ratio)
                 hold_xy = (pad_xy[0] + f_hold * (v_hold[0] - pad_xy[0]), pad_xy[1] + f_hold * (v_hold[1] - pad_xy[1]))
-                return self._mpc(c, (hold_xy[0], hold_xy[1], c.deck_z - cfg.window_hold_height_m), landing=False)
+                return self._mpc(c, (hold_xy[0], hold_xy[1], c.deck_z - cfg.window_hold_height_m), landing=False,
+                                 landing_mode="hold")
             return self._mpc(c, aim, landing=True, landing_mode="" if how == "ready" else how)
         # No forecast, no J2: the deck reference would descend blind.  Hold the height where the lapse began (at
         # least lapse_hold_height_m, above the MPC's waiting region) until it is ready again.
@@ -1023,7 +1024,7 @@ class Mission:
         deck_z = c.deck_z if deck_z is None else deck_z
         return self._decide(c, "mpc", reference_ned_m=tuple(float(r) for r in ref),
                             heading_rad=self._engage.heading_rad, deck_z_ned_m=float(deck_z), landing=landing,
-                            landing_mode=landing_mode if landing else "")
+                            landing_mode=landing_mode)
 
     def _track_deck_tilt(self, pad: DeckPose) -> None:
         """Keep the measured deck tilt of fresh poses over the last tilt_agnostic_window_s (the tilt_agnostic
