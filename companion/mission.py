@@ -314,10 +314,11 @@ class MissionDecision:
     ``mode``: ``mpc`` (solve MPC-NE toward ``reference_ned_m``/``heading_rad`` with J2 iff ``landing``),
     ``velocity`` (send ``velocity_ned_m_s``/``yaw_rate_rad_s`` directly), or ``none`` (send nothing).
 
-    ``landing_mode`` (with ``landing``) tells the core how to land this tick: "" — J2 with the ready forecast (as before); ``forecast`` — J2 with the
-    forecast over its trusted horizon (mode forecast); ``window`` — the committed descent through a predicted
-    window and ``tilt_agnostic`` — a plain descent, both with J2 off (its tilt weight zero).  ``hold`` (with
-    ``landing`` false, for the record): hovering at the window-mode hold height, waiting for a window.
+    ``landing_mode`` (with ``landing``) tells the core how to land this tick: "" — J2 with the ready forecast
+    (as before); ``forecast`` — J2 with the forecast over its trusted horizon (mode forecast); ``window`` — the
+    committed descent through a predicted window and ``tilt_agnostic`` — a plain descent, both with J2 off (its
+    tilt weight zero).  ``hold`` (with ``landing`` false, for the record): hovering at the window-mode hold
+    height, waiting for a window.
     """
 
     phase: Phase
