@@ -416,6 +416,7 @@ class _PhaseLatch:
     xy_gate_open: bool = True                   # LAND: x/y error small enough for J2
     committed_j2: bool | None = None            # LAND: J2 when the descent was committed (None: not committed)
     window_committed: bool = False              # LAND (window mode): descending through a predicted window
+    dive_how: str | None = None                 # LAND: how the descent below the committed height began
     reacquire_z_m: float | None = None          # REACQUIRE: height where the climb started
     recentre_height_m: float | None = None      # LAND: height held while the x/y gate is closed
     search_centre_xy_m: tuple[float, float] | None = None  # SEARCH: centre of the pattern
@@ -768,8 +769,9 @@ class Mission:
         land to the paper's (J2 once the forecast is ready), which stays:
 
         - ``ready``: J2 with the ready forecast over the whole horizon (any mode, or none measured);
-        - ``forecast``: mode ``forecast``, not ready: J2 with the forecast over its trusted horizon — for
-          j2_window_fallback_after_s of LAND, then (J2 having found no window) as ``window`` mode;
+        - ``forecast``: mode ``forecast``, not ready: J2 with the forecast over its trusted horizon;
+        - in modes ``forecast`` and ``window``, once J2 has had j2_window_fallback_after_s of LAND without landing
+          (or at once when it cannot run: window mode, not ready), predicted windows instead:
         - ``window``: the committed descent through a predicted window (J2 off): committed when the forecast
           predicts one (``window_now``) with the x/y gate open at most window_commit_max_height_m above the deck,
           kept until the gate closes;
@@ -789,20 +791,21 @@ class Mission:
         if mode == "abort" and not ready and not committed:
             self._mode_abort_why = inp.landing_mode_reason
             return go(Reason.LANDING_MODE_ABORT, why=inp.landing_mode_reason)
-        j2_first = self._in_phase_s(c) < cfg.j2_window_fallback_after_s
-        if mode == "window" or (mode == "forecast" and not j2_first):
+        # J2 first (paper): while the forecast is ready or trusted over the descent (mode forecast), for
+        # j2_window_fallback_after_s; then, or at once when J2 cannot run, predicted windows (modes forecast/window)
+        j2_can = ready or mode == "forecast"
+        if mode in ("forecast", "window") and not (j2_can and self._in_phase_s(c) < cfg.j2_window_fallback_after_s):
             if inp.window_now and latch.xy_gate_open and math.isfinite(c.height) and \
                     c.height <= cfg.window_commit_max_height_m:
                 latch.window_committed = True
                 c.events.append(f"predicted landing window at the touchdown time (forecast trusted to "
                                 f"{inp.trusted_horizon_s:g} s): committing to the descent (J2 off)")
                 return "window"
-        if ready and (mode != "forecast" or j2_first):
-            return "ready"
-        if mode == "forecast" and j2_first:
-            return "forecast"
-        if mode in ("forecast", "window"):
             return "hold"
+        if ready:
+            return "ready"
+        if mode == "forecast":
+            return "forecast"
         if mode == "tilt_agnostic":
             tilt = self._recent_deck_tilt_max_rad(c.t_s)
             if tilt is not None and tilt <= math.radians(cfg.tilt_agnostic_max_deck_tilt_deg):
@@ -833,12 +836,17 @@ class Mission:
         if isinstance(how, Go):
             return how
         ready = how is not None
-        if below and c.inp.landing_mode:
-            # Committed with a measured landing mode: finish the descent — J2 while the mode is forecast, else
-            # with J2 off (a hold or an unready forecast must not stop a dive this close to the deck).
-            use = {"ready": "", "forecast": "forecast", "tilt_agnostic": "tilt_agnostic"}.get(how, "window")
+        if below and c.inp.landing_mode and (latch.dive_how is not None or how != "hold"):
+            # Committed with a measured landing mode: finish the descent begun — J2 while the forecast is ready
+            # (or in mode forecast), else with J2 off (an unready forecast must not stop a dive this close to the
+            # deck).  A window-mode hold that sagged below this height is not a descent: it holds on (below).
+            if latch.dive_how is None:
+                latch.dive_how = how if how in ("ready", "forecast", "window", "tilt_agnostic") else "window"
+            use = latch.dive_how
+            if use in ("ready", "forecast"):
+                use = "" if c.inp.forecast_ready else ("forecast" if c.inp.landing_mode == "forecast" else "window")
             return self._mpc(c, aim, landing=True, landing_mode=use)
-        if below:
+        if below and not c.inp.landing_mode:
             # Committed: this close the descent is finished whatever the forecast or the camera says now.  A descent
             # committed with J2 keeps J2 to the deck: the tag leaves the view near the deck and the forecast may lapse
             # with it; dropping J2 then would slow the dive that J2 timed into a low-tilt window.  The core keeps
