@@ -836,12 +836,14 @@ class Mission:
         if isinstance(how, Go):
             return how
         ready = how is not None
-        if below and c.inp.landing_mode and (latch.dive_how is not None or how != "hold"):
+        if below and c.inp.landing_mode and (latch.dive_how is not None or
+                                              how in ("ready", "forecast", "window", "tilt_agnostic")):
             # Committed with a measured landing mode: finish the descent begun — J2 while the forecast is ready
             # (or in mode forecast), else with J2 off (an unready forecast must not stop a dive this close to the
-            # deck).  A window-mode hold that sagged below this height is not a descent: it holds on (below).
+            # deck).  A window-mode hold that sagged below this height, or nothing to land with, is not a descent:
+            # it holds on (below).
             if latch.dive_how is None:
-                latch.dive_how = how if how in ("ready", "forecast", "window", "tilt_agnostic") else "window"
+                latch.dive_how = how
             use = latch.dive_how
             if use in ("ready", "forecast"):
                 use = "" if c.inp.forecast_ready else ("forecast" if c.inp.landing_mode == "forecast" else "window")
