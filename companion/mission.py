@@ -861,7 +861,10 @@ class Mission:
             if latch.not_ready_since_s is None:
                 latch.not_ready_since_s = c.t_s
                 latch.lapse_hold_height_m = None
-            if c.t_s - latch.not_ready_since_s > cfg.forecast_loss_grace_s and above:
+            # A measured landing mode that allows nothing now (tilt_agnostic outside its envelope) is a measured
+            # sea state, not a lost forecast: hold at the lapse height until the mode or the sea changes (or the
+            # landing window timeout); climbing away would not improve the forecast.
+            if c.t_s - latch.not_ready_since_s > cfg.forecast_loss_grace_s and above and not c.inp.landing_mode:
                 return go(Reason.FORECAST_LOST, why=self._mode_text(c))
         else:
             latch.not_ready_since_s = None
