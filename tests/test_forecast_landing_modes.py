@@ -125,3 +125,32 @@ def test_forced_abort_climbs_and_hands_back_with_the_named_reason(tmp_path):
     wait_s = report["phases"]["WAIT"]
     assert cfg.mission.landing_mode_abort_after_s <= wait_s < cfg.mission.landing_mode_abort_after_s + 5.0
     assert math.isfinite(wait_s)
+
+
+def test_a_forecast_lapse_with_a_measured_mode_holds_in_land_instead_of_aborting():
+    """Against the fake autopilot (tests/test_mission_harness.py): the forecast goes un-ready in LAND while its
+    measured mode is tilt_agnostic outside the envelope — no "forecast lost confidence" abort; the vehicle holds at
+    least lapse_hold_height_m above the deck until the landing window timeout."""
+    from test_mission_harness import Harness, OracleForecaster, PController
+
+    class ModeOracle(OracleForecaster):
+        def forecast(self, t_s):
+            return dataclasses.replace(super().forecast(t_s), landing_mode="tilt_agnostic", quality_measured=True,
+                                       landing_mode_reason="test figures")
+
+    cfg = _cfg(mission=dict(search_height_m=4.0, max_attempts=1, landing_window_timeout_s=30.0,
+                            tilt_agnostic_max_deck_tilt_deg=0.5))
+    h = Harness(cfg=cfg, controller=PController(window_rad=-1.0))
+    h.forecaster = ModeOracle(h.sea, h.ready_after_n)
+    h.core.forecaster = h.forecaster
+    h.run(200.0, until_phase="LAND")
+    lost_at = h.t_s + 1.0
+    h.forecaster.lose_at_s = lost_at
+    h.run(cfg.mission.forecast_loss_grace_s + 10.0)
+    assert h.core.phase == "LAND", h.phases()
+    assert not any("forecast lost confidence" in e for _, e in h.events)
+    heights = [o.record["height_above_deck_m"] for t, o in h.outputs if t > lost_at + 3.0]
+    assert min(heights) >= cfg.mission.lapse_hold_height_m - 0.3
+    h.run(40.0)
+    assert any("no landing window within 30 s" in e for _, e in h.events)
+    assert h.phases()[-1] == "HANDED_BACK"
