@@ -36,18 +36,23 @@ windows that were true; recall = share of true windows that were predicted.
 3. otherwise ``landing_fallback``: ``tilt_agnostic`` (land within the mission's envelope ignoring the tilt
    forecast, J2 off) or ``abort`` (no landing on this sea), each with a reason naming the figures.
 
-How the mission and MPC-NE are meant to use it (the DeckForecast fields; ``landing_mode`` "" = a producer
-without these figures: keep using ``ready`` alone):
+How the mission and MPC-NE use it (docs/landing-modes.md; ``landing_mode`` "" = a producer without these
+figures, or fewer than ``quality_min_scored_s`` scored: readiness alone, as before).  The core passes the mode
+through :class:`LandingModeLatch` (``landing_mode_dwell_s``); a ready forecast keeps the paper's J2 landing in
+every mode, and the mode adds:
 
-- WAIT → LAND: ``forecast`` and ``ready`` — as today (J2 on); ``window`` — enter LAND but hold at the wait
-  height until ``window_now`` is true, then commit to the descent (the window was predicted with the
-  calibrated bound ``window_sigma_k`` σ at ``touchdown_horizon_s``, and ``window_precision`` measured how often
-  such predictions were right); ``tilt_agnostic`` — land with J2 off within the mission's usual envelope
-  (the paper's standard MPC), after the usual wait; ``abort`` — do not land: ABORT/HANDBACK with
-  ``landing_mode_reason`` as the event text.
-- MPC-NE's J2: full α_L over the horizon in ``forecast`` mode; in ``window`` mode only over the steps with
-  k·step_s ≤ ``trusted_horizon_s`` (beyond it the tilt forecast is not better than its stated σ), J2 off
-  otherwise.  ``*_sigma_rad`` is there for a cost on the expected tilt, E[b²] = b̂² + σ², if wanted.
+- ``forecast`` — LAND at once, J2 with the forecast over the steps k·step_s ≤ ``trusted_horizon_s``
+  (:class:`companion.pipeline.mpc.DeckTilt` ``trusted_horizon_s``); after ``mission.j2_window_fallback_after_s``
+  without a landing, as ``window``;
+- ``window`` — hover at ``mission.window_hold_height_m`` until ``window_now`` (the bound with ``window_sigma_k``
+  calibrated σ below the threshold at every step within ``window_halfwidth_s`` of ``touchdown_horizon_s``, and
+  the measured ``window_precision`` ≥ ``window_min_precision``), then commit to the descent with J2's tilt
+  weight off (the timing came from the window);
+- ``tilt_agnostic`` — a descent with J2's tilt weight off, only within the mission's envelope (measured deck
+  tilt);
+- ``abort`` — ABORT and hand back with ``landing_mode_reason`` in the event text.
+
+``*_sigma_rad`` is there for a cost on the expected tilt, E[b²] = b̂² + σ², if wanted.
 
 Units: rad, rad², s.  Pure numpy.
 """
