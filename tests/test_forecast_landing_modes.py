@@ -154,3 +154,13 @@ def test_a_forecast_lapse_with_a_measured_mode_holds_in_land_instead_of_aborting
     h.run(40.0)
     assert any("no landing window within 30 s" in e for _, e in h.events)
     assert h.phases()[-1] == "HANDED_BACK"
+
+
+def test_landing_mode_config_rules():
+    c = CompanionConfig()
+    bad = dataclasses.replace(c.mission, window_hold_height_m=1.5, window_commit_max_height_m=1.2)
+    assert "window_commit_max_height_m" in {k for k, _ in bad.validate()}
+    assert "tilt_agnostic_max_deck_tilt_deg" in {
+        k for k, _ in dataclasses.replace(c.mission, tilt_agnostic_max_deck_tilt_deg=95.0).validate()}
+    assert "landing_mode_dwell_s" in {k for k, _ in dataclasses.replace(c.forecast, landing_mode_dwell_s=-1.0).validate()}
+    assert c.mission.validate() == [] and c.forecast.validate() == []

@@ -160,6 +160,9 @@ class MissionConfig:
             problems.append(("landing_xy_gate_close_ratio", "must be >= 1 (the gate re-opens below 1x the tolerance)"))
         if self.reacquire_resume_tolerance_ratio <= 0:
             problems.append(("reacquire_resume_tolerance_ratio", "must be > 0"))
+        if self.window_commit_max_height_m < self.window_hold_height_m:
+            problems.append(("window_commit_max_height_m",
+                             f"must be >= window_hold_height_m ({self.window_hold_height_m}): commits start from the hold"))
         if not 0 < self.tilt_agnostic_max_deck_tilt_deg < 90:
             problems.append(("tilt_agnostic_max_deck_tilt_deg", "must be in (0, 90)"))
         if not 0 < self.wind_hold_tilt_max_deg < 90:
