@@ -63,6 +63,18 @@ class MissionConfig:
     descending step below ``identify_min_height_m`` above the deck, no horizontal step further out once
     ``identify_max_excursion_m`` from where the steps started (keep it inside the safety box).  Then it re-aligns
     and lands as usual; ``companion identify --input RUN_DIR`` fits the IDENTIFY segment of the record.
+
+    Landing modes (the forecast's measured quality, ``forecast.landing_fallback``; docs/landing-modes.md):
+    ``window_hold_height_m`` / ``window_commit_max_height_m``: in window mode LAND hovers this gear height above
+    the deck (J2 off) and commits to the descent when the forecast predicts a window at the touchdown time, only
+    from at most the commit height (the descent from there takes about forecast.touchdown_horizon_s, within
+    forecast.window_halfwidth_s).  ``tilt_agnostic_max_deck_tilt_deg`` / ``tilt_agnostic_window_s``: the
+    tilt-agnostic landing (J2 off) happens only while the deck's measured tilt stayed at most this over the last
+    this many seconds (its envelope; outside it the mission keeps waiting and times out with the reason).
+    ``landing_mode_abort_after_s``: the mode ``abort`` ends the landing (ABORT: climb to abort_height_m, then
+    hand back, with the mode's reason) once WAIT has lasted this long.  ``j2_window_fallback_after_s``: in mode
+    ``forecast`` LAND gives J2 this long to find its window, then holds at window_hold_height_m and commits
+    through predicted windows (J2 off) — a ready forecast keeps J2 on (the paper's landing) in any mode.
     """
 
     autostart: bool = False
@@ -130,6 +142,12 @@ class MissionConfig:
     identify_yaw_rate_rad_s: float = 0.5
     identify_hold_s: float = 5.0
     identify_lead_in_s: float = 3.0
+    window_hold_height_m: float = 1.0
+    window_commit_max_height_m: float = 1.2
+    tilt_agnostic_max_deck_tilt_deg: float = 8.0
+    tilt_agnostic_window_s: float = 20.0
+    landing_mode_abort_after_s: float = 30.0
+    j2_window_fallback_after_s: float = 30.0
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -143,6 +161,7 @@ class MissionConfig:
             "search_height_tolerance_m", "search_track_tolerance_m", "pad_velocity_tau_s",
             "identify_height_m", "identify_min_height_m", "identify_max_excursion_m", "identify_horizontal_m_s",
             "identify_vertical_m_s", "identify_yaw_rate_rad_s", "identify_hold_s",
+            "window_hold_height_m", "window_commit_max_height_m", "tilt_agnostic_window_s",
         )
         for key in positive:
             if getattr(self, key) <= 0:
@@ -153,13 +172,19 @@ class MissionConfig:
                     "touchdown_confirm_max_sink_m_s", "touchdown_blind_confirm_s", "touchdown_blind_max_speed_m_s",
                     "view_shift_tau_s", "landing_tag_loss_grace_s",
                     "wind_hold_saturated_s", "wind_hold_drift_m",
-                    "view_margin_m"):
+                    "view_margin_m", "landing_mode_abort_after_s",
+                    "j2_window_fallback_after_s"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
         if self.landing_xy_gate_close_ratio < 1.0:
             problems.append(("landing_xy_gate_close_ratio", "must be >= 1 (the gate re-opens below 1x the tolerance)"))
         if self.reacquire_resume_tolerance_ratio <= 0:
             problems.append(("reacquire_resume_tolerance_ratio", "must be > 0"))
+        if self.window_commit_max_height_m < self.window_hold_height_m:
+            problems.append(("window_commit_max_height_m",
+                             f"must be >= window_hold_height_m ({self.window_hold_height_m}): commits start from the hold"))
+        if not 0 < self.tilt_agnostic_max_deck_tilt_deg < 90:
+            problems.append(("tilt_agnostic_max_deck_tilt_deg", "must be in (0, 90)"))
         if not 0 < self.wind_hold_tilt_max_deg < 90:
             problems.append(("wind_hold_tilt_max_deg", "must be in (0, 90)"))
         if not 0 <= self.view_keep_ratio <= 1:
