@@ -30,6 +30,7 @@ import numpy as np
 
 from companion.messages import DeckForecast, DeckObservation, DeckPose, FlightControllerStatus, Setpoint, VehicleState
 from companion.mission import PHASE_CODES, Mission, MissionInputs, Phase, camera_view
+from companion.pipeline.heave import HeaveTrack
 from companion.pipeline.mpc.types import DeckTilt, MpcReference
 from companion.safety import box_filter, limit_setpoint
 from companion.vehicle_port import Action
@@ -156,6 +157,9 @@ class Core:
         self.forecast_ready_since_s: float | None = None
         self.forecast_first_ready_s: float | None = None
         self._ready_prev = False
+        m = cfg.mission
+        self.heave = HeaveTrack(m.heave_fit_window_s, m.heave_extrapolation_max_s) if m.heave_fit_window_s > 0 \
+            else None
 
     @classmethod
     def from_config(cls, cfg, autostart: bool = False, clock_for_solve=None, forecaster: Forecaster | None = None) -> "Core":
@@ -197,6 +201,8 @@ class Core:
                 continue
             self.forecaster.update(DeckObservation(pose.t_s, pose.roll_rad, pose.pitch_rad, pose.position_ned_m[2]))
             self._pad_reference(pose, t_s)
+            if self.heave is not None:
+                self.heave.update(pose.t_s, pose.position_ned_m[2])
             self.last_pose = pose
             self.observations += 1
             new_obs += 1
@@ -236,6 +242,10 @@ class Core:
         if forecast is not None and forecast.heave_m is not None and ready and len(forecast.heave_m) > 0 \
                 and np.isfinite(forecast.heave_m[0]):
             deck_z = float(forecast.heave_m[0])
+        elif self.heave is not None and self.mission.phase in (Phase.LAND, Phase.TOUCHDOWN):
+            # No heave in the forecast: while landing the deck height now comes from the heave track (the pad's z
+            # moved on with the deck's fitted motion, also while the tag is out of view); None keeps the last pose's z.
+            deck_z = self.heave.at(t_s)
         decision = self.mission.update(
             MissionInputs(vehicle, inputs.fc, pad_pose, fresh, ready, inputs.command, inputs.deadman_tripped,
                           inputs.audit_ok, deck_z), t_s)
@@ -277,6 +287,11 @@ class Core:
         deck = None
         if decision.landing and forecast is not None:
             deck = DeckTilt.from_forecast(forecast, t_s)
+            if deck.heave_m is None and self.heave is not None:
+                # The deck's motion over the horizon from the heave track (the MPC plans z relative to it).
+                heave = self.heave.predict(t_s + deck.step_s * np.arange(np.asarray(deck.roll_rad).size))
+                if heave is not None:
+                    deck = DeckTilt(deck.step_s, deck.roll_rad, deck.pitch_rad, deck.ready, heave)
         t0 = self._solve_clock() if self._solve_clock else None
         try:
             landing = bool(decision.landing and deck is not None)

@@ -91,6 +91,9 @@ mpc:
   heading_jerk_max_rad_s3: 100.0
   landing_reference_below_deck_m: 0.3
   landing_contact_speed_weight: 1.0
+  landing_touchdown_speed_m_s: 0.3
+  landing_flare_rate_1_s: 2.0
+  landing_flare_weight: 0.0
   landing_reference_max_step_m: 1.2
   landing_xy_error_max_m: 0.3
   landing_horizontal_speed_max_m_s: 0.3
@@ -257,6 +260,8 @@ mission:
   align_height_tolerance_m: 0.5
   landing_committed_height_m: 0.8
   landing_aim_below_deck_m: 0.1
+  heave_fit_window_s: 1.5
+  heave_extrapolation_max_s: 1.5
   landing_xy_gate_close_ratio: 1.6
   reacquire_resume_tolerance_ratio: 2.0
   abort_height_tolerance_m: 0.3

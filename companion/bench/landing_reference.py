@@ -11,7 +11,7 @@ import numpy as np
 
 from companion.pipeline import landing_cost
 from companion.pipeline.mpc.axis import make_axes
-from companion.pipeline.mpc.landing_solver import NLOPT_ERRORS, contact_weight, landing_objective
+from companion.pipeline.mpc.landing_solver import NLOPT_ERRORS, contact_weight, flare_excess, landing_objective
 from companion.pipeline.mpc.types import LandingProblem
 from companion.schema.mpc import MpcConfig
 
@@ -39,6 +39,8 @@ def solve_landing_reference(cfg: MpcConfig, problem: LandingProblem, random_star
         starts.append(np.clip(base + rng.normal(0.0, 0.3 * ax.u_max, ax.mc), -ax.u_max, ax.u_max))
 
     wc = cfg.landing_contact_speed_weight
+    wf = cfg.landing_flare_weight
+    kf = cfg.landing_flare_rate_1_s
 
     def obj(u, grad):
         x = ax.F @ x0 + ax.G @ u
@@ -49,13 +51,17 @@ def solve_landing_reference(cfg: MpcConfig, problem: LandingProblem, random_star
         ex = np.maximum(np.abs(x[ax.mp:]) - ax.lim, 0.0)
         v = x[ax.mp: 2 * ax.mp]
         phi = contact_weight(h)
-        value = e @ (ax.W * e) + ax.t * (hu @ hu) + ax.wl @ (ex * ex) + problem.tilt_weight @ f + wc * (phi @ (v * v))
+        gf = flare_excess(cfg, h, v)
+        value = e @ (ax.W * e) + ax.t * (hu @ hu) + ax.wl @ (ex * ex) + problem.tilt_weight @ f + wc * (phi @ (v * v)) \
+            + wf * (gf @ gf)
         if grad.size:
             gx = 2.0 * ax.W * e
             gx[ax.mp:] += 2.0 * ax.wl * ex * np.sign(x[ax.mp:])
             gx[: ax.mp] -= problem.tilt_weight * slope
             gx[ax.mp: 2 * ax.mp] += 2.0 * wc * phi * v
             gx[: ax.mp] += wc * v * v * phi * (1.0 - phi) / landing_cost.LOWER_SCALE_M  # dφ/dz (h = deck − z)
+            gx[ax.mp: 2 * ax.mp] += 2.0 * wf * gf
+            gx[: ax.mp] += 2.0 * wf * gf * kf * (h > 0.0)  # d(v − κ z̃)/dz = κ (h = deck − z)
             gh = 2.0 * ax.t * hu
             grad[:] = ax.G.T @ gx + gh - np.append(gh[1:], 0.0)
         return float(value)

@@ -22,7 +22,11 @@ class MissionConfig:
     ``landing_committed_height_m``: below this gear height above the deck during LAND the descent is committed (the
     camera may lose the tag this close and the forecast may lapse; the landing continues on the last pad pose).
     ``landing_aim_below_deck_m``: the LAND reference lies this far below the gear-contact plane, so the descent ends
-    in contact, not in a hover.  ``landing_xy_gate_close_ratio``: in LAND the x/y gate (J2 only with a small x/y
+    in contact, not in a hover.  ``heave_fit_window_s`` / ``heave_extrapolation_max_s``: the deck's heave (pad NED z)
+    is fitted with a parabola over the poses of the last heave_fit_window_s (:mod:`companion.pipeline.heave`) and
+    extrapolated at most heave_extrapolation_max_s past the newest pose; in LAND it gives the deck height and, to the
+    MPC, the deck's motion over the horizon (0 = off: the last pose's z, a deck held still).
+    ``landing_xy_gate_close_ratio``: in LAND the x/y gate (J2 only with a small x/y
     error) closes above this multiple of landing_xy_tolerance_m and re-opens below 1×.
     ``reacquire_resume_tolerance_ratio``: a re-acquired tag resumes WAIT/LAND directly if the vehicle is within this
     multiple of the landing x/y and speed tolerances, else ALIGN first.  ``abort_height_tolerance_m``: ABORT is at
@@ -89,6 +93,8 @@ class MissionConfig:
     align_height_tolerance_m: float = 0.5
     landing_committed_height_m: float = 0.8
     landing_aim_below_deck_m: float = 0.1
+    heave_fit_window_s: float = 1.5
+    heave_extrapolation_max_s: float = 1.5
     landing_xy_gate_close_ratio: float = 1.6
     reacquire_resume_tolerance_ratio: float = 2.0
     abort_height_tolerance_m: float = 0.3
@@ -131,7 +137,7 @@ class MissionConfig:
                     "gear_height_m", "reference_filter_tau_s", "landing_aim_below_deck_m",
                     "touchdown_low_thrust_fraction", "touchdown_low_thrust_height_m", "pad_extrapolation_max_s",
                     "touchdown_confirm_max_sink_m_s", "touchdown_blind_confirm_s", "touchdown_blind_max_speed_m_s",
-                    "view_shift_tau_s", "landing_tag_loss_grace_s",
+                    "view_shift_tau_s", "landing_tag_loss_grace_s", "heave_fit_window_s", "heave_extrapolation_max_s",
                     "wind_hold_saturated_s", "wind_hold_drift_m",
                     "view_margin_m"):
             if getattr(self, key) < 0:

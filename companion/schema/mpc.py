@@ -65,6 +65,13 @@ class MpcConfig:
     # heavier weight slows the last centimetres and so moves the contact away from the window J2 chose:
     # `companion sim --lockstep --seeds N --config ...` with a few weights shows that trade-off.
     landing_contact_speed_weight: float = 1.0
+    # Flare bound while J2 is on (companion.pipeline.mpc.landing_solver): the planned vertical speed relative to
+    # the deck is softly bounded by landing_touchdown_speed_m_s + landing_flare_rate_1_s × (height above the
+    # deck), penalty landing_flare_weight × excess² per step (s²/m²; 0 = off): the dive brakes in time and meets
+    # the deck at about landing_touchdown_speed_m_s at the instant J2 chose.
+    landing_touchdown_speed_m_s: float = 0.3
+    landing_flare_rate_1_s: float = 2.0
+    landing_flare_weight: float = 0.0
     landing_reference_max_step_m: float = 1.2
     landing_xy_error_max_m: float = 0.3
     landing_horizontal_speed_max_m_s: float = 0.3
@@ -154,7 +161,8 @@ class MpcConfig:
             "z_position_weight", "z_velocity_weight", "z_acceleration_weight", "heading_position_weight",
             "heading_velocity_weight", "heading_acceleration_weight", "soft_velocity_weight",
             "soft_acceleration_weight", "landing_reference_below_deck_m", "hold_height_margin_m",
-            "landing_contact_speed_weight",
+            "landing_contact_speed_weight", "landing_touchdown_speed_m_s", "landing_flare_rate_1_s",
+            "landing_flare_weight",
             "standard_delay_min_s", "xy_response_time_constant_s", "xy_response_dead_time_s",
             "z_response_time_constant_s", "z_response_dead_time_s", "heading_response_time_constant_s",
             "heading_response_dead_time_s", "disturbance_xy_max_m_s", "disturbance_z_max_m_s",

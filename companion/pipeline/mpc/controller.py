@@ -270,7 +270,8 @@ class MpcNe:
                                                      lambda: ax_z.unconstrained(zs, land_ref, ul[2]))
                 iterations += evals
                 statuses.append(st)
-                j3 = solver.terms_u(uz)[2] if cfg.landing_contact_speed_weight > 0.0 else 0.0
+                j3 = solver.terms_u(uz)[2] if cfg.landing_contact_speed_weight > 0.0 or cfg.landing_flare_weight > 0.0 \
+                    else 0.0
             # The solver's objective is J1_z + J2 + J3 (J2 tracked with it: eq. 18 is not evaluated again).
             j1 += fz - j2 - j3
             self.last_landing_problem = LandingProblem(zs.copy(), z_ref, ul[2], deck_z, w, uz.copy(), fz)

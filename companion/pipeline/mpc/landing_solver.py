@@ -11,6 +11,18 @@ controller plans z in the frame moving with the deck, :mod:`companion.pipeline.m
 complement of eq. 18's lower branch: ≈ 1 where eq. 18 counts the vehicle as on the deck (z̃ < 0.1 m), so J3
 prices the speed at and after contact and the plan arrives softly.
 
+The flare bound (also not in the paper) is a soft state constraint on the same planned relative speed, a
+"glide slope" that tightens as the deck comes closer:
+
+    v_m ≤ b(z̃_m) = v_td + κ · max(z̃_m, 0),   J_f = w_f Σ_{m=1..Mp} (v_m − b(z̃_m))₊²
+
+with v_td = ``landing_touchdown_speed_m_s`` (the sink speed at contact), κ = ``landing_flare_rate_1_s`` and
+w_f = ``landing_flare_weight`` (0 = off).  Following the bound from above, z̃ decays as dz̃/dt = −(v_td + κ z̃):
+the plan starts braking at z̃ = (v − v_td)/κ and arrives at v_td whatever instant J2 chose for the contact, so
+J2 keeps the timing and the bound only adds the short flare (≈ ln(v/v_td)/κ s) to the dive.  Far above the
+deck b exceeds the velocity limit and the bound is inactive.  J_f is added to J3 in the figures (``j3``:
+the contact terms).
+
 NLopt (``solver_algorithm``, default LD_LBFGS) with the analytic gradient works in whitened inputs
 y = Lᵀ U (H = L Lᵀ), in which J1's quadratic part is ‖y + b̃‖² + const: perfectly conditioned, so few
 evaluations are needed, each one stacked matrix-vector product for the value and one for the gradient (see
@@ -109,6 +121,12 @@ class LandingSolver:
         # maps of its two row groups for the gradient: [velocity rows | position (s) rows].
         self._wc = float(cfg.landing_contact_speed_weight) * float(axis.lim[0]) ** 2
         self._GcT = np.ascontiguousarray(np.hstack([g3w[mp: 2 * mp].T, g3w[:mp].T]))
+        # The flare bound (module docstring) in the units of the rows: v/v_max on the velocity rows, s on the
+        # position rows with z̃ = (s − c_up)/a_up; penalty weight in limit units.
+        vlim = float(axis.lim[0])
+        self._wf = float(cfg.landing_flare_weight) * vlim ** 2
+        self._flare_v = float(cfg.landing_touchdown_speed_m_s) / vlim
+        self._flare_k = float(cfg.landing_flare_rate_1_s) / vlim
         # Per-solve data (set in setup()); _state = [c, evaluations, best f, best max s, best y, J2 of best y,
         # J3 of the last evaluation, evaluation count at which the current NLopt run must stop].
         self._c = 0.0
@@ -173,6 +191,17 @@ class LandingSolver:
         VV = VA[:mp]
         gc = np.zeros(mc)
         WC1, WC2 = np.full(mp, wc), np.full(mp, 2.0 * wc)
+        # Flare bound: b/v_max = v_td' + κ' max(z̃, 0), z̃ = (s − c_up)/a_up, i.e. κ' z̃ = KS·s + KC; the excess
+        # g = VV − b (limit units) and its gradient rows [dJ_f/dVV | dJ_f/ds].
+        wf = self._wf
+        flare = wf > 0.0
+        KS = np.full(mp, self._flare_k / self._up_a)
+        KC = np.full(mp, -self._flare_k * self._up_c / self._up_a)
+        VTD = np.full(mp, self._flare_v)
+        ZERO = np.zeros(mp)
+        BF, GF, HP, RF = np.zeros(mp), np.zeros(mp), np.zeros(mp, dtype=bool), np.zeros(2 * mp)
+        RFv, RFs = RF[:mp], RF[mp:]
+        WF2, NWF2K = np.full(mp, 2.0 * wf), np.full(mp, -2.0 * wf * self._flare_k / self._up_a)
 
         forced_stop = nlopt.ForcedStop
 
@@ -199,6 +228,22 @@ class LandingSolver:
                     multiply(RCs, V2, out=RCs)
                     multiply(RCs, NLOK, out=RCs)
                     multiply(RCs, WC1, out=RCs)  # dJ3/ds = w_c v² dφ/ds, dφ/ds = φ(1 − φ)·(−k)
+            flare_on = False
+            if flare:
+                multiply(S, KS, out=BF)
+                add(BF, KC, out=BF)  # κ' z̃
+                greater(BF, ZERO, out=HP)  # above the deck: the bound slopes with the height
+                maximum(BF, ZERO, out=BF)
+                add(BF, VTD, out=BF)  # b / v_max
+                subtract(VV, BF, out=GF)
+                maximum(GF, ZERO, out=GF)  # (v − b)₊ in limit units
+                if GF.item(GF.argmax()) > 0.0:
+                    flare_on = True
+                    j3 += wf * GF.dot(GF)
+                    if grad.size:
+                        multiply(GF, WF2, out=RFv)  # dJ_f/dVV = 2 w_f g₊
+                        multiply(GF, NWF2K, out=RFs)  # dJ_f/ds = −2 w_f g₊ κ'/a_up where z̃ > 0
+                        multiply(RFs, HP, out=RFs)
             state[6] = j3
             s_max = S.item(S.argmax())
             lower = s_max > s_switch
@@ -229,6 +274,9 @@ class LandingSolver:
                     AT_s.dot(X_s, out=grad)
                 if contact:
                     GcT.dot(RC, out=gc)
+                    add(grad, gc, out=grad)
+                if flare_on:
+                    GcT.dot(RF, out=gc)
                     add(grad, gc, out=grad)
             value = float(value)
             if value < state[2]:
@@ -433,7 +481,16 @@ def landing_objective(cfg: MpcConfig, problem: LandingProblem, u: np.ndarray) ->
     f = landing_cost.landing_weight(h, cfg.wait_height_m)
     v = x[ax.mp: 2 * ax.mp]
     j3 = cfg.landing_contact_speed_weight * float(contact_weight(h) @ (v * v))
+    j3 += cfg.landing_flare_weight * float(np.sum(flare_excess(cfg, h, v) ** 2))
     return jq + js + float(problem.tilt_weight @ f) + j3
+
+
+def flare_excess(cfg: MpcConfig, height_m: np.ndarray, speed_m_s: np.ndarray) -> np.ndarray:
+    """(v − b(z̃))₊ of the flare bound (module docstring), m/s, for heights above the deck ``height_m`` (m) and
+    planned vertical speeds relative to the deck ``speed_m_s`` (m/s, positive towards the deck)."""
+    h = np.asarray(height_m, float)
+    bound = cfg.landing_touchdown_speed_m_s + cfg.landing_flare_rate_1_s * np.maximum(h, 0.0)
+    return np.maximum(np.asarray(speed_m_s, float) - bound, 0.0)
 
 
 def contact_weight(height_m: np.ndarray) -> np.ndarray:

@@ -9,7 +9,8 @@ lag inversion (R2), which also cancels the estimated disturbance.
 Moving deck: while landing with a heave forecast, the z axis is planned relative to the deck.  The deck's
 motion over the first ``deck_motion_fit_s`` of the plan is fitted as d(τ) ≈ d0 + ḋ0 τ + d̈0 τ²/2 (least
 squares on the forecast heave), the predicted z state is given to the MPC as (z, vz − ḋ0, az − d̈0) against
-a deck fixed at d0, i.e. in the frame falling with the deck, so the plan's vertical speed where it meets the
+a deck fixed at the contact plane moved on to the plan's start (``reference.deck_z_ned_m`` + d0 − d(0), d(0) the heave at the solve time: the
+reference's plane may sit below the heave's pad centre by the gear height), i.e. in the frame falling with the deck, so the plan's vertical speed where it meets the
 deck is the sink speed relative to the deck, the quantity that ``landing_reference_below_deck_m`` and the z
 weights set; the plan is mapped back to NED before the inversion.  With ``mpc.response_compensation`` false it
 passes the measured state through and sends the MPC's own setpoint (the predicted velocity
@@ -121,7 +122,11 @@ class ResponseCompensatedMpc:
             x_in = x_pred.copy()
             x_in[7] -= d1
             x_in[8] -= d2
-            reference_in = MpcReference(reference.position_ned_m, reference.heading_rad, d0)
+            # The contact plane the mission gave (reference.deck_z_ned_m, e.g. the pad minus the gear height)
+            # moved on with the deck from the solve time to the plan's start.
+            h_now = deck.sample_heave(np.zeros(1))
+            reference_in = MpcReference(reference.position_ned_m, reference.heading_rad,
+                                        float(reference.deck_z_ned_m) + d0 - float(h_now[0]))
         sol = self.inner.solve(x_in, reference_in, self._shift_deck(deck, cfg.z_response_dead_time_s), landing,
                                t_s=t_s)
         if sol.ok and deck_dz is not None:
