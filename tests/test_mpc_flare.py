@@ -136,3 +136,68 @@ def test_heave_track_needs_a_span_holds_beyond_the_extrapolation_limit_and_ignor
     assert track.at(3.0) == pytest.approx(0.15, abs=1e-9)  # held at the limit
     with pytest.raises(ValueError):
         HeaveTrack(window_s=0.0, max_extrapolation_s=1.0)
+
+
+def _heave(t):
+    return 0.25 * np.sin(0.6 * t + 0.4)
+
+
+def _landing_decks(cfg):
+    """Drive the mission harness (deck heaving by _heave) into LAND; the DeckTilt and time of every landing tick."""
+    from companion.messages import DeckPose
+    from test_mission_harness import Harness, PController
+
+    class Recording(PController):
+        def __init__(self):
+            super().__init__()
+            self.decks = []
+
+        def solve(self, state, reference, deck, landing, t_s=None, state_t_s=None):
+            if landing and deck is not None:
+                self.decks.append((t_s, deck, reference.deck_z_ned_m))
+            return super().solve(state, reference, deck, landing, t_s, state_t_s)
+
+    class HeaveHarness(Harness):
+        def deck_pose(self, t):
+            p = super().deck_pose(t)
+            return DeckPose(p.t_s, (p.position_ned_m[0], p.position_ned_m[1], _heave(t)), p.roll_rad, p.pitch_rad,
+                            p.yaw_rad, p.tilt_rad)
+
+    ctrl = Recording()
+    h = HeaveHarness(cfg=cfg, controller=ctrl, ready_after_n=30)
+    h.run(40.0, until_phase="LAND")
+    h.run(2.0)
+    assert ctrl.decks, "no landing tick"
+    return ctrl.decks
+
+
+def test_core_gives_the_mpc_the_deck_heave_track_while_landing():
+    """In LAND the deck's motion over the horizon comes from the heave track of the pad poses (the tilt forecast
+    has none) and the deck height is the track's current value minus the gear height; with the track off
+    (heave_fit_window_s 0) the MPC gets no heave."""
+    from companion.config import CompanionConfig
+
+    base = CompanionConfig()
+    decks = _landing_decks(base)
+    gear = base.mission.gear_height_m
+    for t, deck, deck_z in decks[-10:]:
+        assert deck.heave_m is not None
+        k = np.arange(0, 60)
+        np.testing.assert_allclose(deck.heave_m[k], _heave(t + 0.01 * k), atol=0.02)
+        assert deck_z == pytest.approx(_heave(t) - gear, abs=0.02)
+    off = dataclasses.replace(base, mission=dataclasses.replace(base.mission, heave_fit_window_s=0.0))
+    assert all(deck.heave_m is None for _, deck, _ in _landing_decks(off))
+
+
+def test_tilt_lead_prices_each_planned_instant_with_the_tilt_that_much_later():
+    cfg = dataclasses.replace(FLARE, landing_tilt_lead_s=0.3)
+    t = 0.01 * np.arange(MP + 1)
+    roll = 0.2 - 0.25 * t  # crossing zero at 0.8 s
+    deck = DeckTilt(0.01, roll, np.zeros(MP + 1), True)
+    for lead in (0.0, 0.3):
+        ctrl = make_controller(dataclasses.replace(cfg, landing_tilt_lead_s=lead))
+        ctrl.solve(_state(-1.5, 0.0), MpcReference(np.zeros(3), 0.0, 0.0), deck, True, t_s=0.0)
+        w = ctrl.last_landing_problem.tilt_weight
+        shift = CFG.z_response_dead_time_s + lead
+        expected = CFG.alpha_landing * np.interp(t[1:] + shift, t, roll) ** 2
+        np.testing.assert_allclose(w, expected, rtol=1e-6, atol=1e-9)

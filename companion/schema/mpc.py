@@ -72,6 +72,10 @@ class MpcConfig:
     landing_touchdown_speed_m_s: float = 0.3
     landing_flare_rate_1_s: float = 2.0
     landing_flare_weight: float = 0.0
+    # While landing the MPC's J2 reads the tilt forecast this much later than the plan's instants (on top of the z
+    # dead time; companion.pipeline.mpc.response): J2 centres the passage through its barrier on the low-tilt
+    # instant, the lead moves the contact at the passage's end back onto it (0 = the paper's J2).
+    landing_tilt_lead_s: float = 0.0
     landing_reference_max_step_m: float = 1.2
     landing_xy_error_max_m: float = 0.3
     landing_horizontal_speed_max_m_s: float = 0.3
@@ -162,7 +166,7 @@ class MpcConfig:
             "heading_velocity_weight", "heading_acceleration_weight", "soft_velocity_weight",
             "soft_acceleration_weight", "landing_reference_below_deck_m", "hold_height_margin_m",
             "landing_contact_speed_weight", "landing_touchdown_speed_m_s", "landing_flare_rate_1_s",
-            "landing_flare_weight",
+            "landing_flare_weight", "landing_tilt_lead_s",
             "standard_delay_min_s", "xy_response_time_constant_s", "xy_response_dead_time_s",
             "z_response_time_constant_s", "z_response_dead_time_s", "heading_response_time_constant_s",
             "heading_response_dead_time_s", "disturbance_xy_max_m_s", "disturbance_z_max_m_s",

@@ -16,6 +16,12 @@ weights set; the plan is mapped back to NED before the inversion.  With ``mpc.re
 passes the measured state through and sends the MPC's own setpoint (the predicted velocity
 ``setpoint_lookahead_steps`` ahead), the behaviour of paper §III.
 
+Contact lead: J2 prices the tilt over the whole passage through its barrier (0.1 m < z̃ < h_d), so its optimum
+centres the passage on the low-tilt instant and contact, at the end of the passage, comes about half a passage
+(longer with the flare bound) after it.  While landing, the tilt forecast given to the MPC is read
+``landing_tilt_lead_s`` later than the plan's instants (on top of the dead time): each planned instant is priced
+with the tilt that far ahead, which moves the passage earlier by that much and the contact back to the window.
+
 Frames and units: PX4 local NED, metres, seconds, radians.  Times are arguments (no clock).
 """
 
@@ -127,7 +133,8 @@ class ResponseCompensatedMpc:
             h_now = deck.sample_heave(np.zeros(1))
             reference_in = MpcReference(reference.position_ned_m, reference.heading_rad,
                                         float(reference.deck_z_ned_m) + d0 - float(h_now[0]))
-        sol = self.inner.solve(x_in, reference_in, self._shift_deck(deck, cfg.z_response_dead_time_s), landing,
+        tilt_shift_s = cfg.z_response_dead_time_s + (cfg.landing_tilt_lead_s if landing else 0.0)
+        sol = self.inner.solve(x_in, reference_in, self._shift_deck(deck, tilt_shift_s), landing,
                                t_s=t_s)
         if sol.ok and deck_dz is not None:
             _, d1, d2 = deck_dz
