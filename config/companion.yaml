@@ -91,10 +91,10 @@ mpc:
   heading_jerk_max_rad_s3: 100.0
   landing_reference_below_deck_m: 0.3
   landing_contact_speed_weight: 1.0
-  landing_touchdown_speed_m_s: 0.3
-  landing_flare_rate_1_s: 2.0
-  landing_flare_weight: 0.0
-  landing_tilt_lead_s: 0.0
+  landing_touchdown_speed_m_s: 0.4
+  landing_flare_rate_1_s: 3.0
+  landing_flare_weight: 1000.0
+  landing_tilt_lead_s: 0.3
   landing_reference_max_step_m: 1.2
   landing_xy_error_max_m: 0.3
   landing_horizontal_speed_max_m_s: 0.3

@@ -196,7 +196,7 @@ def test_landing_plan_on_a_heaving_deck_is_relative_to_the_deck():
     near = np.nonzero(height < 0.1)[0]
     assert near.size, "the plan comes down to the deck within the horizon"
     assert np.all(np.abs(plan[near, 7] - rate) < 0.35)  # relative sink speed where it meets the deck
-    off = make_controller(dataclasses.replace(CFG, landing_contact_speed_weight=0.0))
+    off = make_controller(dataclasses.replace(CFG, landing_contact_speed_weight=0.0, landing_flare_weight=0.0))
     plan0 = off.solve(state, MpcReference(np.zeros(3), 0.0, 0.0), deck, True, t_s=0.0).predicted_states
     near0 = np.nonzero(rate * (CFG.z_response_dead_time_s + t) - plan0[:, 6] < 0.1)[0]
-    assert near0.size and float(plan0[near0[0], 7] - rate) > 0.5  # without J3 it arrives fast
+    assert near0.size and float(plan0[near0[0], 7] - rate) > 0.5  # without J3 and the flare bound: fast

@@ -68,14 +68,15 @@ class MpcConfig:
     # Flare bound while J2 is on (companion.pipeline.mpc.landing_solver): the planned vertical speed relative to
     # the deck is softly bounded by landing_touchdown_speed_m_s + landing_flare_rate_1_s × (height above the
     # deck), penalty landing_flare_weight × excess² per step (s²/m²; 0 = off): the dive brakes in time and meets
-    # the deck at about landing_touchdown_speed_m_s at the instant J2 chose.
-    landing_touchdown_speed_m_s: float = 0.3
-    landing_flare_rate_1_s: float = 2.0
-    landing_flare_weight: float = 0.0
+    # the deck at about landing_touchdown_speed_m_s at the instant J2 chose.  `companion sim --lockstep --seeds 10
+    # --config ...` with a few (speed, rate, tilt lead) settings shows the trade-off against the touchdown tilt.
+    landing_touchdown_speed_m_s: float = 0.4
+    landing_flare_rate_1_s: float = 3.0
+    landing_flare_weight: float = 1000.0
     # While landing the MPC's J2 reads the tilt forecast this much later than the plan's instants (on top of the z
     # dead time; companion.pipeline.mpc.response): J2 centres the passage through its barrier on the low-tilt
     # instant, the lead moves the contact at the passage's end back onto it (0 = the paper's J2).
-    landing_tilt_lead_s: float = 0.0
+    landing_tilt_lead_s: float = 0.3
     landing_reference_max_step_m: float = 1.2
     landing_xy_error_max_m: float = 0.3
     landing_horizontal_speed_max_m_s: float = 0.3
