@@ -12,8 +12,9 @@ One tick:
 3. run the mission state machine (:mod:`companion.mission`);
 4. if the mission asks for MPC: build the 12-state [x, vx, ax, y, vy, ay, z, vz, az, ψ, ψ̇, ψ̈] (paper eq. 13),
    the reference (pad position, heading, deck height for z̃) and — only in LAND with a ready forecast — the
-   deck tilt over the horizon for J2 (paper eq. 17-18); solve MPC-NE; its first-step velocity and heading rate
-   are the setpoint;
+   deck tilt over the horizon for J2 (paper eq. 17-18), with the deck's heave from the pad poses' heave track
+   (:mod:`companion.pipeline.heave`; in LAND it also gives the deck height) when the forecast has none; solve
+   MPC-NE; its first-step velocity and heading rate are the setpoint;
 5. safety filter: NaN guard, speed and yaw-rate limits, the box around the deck (:mod:`companion.safety`).
 
 A controller exception or non-finite solution never reaches the FC: the setpoint becomes zero velocity and the

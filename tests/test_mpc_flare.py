@@ -201,3 +201,22 @@ def test_tilt_lead_prices_each_planned_instant_with_the_tilt_that_much_later():
         shift = CFG.z_response_dead_time_s + lead
         expected = CFG.alpha_landing * np.interp(t[1:] + shift, t, roll) ** 2
         np.testing.assert_allclose(w, expected, rtol=1e-6, atol=1e-9)
+
+
+def test_lockstep_landing_touches_down_softly_and_centred(tmp_path):
+    """The daemon's tick against the SITL world (lockstep, true deck + noise, paper-harsh seed 0): the shipped
+    flare bound and tilt lead land at a sink speed relative to the deck of 0.33 m/s (0.73 m/s without them), under
+    10°, within 0.15 m of the pad centre."""
+    from companion.commands.sim import run_lockstep
+    from companion.config import CompanionConfig
+
+    base = CompanionConfig()
+    report = run_lockstep(base, "paper-harsh", seed=0, duration_s=200.0, camera=False)
+    assert report["landed"] and report["attempts"] == 1, report
+    td = report["touchdown"]
+    assert td["sink_m_s"] <= 0.5 and td["tilt_deg"] < 10.0 and td["offset_m"] <= 0.15, td
+    paper = dataclasses.replace(base, mpc=dataclasses.replace(base.mpc, landing_flare_weight=0.0,
+                                                              landing_tilt_lead_s=0.0))
+    report0 = run_lockstep(paper, "paper-harsh", seed=0, duration_s=200.0, camera=False)
+    assert report0["landed"], report0
+    assert report0["touchdown"]["sink_m_s"] > td["sink_m_s"] + 0.2

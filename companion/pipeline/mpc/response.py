@@ -9,12 +9,13 @@ lag inversion (R2), which also cancels the estimated disturbance.
 Moving deck: while landing with a heave forecast, the z axis is planned relative to the deck.  The deck's
 motion over the first ``deck_motion_fit_s`` of the plan is fitted as d(τ) ≈ d0 + ḋ0 τ + d̈0 τ²/2 (least
 squares on the forecast heave), the predicted z state is given to the MPC as (z, vz − ḋ0, az − d̈0) against
-a deck fixed at the contact plane moved on to the plan's start (``reference.deck_z_ned_m`` + d0 − d(0), d(0) the heave at the solve time: the
-reference's plane may sit below the heave's pad centre by the gear height), i.e. in the frame falling with the deck, so the plan's vertical speed where it meets the
-deck is the sink speed relative to the deck, the quantity that ``landing_reference_below_deck_m`` and the z
-weights set; the plan is mapped back to NED before the inversion.  With ``mpc.response_compensation`` false it
-passes the measured state through and sends the MPC's own setpoint (the predicted velocity
-``setpoint_lookahead_steps`` ahead), the behaviour of paper §III.
+a deck fixed at the contact plane moved on to the plan's start, ``reference.deck_z_ned_m`` + d0 − d(0) (d(0)
+the heave at the solve time; the reference's plane may lie above the pad centre by the gear height), i.e. in
+the frame falling with the deck, so the plan's vertical speed where it meets the deck is the sink speed
+relative to the deck, the quantity that ``landing_reference_below_deck_m``, the z weights and the flare bound
+(:mod:`companion.pipeline.mpc.landing_solver`) set; the plan is mapped back to NED before the inversion.  With
+``mpc.response_compensation`` false it passes the measured state through and sends the MPC's own setpoint (the
+predicted velocity ``setpoint_lookahead_steps`` ahead), the behaviour of paper §III.
 
 Contact lead: J2 prices the tilt over the whole passage through its barrier (0.1 m < z̃ < h_d), so its optimum
 centres the passage on the low-tilt instant and contact, at the end of the passage, comes about half a passage
