@@ -94,7 +94,7 @@ mpc:
   landing_touchdown_speed_m_s: 0.4
   landing_flare_rate_1_s: 3.0
   landing_flare_weight: 1000.0
-  landing_tilt_lead_s: 0.3
+  landing_tilt_lead_s: 0.5
   landing_reference_max_step_m: 1.2
   landing_xy_error_max_m: 0.3
   landing_horizontal_speed_max_m_s: 0.3

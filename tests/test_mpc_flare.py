@@ -205,7 +205,7 @@ def test_tilt_lead_prices_each_planned_instant_with_the_tilt_that_much_later():
 
 def test_lockstep_landing_touches_down_softly_and_centred(tmp_path):
     """The daemon's tick against the SITL world (lockstep, true deck + noise, paper-harsh seed 0): the shipped
-    flare bound and tilt lead land at a sink speed relative to the deck of 0.33 m/s (0.73 m/s without them), under
+    flare bound and tilt lead land at a sink speed relative to the deck of 0.34 m/s (0.73 m/s without them), under
     10°, within 0.15 m of the pad centre."""
     from companion.commands.sim import run_lockstep
     from companion.config import CompanionConfig

@@ -76,7 +76,7 @@ class MpcConfig:
     # While landing the MPC's J2 reads the tilt forecast this much later than the plan's instants (on top of the z
     # dead time; companion.pipeline.mpc.response): J2 centres the passage through its barrier on the low-tilt
     # instant, the lead moves the contact at the passage's end back onto it (0 = the paper's J2).
-    landing_tilt_lead_s: float = 0.3
+    landing_tilt_lead_s: float = 0.5
     landing_reference_max_step_m: float = 1.2
     landing_xy_error_max_m: float = 0.3
     landing_horizontal_speed_max_m_s: float = 0.3
