@@ -16,8 +16,9 @@ One tick:
    the reference (pad position, heading, deck height for z̃) and — only in LAND — the deck tilt over the
    horizon for J2 (paper eq. 17-18): with a ready forecast in ``forecast`` mode (J2 over the forecast's
    trusted horizon), with J2's tilt weight off for the ``window`` and ``tilt_agnostic`` descents, none for
-   ``hold`` (MPC-NE holds above its waiting region); solve MPC-NE; its first-step velocity and heading rate
-   are the setpoint;
+   ``hold`` (MPC-NE holds above its waiting region); with the deck's heave from the pad poses' heave track
+   (:mod:`companion.pipeline.heave`; in LAND it also gives the deck height) when the forecast has none; solve
+   MPC-NE; its first-step velocity and heading rate are the setpoint;
 5. safety filter: NaN guard, speed and yaw-rate limits, the box around the deck (:mod:`companion.safety`).
 
 A controller exception or non-finite solution never reaches the FC: the setpoint becomes zero velocity and the
@@ -36,6 +37,7 @@ import numpy as np
 from companion.messages import DeckForecast, DeckObservation, DeckPose, FlightControllerStatus, Setpoint, VehicleState
 from companion.mission import PHASE_CODES, Mission, MissionInputs, Phase, camera_view
 from companion.pipeline.forecast_quality import LandingModeLatch
+from companion.pipeline.heave import HeaveTrack
 from companion.pipeline.mpc.types import DeckTilt, MpcReference
 from companion.safety import box_filter, limit_setpoint
 from companion.vehicle_port import Action
@@ -165,6 +167,9 @@ class Core:
         self._ready_prev = False
         self.landing_mode_latch = LandingModeLatch(cfg.forecast.landing_mode_dwell_s)
         self._mode_prev = ""
+        m = cfg.mission
+        self.heave = HeaveTrack(m.heave_fit_window_s, m.heave_extrapolation_max_s) if m.heave_fit_window_s > 0 \
+            else None
 
     @classmethod
     def from_config(cls, cfg, autostart: bool = False, clock_for_solve=None, forecaster: Forecaster | None = None) -> "Core":
@@ -206,6 +211,8 @@ class Core:
                 continue
             self.forecaster.update(DeckObservation(pose.t_s, pose.roll_rad, pose.pitch_rad, pose.position_ned_m[2]))
             self._pad_reference(pose, t_s)
+            if self.heave is not None:
+                self.heave.update(pose.t_s, pose.position_ned_m[2])
             self.last_pose = pose
             self.observations += 1
             new_obs += 1
@@ -253,6 +260,10 @@ class Core:
         if forecast is not None and forecast.heave_m is not None and ready and len(forecast.heave_m) > 0 \
                 and np.isfinite(forecast.heave_m[0]):
             deck_z = float(forecast.heave_m[0])
+        elif self.heave is not None and self.mission.phase in (Phase.LAND, Phase.TOUCHDOWN):
+            # No heave in the forecast: while landing the deck height now comes from the heave track (the pad's z
+            # moved on with the deck's fitted motion, also while the tag is out of view); None keeps the last pose's z.
+            deck_z = self.heave.at(t_s)
         decision = self.mission.update(
             MissionInputs(vehicle, inputs.fc, pad_pose, fresh, ready, inputs.command, inputs.deadman_tripped,
                           inputs.audit_ok, deck_z, mode, why, self._window_now(forecast, measured),
@@ -327,6 +338,11 @@ class Core:
         reference = MpcReference(np.asarray(decision.reference_ned_m, dtype=float), float(heading_ref),
                                  float(decision.deck_z_ned_m))
         deck = self._deck_for(decision, forecast, ready, t_s)
+        if deck is not None and deck.heave_m is None and self.heave is not None:
+            # The deck's motion over the horizon from the heave track (the MPC plans z relative to it).
+            heave = self.heave.predict(t_s + deck.step_s * np.arange(np.asarray(deck.roll_rad).size))
+            if heave is not None:
+                deck = dataclasses.replace(deck, heave_m=heave)
         t0 = self._solve_clock() if self._solve_clock else None
         try:
             landing = bool(decision.landing and deck is not None)
