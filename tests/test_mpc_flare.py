@@ -205,8 +205,8 @@ def test_tilt_lead_prices_each_planned_instant_with_the_tilt_that_much_later():
 
 def test_lockstep_landing_touches_down_softly_and_centred(tmp_path):
     """The daemon's tick against the SITL world (lockstep, true deck + noise, paper-harsh seed 0): the shipped
-    flare bound and tilt lead land at a sink speed relative to the deck of 0.34 m/s (0.73 m/s without them), under
-    10°, within 0.15 m of the pad centre."""
+    flare bound and tilt lead land at a sink speed relative to the deck of 0.34 m/s (0.45 m/s without them, the
+    landing modes on), under 10°, within 0.15 m of the pad centre."""
     from companion.commands.sim import run_lockstep
     from companion.config import CompanionConfig
 
@@ -219,4 +219,4 @@ def test_lockstep_landing_touches_down_softly_and_centred(tmp_path):
                                                               landing_tilt_lead_s=0.0))
     report0 = run_lockstep(paper, "paper-harsh", seed=0, duration_s=200.0, camera=False)
     assert report0["landed"], report0
-    assert report0["touchdown"]["sink_m_s"] > td["sink_m_s"] + 0.2
+    assert report0["touchdown"]["sink_m_s"] > td["sink_m_s"] + 0.05
