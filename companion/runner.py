@@ -228,7 +228,7 @@ def landing_report(summary: dict[str, Any], touchdowns: list[dict], scenario: st
 
     ``{"scenario", "mode", "landed", "final_phase", "attempts", "phases": {phase: s}, "run_dir",
     "touchdown": {"tilt_deg", "sink_m_s", "offset_m", "time_since_ready_s", "success", "vehicle_deck_angle_deg",
-    "detected_by_daemon"} | None, "loop": {"ticks", "overruns", "late_max_ms", "step_ms_max", "deadman_trips",
+    "detected_by_daemon", "contacts", "worst_tilt_deg"} | None, "loop": {"ticks", "overruns", "late_max_ms", "step_ms_max", "deadman_trips",
     "mpc_fallbacks"}}``.  Landed = the mission ended in DONE and the simulator saw a touchdown."""
     td_daemon = summary.get("touchdown") or {}
     report: dict[str, Any] = {
@@ -247,6 +247,10 @@ def landing_report(summary: dict[str, Any], touchdowns: list[dict], scenario: st
             "time_since_ready_s": since if since is not None and math.isfinite(since) else None,
             "success": td["success"], "vehicle_deck_angle_deg": td.get("vehicle_deck_angle_deg"),
             "detected_by_daemon": td_daemon.get("reason"),
+            # every contact the simulator saw: a vehicle that lifted off after the first (its touchdown not
+            # confirmed) and came down again shows here, and the worst contact decides a tip-over
+            "contacts": len(touchdowns),
+            "worst_tilt_deg": max(float(t["deck_tilt_deg"]) for t in touchdowns),
         }
     return report
 
@@ -260,6 +264,9 @@ def format_report(r: dict) -> str:
         lines.append(f"  touchdown: deck tilt {td['tilt_deg']:.2f} deg ({'< 20 deg: success' if td['success'] else '>= 20 deg'}), "
                      f"sink {td['sink_m_s']:.2f} m/s, offset {td['offset_m']:.3f} m, "
                      f"{'%.1f s' % since if since is not None else 'n/a'} after the forecast was ready")
+        if td.get("contacts", 1) > 1:
+            lines.append(f"  WARNING: {td['contacts']} contacts with the deck (the vehicle lifted off after the first); "
+                         f"the worst at {td['worst_tilt_deg']:.1f} deg")
     phases = r.get("phases") or {}
     if phases:
         lines.append("  phases: " + ", ".join(f"{k} {v:.1f} s" for k, v in phases.items()))

@@ -17,7 +17,7 @@ from companion.config import CompanionConfig
 from companion.core import Core
 from companion.messages import DeckObservation, deck_tilt_rad
 from companion.mission import Phase
-from companion.runner import TickInputs, TickRunner, landing_report
+from companion.runner import TickInputs, TickRunner, format_report, landing_report
 from companion.vehicle_port import Action
 from test_mission_harness import OracleForecaster, PController
 from sitl.sea import paper_harsh
@@ -100,6 +100,12 @@ def test_one_landing_report_shape_for_lockstep_and_realtime():
     assert a.keys() == b.keys() and a["touchdown"].keys() == b["touchdown"].keys() and a["loop"].keys() == b["loop"].keys()
     assert a["landed"] and a["touchdown"]["time_since_ready_s"] == 4.0
     assert not landing_report(summary, [], "calm", "lockstep", None)["landed"]  # no touchdown seen by the simulator
+    assert a["touchdown"]["contacts"] == 1 and a["touchdown"]["worst_tilt_deg"] == 3.0
+    # a lift-off after an unconfirmed first contact and a second contact at 24 deg: the report says so
+    two = landing_report(summary, td + [dict(td[0], deck_tilt_deg=24.0, success=False)], "calm", "lockstep", None)
+    assert two["touchdown"]["tilt_deg"] == 3.0 and two["touchdown"]["contacts"] == 2
+    assert two["touchdown"]["worst_tilt_deg"] == 24.0
+    assert "WARNING: 2 contacts" in format_report(two)
 
 
 def test_deck_tilt_is_precise_near_zero_and_agrees_with_the_rotation():
