@@ -134,6 +134,10 @@ class CoreOutputs:
     forecast: DeckForecast | None = None
 
 
+def _finite_tilts(forecast: DeckForecast) -> bool:
+    return bool(np.all(np.isfinite(forecast.roll_rad)) and np.all(np.isfinite(forecast.pitch_rad)))
+
+
 def vehicle_state_vector(v: VehicleState) -> np.ndarray:
     """The MPC state (12,) of paper eq. 13 from telemetry: per axis [position, velocity, acceleration] in NED and
     heading [ψ, ψ̇, ψ̈] (ψ̈ not measured: 0)."""
@@ -264,10 +268,11 @@ class Core:
             # No heave in the forecast: while landing the deck height now comes from the heave track (the pad's z
             # moved on with the deck's fitted motion, also while the tag is out of view); None keeps the last pose's z.
             deck_z = self.heave.at(t_s)
+        deck_vz = self.heave.rate(t_s) if self.heave is not None and fresh else None
         decision = self.mission.update(
             MissionInputs(vehicle, inputs.fc, pad_pose, fresh, ready, inputs.command, inputs.deadman_tripped,
                           inputs.audit_ok, deck_z, mode, why, self._window_now(forecast, measured),
-                          float(forecast.trusted_horizon_s) if measured else 0.0), t_s)
+                          float(forecast.trusted_horizon_s) if measured else 0.0, deck_vz), t_s)
         events.extend(decision.events)
 
         sp: Setpoint | None = None
@@ -277,6 +282,10 @@ class Core:
         if decision.mode == "mpc" and vehicle is not None:
             sp, mpc_row, ev = self._solve(vehicle, decision, forecast if usable else None, ready, t_s)
             events.extend(ev)
+            if sp is not None and decision.vertical_velocity_m_s is not None:
+                # the mission's contact press replaces the MPC's vz (x/y and yaw stay the MPC's)
+                v = sp.velocity_ned_m_s
+                sp = dataclasses.replace(sp, velocity_ned_m_s=(v[0], v[1], float(decision.vertical_velocity_m_s)))
         elif decision.mode == "velocity":
             sp = Setpoint(t_s, decision.velocity_ned_m_s, decision.yaw_rate_rad_s)
         if sp is not None:
@@ -296,11 +305,14 @@ class Core:
 
     def _window_now(self, forecast: DeckForecast | None, measured: bool) -> bool:
         """The forecast predicts a landing window at the touchdown time and its predicted windows have been right
-        often enough (measured precision at least forecast.window_min_precision)."""
+        often enough: measured precision at least forecast.window_min_precision over at least
+        forecast.window_min_predicted_s of predicted windows (the evidence the landing mode ``window`` needs)."""
         if not measured or not forecast.window_now:
             return False
+        fc = self.cfg.forecast
+        need = max(1, int(math.ceil(fc.window_min_predicted_s / fc.quality_interval_s)))
         p = float(forecast.window_precision)
-        return math.isfinite(p) and p >= self.cfg.forecast.window_min_precision
+        return math.isfinite(p) and p >= fc.window_min_precision and int(forecast.window_predicted) >= need
 
     def _deck_for(self, decision, forecast: DeckForecast | None, ready: bool, t_s: float) -> DeckTilt | None:
         """The deck tilt MPC-NE gets this tick (None: no J2; while landing, MPC-NE then holds above its waiting
@@ -308,25 +320,27 @@ class Core:
         trusted horizon;
         ``window`` / ``tilt_agnostic`` — J2's tilt weight off (trusted horizon 0; the forecast's heave kept for
         the z plan when there is one); ``hold`` — none."""
-        if not decision.landing:
+        if not decision.landing or decision.landing_mode == "hold":
             return None
+        # A landing tick always gets a deck: without one MPC-NE holds above its waiting region, which below the
+        # committed height is a climb away from the deck the descent is about to reach.
         how = decision.landing_mode
-        if how == "":
-            return DeckTilt.from_forecast(forecast, t_s) if forecast is not None and ready else None
-        if how == "forecast":
+        if how == "" and forecast is not None and _finite_tilts(forecast):
+            # J2 with the forecast: the ready one, or (a descent committed with J2 whose forecast lapsed near the
+            # deck) its extrapolation
+            return dataclasses.replace(DeckTilt.from_forecast(forecast, t_s), ready=True)
+        if how == "forecast" and forecast is not None and _finite_tilts(forecast):
             # the measured landing mode (not the readiness threshold) allows J2, over the trusted horizon
-            if forecast is None:
-                return None
             deck = DeckTilt.from_forecast(forecast, t_s, trusted_horizon_s=float(forecast.trusted_horizon_s))
             return dataclasses.replace(deck, ready=True)
-        if how in ("window", "tilt_agnostic"):
-            if forecast is not None:
-                deck = DeckTilt.from_forecast(forecast, t_s, trusted_horizon_s=0.0)
-                if np.all(np.isfinite(deck.roll_rad)) and np.all(np.isfinite(deck.pitch_rad)):
-                    return dataclasses.replace(deck, ready=True)
-            zeros = np.zeros(101)
-            return DeckTilt(0.01, zeros, zeros, True, None, 0.0)
-        return None
+        # window / tilt_agnostic / committed, or no usable forecast: J2's tilt weight off (trusted horizon 0), the
+        # forecast's heave kept for the z plan when there is one
+        if forecast is not None:
+            deck = DeckTilt.from_forecast(forecast, t_s, trusted_horizon_s=0.0)
+            if np.all(np.isfinite(deck.roll_rad)) and np.all(np.isfinite(deck.pitch_rad)):
+                return dataclasses.replace(deck, ready=True)
+        zeros = np.zeros(101)
+        return DeckTilt(0.01, zeros, zeros, True, None, 0.0)
 
     def _solve(self, vehicle: VehicleState, decision, forecast: DeckForecast | None, ready: bool, t_s: float):
         events: list[str] = []

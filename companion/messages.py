@@ -57,7 +57,7 @@ class DeckForecast:
     fallback), "" when not measured — with ``landing_mode_reason``; ``window_now``: the tilt bound at the
     touchdown time (``window_sigma_k`` calibrated σ) is below the window threshold; ``window_precision`` /
     ``window_recall`` the measured share of predicted windows that were true / of true windows predicted
-    (NaN until measured); ``quality_measured``: at least ``quality_min_scored_s`` of forecasts have been scored
+    (NaN until measured), ``window_predicted`` over how many scored predicted-window instants; ``quality_measured``: at least ``quality_min_scored_s`` of forecasts have been scored
     at the touchdown horizon (before that the mode is the fallback by default, not a measured verdict).
     """
 
@@ -78,6 +78,7 @@ class DeckForecast:
     window_now: bool = False
     window_precision: float = float("nan")
     window_recall: float = float("nan")
+    window_predicted: int = 0
     quality_measured: bool = False
 
     @property

@@ -29,10 +29,15 @@ Every phase change is a :class:`Reason` with one row in :data:`TRANSITIONS`; eac
 (:attr:`Mission._handlers`) that returns the tick's decision or a transition, after which the new phase's handler
 runs in the same tick.
 
-Touchdown (deck contact) is confirmed from any of: height above the deck ≤ touchdown_height_m for
-touchdown_confirm_s while sinking at most touchdown_confirm_max_sink_m_s (touchdown_blind_confirm_s at rest
-vertically when the deck pose is stale); PX4 ``landed_state`` = 1 (on ground);
-thrust fraction low while near the deck.
+Contact press: in LAND below landing_committed_height_m, once the estimated gear height above the deck is at most
+touchdown_height_m, the vertical setpoint is touchdown_contact_press_m_s downward until touchdown (x/y and yaw stay
+the MPC's).  Near the deck the tag is out of the camera's view and the deck height is extrapolated; a deck that
+moved down with the vehicle on it then reads as "vehicle below the deck", and the MPC would climb off it.
+Touchdown (deck contact) is confirmed from any of: with a fresh deck pose, height above the deck ≤
+touchdown_height_m for touchdown_confirm_s while sinking at most touchdown_confirm_max_sink_m_s relative to the
+deck; with a stale one, pressing and sinking more than touchdown_blocked_margin_m_s slower than the press for
+touchdown_blind_confirm_s (held up by the deck, whatever the deck's own motion); PX4 ``landed_state`` = 1 (on
+ground); thrust fraction low while near the deck.
 
 Frames: NED metres; heights above the deck are of the landing gear: ``z_pad − gear_height_m − z`` (up positive);
 the deck height handed to MPC-NE (``deck_z_ned_m``, for z̃) is that gear-contact plane.  Seconds; radians.
@@ -40,6 +45,7 @@ the deck height handed to MPC-NE (``deck_z_ned_m``, for z̃) is that gear-contac
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -296,6 +302,8 @@ class MissionInputs:
     not measure it (then ``forecast_ready`` alone decides, as before) — with ``landing_mode_reason``;
     ``window_now``: the forecast predicts a landing window at the touchdown time (tilt bound below the window
     threshold); ``trusted_horizon_s``: how far ahead its measured nRMSE is acceptable.
+    ``deck_vz_ned_m_s``: the deck's vertical velocity (NED, m/s, down positive) from the heave track of recent
+    pad poses, or None.
     """
 
     vehicle: VehicleState | None
@@ -311,6 +319,7 @@ class MissionInputs:
     landing_mode_reason: str = ""
     window_now: bool = False
     trusted_horizon_s: float = 0.0
+    deck_vz_ned_m_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -323,8 +332,12 @@ class MissionDecision:
     ``landing_mode`` (with ``landing``) tells the core how to land this tick: "" — J2 with the ready forecast
     (as before); ``forecast`` — J2 with the forecast over its trusted horizon (mode forecast); ``window`` — the
     committed descent through a predicted window and ``tilt_agnostic`` — a plain descent, both with J2 off (its
-    tilt weight zero).  ``hold`` (with ``landing`` false, for the record): hovering at the window-mode hold
-    height, waiting for a window.
+    tilt weight zero); ``committed`` — a descent below landing_committed_height_m finished without a usable
+    forecast (J2's tilt weight off).  ``hold`` (with ``landing`` false, for the record): hovering at the
+    window-mode hold height, waiting for a window.
+
+    ``vertical_velocity_m_s`` (mode ``mpc``): when set, the setpoint's NED vz is this instead of the MPC's
+    (the contact press); x/y and yaw stay the MPC's.
     """
 
     phase: Phase
@@ -340,6 +353,7 @@ class MissionDecision:
     height_above_deck_m: float = float("nan")
     attempt: int = 0
     landing_mode: str = ""
+    vertical_velocity_m_s: float | None = None
 
 
 @dataclass
@@ -417,6 +431,8 @@ class _PhaseLatch:
 
     settled_since_s: float | None = None        # ALIGN: within tolerance since
     low_since_s: float | None = None            # LAND: at touchdown height since
+    contact_since_s: float | None = None        # LAND: pressing onto the deck since (estimated gear contact)
+    blocked_since_s: float | None = None        # LAND: pressing, and sinking slower than the press since
     not_ready_since_s: float | None = None      # LAND: forecast not ready since
     lapse_hold_height_m: float | None = None    # LAND: height held while the forecast lapses
     xy_gate_open: bool = True                   # LAND: x/y error small enough for J2
@@ -866,13 +882,28 @@ class Mission:
     def _land(self, c: _Tick) -> MissionDecision | Reason | Go:
         """J2 on: MPC-NE holds in the waiting region and descends through a low-tilt window (paper "Landing
         approach").  Committed below landing_committed_height_m; aborts on a forecast lapse longer than
-        forecast_loss_grace_s or no window within landing_window_timeout_s."""
+        forecast_loss_grace_s or no window within landing_window_timeout_s.  From the estimated gear contact on
+        (below the committed height, gear height at most touchdown_height_m) the vertical setpoint is the contact
+        press (module docstring) until touchdown is confirmed."""
         cfg, latch = self.cfg, self._latch
         td = self._touchdown(c)
         if td is not None:
             self.touchdown = td
             return go(Reason.TOUCHED_DOWN, how=td.reason, height_m=td.height_above_deck_m, sink_m_s=td.sink_m_s,
                       offset_m=td.offset_m)
+        if latch.contact_since_s is None and math.isfinite(c.height) and c.height <= cfg.touchdown_height_m \
+                and c.height < cfg.landing_committed_height_m:
+            latch.contact_since_s = c.t_s
+            c.events.append(f"gear at the deck (estimated height {c.height:.3f} m, deck pose "
+                            f"{'fresh' if c.inp.pad_fresh else 'stale'}): pressing down at "
+                            f"{cfg.touchdown_contact_press_m_s:g} m/s until touchdown is confirmed")
+        d = self._land_decision(c)
+        if latch.contact_since_s is not None and isinstance(d, MissionDecision) and d.mode == "mpc":
+            return dataclasses.replace(d, vertical_velocity_m_s=cfg.touchdown_contact_press_m_s)
+        return d
+
+    def _land_decision(self, c: _Tick) -> MissionDecision | Reason | Go:
+        cfg, latch = self.cfg, self._latch
         # Aim below the contact plane (the descent ends in contact, not a hover).  x/y: where the pad stays in view
         # while holding at lapse_hold_height_m and above, the pad centre from the committed height down, linearly
         # in between — the dive ends centred and the camera (looking downwind) sees the pad while J2 waits.
@@ -906,7 +937,8 @@ class Mission:
             # feeding the forecaster's extrapolation.
             if latch.committed_j2 is None:
                 latch.committed_j2 = bool(ready and latch.xy_gate_open)
-            return self._mpc(c, aim, landing=latch.committed_j2 or ready)
+            # never landing=False here: MPC-NE would hold above its waiting region, a climb away from the deck
+            return self._mpc(c, aim, landing=True, landing_mode="" if latch.committed_j2 or ready else "committed")
         above = c.height > cfg.landing_committed_height_m
         if not ready:
             if latch.not_ready_since_s is None:
@@ -1123,25 +1155,34 @@ class Mission:
         return True
 
     def _touchdown(self, c: _Tick) -> _Touchdown | None:
-        """Deck contact from height above the deck (held touchdown_confirm_s while the descent is arrested, or
-        touchdown_blind_confirm_s at rest vertically with a stale deck pose), PX4 landed_state, or low thrust near
-        the deck."""
-        cfg, v, fc, pad, height = self.cfg, c.v, c.fc, c.pad, c.height
+        """Deck contact (module docstring): height above the deck held touchdown_confirm_s with the descent
+        arrested relative to the deck (fresh deck pose), or the contact press held up touchdown_blind_confirm_s
+        (stale deck pose), PX4 landed_state, or low thrust near the deck."""
+        cfg, v, fc, pad, height, latch = self.cfg, c.v, c.fc, c.pad, c.height, self._latch
         sink = float(v.velocity_ned_m_s[2])
         offset = math.hypot(v.position_ned_m[0] - pad.position_ned_m[0], v.position_ned_m[1] - pad.position_ned_m[1]) \
             if pad else float("nan")
         reason = None
-        # With the tag out of view (normal this close) the deck height is a stale pose or the forecast's heave:
-        # contact must then hold longer, with the vehicle at rest vertically (the deck heaves on meanwhile).
-        fresh = c.inp.pad_fresh
-        arrested = sink <= cfg.touchdown_confirm_max_sink_m_s if fresh else abs(sink) <= cfg.touchdown_blind_max_speed_m_s
-        if math.isfinite(height) and height <= cfg.touchdown_height_m and arrested:
-            if self._latch.low_since_s is None:
-                self._latch.low_since_s = c.t_s
-            if c.t_s - self._latch.low_since_s >= (cfg.touchdown_confirm_s if fresh else cfg.touchdown_blind_confirm_s):
+        deck_vz = c.inp.deck_vz_ned_m_s
+        sink_rel = sink - deck_vz if deck_vz is not None and math.isfinite(deck_vz) else sink
+        if c.inp.pad_fresh and math.isfinite(height) and height <= cfg.touchdown_height_m \
+                and sink_rel <= cfg.touchdown_confirm_max_sink_m_s:
+            if latch.low_since_s is None:
+                latch.low_since_s = c.t_s
+            if c.t_s - latch.low_since_s >= cfg.touchdown_confirm_s:
                 reason = "height above deck"
         else:
-            self._latch.low_since_s = None
+            latch.low_since_s = None
+        # With the tag out of view (normal this close) the deck height is extrapolated: pressing, the vehicle sinks
+        # at the press in free air; held back by more than the margin for the confirm time, it stands on the deck.
+        if latch.contact_since_s is not None and not c.inp.pad_fresh \
+                and sink < cfg.touchdown_contact_press_m_s - cfg.touchdown_blocked_margin_m_s:
+            if latch.blocked_since_s is None:
+                latch.blocked_since_s = c.t_s
+            if reason is None and c.t_s - latch.blocked_since_s >= cfg.touchdown_blind_confirm_s:
+                reason = "pressing, held up by the deck"
+        else:
+            latch.blocked_since_s = None
         if reason is None and fc.landed_state == LANDED_STATE_ON_GROUND:
             reason = "landed_state on ground"
         if reason is None and math.isfinite(fc.thrust_fraction) and fc.thrust_fraction < cfg.touchdown_low_thrust_fraction \

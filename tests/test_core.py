@@ -92,3 +92,49 @@ def test_campaign_statistics():
     assert s["runs"] == 4 and s["landed"] == 3 and s["success"] == 2
     assert s["share_under_deg"] == {"5": 0.25, "10": 0.25, "15": 0.5, "20": 0.5}
     assert s["tilt_deg"]["median"] == 12.0 and s["attempts_mean"] == 1.25
+
+
+def test_a_landing_tick_always_gives_mpc_ne_a_deck():
+    """Without a deck MPC-NE holds above its waiting region; on a landing tick (a descent below the committed
+    height, whatever the forecast) that would be a climb away from the deck.  Every landing mode, with a ready,
+    an unready or no forecast, gets a deck; only ``hold`` and non-landing ticks get none."""
+    import dataclasses as dc
+
+    from companion.mission import MissionDecision, Phase
+
+    from companion.messages import DeckForecast
+
+    core = _core()
+
+    n = 50
+    fc_ready = DeckForecast(0.0, 0.02, np.full(n, 0.05), np.full(n, 0.02), np.full(n, 1e-4), np.full(n, 1e-4), True)
+    fc_unready = dc.replace(fc_ready, ready=False)
+    for how in ("", "forecast", "window", "tilt_agnostic", "committed"):
+        d = MissionDecision(Phase.LAND, "mpc", (0.0, 0.0, 0.0), landing=True, landing_mode=how)
+        for forecast in (fc_ready, fc_unready, None):
+            deck = core._deck_for(d, forecast, bool(forecast is not None and forecast.ready), 0.0)
+            assert deck is not None and deck.ready, (how, forecast)
+            assert np.all(np.isfinite(deck.roll_rad)) and np.all(np.isfinite(deck.pitch_rad))
+    assert core._deck_for(MissionDecision(Phase.LAND, "mpc", (0.0, 0.0, 0.0), landing=False,
+                                          landing_mode="hold"), fc_ready, True, 0.0) is None
+    assert core._deck_for(MissionDecision(Phase.WAIT, "mpc", (0.0, 0.0, 0.0)), fc_ready, True, 0.0) is None
+
+
+def test_a_predicted_window_needs_the_evidence_the_window_mode_needs():
+    """window_now counts only with a measured precision over at least forecast.window_min_predicted_s of
+    predicted windows: 1.00 over one predicted window is no evidence."""
+    import dataclasses as dc
+    import math as m
+
+    from companion.messages import DeckForecast
+
+    core = _core()
+    cfg = core.cfg.forecast
+    need = max(1, m.ceil(cfg.window_min_predicted_s / cfg.quality_interval_s))
+    n = 10
+    base = DeckForecast(0.0, 0.1, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), True, window_now=True,
+                        window_precision=1.0, window_predicted=need, quality_measured=True)
+    assert core._window_now(base, True)
+    assert not core._window_now(dc.replace(base, window_predicted=need - 1), True)
+    assert not core._window_now(dc.replace(base, window_precision=cfg.window_min_precision - 0.01), True)
+    assert not core._window_now(dc.replace(base, window_now=False), True)

@@ -279,3 +279,64 @@ def test_a_tag_lost_during_abort_resumes_the_abort_so_the_retry_is_counted():
     assert phases[-4:] == ["ABORT", "REACQUIRE", "ABORT", "ALIGN"], phases
     assert h.core.mission.attempt == 2
     assert any("tag re-acquired; resuming ABORT" in e for _, e in h.events)
+
+
+def _land_ticks(vz_m_s, t0=1.0, seconds=2.0, fresh=False, deck_vz_m_s=None, **mission):
+    """A mission in LAND 5 cm (gear) above a deck at NED z 0 whose pose is stale (seen at t 0) or fresh: the
+    vehicle moves at ``vz_m_s`` (down positive), the deck height stays the last estimate.  Returns the decisions."""
+    from companion.messages import DeckPose
+
+    cfg = _cfg(**mission)
+    m = Mission(cfg.mission, cfg.safety)
+    m.phase, m.phase_since_s = Phase.LAND, 0.0
+    m.offboard.expect_offboard()
+    out = []
+    z0 = -(cfg.mission.gear_height_m + 0.05)
+    # the tag last seen at t 0, 0.5 m above the deck
+    m.update(MissionInputs(VehicleState(0.0, (0.0, 0.0, z0 - 0.45), (0.0, 0.0, 0.0)),
+                           FlightControllerStatus(0.0, True, "OFFBOARD", landed_state=2),
+                           DeckPose(0.0, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0), True, True, deck_z_ned_m=0.0), 0.0)
+    for k in range(int(seconds * 20) + 1):
+        t = t0 + 0.05 * k
+        pad = DeckPose(t if fresh else 0.0, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0)
+        v = VehicleState(t, (0.0, 0.0, z0 + vz_m_s * (t - t0)), (0.0, 0.0, vz_m_s))
+        fc = FlightControllerStatus(t, True, "OFFBOARD", landed_state=2)
+        d = m.update(MissionInputs(v, fc, pad, fresh, True, deck_z_ned_m=0.0, deck_vz_ned_m_s=deck_vz_m_s), t)
+        out.append((t, d))
+        if d.phase != Phase.LAND:
+            break
+    return m, out
+
+
+def test_at_the_deck_the_vehicle_presses_down_and_a_deck_moving_down_under_it_is_confirmed_blind():
+    """The tag is out of view at the deck and the deck height is the last estimate; the deck moves down at
+    0.28 m/s with the vehicle standing on it (so |vz| never settles and the estimated height goes negative).  The
+    mission presses down (never climbs off) and confirms the contact once the vehicle has been held up, sinking
+    slower than the press by more than the margin, for touchdown_blind_confirm_s."""
+    m, out = _land_ticks(0.28)
+    cfg = CompanionConfig().mission
+    pressing = [d for _, d in out if d.phase == Phase.LAND]
+    assert pressing and all(d.mode == "mpc" and d.vertical_velocity_m_s == cfg.touchdown_contact_press_m_s
+                            for d in pressing)
+    assert any("gear at the deck" in e for e in pressing[0].events)
+    t_td, last = out[-1]
+    assert last.phase == Phase.TOUCHDOWN and m.touchdown.reason == "pressing, held up by the deck"
+    assert cfg.touchdown_blind_confirm_s <= t_td - out[0][0] <= cfg.touchdown_blind_confirm_s + 0.1
+
+
+def test_pressing_in_free_air_is_not_a_touchdown():
+    """A stale deck estimate says "at the deck" while the vehicle is still in the air: it sinks at the press,
+    which is not a contact, and keeps pressing down."""
+    cfg = CompanionConfig().mission
+    m, out = _land_ticks(cfg.touchdown_contact_press_m_s - 0.05, seconds=3.0)
+    assert m.touchdown is None and all(d.phase == Phase.LAND for _, d in out)
+    assert all(d.vertical_velocity_m_s == cfg.touchdown_contact_press_m_s for _, d in out)
+
+
+def test_with_a_fresh_deck_pose_the_arrested_descent_is_measured_relative_to_the_deck():
+    """Standing on a deck that moves down at 0.3 m/s with the tag in view: the sink relative to the deck (its
+    heave track's velocity) is 0, a contact; the same sink against no deck velocity is a descent."""
+    m, out = _land_ticks(0.3, fresh=True, deck_vz_m_s=0.3)
+    assert out[-1][1].phase == Phase.TOUCHDOWN and m.touchdown.reason == "height above deck"
+    m, out = _land_ticks(0.3, fresh=True, deck_vz_m_s=None, seconds=1.0)
+    assert m.touchdown is None

@@ -885,6 +885,7 @@ def _quality_kwargs(q: ForecastQuality, signal_std: np.ndarray, tau_s: np.ndarra
                 landing_mode=mode, landing_mode_reason=why, window_now=now,
                 window_precision=math.nan if w["precision"] is None else w["precision"],
                 window_recall=math.nan if w["recall"] is None else w["recall"],
+                window_predicted=int(w["predicted"]),
                 quality_measured=bool(w["scored"] >= q.min_scored_count))
 
 

@@ -89,3 +89,15 @@ class HeaveTrack:
         """Pad NED z (m) at one time ``t_s`` (s), or None (see :meth:`predict`)."""
         z = self.predict(np.array([float(t_s)]))
         return None if z is None else float(z[0])
+
+    def rate(self, t_s: float) -> float | None:
+        """Pad NED vertical velocity (m/s, down positive) at ``t_s``: the fitted parabola's slope d/dτ (c2 τ² + c1 τ
+        + c0) = 2 c2 τ + c1, 0 beyond the extrapolation limit (where :meth:`predict` holds), or None when the fit
+        is not trusted."""
+        coef = self._fit()
+        if coef is None:
+            return None
+        tau = float(t_s) - self._t[-1]
+        if tau > self.max_extrapolation_s:
+            return 0.0
+        return float(2.0 * coef[0] * tau + coef[1])

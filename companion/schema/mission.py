@@ -32,10 +32,14 @@ class MissionConfig:
     multiple of the landing x/y and speed tolerances, else ALIGN first.  ``abort_height_tolerance_m``: ABORT is at
     its safe height within this much of abort_height_m.  ``touchdown_low_thrust_fraction`` /
     ``touchdown_low_thrust_height_m``: thrust below this fraction of the maximum while at most this gear height above
-    the deck also confirms contact.  ``touchdown_confirm_max_sink_m_s``: the height criterion counts only while the
-    vehicle sinks no faster than this (contact arrests the descent; a stale deck height near the deck, where the tag
-    is out of view, must not declare contact in mid-air); with a stale deck pose the height criterion needs
-    ``touchdown_blind_confirm_s`` at rest vertically (|vz| at most ``touchdown_blind_max_speed_m_s``).
+    the deck also confirms contact.  ``touchdown_confirm_max_sink_m_s``: with a fresh deck pose the height criterion
+    counts only while the vehicle sinks no faster than this relative to the deck (the heave track's deck velocity;
+    contact arrests the descent).  Contact press: in LAND below landing_committed_height_m, once the estimated gear
+    height is at most touchdown_height_m, the vertical setpoint becomes ``touchdown_contact_press_m_s`` downward (no
+    climb: near the deck the tag is out of view and a stale deck height must not lift a vehicle off a deck that
+    moved down under it); with a stale deck pose contact is then confirmed once the vehicle has sunk more than
+    ``touchdown_blocked_margin_m_s`` slower than that press for ``touchdown_blind_confirm_s`` without a break
+    (something holds it up: the deck; in free air the velocity loop reaches the press well within that time).
 
     SEARCH (and the REACQUIRE fallback) holds a position against the wind with the MPC: it climbs at
     ``search_climb_rate_m_s`` over the search centre (the last known pad position, else the take-off point), then
@@ -123,7 +127,8 @@ class MissionConfig:
     touchdown_low_thrust_height_m: float = 0.24
     touchdown_confirm_max_sink_m_s: float = 0.2
     touchdown_blind_confirm_s: float = 1.0
-    touchdown_blind_max_speed_m_s: float = 0.05
+    touchdown_contact_press_m_s: float = 0.6
+    touchdown_blocked_margin_m_s: float = 0.25
     search_speed_m_s: float = 1.5
     search_leg_overlap_ratio: float = 0.3
     search_radius_m: float = 10.0
@@ -168,6 +173,7 @@ class MissionConfig:
             "identify_height_m", "identify_min_height_m", "identify_max_excursion_m", "identify_horizontal_m_s",
             "identify_vertical_m_s", "identify_yaw_rate_rad_s", "identify_hold_s",
             "window_hold_height_m", "window_commit_max_height_m", "tilt_agnostic_window_s",
+            "touchdown_contact_press_m_s",
         )
         for key in positive:
             if getattr(self, key) <= 0:
@@ -175,13 +181,16 @@ class MissionConfig:
         for key in ("align_settle_s", "forecast_loss_grace_s", "touchdown_confirm_s", "touchdown_press_m_s",
                     "gear_height_m", "reference_filter_tau_s", "landing_aim_below_deck_m",
                     "touchdown_low_thrust_fraction", "touchdown_low_thrust_height_m", "pad_extrapolation_max_s",
-                    "touchdown_confirm_max_sink_m_s", "touchdown_blind_confirm_s", "touchdown_blind_max_speed_m_s",
+                    "touchdown_confirm_max_sink_m_s", "touchdown_blind_confirm_s", "touchdown_blocked_margin_m_s",
                     "view_shift_tau_s", "landing_tag_loss_grace_s", "heave_fit_window_s", "heave_extrapolation_max_s",
                     "wind_hold_saturated_s", "wind_hold_drift_m",
                     "view_margin_m", "landing_mode_abort_after_s",
                     "j2_window_fallback_after_s"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
+        if self.touchdown_blocked_margin_m_s >= self.touchdown_contact_press_m_s:
+            problems.append(("touchdown_blocked_margin_m_s",
+                             f"must be < touchdown_contact_press_m_s ({self.touchdown_contact_press_m_s})"))
         if self.landing_xy_gate_close_ratio < 1.0:
             problems.append(("landing_xy_gate_close_ratio", "must be >= 1 (the gate re-opens below 1x the tolerance)"))
         if self.reacquire_resume_tolerance_ratio <= 0:
