@@ -35,8 +35,8 @@ the MPC's).  Near the deck the tag is out of the camera's view and the deck heig
 moved down with the vehicle on it then reads as "vehicle below the deck", and the MPC would climb off it.
 Touchdown (deck contact) is confirmed from any of: with a fresh deck pose, height above the deck ≤
 touchdown_height_m for touchdown_confirm_s while sinking at most touchdown_confirm_max_sink_m_s relative to the
-deck; with a stale one, pressing and sinking more than touchdown_blocked_margin_m_s slower than the press for
-touchdown_blind_confirm_s (held up by the deck, whatever the deck's own motion); PX4 ``landed_state`` = 1 (on
+deck; while pressing (the tag mostly out of view), sinking more than touchdown_blocked_margin_m_s slower than the
+press for touchdown_blind_confirm_s (held up by the deck, whatever the deck's own motion); PX4 ``landed_state`` = 1 (on
 ground); thrust fraction low while near the deck.
 
 Frames: NED metres; heights above the deck are of the landing gear: ``z_pad − gear_height_m − z`` (up positive);
@@ -1156,8 +1156,8 @@ class Mission:
 
     def _touchdown(self, c: _Tick) -> _Touchdown | None:
         """Deck contact (module docstring): height above the deck held touchdown_confirm_s with the descent
-        arrested relative to the deck (fresh deck pose), or the contact press held up touchdown_blind_confirm_s
-        (stale deck pose), PX4 landed_state, or low thrust near the deck."""
+        arrested relative to the deck (fresh deck pose), or the contact press held up touchdown_blind_confirm_s,
+        PX4 landed_state, or low thrust near the deck."""
         cfg, v, fc, pad, height, latch = self.cfg, c.v, c.fc, c.pad, c.height, self._latch
         sink = float(v.velocity_ned_m_s[2])
         offset = math.hypot(v.position_ned_m[0] - pad.position_ned_m[0], v.position_ned_m[1] - pad.position_ned_m[1]) \
@@ -1174,9 +1174,9 @@ class Mission:
         else:
             latch.low_since_s = None
         # With the tag out of view (normal this close) the deck height is extrapolated: pressing, the vehicle sinks
-        # at the press in free air; held back by more than the margin for the confirm time, it stands on the deck.
-        if latch.contact_since_s is not None and not c.inp.pad_fresh \
-                and sink < cfg.touchdown_contact_press_m_s - cfg.touchdown_blocked_margin_m_s:
+        # at the press in free air; held back by more than the margin for the confirm time, it stands on the deck
+        # (whether or not a pose came in meanwhile).
+        if latch.contact_since_s is not None and sink < cfg.touchdown_contact_press_m_s - cfg.touchdown_blocked_margin_m_s:
             if latch.blocked_since_s is None:
                 latch.blocked_since_s = c.t_s
             if reason is None and c.t_s - latch.blocked_since_s >= cfg.touchdown_blind_confirm_s:

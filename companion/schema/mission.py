@@ -37,7 +37,7 @@ class MissionConfig:
     contact arrests the descent).  Contact press: in LAND below landing_committed_height_m, once the estimated gear
     height is at most touchdown_height_m, the vertical setpoint becomes ``touchdown_contact_press_m_s`` downward (no
     climb: near the deck the tag is out of view and a stale deck height must not lift a vehicle off a deck that
-    moved down under it); with a stale deck pose contact is then confirmed once the vehicle has sunk more than
+    moved down under it); contact is then also confirmed once the vehicle has sunk more than
     ``touchdown_blocked_margin_m_s`` slower than that press for ``touchdown_blind_confirm_s`` without a break
     (something holds it up: the deck; in free air the velocity loop reaches the press well within that time).
 
