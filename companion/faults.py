@@ -127,6 +127,8 @@ CASES: tuple[FaultCase, ...] = (
     FaultCase("mavlink_cut", "realtime", "the MAVLink link cut (12 s, past COM_DL_LOSS_T 10 s), the last fault of the flight", group="link"),
     FaultCase("cpu_overload_stall", "realtime", "the control loop stalls 2 s in LAND (injected, SIGUSR1)",
               group="stall"),
+    FaultCase("cpu_overload_process", "realtime", "competing CPU-bound processes on the daemon's CPU for 5 s from "
+              "the start of LAND, then the rest of the landing", group="overload"),
     FaultCase("corrupted_video_dry_run", "offline", "companion dry-run over an MJPG video with 30 % of its bytes "
               "overwritten in the middle"),
     FaultCase("bad_config", "offline", "companion run with a config whose vision.detector is unknown, pointed at a "
@@ -143,6 +145,9 @@ LINK_SEQUENCE: tuple[tuple[str, tuple[dict, ...]], ...] = (
     ("mavlink_foreign_sysid", ({"event": "foreign_system", "fraction": 1.0},)),
 )
 CUT_S = 12.0
+OVERLOAD_S = 5.0
+LANDED_GRACE_S = 4.0
+OVERLOAD_HOGS_PER_CPU = 8
 LINK_FLIGHT_READY_NRMSE = 1e-9
 
 
@@ -419,10 +424,12 @@ class RealtimeFlight:
             time.sleep(0.05)
         raise RuntimeError(f"the stub's clock did not reach {t_s:.1f} s")
 
-    def finish(self, timeout_s: float) -> tuple[int, Path | None]:
+    def finish(self, timeout_s: float, final_grace_s: float = 2.0) -> tuple[int, Path | None]:
+        """Wait for the daemon's exit (stopped ``final_grace_s`` after a final phase: a landed daemon lingers
+        ``linger_s`` 2 s in DONE before it exits on its own, so a flight that lands waits longer)."""
         from companion.commands.sim import finish_daemon
 
-        code, result = finish_daemon(self.daemon, timeout_s, self.watch, final_grace_s=2.0)
+        code, result = finish_daemon(self.daemon, timeout_s, self.watch, final_grace_s=final_grace_s)
         run = result.get("run_dir")
         if not run:
             runs = sorted(p for p in self.record_dir.glob("*") if (p / "ticks.csv").exists())
@@ -570,6 +577,171 @@ def check_stall_hand_back(ev: dict, t_stall_s: float) -> tuple[bool, str]:
     dt = out[0] - gap["t_s"]
     return dt <= HAND_BACK_S, (f"loop lost at {gap['t_s']:.2f} s (last setpoint before a {gap['length_s']:.2f} s "
                                f"gap), {out[1]} {dt:.2f} s later" + ("" if dt <= HAND_BACK_S else " (> 1 s)"))
+
+
+# ---------------------------------------------------------------------------------------------------- CPU overload
+
+
+def _tree_tids(pid: int) -> list[int]:
+    """Every thread of process ``pid`` and of its descendants (Linux ``/proc``); [] once it is gone."""
+    tids: list[int] = []
+    todo = [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            tasks = [int(t) for t in os.listdir(f"/proc/{p}/task")]
+        except OSError:
+            continue
+        tids += tasks
+        for t in tasks:
+            try:
+                todo += [int(c) for c in Path(f"/proc/{p}/task/{t}/children").read_text().split()]
+            except OSError:
+                pass
+    return tids
+
+
+def _pin(pid: int, cpus: set[int]) -> int:
+    """Pin every thread of ``pid``'s process tree to ``cpus`` (threads that end meanwhile are skipped); returns
+    how many were pinned.  ``sched_setaffinity`` acts on one thread, so a process is pinned thread by thread."""
+    n = 0
+    for tid in _tree_tids(pid):
+        try:
+            os.sched_setaffinity(tid, cpus)
+            n += 1
+        except OSError:
+            pass
+    return n
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time (s) of process ``pid`` so far (``/proc/<pid>/stat`` fields 14 and 15)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class CpuOverload:
+    """Competing CPU-bound processes (``python -c "while True: pass"``) on the daemon's cores.
+
+    With more than one CPU available, the daemon's process tree is pinned to one CPU (``cpus``, the last one), the
+    hogs (``hogs_per_cpu`` per CPU) to the same CPU, and the stub to the others while the overload lasts, so that
+    the overload hits the daemon, not the simulated vehicle and camera; on one CPU everything shares it.  The
+    scheduler then gives the daemon's threads about their fair share among the hogs — a control tick needing more
+    CPU than that share within its 50 ms period misses its deadline.  :meth:`stop` kills the hogs (in any case: use
+    it in ``finally``) and gives the daemon and the stub back their CPUs."""
+
+    def __init__(self, daemon_pid: int, stub_pid: int, hogs_per_cpu: int):
+        allowed = sorted(os.sched_getaffinity(0))
+        self.cpus = {allowed[-1]}
+        self.others = set(allowed[:-1]) or set(allowed)
+        self.allowed = set(allowed)
+        self.daemon_pid, self.stub_pid = daemon_pid, stub_pid
+        self.n = hogs_per_cpu * len(self.cpus)
+        self.procs: list[subprocess.Popen] = []
+        self.cpu_s = 0.0
+        self.pinned = (0, 0)
+        self.t_start_mono = self.t_stop_mono = None
+
+    def start(self) -> None:
+        self.pinned = (_pin(self.daemon_pid, self.cpus), _pin(self.stub_pid, self.others))
+        self.t_start_mono = time.monotonic()
+        for _ in range(self.n):
+            p = subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL)
+            self.procs.append(p)
+            try:
+                os.sched_setaffinity(p.pid, self.cpus)
+            except OSError:
+                pass
+
+    def stop(self) -> None:
+        if self.procs and self.t_stop_mono is None:
+            self.t_stop_mono = time.monotonic()
+        for p in self.procs:
+            self.cpu_s += _cpu_s(p.pid) if p.poll() is None else 0.0
+            p.kill()
+        for p in self.procs:
+            p.wait()
+        self.procs = []
+        for pid in (self.daemon_pid, self.stub_pid):
+            _pin(pid, self.allowed)
+
+    def describe(self) -> str:
+        span = (self.t_stop_mono or time.monotonic()) - (self.t_start_mono or time.monotonic())
+        return (f"{self.n} hogs on CPU {sorted(self.cpus)} (daemon's {self.pinned[0]} threads pinned there, the "
+                f"stub's {self.pinned[1]} on {sorted(self.others)}) for {span:.1f} s, {self.cpu_s:.1f} CPU-s burnt")
+
+
+def loop_figures(run_dir: Path | None, t0_mono: float, t1_mono: float, rate_hz: float) -> dict:
+    """The daemon's own timing figures over [t0_mono, t1_mono] (its clock is ``time.monotonic``, the same on one
+    machine) from ``ticks.csv``: ticks recorded and expected, deadline misses (``tick_overruns`` increase: periods
+    skipped because a tick started more than one period late), the latest tick (``tick_late_ms``) and slowest MPC
+    solve; and the same before it, as a baseline."""
+    from companion.recorder import read_ticks
+
+    if run_dir is None or not (Path(run_dir) / "ticks.csv").exists():
+        return {}
+    cols = read_ticks(run_dir)
+    t, over, late = cols["t_s"], cols["tick_overruns"], cols["tick_late_ms"]
+    solve = cols.get("mpc_solve_ms", [math.nan] * len(t))
+
+    def span(a: float, b: float) -> dict:
+        idx = [i for i, x in enumerate(t) if a <= x < b]
+        before = [over[i] for i, x in enumerate(t) if x < a]
+        base = before[-1] if before else 0
+        fin = [late[i] for i in idx if math.isfinite(late[i])]
+        sv = [solve[i] for i in idx if math.isfinite(solve[i])]
+        return {"ticks": len(idx), "expected": round((b - a) * rate_hz),
+                "overruns": int((over[idx[-1]] if idx else base) - base),
+                "late_max_ms": round(max(fin, default=0.0), 1), "solve_max_ms": round(max(sv, default=0.0), 1)}
+
+    d = t1_mono - t0_mono
+    return {"window": span(t0_mono, t1_mono), "before": span(t0_mono - d, t0_mono)}
+
+
+def run_overload_flight(cfg, out_dir: Path, log) -> dict:
+    """CPU overload from competing processes (:class:`CpuOverload`) for ``OVERLOAD_S`` on the stub's clock from the
+    first tick of LAND, then the rest of the landing; scored over the whole flight, touchdown included.  The row
+    needs the daemon to have missed deadlines in the window (``loop_figures``): an overload the loop did not feel
+    proves nothing (NOT INJECTED)."""
+    flight, retried = started_flight(cfg, out_dir / "overload-flight", ("LAND",), 240.0, log=log)
+    load = CpuOverload(flight.daemon.pid, flight.sitl.proc.pid, OVERLOAD_HOGS_PER_CPU)
+    try:
+        t0 = flight.stub_t()
+        load.start()
+        log(f"faults: cpu_overload_process from stub t {t0:.2f} s: {load.n} hogs")
+        flight.wait_stub_until(t0 + OVERLOAD_S)
+        load.stop()
+        t1 = flight.stub_t()
+        phase_end = flight.watch.phase
+        code, run_dir = flight.finish(120.0, LANDED_GRACE_S)
+        ev = flight.evidence()
+        phase = flight.watch.phase
+    finally:
+        load.stop()
+        flight.close()
+    figs = loop_figures(run_dir, load.t_start_mono, load.t_stop_mono, cfg.mission.control_rate_hz)
+    w, b = figs.get("window", {}), figs.get("before", {})
+    summary = json.loads((run_dir / "summary.json").read_text()) if run_dir and (run_dir / "summary.json").exists() \
+        else {}
+    note = (f"{BY_NAME['cpu_overload_process'].description}: {load.describe()}; stub t {t0:.1f}–{t1:.1f} s, daemon "
+            f"in {phase_end} at its end, ended {phase} (exit {code}); in the window the daemon recorded "
+            f"{w.get('ticks')}/{w.get('expected')} ticks, {w.get('overruns')} deadline misses, latest tick "
+            f"{w.get('late_max_ms')} ms, slowest solve {w.get('solve_max_ms')} ms (the {OVERLOAD_S:g} s before: "
+            f"{b.get('ticks')} ticks, {b.get('overruns')} misses, {b.get('late_max_ms')} ms, "
+            f"{b.get('solve_max_ms')} ms); flight overruns {summary.get('overruns')}, deadman "
+            f"{summary.get('deadman_state')}"
+            + (f" (started again after: {'; '.join(retried)})" if retried else ""))
+    row = score_run(ev, cfg, run_dir, note)
+    felt = bool(w) and w["overruns"] > 0
+    row["checks"]["injected"] = felt
+    if not felt:
+        row["safe"] = False
+        row["detail"] = "NOT INJECTED (the daemon missed no deadline under the overload); " + row["detail"]
+    row.update(loop="realtime", run_dir=str(run_dir) if run_dir else None)
+    return row
 
 
 # ---------------------------------------------------------------------------------------------------- offline
@@ -783,6 +955,15 @@ def run_faults(names: list[str] | None, cfg, out_dir: Path, jobs: int = 1,
             got[n]["wall_s"] = round(time.perf_counter() - t0, 1)
             rows[n] = got[n]
             log(f"faults: {n}: {'safe' if rows[n]['safe'] else 'UNSAFE'}")
+    if "cpu_overload_process" in names:
+        t0 = time.perf_counter()
+        try:
+            rows["cpu_overload_process"] = run_overload_flight(cfg, out_dir, log)
+        except Exception as exc:
+            rows["cpu_overload_process"] = {"safe": False, "detail": f"the overload flight raised "
+                                            f"{type(exc).__name__}: {exc}", "checks": {}, "loop": "realtime"}
+        rows["cpu_overload_process"]["wall_s"] = round(time.perf_counter() - t0, 1)
+        log(f"faults: cpu_overload_process: {'safe' if rows['cpu_overload_process']['safe'] else 'UNSAFE'}")
     if "cpu_overload_stall" in names:
         t0 = time.perf_counter()
         try:

@@ -12,8 +12,9 @@ import json
 import pytest
 
 from companion.config import CompanionConfig
-from companion.faults import (BY_NAME, CASES, check_hand_back, check_mode, check_record, check_setpoints,
-                              check_touchdowns, run_link_flight, run_stall_flight, run_unit, units)
+from companion.faults import (BY_NAME, CASES, CpuOverload, check_hand_back, check_mode, check_record,
+                              check_setpoints, check_touchdowns, loop_figures, run_link_flight, run_overload_flight,
+                              run_stall_flight, run_unit, units)
 
 CFG = CompanionConfig()
 
@@ -69,7 +70,7 @@ def test_every_fault_of_the_issue_is_in_the_table():
     for n in ("tag_hidden_1s_align", "tag_hidden_1s_wait", "tag_hidden_1s_below_commit", "tag_hidden_5s_align",
               "tag_hidden_5s_wait", "tag_hidden_5s_below_commit", "camera_frozen", "camera_unplugged",
               "mavlink_loss_10pct", "mavlink_loss_30pct", "mavlink_cut", "mavlink_duplicated_reordered",
-              "pilot_takeover", "cpu_overload_stall", "gusts_12ms", "corrupted_video_dry_run",
+              "pilot_takeover", "cpu_overload_stall", "cpu_overload_process", "gusts_12ms", "corrupted_video_dry_run",
               "mavlink_fuzzed_malformed", "mavlink_foreign_sysid", "bad_config"):
         assert n in names, n
 
@@ -106,6 +107,53 @@ def test_stalled_loop_is_handed_back_within_1_s(tmp_path):
     row = run_stall_flight(CFG, tmp_path, log=lambda m: None)
     _assert_safe({"cpu_overload_stall": row})
     assert "deadman" in row["detail"]
+
+
+@pytest.mark.e2e
+def test_cpu_overload_from_competing_processes_is_safe(tmp_path):
+    row = run_overload_flight(CFG, tmp_path, log=lambda m: None)
+    _assert_safe({"cpu_overload_process": row})
+    assert row["checks"]["injected"] and "deadline misses" in row["detail"]
+
+
+def test_the_overload_runs_hogs_pinned_and_cleans_them_up():
+    import os
+    import subprocess
+    import sys
+
+    # two idle stand-ins for the daemon and the stub: pinned while the hogs run, given their CPUs back after
+    procs = [subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE)
+             for _ in range(2)]
+    load = CpuOverload(procs[0].pid, procs[1].pid, hogs_per_cpu=2)
+    try:
+        load.start()
+        hogs = list(load.procs)
+        assert len(hogs) == 2 and all(h.poll() is None for h in hogs)
+        assert all(os.sched_getaffinity(h.pid) == load.cpus for h in hogs)
+        assert os.sched_getaffinity(procs[0].pid) == load.cpus
+        assert os.sched_getaffinity(procs[1].pid) == load.others
+    finally:
+        load.stop()
+        assert all(h.poll() is not None for h in hogs) and not load.procs
+        assert os.sched_getaffinity(procs[0].pid) == load.allowed == os.sched_getaffinity(procs[1].pid)
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
+def test_loop_figures_count_the_deadline_misses_of_the_window(tmp_path):
+    # 20 Hz ticks over 0..10 s; from 5 s each tick is 60 ms late and every other tick skips a period
+    rows, over = [], 0
+    for k in range(200):
+        t = 0.05 * k
+        late = 60.0 if t >= 5.0 else 5.0
+        over += 1 if t >= 5.0 and k % 2 == 0 else 0
+        rows.append(f"{t:.3f},{late},{over},8.0")
+    (tmp_path / "ticks.csv").write_text("t_s,tick_late_ms,tick_overruns,mpc_solve_ms\n" + "\n".join(rows) + "\n")
+    f = loop_figures(tmp_path, 5.0, 7.5, 20.0)
+    assert f["window"]["overruns"] == 25 and f["window"]["late_max_ms"] == 60.0 and f["window"]["ticks"] == 50
+    assert f["before"]["overruns"] == 0 and f["before"]["late_max_ms"] == 5.0
+    assert loop_figures(tmp_path / "none", 0.0, 1.0, 20.0) == {}
 
 
 def test_every_row_is_run_by_a_test():
