@@ -125,6 +125,10 @@ CASES: tuple[FaultCase, ...] = (
     FaultCase("mavlink_foreign_sysid", "realtime",
               "system 2 claims armed OFFBOARD 100 m away with 3 % battery at 10 Hz, 4 s", group="link"),
     FaultCase("mavlink_cut", "realtime", "the MAVLink link cut (12 s, past COM_DL_LOSS_T 10 s), the last fault of the flight", group="link"),
+    FaultCase("mavlink_loss_10pct_land", "realtime", "10 % of MAVLink packets lost both ways from the start of LAND "
+              "to the end of the flight; scored above the commit height", group="land_link"),
+    FaultCase("mavlink_loss_30pct_below_commit", "realtime", "30 % of MAVLink packets lost both ways for 6 s from "
+              "below the commit height (on top of the 10 %), through the touchdown", group="land_link"),
     FaultCase("cpu_overload_stall", "realtime", "the control loop stalls 2 s in LAND (injected, SIGUSR1)",
               group="stall"),
     FaultCase("cpu_overload_process", "realtime", "competing CPU-bound processes on the daemon's CPU for 5 s from "
@@ -147,6 +151,8 @@ LINK_SEQUENCE: tuple[tuple[str, tuple[dict, ...]], ...] = (
 CUT_S = 12.0
 OVERLOAD_S = 5.0
 LANDED_GRACE_S = 4.0
+LAND_LOSS_BELOW_COMMIT_S = 6.0
+LAND_LINK_FLIGHT_S = 150.0
 OVERLOAD_HOGS_PER_CPU = 8
 LINK_FLIGHT_READY_NRMSE = 1e-9
 
@@ -744,6 +750,89 @@ def run_overload_flight(cfg, out_dir: Path, log) -> dict:
     return row
 
 
+# ---------------------------------------------------------------------------------------------------- link faults in LAND
+
+
+def _height_above_deck_m(state: dict) -> float:
+    """The stub's true height (m) of the vehicle over the deck centre (NED: deck z − vehicle z)."""
+    return float(state["deck"]["centre_ned_m"][2]) - float(state["position_ned_m"][2])
+
+
+def run_land_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict]:
+    """The real-time flight that lands under link faults: from the first tick of LAND, 10 % packet loss both ways
+    for the rest of the flight; from the first moment the vehicle is below ``mission.landing_committed_height_m``
+    over the deck (the stub's truth, polled on its control channel) while armed in OFFBOARD, 30 % for
+    ``LAND_LOSS_BELOW_COMMIT_S``, through the touchdown.  The 10 % row is scored over LAND above the commit height
+    (to the 30 % trigger), the 30 % row from the trigger to the flight's end, each for ``setpoints``, ``hand_back``
+    and ``px4_mode``; the touchdown and the record over the flight's end.  A row needs packets dropped in its window
+    (NOT INJECTED) and the vehicle armed in OFFBOARD at its start (NOT EXERCISED)."""
+    from companion.commands.sim import FINAL_PHASES
+
+    commit_m = _commit_height(cfg)
+    flight, retried = started_flight(cfg, out_dir / "land-link-flight", ("LAND",), 240.0, log=log)
+    marks: list[tuple[str, float, float, str, dict]] = []   # (name, stub t, height, daemon phase, link counters)
+    try:
+        if "mavlink_loss_10pct_land" in names:
+            ev0 = flight.evidence()
+            flight.sitl.control({"event": "packet_loss", "fraction": 0.1, "duration_s": LAND_LINK_FLIGHT_S})
+            marks.append(("mavlink_loss_10pct_land", float(ev0["t_s"]), ev0["final"]["height_above_deck_m"],
+                          flight.watch.phase, ev0["link"]))
+            log(f"faults: mavlink_loss_10pct_land from stub t {ev0['t_s']:.2f} s")
+        want_commit = "mavlink_loss_30pct_below_commit" in names
+        t_give_up = time.monotonic() + LAND_LINK_FLIGHT_S
+        while time.monotonic() < t_give_up and flight.daemon.poll() is None \
+                and flight.watch.phase not in FINAL_PHASES:
+            if want_commit:
+                st = flight.sitl.state()
+                h = _height_above_deck_m(st)
+                if h < commit_m and st["armed"] and st["mode"] == "OFFBOARD":
+                    ev0 = flight.evidence()
+                    flight.sitl.control({"event": "packet_loss", "fraction": 0.3,
+                                         "duration_s": LAND_LOSS_BELOW_COMMIT_S})
+                    marks.append(("mavlink_loss_30pct_below_commit", float(ev0["t_s"]), h, flight.watch.phase,
+                                  ev0["link"]))
+                    log(f"faults: mavlink_loss_30pct_below_commit from stub t {ev0['t_s']:.2f} s at {h:.2f} m")
+                    want_commit = False
+            time.sleep(0.05)  # the poll period of the stub's state (the trigger's resolution), not a synchronisation
+        code, run_dir = flight.finish(120.0, LANDED_GRACE_S)
+        ev = flight.evidence()
+        phase_end = flight.watch.phase
+    finally:
+        flight.close()
+    rows: dict[str, dict] = {}
+    for i, (name, t0, h0, phase0, link0) in enumerate(marks):
+        last = i == len(marks) - 1
+        t1 = float(ev["t_s"]) if last else marks[i + 1][1]
+        link1 = ev["link"] if last else marks[i + 1][4]
+        modes, final, gaps = _window(ev, t0, t1)
+        link = {k: link1[k] - link0[k] for k in ("sent", "received", "dropped")}
+        tds = [td for td in ev["touchdowns"] if t0 <= td["t_s"] <= t1]
+        note = (f"{BY_NAME[name].description}; from stub t {t0:.1f} s at {h0:.2f} m over the deck (daemon in "
+                f"{phase0}) to {t1:.1f} s" + ("" if last else f" (the {marks[i + 1][0]} trigger)")
+                + f"; {link['dropped']} packets dropped ({link['sent']} sent by the stub, {link['received']} "
+                  f"received); " + (f"touchdown at {tds[0]['t_s']:.1f} s in the window" if tds
+                                    else "no touchdown in the window")
+                + f"; landing link flight (exit {code}, ended {phase_end}), row {i + 1} of {len(marks)}"
+                + (f" (started again after: {'; '.join(retried)})" if retried else ""))
+        row = score_run(ev, cfg, run_dir, note, modes=modes, final_mode=None if last else final,
+                        gaps=gaps, goes_on=not last)
+        start = modes[0] if modes else None
+        if link["dropped"] <= 0:
+            row["safe"] = False
+            row["checks"]["injected"] = False
+            row["detail"] = "NOT INJECTED (no packet dropped in the window); " + row["detail"]
+        elif not (start and start[1] == "OFFBOARD" and start[2]):
+            row["safe"] = False
+            row["checks"]["exercised"] = False
+            row["detail"] = f"NOT EXERCISED (vehicle {start[1] if start else '?'} at the window's start); " \
+                            + row["detail"]
+        row.update(loop="realtime", run_dir=str(run_dir) if run_dir else None)
+        rows[name] = row
+    for name in names:
+        rows.setdefault(name, {"safe": False, "detail": "NOT INJECTED: the flight ended before the trigger "
+                               f"(ended {phase_end}, exit {code})", "checks": {"injected": False}, "loop": "realtime"})
+    return rows
+
 # ---------------------------------------------------------------------------------------------------- offline
 
 
@@ -952,6 +1041,18 @@ def run_faults(names: list[str] | None, cfg, out_dir: Path, jobs: int = 1,
             got = {n: {"safe": False, "detail": f"the link flight raised {type(exc).__name__}: {exc}", "checks": {},
                        "loop": "realtime"} for n in link}
         for n in link:
+            got[n]["wall_s"] = round(time.perf_counter() - t0, 1)
+            rows[n] = got[n]
+            log(f"faults: {n}: {'safe' if rows[n]['safe'] else 'UNSAFE'}")
+    land_link = [n for n in names if BY_NAME[n].group == "land_link"]
+    if land_link:
+        t0 = time.perf_counter()
+        try:
+            got = run_land_link_flight(cfg, out_dir, land_link, log)
+        except Exception as exc:
+            got = {n: {"safe": False, "detail": f"the landing link flight raised {type(exc).__name__}: {exc}",
+                       "checks": {}, "loop": "realtime"} for n in land_link}
+        for n in land_link:
             got[n]["wall_s"] = round(time.perf_counter() - t0, 1)
             rows[n] = got[n]
             log(f"faults: {n}: {'safe' if rows[n]['safe'] else 'UNSAFE'}")

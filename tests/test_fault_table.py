@@ -1,9 +1,10 @@
 """The fault table (companion/faults.py, issue 15): every fault scenario is run and must be scored safe.
 
 One test per lockstep/offline run and per real-time flight (the suite's workers spread them); the real-time rows fly
-the daemon against the stub over MAVLink (one shared flight for the link faults, one for the stall), synchronised on
-the daemon's reported phase and the stub's clock.  The scorers themselves are tested on evidence that must fail, so that a check cannot pass by
-construction.
+the daemon against the stub over MAVLink (one shared flight holding in WAIT for the link faults, one landing under
+link faults, one landing under competing CPU-bound processes, one for the stall), synchronised on the daemon's
+reported phase and the stub's clock and state.  The scorers themselves are tested on evidence that must fail, so
+that a check cannot pass by construction.
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ import pytest
 
 from companion.config import CompanionConfig
 from companion.faults import (BY_NAME, CASES, CpuOverload, check_hand_back, check_mode, check_record,
-                              check_setpoints, check_touchdowns, loop_figures, run_link_flight, run_overload_flight,
+                              check_setpoints, check_touchdowns, loop_figures, run_land_link_flight, run_link_flight,
+                              run_overload_flight,
                               run_stall_flight, run_unit, units)
 
 CFG = CompanionConfig()
@@ -70,7 +72,8 @@ def test_every_fault_of_the_issue_is_in_the_table():
     for n in ("tag_hidden_1s_align", "tag_hidden_1s_wait", "tag_hidden_1s_below_commit", "tag_hidden_5s_align",
               "tag_hidden_5s_wait", "tag_hidden_5s_below_commit", "camera_frozen", "camera_unplugged",
               "mavlink_loss_10pct", "mavlink_loss_30pct", "mavlink_cut", "mavlink_duplicated_reordered",
-              "pilot_takeover", "cpu_overload_stall", "cpu_overload_process", "gusts_12ms", "corrupted_video_dry_run",
+              "pilot_takeover", "cpu_overload_stall", "cpu_overload_process",
+              "mavlink_loss_10pct_land", "mavlink_loss_30pct_below_commit", "gusts_12ms", "corrupted_video_dry_run",
               "mavlink_fuzzed_malformed", "mavlink_foreign_sysid", "bad_config"):
         assert n in names, n
 
@@ -100,6 +103,16 @@ def test_link_faults_in_one_flight_are_safe(tmp_path):
     rows = run_link_flight(CFG, tmp_path, names, log=lambda m: None)
     assert sorted(rows) == sorted(names)
     _assert_safe(rows)
+
+
+@pytest.mark.e2e
+def test_link_faults_through_a_landing_are_safe(tmp_path):
+    names = [c.name for c in CASES if c.group == "land_link"]
+    rows = run_land_link_flight(CFG, tmp_path, names, log=lambda m: None)
+    assert sorted(rows) == sorted(names)
+    _assert_safe(rows)
+    # the 30 % window starts below the commit height and holds the touchdown
+    assert "touchdown at" in rows["mavlink_loss_30pct_below_commit"]["detail"]
 
 
 @pytest.mark.e2e
