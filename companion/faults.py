@@ -124,6 +124,11 @@ CASES: tuple[FaultCase, ...] = (
               "junk datagrams and byte-flipped / truncated frames (50 % per poll, 50 % of packets), 4 s", group="link"),
     FaultCase("mavlink_foreign_sysid", "realtime",
               "system 2 claims armed OFFBOARD 100 m away with 3 % battery at 10 Hz, 4 s", group="link"),
+    FaultCase("tag_hidden_1s_realtime", "realtime", "tag hidden 1 s in WAIT (real-time camera stream)", group="link"),
+    FaultCase("camera_frozen_realtime", "realtime", "the camera stream repeats its last image for 3 s in WAIT",
+              group="link"),
+    FaultCase("camera_unplugged_realtime", "realtime", "the camera stream delivers nothing for 3 s in WAIT, then "
+              "comes back", group="link"),
     FaultCase("mavlink_cut", "realtime", "the MAVLink link cut (12 s, past COM_DL_LOSS_T 10 s), the last fault of the flight", group="link"),
     FaultCase("mavlink_loss_10pct_land", "realtime", "10 % of MAVLink packets lost both ways from the start of LAND "
               "to the end of the flight; scored above the commit height", group="land_link"),
@@ -139,15 +144,23 @@ CASES: tuple[FaultCase, ...] = (
               "live stub"),
 )
 BY_NAME = {c.name: c for c in CASES}
-# The shared real-time link flight: its rows in order, with the stub event(s) each injects for WINDOW_S.
+# The shared real-time flight holding in WAIT: its rows in order, with the stub event(s) each injects and for how
+# long (s, stub clock); each row's window is that + WINDOW_TAIL_S.
 WINDOW_S = 4.0
-LINK_SEQUENCE: tuple[tuple[str, tuple[dict, ...]], ...] = (
-    ("mavlink_loss_10pct", ({"event": "packet_loss", "fraction": 0.1},)),
-    ("mavlink_loss_30pct", ({"event": "packet_loss", "fraction": 0.3},)),
-    ("mavlink_duplicated_reordered", ({"event": "duplicate", "fraction": 0.3}, {"event": "reorder", "fraction": 0.3})),
-    ("mavlink_fuzzed_malformed", ({"event": "fuzz", "fraction": 0.5},)),
-    ("mavlink_foreign_sysid", ({"event": "foreign_system", "fraction": 1.0},)),
+WINDOW_TAIL_S = 1.5
+LINK_SEQUENCE: tuple[tuple[str, tuple[dict, ...], float], ...] = (
+    ("mavlink_loss_10pct", ({"event": "packet_loss", "fraction": 0.1},), WINDOW_S),
+    ("mavlink_loss_30pct", ({"event": "packet_loss", "fraction": 0.3},), WINDOW_S),
+    ("mavlink_duplicated_reordered", ({"event": "duplicate", "fraction": 0.3}, {"event": "reorder", "fraction": 0.3}),
+     WINDOW_S),
+    ("mavlink_fuzzed_malformed", ({"event": "fuzz", "fraction": 0.5},), WINDOW_S),
+    ("mavlink_foreign_sysid", ({"event": "foreign_system", "fraction": 1.0},), WINDOW_S),
+    ("tag_hidden_1s_realtime", ({"event": "tag_occlusion", "fraction": 1.0},), 1.0),
+    ("camera_frozen_realtime", ({"event": "camera_freeze"},), 3.0),
+    ("camera_unplugged_realtime", ({"event": "camera_unplug"},), 3.0),
 )
+FROZEN_REL_Z_RANGE_M = 0.1   # a frozen image: the measured deck height under the vehicle moves less than this
+CAMERA_ROWS = ("tag_hidden_1s_realtime", "camera_frozen_realtime", "camera_unplugged_realtime")
 CUT_S = 12.0
 OVERLOAD_S = 5.0
 LANDED_GRACE_S = 4.0
@@ -466,9 +479,11 @@ def _window(ev: dict, t0: float, t1: float) -> tuple[list, str, list]:
 
 
 def run_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict]:
-    """The shared real-time link flight: from the first of ALIGN/WAIT/LAND, each of ``LINK_SEQUENCE`` (those in
-    ``names``) for ``WINDOW_S`` on the stub's clock, then (``mavlink_cut`` in ``names``) the link cut for
-    ``CUT_S``; each row scored over its window (see the module docstring)."""
+    """The shared real-time flight holding in WAIT: from the first tick of WAIT, each of ``LINK_SEQUENCE`` (those in
+    ``names``: the link faults, then the camera stream's) for its length on the stub's clock, then (``mavlink_cut``
+    in ``names``) the link cut for ``CUT_S``; each row scored over its window (see the module docstring).  A camera
+    row also needs the daemon's record to show the fault (:func:`deck_pose_figures`: no deck pose for at least half
+    the hide / unplug; a deck standing still under the vehicle through the freeze), or it is NOT INJECTED."""
     # The flight must still be in the air under the daemon for every window: its forecast is never declared ready
     # (readiness needs a measured nRMSE below 1e-9), so the mission holds in WAIT, 3 m over the moving deck under
     # the MPC in OFFBOARD, until forecast_timeout_s — the link faults hit a vehicle in the air, not one on the deck.
@@ -476,18 +491,20 @@ def run_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict
     flight, retried = started_flight(cfg, out_dir / "link-flight", ("WAIT",), 180.0, log=log)
     rows: dict[str, dict] = {}
     windows: list[tuple[str, float, float, dict]] = []
+    mono: dict[str, tuple[float, float]] = {}   # camera rows' injection on the daemon's clock (monotonic), length
     try:
-        for name, events in LINK_SEQUENCE:
+        for name, events, dur_s in LINK_SEQUENCE:
             if name not in names:
                 continue
             t0 = flight.stub_t()
+            mono[name] = (time.monotonic(), dur_s)
             for e in events:
-                r = flight.sitl.control({**e, "duration_s": WINDOW_S})
+                r = flight.sitl.control({**e, "duration_s": dur_s})
                 if not r.get("ok"):
                     raise RuntimeError(f"stub refused {e}: {r}")
             log(f"faults: {name} from stub t {t0:.2f} s (daemon in {flight.watch.phase})")
-            flight.wait_stub_until(t0 + WINDOW_S + 1.5)
-            windows.append((name, t0, t0 + WINDOW_S + 1.5, flight.evidence()))
+            flight.wait_stub_until(t0 + dur_s + WINDOW_TAIL_S)
+            windows.append((name, t0, t0 + dur_s + WINDOW_TAIL_S, flight.evidence()))
             windows[-1][3]["_phase"] = flight.watch.phase
         if "mavlink_cut" in names:
             t0 = flight.stub_t()
@@ -515,10 +532,32 @@ def run_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict
         note = (f"{BY_NAME[name].description}; held in WAIT (forecast never ready); stub t {t0:.1f}–{min(t1, ev['t_s']):.1f} s, daemon in "
                 f"{ev['_phase']} at its end; shared link flight (exit {code}), row {i + 1} of {len(windows)}"
                 + (f" (started again after: {'; '.join(retried)})" if retried else "")
-                + (f"; link: {json.dumps(ev['link'])}" if name != "mavlink_cut" and "link" in ev else ""))
+                + (f"; link: {json.dumps(ev['link'])}" if name not in ("mavlink_cut",) + CAMERA_ROWS and "link" in ev
+                   else ""))
+        felt = True
+        if name in CAMERA_ROWS:  # what the daemon's vision saw of the camera fault (its flight record)
+            m0, dur_s = mono[name]
+            figs = deck_pose_figures(run_dir, m0, m0 + dur_s + WINDOW_TAIL_S)
+            w, b = figs.get("window", {}), figs.get("before", {})
+            during = deck_pose_figures(run_dir, m0, m0 + dur_s)   # the fault itself, without the window's tail
+            note += (f"; daemon's deck poses in the window: {w.get('poses')} new, the longest without one "
+                     f"{w.get('age_max_s')} s (as long before it: {b.get('poses')}, {b.get('age_max_s')} s)"
+                     + (f"; measured deck height under the vehicle within "
+                        f"{during.get('window', {}).get('rel_z_range_m')} m during the freeze (as long before it: "
+                        f"{during.get('before', {}).get('rel_z_range_m')} m)"
+                        if name == "camera_frozen_realtime" else ""))
+            # a hidden tag or an unplugged camera must have starved the daemon of deck poses; frozen frames must have
+            # reached it: the detector measures the repeated image, a deck that stands still under the vehicle
+            rng = during.get("window", {}).get("rel_z_range_m")
+            felt = bool(w) and (w["poses"] > 0 and rng is not None and rng < FROZEN_REL_Z_RANGE_M
+                                if name == "camera_frozen_realtime" else w["age_max_s"] >= 0.5 * dur_s)
         row = score_run(dict(ev_end, final=ev["final"]) if name != "mavlink_cut" else ev_end, cfg, run_dir, note,
                         modes=modes, final_mode=final, setpoints=sp_win, gaps=gaps,
                         goes_on=name != "mavlink_cut")
+        if not felt:
+            row["safe"] = False
+            row["checks"]["injected"] = False
+            row["detail"] = "NOT INJECTED (the daemon's deck poses show no camera fault); " + row["detail"]
         # a fault that reached a vehicle already on the deck (or not under the daemon) proves nothing
         start = modes[0] if modes else None
         if name == "mavlink_cut" and not any(g["length_s"] > HAND_BACK_S for g in gaps):
@@ -756,6 +795,32 @@ def run_overload_flight(cfg, out_dir: Path, log) -> dict:
 def _height_above_deck_m(state: dict) -> float:
     """The stub's true height (m) of the vehicle over the deck centre (NED: deck z − vehicle z)."""
     return float(state["deck"]["centre_ned_m"][2]) - float(state["position_ned_m"][2])
+
+
+def deck_pose_figures(run_dir: Path | None, t0_mono: float, t1_mono: float) -> dict:
+    """What the daemon's vision delivered over [t0_mono, t1_mono] of its clock (``time.monotonic``), from
+    ``ticks.csv``: new deck poses (``deck_obs_new`` summed), the longest the control loop went without one (the
+    largest ``deck_age_s``, s) and the range of the measured deck height under the vehicle (``deck_z_m − z_m``, m,
+    at ticks with a new pose: a frozen image holds it still while the deck heaves); and the same over as long
+    before it."""
+    from companion.recorder import read_ticks
+
+    if run_dir is None or not (Path(run_dir) / "ticks.csv").exists():
+        return {}
+    cols = read_ticks(run_dir)
+    t, new, age = cols["t_s"], cols["deck_obs_new"], cols["deck_age_s"]
+    rel = [dz - z for dz, z in zip(cols["deck_z_m"], cols["z_m"])]   # deck below the vehicle (NED z, m)
+
+    def span(a: float, b: float) -> dict:
+        idx = [i for i, x in enumerate(t) if a <= x < b]
+        ages = [age[i] for i in idx if math.isfinite(age[i])]
+        r = [rel[i] for i in idx if math.isfinite(rel[i]) and math.isfinite(new[i]) and new[i] > 0]
+        return {"poses": int(sum(new[i] for i in idx if math.isfinite(new[i]))),
+                "age_max_s": round(max(ages, default=math.inf if idx else 0.0), 2),
+                "rel_z_range_m": round(max(r) - min(r), 3) if r else None}
+
+    d = t1_mono - t0_mono
+    return {"window": span(t0_mono, t1_mono), "before": span(t0_mono - d, t0_mono)}
 
 
 def run_land_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict]:

@@ -10,11 +10,13 @@ that a check cannot pass by construction.
 from __future__ import annotations
 
 import json
+import math
+
 import pytest
 
 from companion.config import CompanionConfig
 from companion.faults import (BY_NAME, CASES, CpuOverload, check_hand_back, check_mode, check_record,
-                              check_setpoints, check_touchdowns, loop_figures, run_land_link_flight, run_link_flight,
+                              check_setpoints, check_touchdowns, deck_pose_figures, loop_figures, run_land_link_flight, run_link_flight,
                               run_overload_flight,
                               run_stall_flight, run_unit, units)
 
@@ -73,7 +75,8 @@ def test_every_fault_of_the_issue_is_in_the_table():
               "tag_hidden_5s_wait", "tag_hidden_5s_below_commit", "camera_frozen", "camera_unplugged",
               "mavlink_loss_10pct", "mavlink_loss_30pct", "mavlink_cut", "mavlink_duplicated_reordered",
               "pilot_takeover", "cpu_overload_stall", "cpu_overload_process",
-              "mavlink_loss_10pct_land", "mavlink_loss_30pct_below_commit", "gusts_12ms", "corrupted_video_dry_run",
+              "mavlink_loss_10pct_land", "mavlink_loss_30pct_below_commit", "tag_hidden_1s_realtime",
+              "camera_frozen_realtime", "camera_unplugged_realtime", "gusts_12ms", "corrupted_video_dry_run",
               "mavlink_fuzzed_malformed", "mavlink_foreign_sysid", "bad_config"):
         assert n in names, n
 
@@ -98,11 +101,14 @@ def test_fault_run_is_safe(unit, tmp_path):
 
 
 @pytest.mark.e2e
-def test_link_faults_in_one_flight_are_safe(tmp_path):
+def test_link_and_camera_faults_in_one_flight_are_safe(tmp_path):
     names = [c.name for c in CASES if c.group == "link"]
     rows = run_link_flight(CFG, tmp_path, names, log=lambda m: None)
     assert sorted(rows) == sorted(names)
     _assert_safe(rows)
+    # the camera rows of the same flight were proven by the daemon's own deck poses
+    for n in ("tag_hidden_1s_realtime", "camera_frozen_realtime", "camera_unplugged_realtime"):
+        assert "daemon's deck poses in the window" in rows[n]["detail"], n
 
 
 @pytest.mark.e2e
@@ -167,6 +173,23 @@ def test_loop_figures_count_the_deadline_misses_of_the_window(tmp_path):
     assert f["window"]["overruns"] == 25 and f["window"]["late_max_ms"] == 60.0 and f["window"]["ticks"] == 50
     assert f["before"]["overruns"] == 0 and f["before"]["late_max_ms"] == 5.0
     assert loop_figures(tmp_path / "none", 0.0, 1.0, 20.0) == {}
+
+
+def test_deck_pose_figures_see_a_hidden_tag_and_a_frozen_image(tmp_path):
+    # 20 Hz ticks, a pose each tick; 2..3 s no pose (hidden), 5..7 s the measured deck stands still under the vehicle
+    rows, t_pose = [], 0.0
+    for k in range(200):
+        t = 0.05 * k
+        seen = not 2.0 <= t < 3.0
+        t_pose = t if seen else t_pose
+        z = -3.0 + 0.1 * t
+        rel = 3.0 if 5.0 <= t < 7.0 else 3.0 + 0.3 * math.sin(t)
+        rows.append(f"{t:.3f},{int(seen)},{t - t_pose:.3f},{z + rel:.4f},{z:.4f}")
+    (tmp_path / "ticks.csv").write_text("t_s,deck_obs_new,deck_age_s,deck_z_m,z_m\n" + "\n".join(rows) + "\n")
+    hid = deck_pose_figures(tmp_path, 2.0, 3.5)
+    assert hid["window"]["age_max_s"] >= 0.95 and hid["window"]["poses"] == 10 and hid["before"]["age_max_s"] == 0.0
+    frozen = deck_pose_figures(tmp_path, 5.0, 7.0)
+    assert frozen["window"]["rel_z_range_m"] < 1e-6 < 0.1 < frozen["before"]["rel_z_range_m"]
 
 
 def test_every_row_is_run_by_a_test():
