@@ -8,10 +8,13 @@ Each :class:`FaultCase` says how the fault is injected and in which loop it runs
   ``tag_occlusion``, ``camera_freeze``, ``camera_unplug``, ``pilot_takeover``) when the mission reaches the phase of
   interest (first tick of ALIGN / WAIT, LAND below 2 m, LAND below the commit height).
 - ``realtime``: the real daemon process (``companion run``) against the real-time stub (``companion-sitl run``) over
-  MAVLink on loopback, for faults in the link and the loop's timing.  The stub's control channel injects the link
-  events (``packet_loss``, ``duplicate``, ``reorder``, ``fuzz``, ``foreign_system``, ``link_loss``) one after
-  another in one flight, each held for its length on the stub's clock once the daemon reports the phase of
-  interest; the CPU overload is the daemon's own stall injection (``--allow-fault-injection``, SIGUSR1).
+  MAVLink on loopback, for faults in the link, the camera stream and the loop's timing.  The stub's control channel
+  injects the link events (``packet_loss``, ``duplicate``, ``reorder``, ``fuzz``, ``foreign_system``,
+  ``link_loss``) and the camera stream's (``tag_occlusion``, ``camera_freeze``, ``camera_unplug``) one after
+  another in one flight holding in WAIT, each held for its length on the stub's clock once the daemon reports the
+  phase of interest; a second flight lands under packet loss (10 % from LAND, 30 % below the commit height); the
+  CPU overload is competing CPU-bound processes on the daemon's CPU through a landing (:class:`CpuOverload`) and
+  the daemon's own stall injection (``--allow-fault-injection``, SIGUSR1).
 - ``offline``: a corrupted video through ``companion dry-run``; a bad config given to ``companion run`` pointed at
   a stub.
 
