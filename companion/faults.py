@@ -671,8 +671,13 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+# A competing process: spins (CPU-bound, no sleep) until killed, its parent is gone, or argv[1] seconds have passed.
+HOG_CODE = ("import os, sys, time\nparent, end = os.getppid(), time.monotonic() + float(sys.argv[1])\n"
+            "while os.getppid() == parent and time.monotonic() < end:\n    pass\n")
+
+
 class CpuOverload:
-    """Competing CPU-bound processes (``python -c "while True: pass"``) on the daemon's cores.
+    """Competing CPU-bound processes (``python -c HOG_CODE``: a busy loop) on the daemon's cores.
 
     With more than one CPU available, the daemon's process tree is pinned to one CPU (``cpus``, the last one), the
     hogs (``hogs_per_cpu`` per CPU) to the same CPU, and the stub to the others while the overload lasts, so that
@@ -681,13 +686,14 @@ class CpuOverload:
     CPU than that share within its 50 ms period misses its deadline.  :meth:`stop` kills the hogs (in any case: use
     it in ``finally``) and gives the daemon and the stub back their CPUs."""
 
-    def __init__(self, daemon_pid: int, stub_pid: int, hogs_per_cpu: int):
+    def __init__(self, daemon_pid: int, stub_pid: int, hogs_per_cpu: int, max_s: float = 60.0):
         allowed = sorted(os.sched_getaffinity(0))
         self.cpus = {allowed[-1]}
         self.others = set(allowed[:-1]) or set(allowed)
         self.allowed = set(allowed)
         self.daemon_pid, self.stub_pid = daemon_pid, stub_pid
         self.n = hogs_per_cpu * len(self.cpus)
+        self.max_s = max_s   # a hog ends on its own after this long, or when its parent dies (a killed harness)
         self.procs: list[subprocess.Popen] = []
         self.cpu_s = 0.0
         self.pinned = (0, 0)
@@ -697,7 +703,7 @@ class CpuOverload:
         self.pinned = (_pin(self.daemon_pid, self.cpus), _pin(self.stub_pid, self.others))
         self.t_start_mono = time.monotonic()
         for _ in range(self.n):
-            p = subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL)
+            p = subprocess.Popen([sys.executable, "-c", HOG_CODE, str(self.max_s)], stdin=subprocess.DEVNULL)
             self.procs.append(p)
             try:
                 os.sched_setaffinity(p.pid, self.cpus)
@@ -755,8 +761,9 @@ def run_overload_flight(cfg, out_dir: Path, log) -> dict:
     needs the daemon to have missed deadlines in the window (``loop_figures``): an overload the loop did not feel
     proves nothing (NOT INJECTED)."""
     flight, retried = started_flight(cfg, out_dir / "overload-flight", ("LAND",), 240.0, log=log)
-    load = CpuOverload(flight.daemon.pid, flight.sitl.proc.pid, OVERLOAD_HOGS_PER_CPU)
+    load = None
     try:
+        load = CpuOverload(flight.daemon.pid, flight.sitl.proc.pid, OVERLOAD_HOGS_PER_CPU)
         t0 = flight.stub_t()
         load.start()
         log(f"faults: cpu_overload_process from stub t {t0:.2f} s: {load.n} hogs")
@@ -768,7 +775,8 @@ def run_overload_flight(cfg, out_dir: Path, log) -> dict:
         ev = flight.evidence()
         phase = flight.watch.phase
     finally:
-        load.stop()
+        if load is not None:
+            load.stop()   # the hogs die whatever happened
         flight.close()
     figs = loop_figures(run_dir, load.t_start_mono, load.t_stop_mono, cfg.mission.control_rate_hz)
     w, b = figs.get("window", {}), figs.get("before", {})

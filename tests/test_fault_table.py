@@ -155,6 +155,13 @@ def test_the_overload_runs_hogs_pinned_and_cleans_them_up():
         load.stop()
         assert all(h.poll() is not None for h in hogs) and not load.procs
         assert os.sched_getaffinity(procs[0].pid) == load.allowed == os.sched_getaffinity(procs[1].pid)
+        # a hog outlives no harness: it ends on its own after max_s
+        short = CpuOverload(procs[0].pid, procs[1].pid, hogs_per_cpu=1, max_s=0.5)
+        short.start()
+        try:
+            assert short.procs[0].wait(timeout=30) == 0
+        finally:
+            short.stop()
         for p in procs:
             p.kill()
             p.wait()
