@@ -758,8 +758,8 @@ def loop_figures(run_dir: Path | None, t0_mono: float, t1_mono: float, rate_hz: 
 def run_overload_flight(cfg, out_dir: Path, log) -> dict:
     """CPU overload from competing processes (:class:`CpuOverload`) for ``OVERLOAD_S`` on the stub's clock from the
     first tick of LAND, then the rest of the landing; scored over the whole flight, touchdown included.  The row
-    needs the daemon to have missed deadlines in the window (``loop_figures``): an overload the loop did not feel
-    proves nothing (NOT INJECTED)."""
+    needs the daemon to have missed more deadlines in the window than in as long before it (``loop_figures``): an
+    overload the loop did not feel proves nothing (NOT INJECTED)."""
     flight, retried = started_flight(cfg, out_dir / "overload-flight", ("LAND",), 240.0, log=log)
     load = None
     try:
@@ -791,11 +791,14 @@ def run_overload_flight(cfg, out_dir: Path, log) -> dict:
             f"{summary.get('deadman_state')}"
             + (f" (started again after: {'; '.join(retried)})" if retried else ""))
     row = score_run(ev, cfg, run_dir, note)
-    felt = bool(w) and w["overruns"] > 0
+    # felt: more deadline misses under the hogs than in as long before them (on a busy machine the loop misses a
+    # few anyway)
+    felt = bool(w) and w["overruns"] > max(0, b.get("overruns", 0))
     row["checks"]["injected"] = felt
     if not felt:
         row["safe"] = False
-        row["detail"] = "NOT INJECTED (the daemon missed no deadline under the overload); " + row["detail"]
+        row["detail"] = "NOT INJECTED (the daemon missed no more deadlines under the overload than before it); " \
+            + row["detail"]
     row.update(loop="realtime", run_dir=str(run_dir) if run_dir else None)
     return row
 
