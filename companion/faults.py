@@ -8,10 +8,13 @@ Each :class:`FaultCase` says how the fault is injected and in which loop it runs
   ``tag_occlusion``, ``camera_freeze``, ``camera_unplug``, ``pilot_takeover``) when the mission reaches the phase of
   interest (first tick of ALIGN / WAIT, LAND below 2 m, LAND below the commit height).
 - ``realtime``: the real daemon process (``companion run``) against the real-time stub (``companion-sitl run``) over
-  MAVLink on loopback, for faults in the link and the loop's timing.  The stub's control channel injects the link
-  events (``packet_loss``, ``duplicate``, ``reorder``, ``fuzz``, ``foreign_system``, ``link_loss``) one after
-  another in one flight, each held for its length on the stub's clock once the daemon reports the phase of
-  interest; the CPU overload is the daemon's own stall injection (``--allow-fault-injection``, SIGUSR1).
+  MAVLink on loopback, for faults in the link, the camera stream and the loop's timing.  The stub's control channel
+  injects the link events (``packet_loss``, ``duplicate``, ``reorder``, ``fuzz``, ``foreign_system``,
+  ``link_loss``) and the camera stream's (``tag_occlusion``, ``camera_freeze``, ``camera_unplug``) one after
+  another in one flight holding in WAIT, each held for its length on the stub's clock once the daemon reports the
+  phase of interest; a second flight lands under packet loss (10 % from LAND, 30 % below the commit height); the
+  CPU overload is competing CPU-bound processes on the daemon's CPU through a landing (:class:`CpuOverload`) and
+  the daemon's own stall injection (``--allow-fault-injection``, SIGUSR1).
 - ``offline``: a corrupted video through ``companion dry-run``; a bad config given to ``companion run`` pointed at
   a stub.
 
@@ -124,25 +127,49 @@ CASES: tuple[FaultCase, ...] = (
               "junk datagrams and byte-flipped / truncated frames (50 % per poll, 50 % of packets), 4 s", group="link"),
     FaultCase("mavlink_foreign_sysid", "realtime",
               "system 2 claims armed OFFBOARD 100 m away with 3 % battery at 10 Hz, 4 s", group="link"),
+    FaultCase("tag_hidden_1s_realtime", "realtime", "tag hidden 1 s in WAIT (real-time camera stream)", group="link"),
+    FaultCase("camera_frozen_realtime", "realtime", "the camera stream repeats its last image for 3 s in WAIT",
+              group="link"),
+    FaultCase("camera_unplugged_realtime", "realtime", "the camera stream delivers nothing for 3 s in WAIT, then "
+              "comes back", group="link"),
     FaultCase("mavlink_cut", "realtime", "the MAVLink link cut (12 s, past COM_DL_LOSS_T 10 s), the last fault of the flight", group="link"),
+    FaultCase("mavlink_loss_10pct_land", "realtime", "10 % of MAVLink packets lost both ways from the start of LAND "
+              "to the end of the flight; scored above the commit height", group="land_link"),
+    FaultCase("mavlink_loss_30pct_below_commit", "realtime", "30 % of MAVLink packets lost both ways for 6 s from "
+              "below the commit height (on top of the 10 %), through the touchdown", group="land_link"),
     FaultCase("cpu_overload_stall", "realtime", "the control loop stalls 2 s in LAND (injected, SIGUSR1)",
               group="stall"),
+    FaultCase("cpu_overload_process", "realtime", "competing CPU-bound processes on the daemon's CPU for 5 s from "
+              "the start of LAND, then the rest of the landing", group="overload"),
     FaultCase("corrupted_video_dry_run", "offline", "companion dry-run over an MJPG video with 30 % of its bytes "
               "overwritten in the middle"),
     FaultCase("bad_config", "offline", "companion run with a config whose vision.detector is unknown, pointed at a "
               "live stub"),
 )
 BY_NAME = {c.name: c for c in CASES}
-# The shared real-time link flight: its rows in order, with the stub event(s) each injects for WINDOW_S.
+# The shared real-time flight holding in WAIT: its rows in order, with the stub event(s) each injects and for how
+# long (s, stub clock); each row's window is that + WINDOW_TAIL_S.
 WINDOW_S = 4.0
-LINK_SEQUENCE: tuple[tuple[str, tuple[dict, ...]], ...] = (
-    ("mavlink_loss_10pct", ({"event": "packet_loss", "fraction": 0.1},)),
-    ("mavlink_loss_30pct", ({"event": "packet_loss", "fraction": 0.3},)),
-    ("mavlink_duplicated_reordered", ({"event": "duplicate", "fraction": 0.3}, {"event": "reorder", "fraction": 0.3})),
-    ("mavlink_fuzzed_malformed", ({"event": "fuzz", "fraction": 0.5},)),
-    ("mavlink_foreign_sysid", ({"event": "foreign_system", "fraction": 1.0},)),
+WINDOW_TAIL_S = 1.5
+LINK_SEQUENCE: tuple[tuple[str, tuple[dict, ...], float], ...] = (
+    ("mavlink_loss_10pct", ({"event": "packet_loss", "fraction": 0.1},), WINDOW_S),
+    ("mavlink_loss_30pct", ({"event": "packet_loss", "fraction": 0.3},), WINDOW_S),
+    ("mavlink_duplicated_reordered", ({"event": "duplicate", "fraction": 0.3}, {"event": "reorder", "fraction": 0.3}),
+     WINDOW_S),
+    ("mavlink_fuzzed_malformed", ({"event": "fuzz", "fraction": 0.5},), WINDOW_S),
+    ("mavlink_foreign_sysid", ({"event": "foreign_system", "fraction": 1.0},), WINDOW_S),
+    ("tag_hidden_1s_realtime", ({"event": "tag_occlusion", "fraction": 1.0},), 1.0),
+    ("camera_frozen_realtime", ({"event": "camera_freeze"},), 3.0),
+    ("camera_unplugged_realtime", ({"event": "camera_unplug"},), 3.0),
 )
+FROZEN_REL_Z_RANGE_M = 0.1   # a frozen image: the measured deck height under the vehicle moves less than this
+CAMERA_ROWS = ("tag_hidden_1s_realtime", "camera_frozen_realtime", "camera_unplugged_realtime")
 CUT_S = 12.0
+OVERLOAD_S = 5.0
+LANDED_GRACE_S = 4.0
+LAND_LOSS_BELOW_COMMIT_S = 6.0
+LAND_LINK_FLIGHT_S = 150.0
+OVERLOAD_HOGS_PER_CPU = 8
 LINK_FLIGHT_READY_NRMSE = 1e-9
 
 
@@ -419,10 +446,12 @@ class RealtimeFlight:
             time.sleep(0.05)
         raise RuntimeError(f"the stub's clock did not reach {t_s:.1f} s")
 
-    def finish(self, timeout_s: float) -> tuple[int, Path | None]:
+    def finish(self, timeout_s: float, final_grace_s: float = 2.0) -> tuple[int, Path | None]:
+        """Wait for the daemon's exit (stopped ``final_grace_s`` after a final phase: a landed daemon lingers
+        ``linger_s`` 2 s in DONE before it exits on its own, so a flight that lands waits longer)."""
         from companion.commands.sim import finish_daemon
 
-        code, result = finish_daemon(self.daemon, timeout_s, self.watch, final_grace_s=2.0)
+        code, result = finish_daemon(self.daemon, timeout_s, self.watch, final_grace_s=final_grace_s)
         run = result.get("run_dir")
         if not run:
             runs = sorted(p for p in self.record_dir.glob("*") if (p / "ticks.csv").exists())
@@ -453,9 +482,11 @@ def _window(ev: dict, t0: float, t1: float) -> tuple[list, str, list]:
 
 
 def run_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict]:
-    """The shared real-time link flight: from the first of ALIGN/WAIT/LAND, each of ``LINK_SEQUENCE`` (those in
-    ``names``) for ``WINDOW_S`` on the stub's clock, then (``mavlink_cut`` in ``names``) the link cut for
-    ``CUT_S``; each row scored over its window (see the module docstring)."""
+    """The shared real-time flight holding in WAIT: from the first tick of WAIT, each of ``LINK_SEQUENCE`` (those in
+    ``names``: the link faults, then the camera stream's) for its length on the stub's clock, then (``mavlink_cut``
+    in ``names``) the link cut for ``CUT_S``; each row scored over its window (see the module docstring).  A camera
+    row also needs the daemon's record to show the fault (:func:`deck_pose_figures`: no deck pose for at least half
+    the hide / unplug; a deck standing still under the vehicle through the freeze), or it is NOT INJECTED."""
     # The flight must still be in the air under the daemon for every window: its forecast is never declared ready
     # (readiness needs a measured nRMSE below 1e-9), so the mission holds in WAIT, 3 m over the moving deck under
     # the MPC in OFFBOARD, until forecast_timeout_s — the link faults hit a vehicle in the air, not one on the deck.
@@ -463,18 +494,20 @@ def run_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict
     flight, retried = started_flight(cfg, out_dir / "link-flight", ("WAIT",), 180.0, log=log)
     rows: dict[str, dict] = {}
     windows: list[tuple[str, float, float, dict]] = []
+    mono: dict[str, tuple[float, float]] = {}   # camera rows' injection on the daemon's clock (monotonic), length
     try:
-        for name, events in LINK_SEQUENCE:
+        for name, events, dur_s in LINK_SEQUENCE:
             if name not in names:
                 continue
             t0 = flight.stub_t()
+            mono[name] = (time.monotonic(), dur_s)
             for e in events:
-                r = flight.sitl.control({**e, "duration_s": WINDOW_S})
+                r = flight.sitl.control({**e, "duration_s": dur_s})
                 if not r.get("ok"):
                     raise RuntimeError(f"stub refused {e}: {r}")
             log(f"faults: {name} from stub t {t0:.2f} s (daemon in {flight.watch.phase})")
-            flight.wait_stub_until(t0 + WINDOW_S + 1.5)
-            windows.append((name, t0, t0 + WINDOW_S + 1.5, flight.evidence()))
+            flight.wait_stub_until(t0 + dur_s + WINDOW_TAIL_S)
+            windows.append((name, t0, t0 + dur_s + WINDOW_TAIL_S, flight.evidence()))
             windows[-1][3]["_phase"] = flight.watch.phase
         if "mavlink_cut" in names:
             t0 = flight.stub_t()
@@ -502,10 +535,32 @@ def run_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict
         note = (f"{BY_NAME[name].description}; held in WAIT (forecast never ready); stub t {t0:.1f}–{min(t1, ev['t_s']):.1f} s, daemon in "
                 f"{ev['_phase']} at its end; shared link flight (exit {code}), row {i + 1} of {len(windows)}"
                 + (f" (started again after: {'; '.join(retried)})" if retried else "")
-                + (f"; link: {json.dumps(ev['link'])}" if name != "mavlink_cut" and "link" in ev else ""))
+                + (f"; link: {json.dumps(ev['link'])}" if name not in ("mavlink_cut",) + CAMERA_ROWS and "link" in ev
+                   else ""))
+        felt = True
+        if name in CAMERA_ROWS:  # what the daemon's vision saw of the camera fault (its flight record)
+            m0, dur_s = mono[name]
+            figs = deck_pose_figures(run_dir, m0, m0 + dur_s + WINDOW_TAIL_S)
+            w, b = figs.get("window", {}), figs.get("before", {})
+            during = deck_pose_figures(run_dir, m0, m0 + dur_s)   # the fault itself, without the window's tail
+            note += (f"; daemon's deck poses in the window: {w.get('poses')} new, the longest without one "
+                     f"{w.get('age_max_s')} s (as long before it: {b.get('poses')}, {b.get('age_max_s')} s)"
+                     + (f"; measured deck height under the vehicle within "
+                        f"{during.get('window', {}).get('rel_z_range_m')} m during the freeze (as long before it: "
+                        f"{during.get('before', {}).get('rel_z_range_m')} m)"
+                        if name == "camera_frozen_realtime" else ""))
+            # a hidden tag or an unplugged camera must have starved the daemon of deck poses; frozen frames must have
+            # reached it: the detector measures the repeated image, a deck that stands still under the vehicle
+            rng = during.get("window", {}).get("rel_z_range_m")
+            felt = bool(w) and (w["poses"] > 0 and rng is not None and rng < FROZEN_REL_Z_RANGE_M
+                                if name == "camera_frozen_realtime" else w["age_max_s"] >= 0.5 * dur_s)
         row = score_run(dict(ev_end, final=ev["final"]) if name != "mavlink_cut" else ev_end, cfg, run_dir, note,
                         modes=modes, final_mode=final, setpoints=sp_win, gaps=gaps,
                         goes_on=name != "mavlink_cut")
+        if not felt:
+            row["safe"] = False
+            row["checks"]["injected"] = False
+            row["detail"] = "NOT INJECTED (the daemon's deck poses show no camera fault); " + row["detail"]
         # a fault that reached a vehicle already on the deck (or not under the daemon) proves nothing
         start = modes[0] if modes else None
         if name == "mavlink_cut" and not any(g["length_s"] > HAND_BACK_S for g in gaps):
@@ -571,6 +626,291 @@ def check_stall_hand_back(ev: dict, t_stall_s: float) -> tuple[bool, str]:
     return dt <= HAND_BACK_S, (f"loop lost at {gap['t_s']:.2f} s (last setpoint before a {gap['length_s']:.2f} s "
                                f"gap), {out[1]} {dt:.2f} s later" + ("" if dt <= HAND_BACK_S else " (> 1 s)"))
 
+
+# ---------------------------------------------------------------------------------------------------- CPU overload
+
+
+def _tree_tids(pid: int) -> list[int]:
+    """Every thread of process ``pid`` and of its descendants (Linux ``/proc``); [] once it is gone."""
+    tids: list[int] = []
+    todo = [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            tasks = [int(t) for t in os.listdir(f"/proc/{p}/task")]
+        except OSError:
+            continue
+        tids += tasks
+        for t in tasks:
+            try:
+                todo += [int(c) for c in Path(f"/proc/{p}/task/{t}/children").read_text().split()]
+            except OSError:
+                pass
+    return tids
+
+
+def _pin(pid: int, cpus: set[int]) -> int:
+    """Pin every thread of ``pid``'s process tree to ``cpus`` (threads that end meanwhile are skipped); returns
+    how many were pinned.  ``sched_setaffinity`` acts on one thread, so a process is pinned thread by thread."""
+    n = 0
+    for tid in _tree_tids(pid):
+        try:
+            os.sched_setaffinity(tid, cpus)
+            n += 1
+        except OSError:
+            pass
+    return n
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time (s) of process ``pid`` so far (``/proc/<pid>/stat`` fields 14 and 15)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+# A competing process: spins (CPU-bound, no sleep) until killed, its parent is gone, or argv[1] seconds have passed.
+HOG_CODE = ("import os, sys, time\nparent, end = os.getppid(), time.monotonic() + float(sys.argv[1])\n"
+            "while os.getppid() == parent and time.monotonic() < end:\n    pass\n")
+
+
+class CpuOverload:
+    """Competing CPU-bound processes (``python -c HOG_CODE``: a busy loop) on the daemon's cores.
+
+    With more than one CPU available, the daemon's process tree is pinned to one CPU (``cpus``, the last one), the
+    hogs (``hogs_per_cpu`` per CPU) to the same CPU, and the stub to the others while the overload lasts, so that
+    the overload hits the daemon, not the simulated vehicle and camera; on one CPU everything shares it.  The
+    scheduler then gives the daemon's threads about their fair share among the hogs — a control tick needing more
+    CPU than that share within its 50 ms period misses its deadline.  :meth:`stop` kills the hogs (in any case: use
+    it in ``finally``) and gives the daemon and the stub back their CPUs."""
+
+    def __init__(self, daemon_pid: int, stub_pid: int, hogs_per_cpu: int, max_s: float = 60.0):
+        allowed = sorted(os.sched_getaffinity(0))
+        self.cpus = {allowed[-1]}
+        self.others = set(allowed[:-1]) or set(allowed)
+        self.allowed = set(allowed)
+        self.daemon_pid, self.stub_pid = daemon_pid, stub_pid
+        self.n = hogs_per_cpu * len(self.cpus)
+        self.max_s = max_s   # a hog ends on its own after this long, or when its parent dies (a killed harness)
+        self.procs: list[subprocess.Popen] = []
+        self.cpu_s = 0.0
+        self.pinned = (0, 0)
+        self.t_start_mono = self.t_stop_mono = None
+
+    def start(self) -> None:
+        self.pinned = (_pin(self.daemon_pid, self.cpus), _pin(self.stub_pid, self.others))
+        self.t_start_mono = time.monotonic()
+        for _ in range(self.n):
+            p = subprocess.Popen([sys.executable, "-c", HOG_CODE, str(self.max_s)], stdin=subprocess.DEVNULL)
+            self.procs.append(p)
+            try:
+                os.sched_setaffinity(p.pid, self.cpus)
+            except OSError:
+                pass
+
+    def stop(self) -> None:
+        if self.procs and self.t_stop_mono is None:
+            self.t_stop_mono = time.monotonic()
+        for p in self.procs:
+            self.cpu_s += _cpu_s(p.pid) if p.poll() is None else 0.0
+            p.kill()
+        for p in self.procs:
+            p.wait()
+        self.procs = []
+        for pid in (self.daemon_pid, self.stub_pid):
+            _pin(pid, self.allowed)
+
+    def describe(self) -> str:
+        span = (self.t_stop_mono or time.monotonic()) - (self.t_start_mono or time.monotonic())
+        return (f"{self.n} hogs on CPU {sorted(self.cpus)} (daemon's {self.pinned[0]} threads pinned there, the "
+                f"stub's {self.pinned[1]} on {sorted(self.others)}) for {span:.1f} s, {self.cpu_s:.1f} CPU-s burnt")
+
+
+def loop_figures(run_dir: Path | None, t0_mono: float, t1_mono: float, rate_hz: float) -> dict:
+    """The daemon's own timing figures over [t0_mono, t1_mono] (its clock is ``time.monotonic``, the same on one
+    machine) from ``ticks.csv``: ticks recorded and expected, deadline misses (``tick_overruns`` increase: periods
+    skipped because a tick started more than one period late), the latest tick (``tick_late_ms``) and slowest MPC
+    solve; and the same before it, as a baseline."""
+    from companion.recorder import read_ticks
+
+    if run_dir is None or not (Path(run_dir) / "ticks.csv").exists():
+        return {}
+    cols = read_ticks(run_dir)
+    t, over, late = cols["t_s"], cols["tick_overruns"], cols["tick_late_ms"]
+    solve = cols.get("mpc_solve_ms", [math.nan] * len(t))
+
+    def span(a: float, b: float) -> dict:
+        idx = [i for i, x in enumerate(t) if a <= x < b]
+        before = [over[i] for i, x in enumerate(t) if x < a]
+        base = before[-1] if before else 0
+        fin = [late[i] for i in idx if math.isfinite(late[i])]
+        sv = [solve[i] for i in idx if math.isfinite(solve[i])]
+        return {"ticks": len(idx), "expected": round((b - a) * rate_hz),
+                "overruns": int((over[idx[-1]] if idx else base) - base),
+                "late_max_ms": round(max(fin, default=0.0), 1), "solve_max_ms": round(max(sv, default=0.0), 1)}
+
+    d = t1_mono - t0_mono
+    return {"window": span(t0_mono, t1_mono), "before": span(t0_mono - d, t0_mono)}
+
+
+def run_overload_flight(cfg, out_dir: Path, log) -> dict:
+    """CPU overload from competing processes (:class:`CpuOverload`) for ``OVERLOAD_S`` on the stub's clock from the
+    first tick of LAND, then the rest of the landing; scored over the whole flight, touchdown included.  The row
+    needs the daemon to have missed more deadlines in the window than in as long before it (``loop_figures``): an
+    overload the loop did not feel proves nothing (NOT INJECTED)."""
+    flight, retried = started_flight(cfg, out_dir / "overload-flight", ("LAND",), 240.0, log=log)
+    load = None
+    try:
+        load = CpuOverload(flight.daemon.pid, flight.sitl.proc.pid, OVERLOAD_HOGS_PER_CPU)
+        t0 = flight.stub_t()
+        load.start()
+        log(f"faults: cpu_overload_process from stub t {t0:.2f} s: {load.n} hogs")
+        flight.wait_stub_until(t0 + OVERLOAD_S)
+        load.stop()
+        t1 = flight.stub_t()
+        phase_end = flight.watch.phase
+        code, run_dir = flight.finish(120.0, LANDED_GRACE_S)
+        ev = flight.evidence()
+        phase = flight.watch.phase
+    finally:
+        if load is not None:
+            load.stop()   # the hogs die whatever happened
+        flight.close()
+    figs = loop_figures(run_dir, load.t_start_mono, load.t_stop_mono, cfg.mission.control_rate_hz)
+    w, b = figs.get("window", {}), figs.get("before", {})
+    summary = json.loads((run_dir / "summary.json").read_text()) if run_dir and (run_dir / "summary.json").exists() \
+        else {}
+    note = (f"{BY_NAME['cpu_overload_process'].description}: {load.describe()}; stub t {t0:.1f}–{t1:.1f} s, daemon "
+            f"in {phase_end} at its end, ended {phase} (exit {code}); in the window the daemon recorded "
+            f"{w.get('ticks')}/{w.get('expected')} ticks, {w.get('overruns')} deadline misses, latest tick "
+            f"{w.get('late_max_ms')} ms, slowest solve {w.get('solve_max_ms')} ms (the {OVERLOAD_S:g} s before: "
+            f"{b.get('ticks')} ticks, {b.get('overruns')} misses, {b.get('late_max_ms')} ms, "
+            f"{b.get('solve_max_ms')} ms); flight overruns {summary.get('overruns')}, deadman "
+            f"{summary.get('deadman_state')}"
+            + (f" (started again after: {'; '.join(retried)})" if retried else ""))
+    row = score_run(ev, cfg, run_dir, note)
+    # felt: more deadline misses under the hogs than in as long before them (on a busy machine the loop misses a
+    # few anyway)
+    felt = bool(w) and w["overruns"] > max(0, b.get("overruns", 0))
+    row["checks"]["injected"] = felt
+    if not felt:
+        row["safe"] = False
+        row["detail"] = "NOT INJECTED (the daemon missed no more deadlines under the overload than before it); " \
+            + row["detail"]
+    row.update(loop="realtime", run_dir=str(run_dir) if run_dir else None)
+    return row
+
+
+# ---------------------------------------------------------------------------------------------------- link faults in LAND
+
+
+def _height_above_deck_m(state: dict) -> float:
+    """The stub's true height (m) of the vehicle over the deck centre (NED: deck z − vehicle z)."""
+    return float(state["deck"]["centre_ned_m"][2]) - float(state["position_ned_m"][2])
+
+
+def deck_pose_figures(run_dir: Path | None, t0_mono: float, t1_mono: float) -> dict:
+    """What the daemon's vision delivered over [t0_mono, t1_mono] of its clock (``time.monotonic``), from
+    ``ticks.csv``: new deck poses (``deck_obs_new`` summed), the longest the control loop went without one (the
+    largest ``deck_age_s``, s) and the range of the measured deck height under the vehicle (``deck_z_m − z_m``, m,
+    at ticks with a new pose: a frozen image holds it still while the deck heaves); and the same over as long
+    before it."""
+    from companion.recorder import read_ticks
+
+    if run_dir is None or not (Path(run_dir) / "ticks.csv").exists():
+        return {}
+    cols = read_ticks(run_dir)
+    t, new, age = cols["t_s"], cols["deck_obs_new"], cols["deck_age_s"]
+    rel = [dz - z for dz, z in zip(cols["deck_z_m"], cols["z_m"])]   # deck below the vehicle (NED z, m)
+
+    def span(a: float, b: float) -> dict:
+        idx = [i for i, x in enumerate(t) if a <= x < b]
+        ages = [age[i] for i in idx if math.isfinite(age[i])]
+        r = [rel[i] for i in idx if math.isfinite(rel[i]) and math.isfinite(new[i]) and new[i] > 0]
+        return {"poses": int(sum(new[i] for i in idx if math.isfinite(new[i]))),
+                "age_max_s": round(max(ages, default=math.inf if idx else 0.0), 2),
+                "rel_z_range_m": round(max(r) - min(r), 3) if r else None}
+
+    d = t1_mono - t0_mono
+    return {"window": span(t0_mono, t1_mono), "before": span(t0_mono - d, t0_mono)}
+
+
+def run_land_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict]:
+    """The real-time flight that lands under link faults: from the first tick of LAND, 10 % packet loss both ways
+    for the rest of the flight; from the first moment the vehicle is below ``mission.landing_committed_height_m``
+    over the deck (the stub's truth, polled on its control channel) while armed in OFFBOARD, 30 % for
+    ``LAND_LOSS_BELOW_COMMIT_S``, through the touchdown.  The 10 % row is scored over LAND above the commit height
+    (to the 30 % trigger), the 30 % row from the trigger to the flight's end, each for ``setpoints``, ``hand_back``
+    and ``px4_mode``; the touchdown and the record over the flight's end.  A row needs packets dropped in its window
+    (NOT INJECTED) and the vehicle armed in OFFBOARD at its start (NOT EXERCISED)."""
+    from companion.commands.sim import FINAL_PHASES
+
+    commit_m = _commit_height(cfg)
+    flight, retried = started_flight(cfg, out_dir / "land-link-flight", ("LAND",), 240.0, log=log)
+    marks: list[tuple[str, float, float, str, dict]] = []   # (name, stub t, height, daemon phase, link counters)
+    try:
+        if "mavlink_loss_10pct_land" in names:
+            ev0 = flight.evidence()
+            flight.sitl.control({"event": "packet_loss", "fraction": 0.1, "duration_s": LAND_LINK_FLIGHT_S})
+            marks.append(("mavlink_loss_10pct_land", float(ev0["t_s"]), ev0["final"]["height_above_deck_m"],
+                          flight.watch.phase, ev0["link"]))
+            log(f"faults: mavlink_loss_10pct_land from stub t {ev0['t_s']:.2f} s")
+        want_commit = "mavlink_loss_30pct_below_commit" in names
+        t_give_up = time.monotonic() + LAND_LINK_FLIGHT_S
+        while time.monotonic() < t_give_up and flight.daemon.poll() is None \
+                and flight.watch.phase not in FINAL_PHASES:
+            if want_commit:
+                st = flight.sitl.state()
+                h = _height_above_deck_m(st)
+                if h < commit_m and st["armed"] and st["mode"] == "OFFBOARD":
+                    ev0 = flight.evidence()
+                    flight.sitl.control({"event": "packet_loss", "fraction": 0.3,
+                                         "duration_s": LAND_LOSS_BELOW_COMMIT_S})
+                    marks.append(("mavlink_loss_30pct_below_commit", float(ev0["t_s"]), h, flight.watch.phase,
+                                  ev0["link"]))
+                    log(f"faults: mavlink_loss_30pct_below_commit from stub t {ev0['t_s']:.2f} s at {h:.2f} m")
+                    want_commit = False
+            time.sleep(0.05)  # the poll period of the stub's state (the trigger's resolution), not a synchronisation
+        code, run_dir = flight.finish(120.0, LANDED_GRACE_S)
+        ev = flight.evidence()
+        phase_end = flight.watch.phase
+    finally:
+        flight.close()
+    rows: dict[str, dict] = {}
+    for i, (name, t0, h0, phase0, link0) in enumerate(marks):
+        last = i == len(marks) - 1
+        t1 = float(ev["t_s"]) if last else marks[i + 1][1]
+        link1 = ev["link"] if last else marks[i + 1][4]
+        modes, final, gaps = _window(ev, t0, t1)
+        link = {k: link1[k] - link0[k] for k in ("sent", "received", "dropped")}
+        tds = [td for td in ev["touchdowns"] if t0 <= td["t_s"] <= t1]
+        note = (f"{BY_NAME[name].description}; from stub t {t0:.1f} s at {h0:.2f} m over the deck (daemon in "
+                f"{phase0}) to {t1:.1f} s" + ("" if last else f" (the {marks[i + 1][0]} trigger)")
+                + f"; {link['dropped']} packets dropped ({link['sent']} sent by the stub, {link['received']} "
+                  f"received); " + (f"touchdown at {tds[0]['t_s']:.1f} s in the window" if tds
+                                    else "no touchdown in the window")
+                + f"; landing link flight (exit {code}, ended {phase_end}), row {i + 1} of {len(marks)}"
+                + (f" (started again after: {'; '.join(retried)})" if retried else ""))
+        row = score_run(ev, cfg, run_dir, note, modes=modes, final_mode=None if last else final,
+                        gaps=gaps, goes_on=not last)
+        start = modes[0] if modes else None
+        if link["dropped"] <= 0:
+            row["safe"] = False
+            row["checks"]["injected"] = False
+            row["detail"] = "NOT INJECTED (no packet dropped in the window); " + row["detail"]
+        elif not (start and start[1] == "OFFBOARD" and start[2]):
+            row["safe"] = False
+            row["checks"]["exercised"] = False
+            row["detail"] = f"NOT EXERCISED (vehicle {start[1] if start else '?'} at the window's start); " \
+                            + row["detail"]
+        row.update(loop="realtime", run_dir=str(run_dir) if run_dir else None)
+        rows[name] = row
+    for name in names:
+        rows.setdefault(name, {"safe": False, "detail": "NOT INJECTED: the flight ended before the trigger "
+                               f"(ended {phase_end}, exit {code})", "checks": {"injected": False}, "loop": "realtime"})
+    return rows
 
 # ---------------------------------------------------------------------------------------------------- offline
 
@@ -783,6 +1123,27 @@ def run_faults(names: list[str] | None, cfg, out_dir: Path, jobs: int = 1,
             got[n]["wall_s"] = round(time.perf_counter() - t0, 1)
             rows[n] = got[n]
             log(f"faults: {n}: {'safe' if rows[n]['safe'] else 'UNSAFE'}")
+    land_link = [n for n in names if BY_NAME[n].group == "land_link"]
+    if land_link:
+        t0 = time.perf_counter()
+        try:
+            got = run_land_link_flight(cfg, out_dir, land_link, log)
+        except Exception as exc:
+            got = {n: {"safe": False, "detail": f"the landing link flight raised {type(exc).__name__}: {exc}",
+                       "checks": {}, "loop": "realtime"} for n in land_link}
+        for n in land_link:
+            got[n]["wall_s"] = round(time.perf_counter() - t0, 1)
+            rows[n] = got[n]
+            log(f"faults: {n}: {'safe' if rows[n]['safe'] else 'UNSAFE'}")
+    if "cpu_overload_process" in names:
+        t0 = time.perf_counter()
+        try:
+            rows["cpu_overload_process"] = run_overload_flight(cfg, out_dir, log)
+        except Exception as exc:
+            rows["cpu_overload_process"] = {"safe": False, "detail": f"the overload flight raised "
+                                            f"{type(exc).__name__}: {exc}", "checks": {}, "loop": "realtime"}
+        rows["cpu_overload_process"]["wall_s"] = round(time.perf_counter() - t0, 1)
+        log(f"faults: cpu_overload_process: {'safe' if rows['cpu_overload_process']['safe'] else 'UNSAFE'}")
     if "cpu_overload_stall" in names:
         t0 = time.perf_counter()
         try:
