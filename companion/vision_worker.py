@@ -117,6 +117,7 @@ class VisionWorker:
         self.on_result = on_result
         self.assume_level = assume_level_without_telemetry
         self.stats = WorkerStats()
+        self._stats_lock = threading.Lock()  # detection threads update the same counters
         self._cond = threading.Condition()
         self._latest: Frame | None = None
         self._stop = threading.Event()
@@ -147,8 +148,7 @@ class VisionWorker:
             try:
                 frame = self.source.read()
             except Exception as e:  # a source bug must not kill the daemon; report and keep going
-                self.stats.errors += 1
-                self.stats.last_error = f"camera: {e!r}"
+                self._count_error(f"camera: {e!r}")
                 log.exception("camera read failed")
                 frame = None
             if frame is None:
@@ -180,22 +180,27 @@ class VisionWorker:
                     vehicle = still_level_vehicle(frame.t_capture_s)
                 res, deck, obs = analyse_frame(tracker, backend, frame, self.extr, vehicle)
             except Exception as e:
-                self.stats.errors += 1
-                self.stats.last_error = f"detection: {e!r}"
+                self._count_error(f"detection: {e!r}")
                 log.exception("vision processing failed")
                 continue
             dt = time.perf_counter() - t0
-            self.stats.frames_processed += 1
-            self.stats.processing_s.append(dt)
-            if deck is not None:
-                self.stats.detections += 1
+            with self._stats_lock:
+                self.stats.frames_processed += 1
+                self.stats.processing_s.append(dt)
+                if deck is not None:
+                    self.stats.detections += 1
             try:
                 self.on_result(VisionResult(frame.t_capture_s, frame.seq, deck, obs, res, dt))
             except Exception as e:
-                self.stats.errors += 1
-                self.stats.last_error = f"on_result: {e!r}"
+                self._count_error(f"on_result: {e!r}")
                 log.exception("vision result callback failed")
 
+    def _count_error(self, message: str) -> None:
+        with self._stats_lock:
+            self.stats.errors += 1
+            self.stats.last_error = message
+
     def median_processing_ms(self) -> float:
-        d = list(self.stats.processing_s)
+        with self._stats_lock:
+            d = list(self.stats.processing_s)
         return float(np.median(d) * 1e3) if d else float("nan")

@@ -104,3 +104,45 @@ def test_vision_config_rules():
     msg = str(e.value)
     for key in ("pad_tags", "pad_tags[1].size_m", "track_skip_small_ratio", "family"):
         assert key in msg
+
+
+def test_a_tag_caught_in_another_tags_crop_is_kept_only_at_a_resolution_fit_for_it():
+    # Default pad 3 m below a 640x480 camera (fx 500 px) on a vehicle rolling at 0.2 rad/s; the crops are placed
+    # from the tags' positions 0.22 s earlier (a dropped frame in between).  The big tags (75 px) moved past their
+    # crop margins; small tag 6 (20 px, skipped by the tracking rule) lies inside a big tag's crop.
+    from companion.pipeline.geometry import rpy_to_matrix
+    from companion.schema.vision import DEFAULT_PAD, VisionConfig
+    from sitl.render import R_DOWN_CAM, camera_from_pad
+
+    K_vga = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
+    tags = [Tag(t.id, t.size_m, t.x_m, t.y_m) for t in DEFAULT_PAD]
+
+    def view(t_s):
+        R_wb = rpy_to_matrix(0.2 * t_s, 0.0, 0.0)
+        return camera_from_pad(rpy_to_matrix(0.1, -0.05, 0.2), np.zeros(3), R_wb @ R_DOWN_CAM,
+                               np.array([0, 0, -3.0]) + R_wb @ np.array([0, 0, 0.1]))
+
+    before, now = view(0.446), view(0.663)
+    img = render_pad(K_vga, None, (640, 480), tags, *now)
+    truth = project_tag_corners(K_vga, None, tags, *now)
+    predicted = project_tag_corners(K_vga, None, tags, *before)
+    settings = DetectorSettings.from_config(VisionConfig())
+    ids = [t.id for t in DEFAULT_PAD]
+    crops = tracking_crops(predicted, 640, 480, settings)
+    assert sorted(c[5] for c in crops) == [1, 2, 3, 4] and all(c[4] == 3.0 for c in crops)
+    # 3x decimation leaves tag 6 under one pixel per cell (its corners come out up to 2 px off): not returned.
+    assert detect_tracked(_default_backend(), img, predicted, settings, ids) == []
+    # At full resolution (crops not decimated) the small tags caught in the big tags' crops are kept, accurately.
+    fine = DetectorSettings.from_config(VisionConfig(track_px_per_cell=100.0))
+    assert all(c[4] == 1.0 for c in tracking_crops(predicted, 640, 480, fine))
+    dets = detect_tracked(_default_backend(), img, predicted, fine, ids)
+    assert 6 in {d.tag_id for d in dets} and not {d.tag_id for d in dets} & {1, 2, 3, 4}
+    for d in dets:
+        assert np.linalg.norm(d.corners_px - truth[d.tag_id], axis=1).max() < 0.4
+
+
+def _default_backend():
+    from companion.pipeline.detect import cached_backend
+    from companion.schema.vision import VisionConfig
+
+    return cached_backend(DetectorSettings.from_config(VisionConfig()), "test-vision-detect-tracking")

@@ -146,3 +146,62 @@ def test_default_pad_keeps_a_pose_from_10_m_to_half_a_metre(backend):
         used[h] = res.pose.tag_ids
     assert set(used[10.0]) >= {1, 2, 3, 4}
     assert 0 in used[0.5] and not set(used[0.5]) & {1, 2, 3, 4}  # only the centre/small tags are left
+
+
+# A camera 0.1 m below a vehicle 3 m above a deck rolled 0.1 rad, pitched -0.05 rad, yawed 0.2 rad; the vehicle
+# rolls (and pitches) at a constant rate, so the pad moves across a 640x480 image (fx 500 px) from frame to frame.
+K_VGA = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
+FRAME_TIMES_S = np.linspace(0.12, 0.88, 8)
+
+
+def _rolling_view(t_s, roll_rate_rad_s=0.2, pitch_rate_rad_s=0.0, t0_s=0.0, height_m=3.0):
+    """(R_cam_pad, image) at time t_s: vehicle roll/pitch = rate · (t_s − t0_s)."""
+    from companion.pipeline.geometry import rpy_to_matrix
+    from sitl.render import camera_from_pad
+
+    R_wp = rpy_to_matrix(0.1, -0.05, 0.2)
+    R_wb = rpy_to_matrix(roll_rate_rad_s * (t_s - t0_s), pitch_rate_rad_s * (t_s - t0_s), 0.0)
+    R_cp, t_cp = camera_from_pad(R_wp, np.zeros(3), R_wb @ R_DOWN_CAM,
+                                 np.array([0, 0, -height_m]) + R_wb @ np.array([0, 0, 0.1]))
+    return R_cp, render_pad(K_VGA, None, (640, 480), TAGS, R_cp, t_cp)
+
+
+def _normal_err_deg(pose, R_cam_pad):
+    return float(np.degrees(np.arccos(np.clip(pose.normal_cam @ R_cam_pad[:, 2], -1, 1))))
+
+
+def test_tracker_after_a_dropped_frame_keeps_the_bundle():
+    # Frame 4 never reaches the tracker (the vision worker dropped it): frame 5's crops, placed from frame 3's pose,
+    # miss the big tags (they moved past the crop margins) but a 3x-decimated crop of a big tag holds small tag 6,
+    # whose corners come out pixels off at that decimation; a pose from it alone was tilted by 13 deg.  The crop
+    # rule drops it, the tracker searches the full frame and the pose keeps the whole bundle.
+    tracker = PadTracker.from_config(VisionConfig(), K_VGA, None)
+    be = _default_backend()
+    for k in (0, 1, 2, 3, 5, 6, 7):
+        R, img = _rolling_view(FRAME_TIMES_S[k])
+        res = tracker.process(be, img)
+        assert res.pose is not None, k
+        assert set(res.pose.tag_ids) >= {1, 2, 3, 4}, (k, res.pose.tag_ids)
+        assert _normal_err_deg(res.pose, R) < 0.3, (k, _normal_err_deg(res.pose, R), res.pose.tag_ids)
+
+
+def test_tracker_completes_a_bundle_when_its_crops_caught_only_part_of_it():
+    # A long gap (frames 1-6 dropped) while the vehicle rolls and pitches fast, 2 m up: frame 7's crops from
+    # frame 0's pose catch only tag 4 (inside another tag's crop), a pose good to 0.5 deg.  The tracker predicts
+    # every tag again from that pose, searches the crops of the missing ones and refits on all of them.
+    tracker = PadTracker.from_config(VisionConfig(), K_VGA, None)
+    be = _default_backend()
+    view = dict(roll_rate_rad_s=0.5, pitch_rate_rad_s=-0.4, t0_s=0.5, height_m=2.0)
+    R0, img0 = _rolling_view(FRAME_TIMES_S[0], **view)
+    assert tracker.process(be, img0).pose is not None
+    R7, img7 = _rolling_view(FRAME_TIMES_S[7], **view)
+    res = tracker.process(be, img7)
+    assert res.mode == "track"
+    assert set(res.pose.tag_ids) >= {3, 4}, res.pose.tag_ids
+    assert _normal_err_deg(res.pose, R7) < 0.1, _normal_err_deg(res.pose, R7)
+
+
+def _default_backend():
+    from companion.pipeline.detect import cached_backend
+
+    return cached_backend(DetectorSettings.from_config(VisionConfig()), "test-vision-pose-tracking")

@@ -21,7 +21,8 @@ through the C struct for each crop (no new object).
 
 Tracking (:func:`detect_tracked`): given the predicted corners of every pad tag (projected from the previous
 pose), search a crop around each at full resolution (decimated only when the tag is big enough to keep
-``px_per_cell`` pixels per cell after decimation); the caller falls back to :func:`detect_full` when the crops
+``px_per_cell`` pixels per cell after decimation); another pad tag caught in a crop is kept only when the crop's
+decimation is fine enough for that tag's own size.  The caller falls back to :func:`detect_full` when the crops
 yield nothing.
 """
 
@@ -234,6 +235,18 @@ def detect_full(backend: Backend, gray: np.ndarray, settings: DetectorSettings,
     return _dedupe(_accept(backend.detect(gray, dec), ids, settings, w, h))
 
 
+def _min_side_px(corners_px: np.ndarray) -> float:
+    """Shortest edge (px) of a tag quad."""
+    c = np.asarray(corners_px, float)
+    return float(np.min(np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1)))
+
+
+def crop_decimation(side_px: float, settings: DetectorSettings) -> float:
+    """Decimation of a tracking crop around a tag of shortest side ``side_px``: the largest integer in [1, 4] that
+    keeps ≥ ``track_px_per_cell`` pixels per cell of the tag's 8-cell black square."""
+    return float(min(4, max(1, math.floor(side_px / 8.0 / settings.track_px_per_cell))))
+
+
 def tracking_crops(predicted_corners: Mapping[int, np.ndarray], width: int, height: int,
                    settings: DetectorSettings) -> list[tuple[int, int, int, int, float, int]]:
     """Crops (x0, y0, x1, y1, decimate, tag_id), biggest first, around each predicted tag quad (OpenCV px) inside the image.
@@ -248,7 +261,7 @@ def tracking_crops(predicted_corners: Mapping[int, np.ndarray], width: int, heig
         c = np.asarray(c, float)
         if not np.all(np.isfinite(c)):
             continue
-        side = float(np.min(np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1)))
+        side = _min_side_px(c)
         if side < settings.track_min_tag_px:
             continue
         # A tag predicted to cross the image edge would be rejected by the border rule: do not search it.
@@ -271,7 +284,7 @@ def tracking_crops(predicted_corners: Mapping[int, np.ndarray], width: int, heig
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
         if x1 - x0 < 8 or y1 - y0 < 8:
             continue
-        dec = float(min(4, max(1, math.floor(side / 8.0 / settings.track_px_per_cell))))
+        dec = crop_decimation(side, settings)
         crops.append((x0, y0, x1, y1, dec, tid))
     crops.sort(key=lambda k: -(k[2] - k[0]) * (k[3] - k[1]))
     return crops
@@ -279,15 +292,25 @@ def tracking_crops(predicted_corners: Mapping[int, np.ndarray], width: int, heig
 
 def detect_tracked(backend: Backend, gray: np.ndarray, predicted_corners: Mapping[int, np.ndarray],
                    settings: DetectorSettings, known_ids: Iterable[int] | None = None) -> list[TagDetection]:
-    """Search only the crops around the predicted tags (see :func:`tracking_crops`); [] if none is found."""
+    """Search only the crops around the predicted tags (see :func:`tracking_crops`); [] if none is found.
+
+    A crop keeps the tag it was made for, and any other pad tag it happens to contain only when that tag's own
+    quad is at least ``track_min_tag_px`` and the crop's decimation is no coarser than the tag's own
+    (:func:`crop_decimation` of its detected side).  A small tag inside a big tag's crop decimated 3× keeps under
+    one pixel per cell: its corners come out pixels off, and a pose from it alone is tilted by degrees.
+    """
     h, w = gray.shape[:2]
     ids = None if known_ids is None else set(known_ids)
     found: dict[int, TagDetection] = {}
     for x0, y0, x1, y1, dec, tid in tracking_crops(predicted_corners, w, h, settings):
-        if tid in found:  # already seen in an earlier (bigger) crop
+        if tid in found:  # already seen, at a resolution good enough for it, in an earlier (bigger) crop
             continue
         crop = np.ascontiguousarray(gray[y0:y1, x0:x1])
         for d in _accept(backend.detect(crop, dec), ids, settings, x1 - x0, y1 - y0, (x0, y0)):
+            if d.tag_id != tid:
+                side = _min_side_px(d.corners_px)
+                if side < settings.track_min_tag_px or crop_decimation(side, settings) < dec:
+                    continue
             prev = found.get(d.tag_id)
             if prev is None or d.decision_margin > prev.decision_margin:
                 found[d.tag_id] = d

@@ -241,6 +241,11 @@ class PadTracker:
 
     After a pose, the next frame is searched in crops around every pad tag projected with that pose
     (:func:`companion.pipeline.detect.detect_tracked`); if the crops give no pose, the full frame is searched.
+    When the crops give a pose but miss some of the tags they were placed for — the pad moved further than the
+    crop margins since the last pose (fast motion, or frames dropped in between) and only a few tags were caught,
+    or those tags are hidden — every pad tag is predicted again from this frame's pose, the crops of those not
+    found yet are searched (as in the completion step of the coarse-to-fine search) and the pose is refit on every
+    tag found: a pose from the few tags still caught in misplaced crops does not stand in for the whole bundle.
     The continuity prior for the IPPE ambiguity is the previous pad normal while the track lasts, else the
     caller's ``prior_normal_cam`` (the level-deck normal from the vehicle attitude).
     """
@@ -300,6 +305,26 @@ class PadTracker:
         dets = self._detect.detect_full(backend, gray, st, ids)
         return dets, (self._pose(dets, prior) if dets else None)
 
+    def _complete(self, backend, gray, pred, dets, pose, prior):
+        """When the crops placed from ``pred`` (the previous pose) missed some of their tags: search the crops,
+        placed from ``pose`` (this frame's), of the tags not found yet; refit on everything found."""
+        h, w = gray.shape[:2]
+        found = {d.tag_id for d in dets}
+        if {c[5] for c in self._detect.tracking_crops(pred, w, h, self.settings)} <= found:
+            return dets, pose
+        now = predict_corners(self.layout, self.K, self.dist, pose.R_cam_pad, pose.t_cam_pad)
+        wanted = {c[5] for c in self._detect.tracking_crops(now, w, h, self.settings)} - found
+        if not wanted:
+            return dets, pose
+        more = self._detect.detect_tracked(backend, gray, {k: now[k] for k in wanted}, self.settings,
+                                           self.layout.ids)
+        more = [d for d in more if d.tag_id not in found]
+        if not more:
+            return dets, pose
+        all_dets = sorted([*dets, *more], key=lambda d: d.tag_id)
+        refit = self._pose(all_dets, prior)
+        return (all_dets, refit) if refit is not None else (dets, pose)
+
     def process(self, backend, gray: np.ndarray, prior_normal_cam: np.ndarray | None = None,
                 force_full: bool = False) -> TrackResult:
         ids = self.layout.ids
@@ -307,11 +332,11 @@ class PadTracker:
         if self.tracking and self.last_pose is not None and not force_full:
             pred = predict_corners(self.layout, self.K, self.dist, self.last_pose.R_cam_pad, self.last_pose.t_cam_pad)
             dets = self._detect.detect_tracked(backend, gray, pred, self.settings, ids)
-            if dets:
-                pose = self._pose(dets, prior)
-                if pose is not None:
-                    self.last_pose, self.misses = pose, 0
-                    return TrackResult(tuple(dets), pose, "track")
+            pose = self._pose(dets, prior) if dets else None
+            if pose is not None:
+                dets, pose = self._complete(backend, gray, pred, dets, pose, prior)
+                self.last_pose, self.misses = pose, 0
+                return TrackResult(tuple(dets), pose, "track")
         dets, pose = self._search_full(backend, gray, ids, prior)
         if pose is not None:
             self.last_pose, self.misses = pose, 0
