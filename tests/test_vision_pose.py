@@ -173,7 +173,7 @@ def _normal_err_deg(pose, R_cam_pad):
 def test_tracker_after_a_dropped_frame_keeps_the_bundle():
     # Frame 4 never reaches the tracker (the vision worker dropped it): frame 5's crops, placed from frame 3's pose,
     # miss the big tags (they moved past the crop margins) but a 3x-decimated crop of a big tag holds small tag 6,
-    # whose corners come out pixels off at that decimation; a pose from it alone was tilted by 13 deg.  The crop
+    # whose corners come out pixels off at that decimation, and a pose from it alone is degrees off.  The crop
     # rule drops it, the tracker searches the full frame and the pose keeps the whole bundle.
     tracker = PadTracker.from_config(VisionConfig(), K_VGA, None)
     be = _default_backend()

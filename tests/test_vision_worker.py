@@ -145,7 +145,7 @@ def test_worker_poses_stay_right_whichever_frames_are_dropped(dropped):
     # The detection thread is held in the result callback while the next frames are put in the mailbox, so
     # exactly the frames in `dropped` are replaced before it takes them.  Dropping frame 4 is what made this
     # worker's tracker, searching frame 5 in crops placed from frame 3's pose, return a pose from one small
-    # tag seen at a decimation too coarse for it (roll 0.26 rad for the true 0.10).
+    # tag seen at a decimation too coarse for it, degrees off the true roll.
     history, frames = _rolling_vehicle()
     source = _ScriptedSource(frames)
     kept = [k for k in range(len(frames)) if k not in dropped]
