@@ -14,7 +14,9 @@ Figures (:func:`group_stats`; DESIGN.md §7, issue 15): over the ``runs`` of a g
 touchdown at ≥ 20° deck tilt, a crash or a ditching); median and 95th percentile (numpy's linear interpolation) of
 the time from forecast-ready to touchdown ``ready_s``, of the sink speed relative to the deck ``sink_m_s`` and of
 the offset from the pad centre ``offset_m`` over the landed runs; the median LAND phase duration ``land_phase_s``;
-``tag_lost``, the share of runs that entered REACQUIRE (the tag out of view too long in ALIGN, WAIT, LAND or ABORT).
+``tag_lost``, the share of runs that entered REACQUIRE (the tag out of view too long in ALIGN, WAIT, LAND or ABORT);
+``more_than_one_contact``, the share of runs whose vehicle touched the deck more than once (a lift-off after a
+contact; a failure when any contact was at ≥ 20°: ``worst_tilt_deg``).
 ``realtime_factor``: simulated seconds per CPU second of a worker (``realtime_factor_wall``: per wall-clock second).
 Every share carries its 95 % Wilson score interval (``wilson_95``: ``scipy.stats.binomtest(k, n).proportion_ci(
 method="wilson")``), so that 20 runs and 200 runs are read correctly.
@@ -47,8 +49,8 @@ CONFIDENCE = 0.95
 PLOTS = ("tilt_histogram.png", "sink_offset.png", "ready_to_touchdown_cdf.png")
 
 RUN_COLUMNS = ("scenario", "seed", "controller", "wind_m_s", "landed", "final_phase", "attempts", "tilt_deg",
-               "sink_m_s", "offset_m", "ready_s", "land_phase_s", "reacquire_s", "crashed", "ditched", "failure",
-               "sim_time_s", "wall_s", "cpu_s", "error")
+               "sink_m_s", "offset_m", "ready_s", "land_phase_s", "reacquire_s", "contacts", "worst_tilt_deg",
+               "crashed", "ditched", "failure", "sim_time_s", "wall_s", "cpu_s", "error")
 
 
 @dataclass(frozen=True)
@@ -119,8 +121,11 @@ def row_from_report(report: dict) -> dict:
         "attempts": report.get("attempts"), "tilt_deg": tilt, "sink_m_s": td.get("sink_m_s"),
         "offset_m": td.get("offset_m"), "ready_s": td.get("time_since_ready_s"),
         "land_phase_s": (report.get("phases") or {}).get("LAND"),
-        "reacquire_s": (report.get("phases") or {}).get("REACQUIRE", 0.0), "crashed": crashed, "ditched": ditched,
-        "failure": bool(crashed or ditched or (tilt is not None and tilt >= FAILURE_TILT_DEG)),
+        "reacquire_s": (report.get("phases") or {}).get("REACQUIRE", 0.0),
+        "contacts": td.get("contacts"), "worst_tilt_deg": td.get("worst_tilt_deg"), "crashed": crashed,
+        "ditched": ditched,
+        "failure": bool(crashed or ditched or any(a is not None and a >= FAILURE_TILT_DEG
+                                                 for a in (tilt, td.get("worst_tilt_deg")))),
         "sim_time_s": report.get("sim_time_s"),
     }
 
@@ -158,6 +163,7 @@ def group_stats(rows: Sequence[dict]) -> dict:
         "landed_within_50s": sum(1 for r in landed if r.get("ready_s") is not None and r["ready_s"] <= WITHIN_S),
         "first_attempt": sum(1 for r in landed if r.get("attempts") == 1),
         "tag_lost": sum(1 for r in rows if (r.get("reacquire_s") or 0.0) > 0.0),
+        "more_than_one_contact": sum(1 for r in rows if (r.get("contacts") or 0) > 1),
     }
 
     def share(k: int) -> float | None:
@@ -176,6 +182,7 @@ def group_stats(rows: Sequence[dict]) -> dict:
         "offset_m": _med_p95([r.get("offset_m") for r in landed]),
         "land_phase_s": {"median": land["median"]},
         "tag_lost": share(counts["tag_lost"]),
+        "more_than_one_contact": share(counts["more_than_one_contact"]),
         "errors": sum(1 for r in rows if r.get("error")),
         "counts": counts,
         "wilson_95": {
@@ -348,6 +355,7 @@ def summary_markdown(summary: dict) -> str:
     row("offset m (median / p95)", lambda s: f"{_fmt(s['offset_m']['median'])} / {_fmt(s['offset_m']['p95'])}")
     row("LAND phase s (median)", lambda s: _fmt(s["land_phase_s"]["median"], ".1f"))
     row("tag lost (REACQUIRE entered)", lambda s: _pct(s["tag_lost"]))
+    row("came down more than once (lift-off after a contact)", lambda s: _pct(s.get("more_than_one_contact")))
     row("runs that raised", lambda s: str(s["errors"]))
     sweep = summary.get("wind_sweep")
     if sweep:

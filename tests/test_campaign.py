@@ -159,3 +159,19 @@ def test_short_campaign_writes_the_run_directory_and_does_not_depend_on_jobs(tmp
     for r, c in zip(serial, csv_rows):
         for k in _FIGURES:
             assert ("" if r[k] is None else str(r[k])) == c[k], (r["seed"], k)   # runs.csv holds the exact (repr) float of every figure
+
+
+def test_a_second_contact_over_the_failure_tilt_is_a_failure_even_when_the_first_was_not():
+    """The touchdown record is the first contact; a lift-off and a second contact at ≥ 20° is a tip-over."""
+    from companion.campaign import group_stats, row_from_report
+
+    base = {"landed": True, "final_phase": "DONE", "attempts": 1, "crashed": False, "ditched": False,
+            "phases": {"LAND": 12.0}, "sim_time_s": 40.0}
+    once = row_from_report(dict(base, touchdown={"tilt_deg": 12.9, "sink_m_s": 0.4, "offset_m": 0.1,
+                                                 "time_since_ready_s": 8.0, "contacts": 1, "worst_tilt_deg": 12.9}))
+    twice = row_from_report(dict(base, touchdown={"tilt_deg": 12.9, "sink_m_s": 0.4, "offset_m": 0.1,
+                                                  "time_since_ready_s": 8.0, "contacts": 2, "worst_tilt_deg": 24.3}))
+    assert not once["failure"] and once["contacts"] == 1
+    assert twice["failure"] and twice["contacts"] == 2 and twice["worst_tilt_deg"] == 24.3
+    s = group_stats([once, twice])
+    assert s["failures"] == 1 and s["more_than_one_contact"] == 0.5
