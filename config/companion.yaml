@@ -272,8 +272,8 @@ mission:
   touchdown_low_thrust_height_m: 0.24
   touchdown_confirm_max_sink_m_s: 0.2
   touchdown_blind_confirm_s: 1.0
-  touchdown_contact_press_m_s: 0.6
-  touchdown_blocked_margin_m_s: 0.25
+  touchdown_contact_press_m_s: 0.45
+  touchdown_blocked_margin_m_s: 0.2
   search_speed_m_s: 1.5
   search_leg_overlap_ratio: 0.3
   search_radius_m: 10.0

@@ -310,11 +310,12 @@ def _land_ticks(vz_m_s, t0=1.0, seconds=2.0, fresh=False, deck_vz_m_s=None, **mi
 
 def test_at_the_deck_the_vehicle_presses_down_and_a_deck_moving_down_under_it_is_confirmed_blind():
     """The tag is out of view at the deck and the deck height is the last estimate; the deck moves down at
-    0.28 m/s with the vehicle standing on it (so |vz| never settles and the estimated height goes negative).  The
+    0.2 m/s with the vehicle standing on it (so |vz| never settles and the estimated height goes negative).  The
     mission presses down (never climbs off) and confirms the contact once the vehicle has been held up, sinking
     slower than the press by more than the margin, for touchdown_blind_confirm_s."""
-    m, out = _land_ticks(0.28)
     cfg = CompanionConfig().mission
+    assert 0.2 < cfg.touchdown_contact_press_m_s - cfg.touchdown_blocked_margin_m_s
+    m, out = _land_ticks(0.2)
     pressing = [d for _, d in out if d.phase == Phase.LAND]
     assert pressing and all(d.mode == "mpc" and d.vertical_velocity_m_s == cfg.touchdown_contact_press_m_s
                             for d in pressing)

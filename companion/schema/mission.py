@@ -127,8 +127,8 @@ class MissionConfig:
     touchdown_low_thrust_height_m: float = 0.24
     touchdown_confirm_max_sink_m_s: float = 0.2
     touchdown_blind_confirm_s: float = 1.0
-    touchdown_contact_press_m_s: float = 0.6
-    touchdown_blocked_margin_m_s: float = 0.25
+    touchdown_contact_press_m_s: float = 0.45
+    touchdown_blocked_margin_m_s: float = 0.2
     search_speed_m_s: float = 1.5
     search_leg_overlap_ratio: float = 0.3
     search_radius_m: float = 10.0
