@@ -73,14 +73,29 @@ class Deck:
         self.sea = sea
         self.mean_ned_m = np.asarray(cfg.position_ned_m, float)
         self.heading_rad = math.radians(cfg.heading_deg)
+        self._mean = [float(v) for v in self.mean_ned_m]
+        # The last few states by time: the world asks for the deck at the same instant several times (the end of
+        # one substep is the start of the next; the contact's point velocity), a state is a pure function of t.
+        self._memo: dict[float, DeckState] = {}
 
     def state(self, t_s: float) -> DeckState:
-        r, p, hv, rr, pr, hr = self.sea.state(t_s)
+        t = float(t_s)
+        memo = self._memo
+        hit = memo.get(t)
+        if hit is not None:
+            return hit
+        r, p, hv, rr, pr, hr = self.sea.state(t)
         R = rotation_matrix(r, p, self.heading_rad)
         d = self.cfg.pivot_depth_m
-        pivot = self.mean_ned_m + np.array([0.0, 0.0, hv + d])
-        c = pivot + R @ np.array([0.0, 0.0, -d])
-        return DeckState(float(t_s), r, p, hv, rr, pr, hr, c, R)
+        # c = p_mean + (0, 0, heave + d) + R (0, 0, −d), component by component (the same sums as the 3-vector
+        # form: the zero terms add nothing)
+        m, nd = self._mean, -d
+        c = np.array([(m[0] + 0.0) + R[0, 2] * nd, (m[1] + 0.0) + R[1, 2] * nd, (m[2] + (hv + d)) + R[2, 2] * nd])
+        s = DeckState(t, r, p, hv, rr, pr, hr, c, R)
+        if len(memo) >= 4:
+            memo.clear()
+        memo[t] = s
+        return s
 
     def point_velocity(self, t_s: float, p_ned_m, h_s: float = 1e-3) -> np.ndarray:
         """World velocity (m/s) of the deck's material point that is at ``p_ned_m`` at ``t_s`` (central difference)."""

@@ -308,29 +308,35 @@ class DriftingSea:
         return (float(val[0]), float(val[1]), float(val[2]), float(rate[0]), float(rate[1]), float(rate[2]))
 
     def _state_scalar(self, t: float) -> tuple[float, float, float, float, float, float]:
-        """Same as the vectorised path, in plain floats (faster for a few modes: the lockstep world's hot loop)."""
-        if not hasattr(self, "_modes"):
-            self._modes = list(zip(self._seg.tolist(), (2.0 * math.pi * self._f).tolist(), self._a.tolist(),
-                                   self._p.tolist(), self._psi.tolist(), self._chi.tolist(),
-                                   np.cos(self._psi).tolist()))
-        val = [float(v) for v in self._off]
-        rate = [0.0, 0.0, 0.0]
+        """Same as the vectorised path, in plain floats (faster for a few modes: the lockstep world's hot loop).
+        The per-mode constants (A_i d_a Ω, cos ψ_i), d_f/Ω and Ωt are computed once: the same products as above."""
         om, df, da = self._omega, self._df, self._da
+        modes = self.__dict__.get("_modes")
+        if modes is None:
+            modes = self._modes = list(zip(self._seg.tolist(), (2.0 * math.pi * self._f).tolist(), self._a.tolist(),
+                                           self._p.tolist(), self._psi.tolist(), self._chi.tolist(),
+                                           np.cos(self._psi).tolist(), (self._a * da * om).tolist()))
+            self._off_list = [float(v) for v in self._off]
+        val = list(self._off_list)
+        rate = [0.0, 0.0, 0.0]
         sin, cos = math.sin, math.cos
-        for seg, w2, a0, p0, psi, chi, cpsi in self._modes:
-            if om:
-                arg = om * t + psi
-                theta = p0 + w2 * (t - (df / om) * (cos(arg) - cpsi))
-                argc = om * t + chi
+        if om:
+            omt = om * t
+            k = df / om
+            for seg, w2, a0, p0, psi, chi, cpsi, a0_da_om in modes:
+                arg = omt + psi
+                theta = p0 + w2 * (t - k * (cos(arg) - cpsi))
+                argc = omt + chi
                 a = a0 * (1.0 + da * sin(argc))
-                a_dot = a0 * da * om * cos(argc)
-                f_now = w2 * (1.0 + df * sin(arg))
-            else:
+                s_, c_ = sin(theta), cos(theta)
+                val[seg] += a * s_
+                rate[seg] += (a0_da_om * cos(argc)) * s_ + a * (w2 * (1.0 + df * sin(arg))) * c_
+        else:
+            for seg, w2, a0, p0, _psi, _chi, _cpsi, _a0_da_om in modes:
                 theta = p0 + w2 * t
-                a, a_dot, f_now = a0, 0.0, w2
-            s_, c_ = sin(theta), cos(theta)
-            val[seg] += a * s_
-            rate[seg] += a_dot * s_ + a * f_now * c_
+                s_, c_ = sin(theta), cos(theta)
+                val[seg] += a0 * s_
+                rate[seg] += 0.0 * s_ + a0 * w2 * c_
         return (val[0], val[1], val[2], rate[0], rate[1], rate[2])
 
     def sample(self, t_s: np.ndarray) -> DeckMotion:

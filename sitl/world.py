@@ -254,16 +254,17 @@ class World:
             heave = float(np.abs(sea._a[n1:]).sum()) * grow + abs(sea._off[2])
             reach = self.contact.gear_height_m + 2.0 * float(np.abs(self.contact.feet_body[0, :2]).sum())
             d = self.scenario.deck.pivot_depth_m
-            b = self._deck_bound = (math.tan(tilt), heave + d * (1.0 - math.cos(tilt)), reach, d * math.sin(tilt))
-        tan_t, heave, reach, pivot_shift = b
-        m = self.deck.mean_ned_m
+            m = self.deck.mean_ned_m
+            b = self._deck_bound = (math.tan(tilt), heave + d * (1.0 - math.cos(tilt)), reach, d * math.sin(tilt),
+                                    self.scenario.deck.deck_size_m / math.sqrt(2.0), float(m[0]), float(m[1]),
+                                    float(m[2]))
+        tan_t, heave, reach, pivot_shift, half_diag, m0, m1, m2 = b
         p = self.airframe.pos
-        half_diag = self.scenario.deck.deck_size_m / math.sqrt(2.0)
-        horiz = math.hypot(p[0] - m[0], p[1] - m[1])
+        horiz = math.hypot(p[0] - m0, p[1] - m1)
         if horiz > half_diag + reach + pivot_shift + 0.5:
             return True                                   # not above the deck at all
         horiz = min(horiz + reach + pivot_shift, half_diag + pivot_shift)
-        z_deck_top = m[2] - heave - horiz * tan_t
+        z_deck_top = m2 - heave - horiz * tan_t
         if z_deck_top - (p[2] + reach) > 1.0:
             return True
         return self._clear_through_step()
