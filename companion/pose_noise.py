@@ -164,11 +164,13 @@ class PoseNoiseSource:
         p_cam = self._corners_pad @ np.asarray(R_cam_pad, float).T + np.asarray(t_cam_pad, float).reshape(3)
         z = p_cam[:, 2]
         w, h = cam.size
-        with np.errstate(divide="ignore", invalid="ignore"):
-            px = p_cam @ np.asarray(cam.K, float).T
-            u, v = px[:, 0] / z, px[:, 1] / z
-        ok = (z > 1e-6) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
-        return bool(np.any(ok.reshape(-1, 4).all(axis=1)))
+        front = z > 1e-6
+        px = p_cam @ np.asarray(cam.K, float).T
+        # pixel coordinates of the corners in front of the camera (the others are not looked at)
+        uv = np.divide(px[:, :2], z[:, None], out=np.zeros((len(z), 2)), where=front[:, None])
+        u, v = uv[:, 0], uv[:, 1]
+        ok = front & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+        return bool(ok.reshape(-1, 4).all(axis=1).any())
 
     def __call__(self, world, t_s: float) -> list:
         from companion.messages import DeckPose, deck_tilt_rad

@@ -91,8 +91,9 @@ class Wind:
         self.mean = (-cfg.mean_m_s * math.cos(d), -cfg.mean_m_s * math.sin(d), 0.0)
         self._rng = rng
         self._gust = [0.0, 0.0, 0.0]
-        self._buf = np.zeros((0, 3))
+        self._buf: list = []
         self._i = 0
+        self._gust_coef: tuple[float, float, float, float] | None = None  # (Δt, e^(−Δt/τ), σ√(1−e²), σ_z√(1−e²))
         self.velocity_m_s = self._clip(self.mean)
 
     def _clip(self, w: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -106,14 +107,18 @@ class Wind:
         c = self.cfg
         if c.gust_std_m_s > 0:
             if self._i >= len(self._buf):
-                self._buf = self._rng.standard_normal((4096, 3))
+                self._buf = self._rng.standard_normal((4096, 3)).tolist()  # the same draws, as floats
                 self._i = 0
-            n = self._buf[self._i]
+            n0, n1, n2 = self._buf[self._i]
             self._i += 1
-            e = math.exp(-dt_s / c.gust_tau_s)
-            k = math.sqrt(max(0.0, 1.0 - e * e))
-            sig = (c.gust_std_m_s, c.gust_std_m_s, c.gust_std_m_s / 3.0)
-            self._gust = [e * g + s * k * float(x) for g, s, x in zip(self._gust, sig, n)]
+            coef = self._gust_coef
+            if coef is None or coef[0] != dt_s:
+                e = math.exp(-dt_s / c.gust_tau_s)
+                k = math.sqrt(max(0.0, 1.0 - e * e))
+                coef = self._gust_coef = (dt_s, e, c.gust_std_m_s * k, (c.gust_std_m_s / 3.0) * k)
+            _, e, sk, sk_z = coef
+            g0, g1, g2 = self._gust
+            self._gust = [e * g0 + sk * n0, e * g1 + sk * n1, e * g2 + sk_z * n2]
         m = self.mean
         self.velocity_m_s = self._clip((m[0] + self._gust[0], m[1] + self._gust[1], m[2] + self._gust[2]))
         return self.velocity_m_s

@@ -115,6 +115,7 @@ class World:
         self.ditched = False
         self._deck_now = d0
         self._deck_bound = None
+        self._water_z = None  # NED z (m) of the water surface beside the deck: deck mean + freeboard
         self._rate_bound = None
         self._clear_ref: tuple[float, float, float, float] | None = None
         if st.on_deck and not external:
@@ -161,10 +162,13 @@ class World:
             self.step(min(dt_s, t_s - self.t_s))
 
     def _substep(self, h: float) -> None:
-        self._fire_events()
-        ap_mode = getattr(self, "_external_mode", self.autopilot.mode) if self.external else self.autopilot.mode
-        if not self.mode_log or self.mode_log[-1][1] != ap_mode or self.mode_log[-1][2] != self.autopilot.armed:
-            self.mode_log.append((self.t_s, ap_mode, bool(self.autopilot.armed)))
+        if self._next_event < len(self._events):
+            self._fire_events()
+        ap = self.autopilot
+        ap_mode = getattr(self, "_external_mode", ap.mode) if self.external else ap.mode
+        ml = self.mode_log
+        if not ml or ml[-1][1] != ap_mode or ml[-1][2] != ap.armed:
+            ml.append((self.t_s, ap_mode, bool(ap.armed)))
         if self._cam_on and self.t_s >= self._cam_next:
             self._capture()
         t = self.t_s
@@ -173,24 +177,26 @@ class World:
             self._deck_now = self.deck.state(self.t_s)
             return
         af = self.airframe
-        ap = self.autopilot
-        rates = af.body_rates()
-        kin = KinematicState(t, tuple(af.pos), tuple(af.vel), af.yaw, math.sqrt(sum(r * r for r in rates)),
-                             self.contact.attached)
+        contact = self.contact
+        r0, r1, r2 = af.body_rates()
+        kin = KinematicState(t, tuple(af.pos), tuple(af.vel), af.yaw, math.sqrt(r0 * r0 + r1 * r1 + r2 * r2),
+                             contact.attached)
         g = ap.update(h, kin)
         self._last_guidance = g
         wind = self.wind.step(h)
-        self.wind_peak_m_s = max(self.wind_peak_m_s, math.hypot(wind[0], wind[1]))
+        gust = math.hypot(wind[0], wind[1])
+        if gust > self.wind_peak_m_s:
+            self.wind_peak_m_s = gust
         t1 = t + h
-        far = not self.contact.attached and self._far_from_deck()
+        far = not contact.attached and self._far_from_deck()
         d1 = None if far else self.deck.state(t1)
-        if self.contact.attached and not (g.want_liftoff and g.motors_on):
+        if contact.attached and not (g.want_liftoff and g.motors_on):
             self._apply_attached(d1, h)
             self.controller.reset()
             af.thrust = 0.0 if not g.motors_on else 0.3 * 9.80665
         else:
-            if self.contact.attached:
-                self.contact.detach()
+            if contact.attached:
+                contact.detach()
                 self.controller.reset()
             if g.motors_on:
                 cmd = self.controller.update(h, g.velocity_ned_m_s, af.vel, af.acc, af.yaw, g.yaw_rate_rad_s,
@@ -198,10 +204,13 @@ class World:
             else:
                 cmd = AttitudeThrustCommand(af.roll, af.pitch, 0.0, 0.0)
             af.step(h, cmd, wind)
-            if not self.ditched and af.pos[2] > self.deck.mean_ned_m[2] + self.scenario.deck.freeboard_m:
+            water = self._water_z
+            if water is None:
+                water = self._water_z = self.deck.mean_ned_m[2] + self.scenario.deck.freeboard_m
+            if not self.ditched and af.pos[2] > water:
                 self._ditch(t1)
             if self.ditched:
-                af.pos[2] = self.deck.mean_ned_m[2] + self.scenario.deck.freeboard_m
+                af.pos[2] = water
                 af.vel = [0.0, 0.0, 0.0]
             if far:
                 self.contact.armed_for_touchdown = True
