@@ -186,6 +186,7 @@ class Airframe:
         self._tau_thrust = cfg.thrust_tau_s * s
         self._yaw_cmd_f = 0.0          # yaw-rate command after the yaw-torque low-pass
         self._yaw_rate_out = 0.0       # the yaw rate this model wrote last (another writer → re-seed the filter)
+        self._gains_dt: tuple | None = None
 
     @property
     def hover_thrust_ratio(self) -> float:
@@ -200,11 +201,22 @@ class Airframe:
         r = -self.pitch_rate * sr + self.yaw_rate * cp * cr
         return p, q, r
 
+    def _gains(self, dt_s: float) -> tuple:
+        """The first-order lag factors of one step of ``dt_s`` (rate, yaw-torque, yaw-rate, thrust; each ≤ 1),
+        cached while the step repeats."""
+        g = self._gains_dt
+        if g is None or g[0] != dt_s:
+            k_rate = dt_s / self._tau_rate
+            k_t = dt_s / self._tau_thrust
+            g = self._gains_dt = (dt_s, 1.0 if k_rate > 1.0 else k_rate, min(1.0, dt_s / self._tau_yaw_tq),
+                                  min(1.0, dt_s / self._tau_yaw), 1.0 if k_t > 1.0 else k_t)
+        return g
+
     def step(self, dt_s: float, cmd: AttitudeThrustCommand, wind_ned) -> None:
         c = self.cfg
         rmax, k_att = self._rate_max, self._k_att
-        k_rate = dt_s / self._tau_rate
-        k_rate = 1.0 if k_rate > 1.0 else k_rate
+        _, k_rate, k_yaw_tq, k_yaw, k_t = self._gains_dt if self._gains_dt is not None and \
+            self._gains_dt[0] == dt_s else self._gains(dt_s)
         p_sp = k_att * (cmd.roll_rad - self.roll)
         q_sp = k_att * (cmd.pitch_rad - self.pitch)
         p_sp = rmax if p_sp > rmax else (-rmax if p_sp < -rmax else p_sp)
@@ -215,14 +227,13 @@ class Airframe:
         pitch = self.pitch = self.pitch + self.pitch_rate * dt_s
         if self.yaw_rate != self._yaw_rate_out:            # the deck contact moved the airframe meanwhile
             self._yaw_cmd_f = self.yaw_rate
-        self._yaw_cmd_f += (cmd.yaw_rate_rad_s - self._yaw_cmd_f) * min(1.0, dt_s / self._tau_yaw_tq)
-        self.yaw_rate += (self._yaw_cmd_f - self.yaw_rate) * min(1.0, dt_s / self._tau_yaw)
+        self._yaw_cmd_f += (cmd.yaw_rate_rad_s - self._yaw_cmd_f) * k_yaw_tq
+        self.yaw_rate += (self._yaw_cmd_f - self.yaw_rate) * k_yaw
         self._yaw_rate_out = self.yaw_rate
-        yaw = self.yaw = wrap_pi(self.yaw + self.yaw_rate * dt_s)
+        yaw = self.yaw = (self.yaw + self.yaw_rate * dt_s + math.pi) % (2.0 * math.pi) - math.pi  # wrap_pi
         t_cmd = cmd.thrust_m_s2
         t_cmd = self.thrust_max if t_cmd > self.thrust_max else (0.0 if t_cmd < 0.0 else t_cmd)
-        k_t = dt_s / self._tau_thrust
-        thrust = self.thrust = self.thrust + (t_cmd - self.thrust) * (1.0 if k_t > 1.0 else k_t)
+        thrust = self.thrust = self.thrust + (t_cmd - self.thrust) * k_t
         cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
         vel, pos = self.vel, self.pos
         vax, vay, vaz = vel[0] - wind_ned[0], vel[1] - wind_ned[1], vel[2] - wind_ned[2]
@@ -266,6 +277,7 @@ class VelocityController:
         self._drag_comp = cfg.drag_lin_1_s * (1.0 - 1.0 / s)
         self._deriv_tau_s = s / (2.0 * math.pi * cfg.vel_deriv_lp_hz)
         self.thrust_max = cfg.thrust_to_weight * G_M_S2
+        self._kf: tuple[float, float] | None = None           # (Δt, the derivative low-pass factor at Δt)
         self.hover = G_M_S2 / self.thrust_max                 # hover thrust (fraction of full)
         self.delay_s = cfg.setpoint_latency_s * s + cfg.extra_dead_time_s
         self.est_delay_xy_s = cfg.vel_estimate_delay_xy_s * s
@@ -319,13 +331,45 @@ class VelocityController:
                acc_ff=(0.0, 0.0, 0.0)) -> AttitudeThrustCommand:
         """One control step of ``dt_s``: v_sp, v (world NED, m/s), a (unused: PX4 differentiates its velocity
         estimate), yaw (rad), yaw-rate setpoint (rad/s), acceleration feed-forward (m/s²)."""
-        self._clock_s += dt_s
-        vx_sp, vy_sp, vz_sp, r_sp = self._delayed(v_sp, yaw_rate_sp)
-        vx, vy, vz = self.velocity_estimate = self._estimate(v)
+        now = self._clock_s = self._clock_s + dt_s
+        # the setpoint and the estimate through their delay lines (_delayed, _estimate, written out)
+        g = self.gain
+        sp = (v_sp[0] * g, v_sp[1] * g, v_sp[2] * g, yaw_rate_sp * g)
+        if self.delay_s > 0.0:
+            q = self._queue
+            q.append((now, sp))
+            due = now - self.delay_s + 1e-12
+            while len(q) > 1 and q[1][0] <= due:
+                q.popleft()
+            sp = q[0][1]
+        vx_sp, vy_sp, vz_sp, r_sp = sp
+        dxy, dz = self.est_delay_xy_s, self.est_delay_z_s
+        if dxy > 0.0:
+            q = self._vq_xy
+            q.append((now, (v[0], v[1])))
+            due = now - dxy + 1e-12
+            while len(q) > 1 and q[1][0] <= due:
+                q.popleft()
+            vx, vy = q[0][1]
+        else:
+            vx, vy = v[0], v[1]
+        if dz > 0.0:
+            q = self._vq_z
+            q.append((now, v[2]))
+            due = now - dz + 1e-12
+            while len(q) > 1 and q[1][0] <= due:
+                q.popleft()
+            vz = q[0][1]
+        else:
+            vz = v[2]
+        self.velocity_estimate = (vx, vy, vz)
         # Velocity derivative for the D term: finite difference, first-order low-pass (MPC_VELD_LP).
         vp, vd = self._v_prev, self._vdot
         if vp is not None:
-            kf = dt_s / (self._deriv_tau_s + dt_s)
+            kf = self._kf
+            if kf is None or kf[0] != dt_s:
+                kf = self._kf = (dt_s, dt_s / (self._deriv_tau_s + dt_s))
+            kf = kf[1]
             vd[0] += ((vx - vp[0]) / dt_s - vd[0]) * kf
             vd[1] += ((vy - vp[1]) / dt_s - vd[1]) * kf
             vd[2] += ((vz - vp[2]) / dt_s - vd[2]) * kf
