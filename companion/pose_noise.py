@@ -112,8 +112,11 @@ class PoseNoiseModel:
 
     def draw(self, rng: np.random.Generator) -> tuple[float, float]:
         """(roll error, pitch error) in rad."""
-        return tuple(float(sc * (rng.standard_normal() if math.isinf(dof) else rng.standard_t(dof)))
-                     for sc, dof in ((self.roll_scale_rad, self.roll_dof), (self.pitch_scale_rad, self.pitch_dof)))
+        dof = self.roll_dof
+        e_roll = self.roll_scale_rad * (rng.standard_normal() if math.isinf(dof) else rng.standard_t(dof))
+        dof = self.pitch_dof
+        e_pitch = self.pitch_scale_rad * (rng.standard_normal() if math.isinf(dof) else rng.standard_t(dof))
+        return float(e_roll), float(e_pitch)
 
     def detection_rate(self, height_m: float) -> float:
         """Probability that a frame with the pad in view gives a pose, at ``height_m`` above the pad."""

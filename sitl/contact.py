@@ -165,10 +165,10 @@ class GearContact:
         ``deck_size_m`` around the pad centre, in the pad frame) do not count (+inf: over the water)."""
         feet = np.asarray(pos, float) + self.feet_body @ R_body.T
         q = (feet - deck.centre_ned_m) @ deck.rotation          # feet in the pad frame
-        inside = np.all(np.abs(q[:, :2]) <= self.deck_half_m, axis=1)
+        inside = (np.abs(q[:, :2]) <= self.deck_half_m).all(axis=1)
         if not inside.any():
             return math.inf
-        return float(np.min(-q[inside, 2]))
+        return float((-q[inside, 2]).min())
 
     def attach(self, deck: DeckState, pos, yaw_rad: float) -> None:
         """Rest the vehicle on the deck: CoM at the deck point beneath ``pos``, gear height above the plane."""

@@ -80,7 +80,8 @@ def tilt_upper_rad(roll_rad, pitch_rad, roll_sigma_rad, pitch_sigma_rad, k: floa
         return math.acos(max(-1.0, min(1.0, math.cos(r) * math.cos(p))))
     r = np.minimum(np.abs(roll_rad) + k * np.asarray(roll_sigma_rad), 0.5 * np.pi)
     p = np.minimum(np.abs(pitch_rad) + k * np.asarray(pitch_sigma_rad), 0.5 * np.pi)
-    return np.arccos(np.clip(np.cos(r) * np.cos(p), -1.0, 1.0))
+    c = np.cos(r) * np.cos(p)
+    return np.arccos(np.minimum(np.maximum(c, -1.0), 1.0))  # = np.clip(c, -1, 1), without its dispatch
 
 
 class ForecastQuality:

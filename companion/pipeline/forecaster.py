@@ -877,7 +877,7 @@ def _quality_kwargs(q: ForecastQuality, signal_std: np.ndarray, tau_s: np.ndarra
     sl = slice(k0, k1 + 1)
     ub = tilt_upper_rad(np.asarray(means[0][sl]), np.asarray(means[1][sl]), sig[0][sl], sig[1][sl],
                         cfg.window_sigma_k)
-    now = bool(np.all(ub < cfg.window_tilt_threshold_rad))
+    now = bool((ub < cfg.window_tilt_threshold_rad).all())
     fig = q.figures(signal_std)
     mode, why = q.mode(signal_std)
     w = fig["window"]

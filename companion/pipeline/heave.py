@@ -70,7 +70,7 @@ class HeaveTrack:
         z = np.fromiter(self._z, float, n)
         tau = t - t[-1]
         coef = np.polyfit(tau, z, 2)
-        if not np.all(np.isfinite(coef)):
+        if not np.isfinite(coef).all():
             return None
         self._coef = coef
         return coef

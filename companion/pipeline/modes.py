@@ -344,7 +344,7 @@ def fit_frequencies(tau: np.ndarray, y: np.ndarray, freq_hz: np.ndarray, min_fre
         rel = (cost - vp.cost) / max(cost, 1e-300)
         w, cost, best = w_new, vp.cost, (w_new, vp.c, vp.res)
         mu = max(mu / 10.0, 1e-9)
-        if rel < LM_REL_TOL or float(np.max(np.abs(step))) < 1e-5:
+        if rel < LM_REL_TOL or float(np.abs(step).max()) < 1e-5:
             break
     w, c, r = best
     return w / TWO_PI, c.copy(), r.copy()

@@ -167,11 +167,11 @@ def forecast_axis(omega_rad_s: np.ndarray, x: np.ndarray, p: np.ndarray, lam: fl
     mean = g @ x
     if not with_var:
         return mean, None
-    var = np.sum((g @ p) * g, axis=1)
+    var = ((g @ p) * g).sum(axis=1)
     tp = np.maximum(tau, 0.0)
     s2 = (sn * cs) * (0.5 / w) * (tau > 0.0)[:, None]  # sin 2ωτ / 4ω; nothing accumulates for τ ≤ 0
     half = 0.5 * tp[:, None]
-    acc = tp + np.sum((half + s2) + (half - s2) / (w * w), axis=1)
+    acc = tp + ((half + s2) + (half - s2) / (w * w)).sum(axis=1)
     return mean, var + lam * acc
 
 

@@ -134,7 +134,7 @@ class QuadraticAxis:
         # |c0 + λ c1| ≤ L with L = max(limit, |c0|): λ ≤ (L − sgn(c1)·c0) / |c1|.
         sgn = self.C_p_sign if dp > 0 else -self.C_p_sign
         room = np.maximum(self.C_lim, np.abs(c0)) - sgn * c0
-        lam = min(1.0, max(0.0, float(np.min(room * self.C_p_inv_abs)) / abs(dp)))
+        lam = min(1.0, max(0.0, float((room * self.C_p_inv_abs).min()) / abs(dp)))
         return np.clip(c0[: self.mc] + (lam * dp) * self.Kr, -self.u_max, self.u_max)
 
     def rollout(self, x0: np.ndarray, p_target: float, position_gain: float) -> np.ndarray:
@@ -179,7 +179,7 @@ class QuadraticAxis:
         piecewise quadratic it stops at the exact KKT point (a full step with unchanged active pieces)."""
         u = self.Kx @ x0 + self.Kr * p_ref + self.Ku * u0
         xva = self.F[self.mp:] @ x0 + self.Gva @ u
-        if np.all(np.abs(u) <= self.u_max) and np.all(np.abs(xva) <= self.lim):
+        if (np.abs(u) <= self.u_max).all() and (np.abs(xva) <= self.lim).all():
             return u, 0, "closed_form"
         return self._projected_newton(x0, p_ref, u0, self.carrot(x0, p_ref, u0))
 
@@ -196,14 +196,14 @@ class QuadraticAxis:
         b = self.linear_term(x0, p_ref, u0)
         x0va = self.F[self.mp:] @ x0
         value, hu, xva, act, exa = self._objective(b, x0va, u)
-        scale = 1.0 + float(np.max(np.abs(b)))
+        scale = 1.0 + float(np.abs(b).max())
         for it in range(1, self.max_iterations + 1):
             g = 2.0 * (hu + b)
             if act.any():
                 g += self.Gva[act].T @ (2.0 * self.wl[act] * exa[act] * np.sign(xva[act]))
             bind = ((u <= -um) & (g > 0.0)) | ((u >= um) & (g < 0.0))
             free = ~bind
-            if not free.any() or float(np.max(np.abs(g[free]))) <= 1e-10 * scale:
+            if not free.any() or float(np.abs(g[free]).max()) <= 1e-10 * scale:
                 return u, it, "projected_newton"
             hk = self.H
             if act.any():

@@ -355,7 +355,7 @@ class LandingSolver:
         return state[4], state[2], code, s_max, float(state[5])
 
     def _s_max(self, y: np.ndarray) -> float:
-        return float(np.max(self._X0[self.mc: self.mc + self.mp] + self.G3w[: self.mp] @ y))
+        return float((self._X0[self.mc: self.mc + self.mp] + self.G3w[: self.mp] @ y).max())
 
     def min_height(self, y: np.ndarray) -> float:
         """Lowest predicted height above the deck (m) of the plan y (after :meth:`setup`)."""

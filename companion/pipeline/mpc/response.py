@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 
@@ -50,6 +51,8 @@ class ResponseCompensatedMpc:
         self.compensator = ResponseCompensator(cfg)
         self._last_t: float | None = None
         self.last_predicted_state: np.ndarray | None = None
+        self._fit_key: tuple[int, float] | None = None  # the deck-motion fit's grid (points, step s) ...
+        self._fit: tuple | None = None                   # ... and its (τ, scaled design matrix, scale, rcond)
 
     def reset(self) -> None:
         """Forget the MPC's warm start and gate, the setpoints sent and the disturbance estimate."""
@@ -82,11 +85,23 @@ class ResponseCompensatedMpc:
         if deck is None:
             return None
         n = max(3, int(round(self.cfg.deck_motion_fit_s / deck.step_s)) + 1)
-        tau = deck.step_s * np.arange(n)
+        key = (n, float(deck.step_s))
+        if self._fit_key != key:
+            # np.polyfit(tau, h, 2) with its design matrix set up once for this grid: the Vandermonde matrix
+            # scaled column-wise (as polyfit scales it), then the same least-squares solve per call
+            tau = deck.step_s * np.arange(n) + 0.0
+            lhs = np.vander(tau, 3)
+            scale = np.sqrt((lhs * lhs).sum(axis=0))
+            lhs /= scale
+            self._fit_key, self._fit = key, (tau, lhs, scale, len(tau) * np.finfo(tau.dtype).eps)
+        tau, lhs, scale, rcond = self._fit
         h = deck.sample_heave(start_s + tau)
         if h is None:
             return None
-        c2, c1, c0 = np.polyfit(tau, h, 2)
+        c, _, rank, _ = np.linalg.lstsq(lhs, np.asarray(h) + 0.0, rcond)
+        if rank != 3:
+            warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=2)
+        c2, c1, c0 = (c.T / scale).T
         return float(c0), float(c1), float(2.0 * c2)
 
     def _shift_deck(self, deck: DeckTilt | None, shift_s: float) -> DeckTilt | None:
@@ -152,7 +167,7 @@ class ResponseCompensatedMpc:
             return sol
         vel, yaw_rate = self.compensator.setpoint(sol.predicted_states)
         vel, yaw_rate = clip_setpoint(cfg, vel, yaw_rate)
-        if not (np.all(np.isfinite(vel)) and math.isfinite(yaw_rate)):
+        if not (np.isfinite(vel).all() and math.isfinite(yaw_rate)):
             self.compensator.reset()
             return dataclasses.replace(sol, velocity_ned_m_s=np.zeros(3), yaw_rate_rad_s=0.0, ok=False,
                                        status="fallback", fallback_reason="non-finite response inversion")

@@ -76,7 +76,7 @@ class DeckTilt:
         heave = None
         if forecast.heave_m is not None:
             h = np.asarray(forecast.heave_m, dtype=float)
-            if h.shape == roll.shape and np.all(np.isfinite(h)):
+            if h.shape == roll.shape and np.isfinite(h).all():
                 heave = np.interp(grid, src, h)
         return cls(step_s, np.interp(grid, src, roll), np.interp(grid, src, pitch), ready, heave, trusted_horizon_s)
 
@@ -92,7 +92,7 @@ class DeckTilt:
         if self.heave_m is None:
             return None
         h = np.asarray(self.heave_m, dtype=float)
-        if h.ndim != 1 or h.size < 2 or not np.all(np.isfinite(h)):
+        if h.ndim != 1 or h.size < 2 or not np.isfinite(h).all():
             return None
         return np.interp(times_s, self.step_s * np.arange(h.size), h)
 
