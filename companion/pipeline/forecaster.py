@@ -839,14 +839,24 @@ class AutoForecaster:
         self._ready = ready
 
     def forecast(self, t_s: float) -> DeckForecast:
-        f = [self.models[c].forecast(t_s) for c in set(self.choice)]
-        by = {c: fc for c, fc in zip(set(self.choice), f)}
-        fr, fp = by[self.choice[0]], by[self.choice[1]]
-        extra = _quality_kwargs(self.quality, self.models[0].signal_std, self.models[0]._tau_grid,
-                                [fr.roll_rad, fp.pitch_rad], [fr.roll_var_rad2, fp.pitch_var_rad2])
+        # each axis from its chosen model only (what that model's own forecast(t_s) gives for the axis)
+        choice = self.choice
+        means, vars_ = [], []
+        for i in range(2):
+            m = self.models[choice[i]]
+            mean, var = m._predict_axis(i, t_s + m._tau_grid)
+            means.append(mean)
+            vars_.append(var)
+        fk = self.models[0]
+        if choice[0] != choice[1] and fk.observer.jump[1 - choice.index(0)] != 0.0:
+            # FFT-Kalman's other axis: its forecast also retires a faded re-identification jump
+            # (DeckObserver.forecast), which forecasting it here as a whole model would have done
+            j = 1 - choice.index(0)
+            fk._predict_axis(j, t_s + fk._tau_grid)
+        extra = _quality_kwargs(self.quality, fk.signal_std, fk._tau_grid, means, vars_)
         return DeckForecast(
-            t0_s=float(t_s), step_s=self.cfg.step_s, roll_rad=fr.roll_rad, pitch_rad=fp.pitch_rad,
-            roll_var_rad2=fr.roll_var_rad2, pitch_var_rad2=fp.pitch_var_rad2, ready=self._ready,
+            t0_s=float(t_s), step_s=self.cfg.step_s, roll_rad=means[0], pitch_rad=means[1],
+            roll_var_rad2=vars_[0], pitch_var_rad2=vars_[1], ready=self._ready,
             model=f"auto(roll={self.chosen[0]},pitch={self.chosen[1]})", **extra,
         )
 
