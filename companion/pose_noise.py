@@ -112,8 +112,11 @@ class PoseNoiseModel:
 
     def draw(self, rng: np.random.Generator) -> tuple[float, float]:
         """(roll error, pitch error) in rad."""
-        return tuple(float(sc * (rng.standard_normal() if math.isinf(dof) else rng.standard_t(dof)))
-                     for sc, dof in ((self.roll_scale_rad, self.roll_dof), (self.pitch_scale_rad, self.pitch_dof)))
+        dof = self.roll_dof
+        e_roll = self.roll_scale_rad * (rng.standard_normal() if math.isinf(dof) else rng.standard_t(dof))
+        dof = self.pitch_dof
+        e_pitch = self.pitch_scale_rad * (rng.standard_normal() if math.isinf(dof) else rng.standard_t(dof))
+        return float(e_roll), float(e_pitch)
 
     def detection_rate(self, height_m: float) -> float:
         """Probability that a frame with the pad in view gives a pose, at ``height_m`` above the pad."""
@@ -164,11 +167,13 @@ class PoseNoiseSource:
         p_cam = self._corners_pad @ np.asarray(R_cam_pad, float).T + np.asarray(t_cam_pad, float).reshape(3)
         z = p_cam[:, 2]
         w, h = cam.size
-        with np.errstate(divide="ignore", invalid="ignore"):
-            px = p_cam @ np.asarray(cam.K, float).T
-            u, v = px[:, 0] / z, px[:, 1] / z
-        ok = (z > 1e-6) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
-        return bool(np.any(ok.reshape(-1, 4).all(axis=1)))
+        front = z > 1e-6
+        px = p_cam @ np.asarray(cam.K, float).T
+        # pixel coordinates of the corners in front of the camera (the others are not looked at)
+        uv = np.divide(px[:, :2], z[:, None], out=np.zeros((len(z), 2)), where=front[:, None])
+        u, v = uv[:, 0], uv[:, 1]
+        ok = front & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+        return bool(ok.reshape(-1, 4).all(axis=1).any())
 
     def __call__(self, world, t_s: float) -> list:
         from companion.messages import DeckPose, deck_tilt_rad
