@@ -1111,48 +1111,31 @@ def run_faults(names: list[str] | None, cfg, out_dir: Path, jobs: int = 1,
     else:
         for u in pooled:
             done(run_unit(u, cfg, str(out_dir)))
-    link = [n for n in names if BY_NAME[n].group == "link"]
-    if link:
+    # The real-time flights, one after another (each needs the machine's cores to itself): a flight that raises
+    # makes each of its rows unsafe with the exception in the detail.
+    flights = (
+        ("the link flight", [n for n in names if BY_NAME[n].group == "link"],
+         lambda ns: run_link_flight(cfg, out_dir, ns, log)),
+        ("the landing link flight", [n for n in names if BY_NAME[n].group == "land_link"],
+         lambda ns: run_land_link_flight(cfg, out_dir, ns, log)),
+        ("the overload flight", [n for n in names if n == "cpu_overload_process"],
+         lambda ns: {ns[0]: run_overload_flight(cfg, out_dir, log)}),
+        ("the stall flight", [n for n in names if n == "cpu_overload_stall"],
+         lambda ns: {ns[0]: run_stall_flight(cfg, out_dir, log)}),
+    )
+    for what, flight_names, fly in flights:
+        if not flight_names:
+            continue
         t0 = time.perf_counter()
         try:
-            got = run_link_flight(cfg, out_dir, link, log)
+            got = fly(flight_names)
         except Exception as exc:
-            got = {n: {"safe": False, "detail": f"the link flight raised {type(exc).__name__}: {exc}", "checks": {},
-                       "loop": "realtime"} for n in link}
-        for n in link:
+            got = {n: {"safe": False, "detail": f"{what} raised {type(exc).__name__}: {exc}", "checks": {},
+                       "loop": "realtime"} for n in flight_names}
+        for n in flight_names:
             got[n]["wall_s"] = round(time.perf_counter() - t0, 1)
             rows[n] = got[n]
             log(f"faults: {n}: {'safe' if rows[n]['safe'] else 'UNSAFE'}")
-    land_link = [n for n in names if BY_NAME[n].group == "land_link"]
-    if land_link:
-        t0 = time.perf_counter()
-        try:
-            got = run_land_link_flight(cfg, out_dir, land_link, log)
-        except Exception as exc:
-            got = {n: {"safe": False, "detail": f"the landing link flight raised {type(exc).__name__}: {exc}",
-                       "checks": {}, "loop": "realtime"} for n in land_link}
-        for n in land_link:
-            got[n]["wall_s"] = round(time.perf_counter() - t0, 1)
-            rows[n] = got[n]
-            log(f"faults: {n}: {'safe' if rows[n]['safe'] else 'UNSAFE'}")
-    if "cpu_overload_process" in names:
-        t0 = time.perf_counter()
-        try:
-            rows["cpu_overload_process"] = run_overload_flight(cfg, out_dir, log)
-        except Exception as exc:
-            rows["cpu_overload_process"] = {"safe": False, "detail": f"the overload flight raised "
-                                            f"{type(exc).__name__}: {exc}", "checks": {}, "loop": "realtime"}
-        rows["cpu_overload_process"]["wall_s"] = round(time.perf_counter() - t0, 1)
-        log(f"faults: cpu_overload_process: {'safe' if rows['cpu_overload_process']['safe'] else 'UNSAFE'}")
-    if "cpu_overload_stall" in names:
-        t0 = time.perf_counter()
-        try:
-            rows["cpu_overload_stall"] = run_stall_flight(cfg, out_dir, log)
-        except Exception as exc:
-            rows["cpu_overload_stall"] = {"safe": False, "detail": f"the stall flight raised {type(exc).__name__}: "
-                                                                   f"{exc}", "checks": {}, "loop": "realtime"}
-        rows["cpu_overload_stall"]["wall_s"] = round(time.perf_counter() - t0, 1)
-        log(f"faults: cpu_overload_stall: {'safe' if rows['cpu_overload_stall']['safe'] else 'UNSAFE'}")
     return {n: rows[n] for n in names}
 
 
