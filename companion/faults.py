@@ -373,9 +373,7 @@ def run_lockstep_case(cases: list[FaultCase], cfg, out_dir: Path, seed: int = SE
             row["detail"] += (f"; pilot_has_control: {len(late)} setpoints received more than 1 s after the "
                               f"takeover" + ("" if ok else " (UNSAFE)"))
         if missing:  # a fault that was never injected proves nothing
-            row["safe"] = False
-            row["checks"]["injected"] = False
-            row["detail"] = "NOT INJECTED; " + row["detail"]
+            _not_proven(row, "injected", "NOT INJECTED")
         row.update(loop="lockstep", run_dir=str(run_dir))
         rows[c.name] = row
     return rows
@@ -558,18 +556,13 @@ def run_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str, dict
                         modes=modes, final_mode=final, setpoints=sp_win, gaps=gaps,
                         goes_on=name != "mavlink_cut")
         if not felt:
-            row["safe"] = False
-            row["checks"]["injected"] = False
-            row["detail"] = "NOT INJECTED (the daemon's deck poses show no camera fault); " + row["detail"]
+            _not_proven(row, "injected", "NOT INJECTED (the daemon's deck poses show no camera fault)")
         # a fault that reached a vehicle already on the deck (or not under the daemon) proves nothing
         start = modes[0] if modes else None
         if name == "mavlink_cut" and not any(g["length_s"] > HAND_BACK_S for g in gaps):
             start = None  # a cut that did not stop the stream at the vehicle was not a cut
         if not (start and start[1] == "OFFBOARD" and start[2]):
-            row["safe"] = False
-            row["checks"]["exercised"] = False
-            row["detail"] = f"NOT EXERCISED (vehicle {start[1] if start else '?'} at the window's start); " \
-                            + row["detail"]
+            _not_proven(row, "exercised", f"NOT EXERCISED (vehicle {start[1] if start else '?'} at the window's start)")
         row.update(loop="realtime", run_dir=str(run_dir) if run_dir else None)
         rows[name] = row
     for name in names:
@@ -897,14 +890,9 @@ def run_land_link_flight(cfg, out_dir: Path, names: list[str], log) -> dict[str,
                         gaps=gaps, goes_on=not last)
         start = modes[0] if modes else None
         if link["dropped"] <= 0:
-            row["safe"] = False
-            row["checks"]["injected"] = False
-            row["detail"] = "NOT INJECTED (no packet dropped in the window); " + row["detail"]
+            _not_proven(row, "injected", "NOT INJECTED (no packet dropped in the window)")
         elif not (start and start[1] == "OFFBOARD" and start[2]):
-            row["safe"] = False
-            row["checks"]["exercised"] = False
-            row["detail"] = f"NOT EXERCISED (vehicle {start[1] if start else '?'} at the window's start); " \
-                            + row["detail"]
+            _not_proven(row, "exercised", f"NOT EXERCISED (vehicle {start[1] if start else '?'} at the window's start)")
         row.update(loop="realtime", run_dir=str(run_dir) if run_dir else None)
         rows[name] = row
     for name in names:
@@ -1032,6 +1020,14 @@ def run_bad_config(cfg, out_dir: Path) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------------- the table
+
+
+def _not_proven(row: dict, check: str, why: str) -> None:
+    """Mark a scored row unsafe because its fault was not injected or did not reach a vehicle flying under the
+    daemon (``check``: ``injected`` / ``exercised``): a fault that did nothing proves nothing."""
+    row["safe"] = False
+    row["checks"][check] = False
+    row["detail"] = f"{why}; " + row["detail"]
 
 
 def run_unit(names: list[str], cfg, out_dir: str) -> dict[str, dict]:
