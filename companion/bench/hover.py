@@ -107,10 +107,9 @@ def hover_run(base_cfg, scenario, seed: int, *, height_m: float, seconds: float,
     """One lockstep hover (see the module docstring); returns its figures (``reached_wait`` False: no hover)."""
     from companion.adapters.calibration import Calibration, write_opencv_calibration
     from companion.adapters.sitl_world import WorldPort
-    from companion.commands.sim import _intrinsic_matrix, sitl_config
+    from companion.commands.sim import NoisyTruthDeck, _intrinsic_matrix, camera_poses, sitl_config
     from companion.core import Core
     from companion.forecast_driver import InlineForecaster
-    from companion.messages import DeckPose, deck_tilt_rad
     from companion.pipeline.forecaster import make_forecaster
     from companion.runner import TickInputs, TickRunner
     from sitl.world import World
@@ -128,17 +127,20 @@ def hover_run(base_cfg, scenario, seed: int, *, height_m: float, seconds: float,
                             forecaster=_NeverReady(InlineForecaster(make_forecaster, cfg.forecast)))
     port = WorldPort(world)
     runner = TickRunner(cfg, core, port, None, record_telemetry=False, max_duration_s=None)
-    rng = np.random.default_rng(seed)
+    truth = NoisyTruthDeck(np.random.default_rng(seed), noise_rad, intr["fps"])
+    frame_count = [0]
+
+    def on_frame(t_cap, seq, img):
+        frame_count[0] += 1
+
     vision = None
     if camera:
-        from companion.adapters.camera import Frame
         from companion.deck_frames import FrameAnalyser
 
         vision = FrameAnalyser(cfg, Calibration(_intrinsic_matrix(intr), np.zeros(5), intr["width_px"],
                                                 intr["height_px"], "sitl"))
         world.enable_camera(True)
     period = 1.0 / cfg.mission.control_rate_hz
-    next_frame = 0.0
     wait_t0 = None
     t_end = None
     err_ref, err_pad, phases, winds, shift = [], [], {}, [], []
@@ -149,23 +151,14 @@ def hover_run(base_cfg, scenario, seed: int, *, height_m: float, seconds: float,
         world.step(k * period - world.t_s)
         t = round(k * period, 6)
         measuring = t_end is not None and t >= wait_t0 + settle_s
-        poses: list = []
         if vision is not None:
-            vision.history.append(port.snapshot().vehicle)
-            for t_cap, seq, img in world.camera_frames():
-                _, deck, _ = vision.analyse(Frame(t_capture_s=t_cap, seq=seq, image=img))
-                if deck is not None:
-                    poses.append(deck)
-                if measuring:
-                    frames += 1
-                    detected += deck is not None
+            n_before = frame_count[0]
+            poses = camera_poses(vision, port, world, on_frame)
+            if measuring:
+                frames += frame_count[0] - n_before
+                detected += len(poses)
         else:
-            while next_frame <= t:
-                d = world.deck_state
-                r = d.roll_rad + rng.normal(0.0, noise_rad)
-                p = d.pitch_rad + rng.normal(0.0, noise_rad)
-                poses.append(DeckPose(t, tuple(float(x) for x in d.centre_ned_m), r, p, 0.0, deck_tilt_rad(r, p)))
-                next_frame += 1.0 / intr["fps"]
+            poses = truth(world, t)
         res = runner.tick(TickInputs(t, tuple(poses)))
         phase = res.output.phase
         if wait_t0 is None:

@@ -84,6 +84,45 @@ def configure(parser: argparse.ArgumentParser) -> None:
 LOCKSTEP_SETTLE_S = 3.0
 
 
+class NoisyTruthDeck:
+    """Deck poses from the simulated world's true deck (NED centre; roll/pitch + Gaussian noise ``noise_rad``, rad,
+    from ``rng``) at the camera's frame times (``fps``), each stamped with the tick time ``t_s`` that delivers it:
+    the lockstep loops' stand-in for the camera and detector (``deck_source(world, t_s)``)."""
+
+    def __init__(self, rng, noise_rad: float, fps: float):
+        self.rng, self.noise_rad, self.frame_period_s = rng, float(noise_rad), 1.0 / float(fps)
+        self.next_frame_s = 0.0
+
+    def __call__(self, world, t_s: float) -> list:
+        from companion.messages import DeckPose, deck_tilt_rad
+
+        poses = []
+        while self.next_frame_s <= t_s:
+            d = world.deck_state
+            r = d.roll_rad + self.rng.normal(0.0, self.noise_rad)
+            p = d.pitch_rad + self.rng.normal(0.0, self.noise_rad)
+            poses.append(DeckPose(t_s, tuple(float(x) for x in d.centre_ned_m), r, p, 0.0, deck_tilt_rad(r, p)))
+            self.next_frame_s += self.frame_period_s
+        return poses
+
+
+def camera_poses(vision, port, world, on_frame=None) -> list:
+    """The deck poses of every frame the world's camera delivered since the last tick, analysed by the daemon's
+    vision code (``vision``: :class:`companion.deck_frames.FrameAnalyser`, whose vehicle history first gets the
+    port's current vehicle state).  ``on_frame(t_capture_s, seq, image)`` sees each frame before it is analysed."""
+    from companion.adapters.camera import Frame
+
+    vision.history.append(port.snapshot().vehicle)
+    poses = []
+    for t_cap, seq, img in world.camera_frames():
+        if on_frame is not None:
+            on_frame(t_cap, seq, img)
+        _, deck, _ = vision.analyse(Frame(t_capture_s=t_cap, seq=seq, image=img))
+        if deck is not None:
+            poses.append(deck)
+    return poses
+
+
 def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float = 300.0,
                  camera: bool = True, record_dir: str | None = None, noise_rad: float = 0.005,
                  record_camera: bool = False, deck_source=None, on_tick=None) -> dict:
@@ -104,7 +143,6 @@ def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float 
     from companion.adapters.sitl_world import WorldPort
     from companion.core import Core
     from companion.forecast_driver import InlineForecaster
-    from companion.messages import DeckPose, deck_tilt_rad
     from companion.pipeline.forecaster import make_forecaster
     from companion.runner import TickInputs, TickRunner, landing_report
     from sitl.world import World
@@ -136,10 +174,10 @@ def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float 
                             forecaster=InlineForecaster(make_forecaster, cfg.forecast))
     port = WorldPort(world)
     runner = TickRunner(cfg, core, port, rec, record_telemetry=True, max_duration_s=None)
-    rng = np.random.default_rng(0 if seed is None else seed)
+    if deck_source is None:
+        deck_source = NoisyTruthDeck(np.random.default_rng(0 if seed is None else seed), noise_rad, intr["fps"])
     vision = None
     if camera:
-        from companion.adapters.camera import Frame
         from companion.deck_frames import FrameAnalyser
 
         vision = FrameAnalyser(cfg, Calibration(_intrinsic_matrix(intr), np.zeros(5), intr["width_px"],
@@ -148,7 +186,6 @@ def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float 
         if rec is not None and record_camera:
             rec.start_camera(lossless=True, block=True)
     period = 1.0 / cfg.mission.control_rate_hz
-    next_frame = 0.0
     k = 0
     while world.t_s < duration_s:
         k += 1
@@ -156,25 +193,12 @@ def run_lockstep(base_cfg, scenario, seed: int | None = None, duration_s: float 
         # The tick time on the exact 1/rate grid (the world's clock accumulates float steps; 1e-6 s apart): the
         # recorded tick times then replay exactly (companion dry-run --flight).
         t = round(k * period, 6)
-        poses: list = []
         if vision is not None:
-            snap = port.snapshot()
-            vision.history.append(snap.vehicle)
-            for t_cap, seq, img in world.camera_frames():
-                if rec is not None and record_camera:
-                    rec.frame(seq, t_cap, img, t_received_s=t)
-                _, deck, _ = vision.analyse(Frame(t_capture_s=t_cap, seq=seq, image=img))
-                if deck is not None:
-                    poses.append(deck)
-        elif deck_source is not None:
-            poses = list(deck_source(world, t))
+            on_frame = (lambda t_cap, seq, img: rec.frame(seq, t_cap, img, t_received_s=t)) \
+                if rec is not None and record_camera else None
+            poses = camera_poses(vision, port, world, on_frame)
         else:
-            while next_frame <= t:
-                d = world.deck_state
-                r = d.roll_rad + rng.normal(0.0, noise_rad)
-                p = d.pitch_rad + rng.normal(0.0, noise_rad)
-                poses.append(DeckPose(t, tuple(float(x) for x in d.centre_ned_m), r, p, 0.0, deck_tilt_rad(r, p)))
-                next_frame += 1.0 / intr["fps"]
+            poses = list(deck_source(world, t))
         result = runner.tick(TickInputs(t, tuple(poses)))
         if on_tick is not None:
             on_tick(world, runner, result, t)
