@@ -268,7 +268,9 @@ class Core:
             # No heave in the forecast: while landing the deck height now comes from the heave track (the pad's z
             # moved on with the deck's fitted motion, also while the tag is out of view); None keeps the last pose's z.
             deck_z = self.heave.at(t_s)
-        deck_vz = self.heave.rate(t_s) if self.heave is not None and fresh else None
+        # the deck's vertical velocity serves only the touchdown confirmation: no heave fit outside LAND
+        deck_vz = self.heave.rate(t_s) if self.heave is not None and fresh \
+            and self.mission.phase in (Phase.LAND, Phase.TOUCHDOWN) else None
         decision = self.mission.update(
             MissionInputs(vehicle, inputs.fc, pad_pose, fresh, ready, inputs.command, inputs.deadman_tripped,
                           inputs.audit_ok, deck_z, mode, why, self._window_now(forecast, measured),
