@@ -56,7 +56,7 @@ RECORD_COLUMNS: tuple[str, ...] = (
     "deck_obs_new", "height_above_deck_m",
     "forecast_ready", "forecast_model", "forecast_tilt_now_rad", "forecast_tilt_min_rad", "forecast_tilt_1s_rad",
     "forecast_mode", "forecast_trusted_horizon_s", "forecast_window_now",
-    "ref_x_m", "ref_y_m", "ref_z_m", "deck_z_ref_m", "landing_j2", "landing_how",
+    "ref_x_m", "ref_y_m", "ref_z_m", "deck_z_ref_m", "landing_j2", "landing_how", "landing_committed",
     "mpc_status", "mpc_j1", "mpc_j2", "mpc_iterations", "mpc_solve_ms", "mpc_fallback",
     "sp_sent", "sp_vx_m_s", "sp_vy_m_s", "sp_vz_m_s", "sp_yaw_rate_rad_s", "safety_flags",
     "actions", "tick_late_ms", "tick_overruns",
@@ -352,7 +352,7 @@ class Core:
         # Keep the heading error in (-π, π] so the quadratic heading axis never turns the long way round.
         heading_ref = state[9] + math.remainder(decision.heading_rad - state[9], 2.0 * math.pi)
         reference = MpcReference(np.asarray(decision.reference_ned_m, dtype=float), float(heading_ref),
-                                 float(decision.deck_z_ned_m))
+                                 float(decision.deck_z_ned_m), committed=bool(decision.committed))
         deck = self._deck_for(decision, forecast, ready, t_s)
         if deck is not None and deck.heave_m is None and self.heave is not None:
             # The deck's motion over the horizon from the heave track (the MPC plans z relative to it).
@@ -417,7 +417,8 @@ class Core:
             row.update(ref_x_m=_num(decision.reference_ned_m[0]), ref_y_m=_num(decision.reference_ned_m[1]),
                        ref_z_m=_num(decision.reference_ned_m[2]),
                        deck_z_ref_m=_num(decision.deck_z_ned_m) if decision.deck_z_ned_m is not None else "",
-                       landing_j2=int(decision.landing), landing_how=decision.landing_mode)
+                       landing_j2=int(decision.landing), landing_how=decision.landing_mode,
+                       landing_committed=int(decision.committed))
         row.update(mpc_row)
         row["sp_sent"] = int(sp is not None)
         if sp is not None:

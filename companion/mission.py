@@ -338,6 +338,10 @@ class MissionDecision:
 
     ``vertical_velocity_m_s`` (mode ``mpc``): when set, the setpoint's NED vz is this instead of the MPC's
     (the contact press); x/y and yaw stay the MPC's.
+
+    ``committed`` (with ``landing``): the descent below landing_committed_height_m that is finished whatever;
+    MPC-NE holds its landing gate open (:class:`companion.pipeline.mpc.types.MpcReference`), so that an x/y
+    error there lands off-centre rather than climbing back to the waiting region.
     """
 
     phase: Phase
@@ -354,6 +358,7 @@ class MissionDecision:
     attempt: int = 0
     landing_mode: str = ""
     vertical_velocity_m_s: float | None = None
+    committed: bool = False
 
 
 @dataclass
@@ -929,7 +934,7 @@ class Mission:
             use = latch.dive_how
             if use in ("ready", "forecast"):
                 use = "" if c.inp.forecast_ready else ("forecast" if c.inp.landing_mode == "forecast" else "window")
-            return self._mpc(c, aim, landing=True, landing_mode=use)
+            return self._mpc(c, aim, landing=True, landing_mode=use, committed=True)
         if below and not c.inp.landing_mode:
             # Committed: this close the descent is finished whatever the forecast or the camera says now.  A descent
             # committed with J2 keeps J2 to the deck: the tag leaves the view near the deck and the forecast may lapse
@@ -938,7 +943,8 @@ class Mission:
             if latch.committed_j2 is None:
                 latch.committed_j2 = bool(ready and latch.xy_gate_open)
             # never landing=False here: MPC-NE would hold above its waiting region, a climb away from the deck
-            return self._mpc(c, aim, landing=True, landing_mode="" if latch.committed_j2 or ready else "committed")
+            return self._mpc(c, aim, landing=True, landing_mode="" if latch.committed_j2 or ready else "committed",
+                             committed=True)
         above = c.height > cfg.landing_committed_height_m
         if not ready:
             if latch.not_ready_since_s is None:
@@ -1118,11 +1124,12 @@ class Mission:
         return MissionDecision(phase=self.phase, mode=mode, attempt=self.attempt, events=tuple(c.events),
                                actions=tuple(c.actions), height_above_deck_m=c.height, **kw)
 
-    def _mpc(self, c: _Tick, ref, landing: bool, deck_z: float | None = None, landing_mode: str = "") -> MissionDecision:
+    def _mpc(self, c: _Tick, ref, landing: bool, deck_z: float | None = None, landing_mode: str = "",
+             committed: bool = False) -> MissionDecision:
         deck_z = c.deck_z if deck_z is None else deck_z
         return self._decide(c, "mpc", reference_ned_m=tuple(float(r) for r in ref),
                             heading_rad=self._engage.heading_rad, deck_z_ned_m=float(deck_z), landing=landing,
-                            landing_mode=landing_mode)
+                            landing_mode=landing_mode, committed=committed)
 
     def _track_deck_tilt(self, pad: DeckPose) -> None:
         """Keep the measured deck tilt of fresh poses over the last tilt_agnostic_window_s (the tilt_agnostic

@@ -266,6 +266,12 @@ def test_a_descent_committed_with_j2_keeps_j2_to_the_deck_when_the_forecast_laps
     assert after, "touched down on the very tick of commitment"
     assert not any(o.record["forecast_ready"] for o in after[1:])  # the lapse did happen
     assert all(o.record["landing_j2"] == 1 for o in after)
+    # the committed descent holds MPC-NE's landing gate open; above the committed height it did not
+    cfg = h.cfg.mission
+    assert all(o.record["landing_committed"] == 1 for o in after)
+    above = [o for t, o in h.outputs if o.phase == "LAND" and o.record["height_above_deck_m"] != ""
+             and o.record["height_above_deck_m"] > cfg.landing_committed_height_m + 0.05]
+    assert above and all(o.record["landing_committed"] == 0 for o in above)
 
 
 def test_a_tag_lost_during_abort_resumes_the_abort_so_the_retry_is_counted():

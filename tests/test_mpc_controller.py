@@ -280,6 +280,28 @@ def test_landing_gate_needs_small_xy_error_and_speed():
     assert not ctrl.solve(_state(z=-2.0), ref, _deck(0.0), False).landing_active
 
 
+def test_a_committed_descent_holds_the_landing_gate_open():
+    """0.3 m above the deck, 0.8 m off the pad centre and drifting at 0.8 m/s (the gate's thresholds are 0.3 m and
+    0.3 m/s): a descent the mission has committed keeps J2 on and keeps descending (through the vehicle-response
+    wrapper the core uses, and the standard baseline alike); the same state uncommitted is held, a climb toward
+    the waiting region."""
+    from companion.pipeline.mpc import make_controller
+
+    state = _state(x=0.8, vx=0.8, z=-0.3)
+    for controller in ("mpc_ne", "standard"):
+        cfg = dataclasses.replace(CFG, controller=controller)
+        for committed in (False, True):
+            ctrl = make_controller(cfg)
+            ref = MpcReference(np.zeros(3), 0.0, 0.0, committed=committed)
+            sol = ctrl.solve(state, ref, _deck(0.0), True, t_s=0.0, state_t_s=0.0)
+            assert sol.ok
+            landing = sol.landing_active if controller == "mpc_ne" else sol.status.startswith("descend")
+            if committed:
+                assert landing and sol.velocity_ned_m_s[2] > 0.0, (controller, sol.status)
+            else:
+                assert sol.status.startswith("hold") and sol.velocity_ned_m_s[2] < 0.0, (controller, sol.status)
+
+
 def test_same_inputs_same_outputs():
     seq = [(_state(z=-2.0 + 0.01 * k, vz=0.1), _deck(0.2 - 0.01 * k, 0.05), 0.05 * k) for k in range(6)]
     runs = []

@@ -22,7 +22,8 @@ vertical speed at and after contact while J2 is on (reported as ``j3``, not part
 decision inputs are kept as in the paper (no move blocking).
 
 J2 is on only when ``landing`` is requested, a ready, finite deck-tilt forecast is given, and the x/y
-error and horizontal speed are below the gate thresholds (with hysteresis).  While J2 is on, J1's z
+error and horizontal speed are below the gate thresholds (with hysteresis), or the mission has committed the
+descent (``reference.committed``: the gate is held open below the committed height).  While J2 is on, J1's z
 reference is the deck (``reference.deck_z_ned_m``) plus ``landing_reference_below_deck_m`` (a target inside
 the deck, so contact happens at a finite sink speed), but at most ``landing_reference_max_step_m`` below the
 vehicle (a moving "carrot"; the paper allows trajectory references): far above the deck J1's pull then
@@ -105,7 +106,8 @@ class MpcNe:
         if isinstance(checked, MpcSolution):
             return checked
         w = self._tilt_weight(deck) if landing else None
-        mode = self._landing_mode(checked.state, checked.position_ned_m, w, landing)
+        mode = self._landing_mode(checked.state, checked.position_ned_m, w, landing,
+                                  bool(getattr(reference, "committed", False)))
         return self._solve_mode(checked, w, mode)
 
     def check_inputs(self, state: np.ndarray, reference: MpcReference, landing: bool,
@@ -178,9 +180,9 @@ class MpcNe:
             w[self._times > float(trusted) + 1e-9] = 0.0  # J2 only over the forecast's trusted lead times
         return w
 
-    def _landing_mode(self, x0, pos, w, landing) -> LandingMode:
+    def _landing_mode(self, x0, pos, w, landing, committed: bool = False) -> LandingMode:
         """``OFF`` (no landing), ``HOLD`` (landing requested, J2 not allowed yet) or ``J2``; ``w`` the tilt
-        weight."""
+        weight.  A ``committed`` descent (:class:`MpcReference`) holds the gate open."""
         if not landing:
             self._gate_open = False
             return LandingMode.OFF
@@ -188,7 +190,7 @@ class MpcNe:
         err = math.hypot(x0[0] - pos[0], x0[3] - pos[1])
         speed = math.hypot(x0[1], x0[4])
         k = cfg.landing_gate_hysteresis if self._gate_open else 1.0
-        gate = err <= k * cfg.landing_xy_error_max_m and speed <= k * cfg.landing_horizontal_speed_max_m_s
+        gate = committed or (err <= k * cfg.landing_xy_error_max_m and speed <= k * cfg.landing_horizontal_speed_max_m_s)
         self._gate_open = gate
         return LandingMode.J2 if gate and w is not None else LandingMode.HOLD
 

@@ -149,8 +149,8 @@ class ResponseCompensatedMpc:
             # The contact plane the mission gave (reference.deck_z_ned_m, e.g. the pad minus the gear height)
             # moved on with the deck from the solve time to the plan's start.
             h_now = deck.sample_heave(np.zeros(1))
-            reference_in = MpcReference(reference.position_ned_m, reference.heading_rad,
-                                        float(reference.deck_z_ned_m) + d0 - float(h_now[0]))
+            reference_in = dataclasses.replace(reference,
+                                               deck_z_ned_m=float(reference.deck_z_ned_m) + d0 - float(h_now[0]))
         tilt_shift_s = cfg.z_response_dead_time_s + (cfg.landing_tilt_lead_s if landing else 0.0)
         sol = self.inner.solve(x_in, reference_in, self._shift_deck(deck, tilt_shift_s), landing,
                                t_s=t_s)

@@ -53,6 +53,8 @@ class StandardMpc:
         if t_s is not None:
             dt = 0.0 if self._last_t is None else max(float(t_s) - self._last_t, 0.0)
             self._last_t = float(t_s)
+        if getattr(reference, "committed", False):
+            self._descending = True  # a committed descent is never held (MpcReference.committed)
         if not self._descending:
             err = math.hypot(x0[0] - pos[0], x0[3] - pos[1])
             speed = math.hypot(x0[1], x0[4])

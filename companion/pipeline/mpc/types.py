@@ -27,11 +27,16 @@ class LandingMode(str, Enum):
 class MpcReference:
     """Where to go: position (NED, m), heading ψ* (rad, the tag's yaw), deck height (NED z of the pad, m).
 
-    The height above the deck used by J2 is z̃ = ``deck_z_ned_m`` − z (≥ 0 above the deck)."""
+    The height above the deck used by J2 is z̃ = ``deck_z_ned_m`` − z (≥ 0 above the deck).
+
+    ``committed``: the mission has committed the descent (below its committed height): the landing gate is held
+    open, so that an x/y error or horizontal speed above the gate's thresholds this close to the deck never
+    turns the descent into a hold (a climb to the waiting region) — the descent lands, off-centre if it must."""
 
     position_ned_m: np.ndarray
     heading_rad: float
     deck_z_ned_m: float
+    committed: bool = False
 
 
 @dataclass(frozen=True)
