@@ -36,7 +36,7 @@ import numpy as np
 
 from companion.messages import DeckForecast, DeckObservation, DeckPose, FlightControllerStatus, Setpoint, VehicleState
 from companion.mission import PHASE_CODES, Mission, MissionInputs, Phase, camera_view
-from companion.pipeline.forecast_quality import LandingModeLatch
+from companion.pipeline.forecast_quality import ForecastTrackGuard, LandingModeLatch
 from companion.pipeline.heave import HeaveTrack
 from companion.pipeline.mpc.types import DeckTilt, MpcReference
 from companion.safety import box_filter, limit_setpoint
@@ -55,7 +55,8 @@ RECORD_COLUMNS: tuple[str, ...] = (
     "deck_t_s", "deck_age_s", "deck_x_m", "deck_y_m", "deck_z_m", "deck_roll_rad", "deck_pitch_rad", "deck_tilt_rad",
     "deck_obs_new", "height_above_deck_m",
     "forecast_ready", "forecast_model", "forecast_tilt_now_rad", "forecast_tilt_min_rad", "forecast_tilt_1s_rad",
-    "forecast_mode", "forecast_trusted_horizon_s", "forecast_window_now",
+    "forecast_mode", "forecast_trusted_horizon_s", "forecast_window_now", "forecast_track_err_rad",
+    "forecast_off_track",
     "ref_x_m", "ref_y_m", "ref_z_m", "deck_z_ref_m", "landing_j2", "landing_how",
     "mpc_status", "mpc_j1", "mpc_j2", "mpc_iterations", "mpc_solve_ms", "mpc_fallback",
     "sp_sent", "sp_vx_m_s", "sp_vy_m_s", "sp_vz_m_s", "sp_yaw_rate_rad_s", "safety_flags",
@@ -170,6 +171,8 @@ class Core:
         self.forecast_first_ready_s: float | None = None
         self._ready_prev = False
         self.landing_mode_latch = LandingModeLatch(cfg.forecast.landing_mode_dwell_s)
+        fc = cfg.forecast
+        self.track = ForecastTrackGuard(fc.track_lag_s, fc.track_tolerance_rad, fc.track_recover_s)
         self._mode_prev = ""
         m = cfg.mission
         self.heave = HeaveTrack(m.heave_fit_window_s, m.heave_extrapolation_max_s) if m.heave_fit_window_s > 0 \
@@ -217,6 +220,9 @@ class Core:
             self._pad_reference(pose, t_s)
             if self.heave is not None:
                 self.heave.update(pose.t_s, pose.position_ned_m[2])
+            ev = self.track.observe(pose.t_s, pose.roll_rad, pose.pitch_rad)
+            if ev:
+                events.append(ev)
             self.last_pose = pose
             self.observations += 1
             new_obs += 1
@@ -232,6 +238,11 @@ class Core:
         ready = bool(forecast is not None and forecast.ready and self.forecaster.ready)
         if ready and t_s - forecast.t0_s > FORECAST_MAX_AGE_S:
             ready = False  # a forecast computed too long ago (threaded forecaster busy or starved): not usable
+        if forecast is not None and _finite_tilts(forecast):
+            self.track.offer(forecast.t0_s, forecast.step_s, forecast.roll_rad, forecast.pitch_rad)
+        off_track = self.track.tripped
+        if off_track:
+            ready = False  # the forecast does not follow the deck: neither readiness nor a landing mode (J2 off)
         if ready and not self._ready_prev:
             self.forecast_ready_since_s = t_s  # start of the current (or, once lapsed, the last) ready streak
             if self.forecast_first_ready_s is None:
@@ -245,8 +256,12 @@ class Core:
         measured = usable and bool(getattr(forecast, "quality_measured", False)) and bool(forecast.landing_mode)
         mode, why = self.landing_mode_latch.update(t_s, forecast.landing_mode if measured else "",
                                                    forecast.landing_mode_reason if measured else "")
+        if off_track:
+            # the mission sees no landing mode while off track; the latch keeps the measured one for later
+            mode, why, measured = "", f"forecast off track: {self.track.trip_detail}", False
         if mode != self._mode_prev:
-            events.append(f"landing mode {mode}: {why}" if mode else "landing mode not measured")
+            events.append(f"landing mode {mode}: {why}" if mode else
+                          "landing mode suspended: forecast off track" if off_track else "landing mode not measured")
             self._mode_prev = mode
 
         vehicle = inputs.vehicle
@@ -413,6 +428,7 @@ class Core:
                        forecast_tilt_1s_rad=_num(tilt[k1]), forecast_mode=self.landing_mode_latch.mode,
                        forecast_trusted_horizon_s=_num(forecast.trusted_horizon_s),
                        forecast_window_now=int(forecast.window_now))
+        row.update(forecast_track_err_rad=_num(self.track.last_error_rad), forecast_off_track=int(self.track.tripped))
         if decision.reference_ned_m is not None:
             row.update(ref_x_m=_num(decision.reference_ned_m[0]), ref_y_m=_num(decision.reference_ned_m[1]),
                        ref_z_m=_num(decision.reference_ned_m[2]),

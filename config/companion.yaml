@@ -62,6 +62,9 @@ forecast:
   landing_fallback: tilt_agnostic
   landing_mode_dwell_s: 2.0
   window_halfwidth_s: 0.2
+  track_lag_s: 0.4
+  track_tolerance_rad: 0.06
+  track_recover_s: 1.0
 mpc:
   controller: mpc_ne
   step_s: 0.01

@@ -9,7 +9,7 @@ import numpy as np
 
 from companion.config import CompanionConfig
 from companion.core import FORECAST_MAX_AGE_S, RECORD_COLUMNS, Core, CoreInputs, vehicle_state_vector
-from companion.messages import DeckPose, FlightControllerStatus, VehicleState, deck_tilt_rad
+from companion.messages import DeckForecast, DeckPose, FlightControllerStatus, VehicleState, deck_tilt_rad
 from test_mission_harness import OracleForecaster, PController
 from sitl.sea import paper_harsh
 
@@ -68,6 +68,38 @@ def test_a_stale_forecast_is_not_ready():
     core = Core(CompanionConfig(), _StaleForecaster(paper_harsh(0), ready_after_n=1), PController())
     out = core.step(CoreInputs(None, None, (_pose(1.0), _pose(1.03))), 1.05)
     assert core.forecaster.ready and out.record["forecast_ready"] == 0
+
+
+class _LevelDeckForecaster(OracleForecaster):
+    """Ready, and forecasts a level deck whatever the deck does."""
+
+    def forecast(self, t_s):
+        z = np.zeros(self.n)
+        return DeckForecast(t_s, self.step_s, z, z, z, z, self.ready, "level", None)
+
+
+def test_a_ready_forecast_that_does_not_follow_the_deck_is_not_ready():
+    """The forecaster says ready but forecasts a level deck while the deck is rolled 0.2 rad: once the poses
+    are compared with forecasts issued forecast.track_lag_s before them, the core withdraws readiness (J2 off)
+    with the event; when the deck is level again for track_recover_s, readiness comes back."""
+    cfg = CompanionConfig()
+    core = Core(cfg, _LevelDeckForecaster(paper_harsh(0), ready_after_n=1), PController())
+    rows, events = [], []
+    for k in range(1, 61):
+        t = 0.05 * k
+        out = core.step(CoreInputs(None, None, (_pose(t - 0.01, roll=0.2 if t <= 1.0 else 0.0, pitch=0.0),)), t)
+        rows.append((t, out.record))
+        events += [(t, e) for e in out.events]
+    assert core.forecaster.ready
+    off = [t for t, e in events if e.startswith("forecast off track")]
+    assert len(off) == 1 and cfg.forecast.track_lag_s < off[0] <= cfg.forecast.track_lag_s + 0.15, events
+    assert all(r["forecast_ready"] == 1 for t, r in rows if t < off[0])
+    back = [t for t, e in events if e.startswith("forecast back on track")]
+    assert len(back) == 1, events
+    suspended = [r for t, r in rows if off[0] <= t < back[0]]
+    assert suspended and all(r["forecast_ready"] == 0 and r["forecast_off_track"] == 1 for r in suspended)
+    assert all(r["forecast_ready"] == 1 for t, r in rows if t >= back[0])
+    assert back[0] - 1.0 >= cfg.forecast.track_recover_s - 0.05
 
 
 def test_core_lands_in_lockstep_against_the_sitl_world(tmp_path):

@@ -229,3 +229,69 @@ def test_sliding_window_memory_also_ties_the_baseline():
         ours = origin_nrmse(t, y, origins, pred[:, i], H)
         base = origin_nrmse(t, y, origins, sliding_ar_baseline(t, y, origins, H), H)
         assert ours[0.25] <= 1.05 * base[0.25], (i, ours, base)
+
+
+def _guard_run(guard, deck, forecast_of, t_end_s=6.0, rate_hz=20.0):
+    """Feed ``guard`` 20 Hz observations of ``deck(t) -> (roll, pitch)`` and, after each, the forecast the core
+    would use (``forecast_of(t) -> (roll (n,), pitch (n,))`` on a 0.01 s grid from t); returns the events."""
+    events = []
+    for k in range(int(t_end_s * rate_hz)):
+        t = k / rate_hz
+        ev = guard.observe(t, *deck(t))
+        if ev:
+            events.append((t, ev))
+        roll, pitch = forecast_of(t)
+        guard.offer(t, 0.01, roll, pitch)
+    return events
+
+
+def _sine_deck(t):
+    return 0.2 * math.sin(2 * math.pi * t / 6.0), 0.1 * math.cos(2 * math.pi * t / 8.0)
+
+
+def _sine_forecast(t, n=301):
+    tt = t + 0.01 * np.arange(n)
+    return 0.2 * np.sin(2 * np.pi * tt / 6.0), 0.1 * np.cos(2 * np.pi * tt / 8.0)
+
+
+def test_the_tracking_guard_stays_quiet_for_a_forecast_that_follows_the_deck():
+    from companion.pipeline.forecast_quality import ForecastTrackGuard
+
+    guard = ForecastTrackGuard(0.4, 0.06, 1.0)
+    assert _guard_run(guard, _sine_deck, _sine_forecast) == []
+    assert not guard.tripped and guard.last_error_rad < 1e-6
+
+
+def test_the_tracking_guard_trips_on_a_forecast_that_departs_and_clears_once_it_follows_again():
+    """Forecasts issued from t = 2 s to 3 s predict the deck levelling out within about 1 s (the seed-182
+    shape) while it keeps rolling, then the right ones again: off track lag_s after the first wrong forecast,
+    back on track recover_s after the first observation compared with a right one again."""
+    from companion.pipeline.forecast_quality import ForecastTrackGuard
+
+    def forecast_of(t):
+        roll, pitch = _sine_forecast(t)
+        if 2.0 <= t < 3.0:
+            roll = roll[0] * np.exp(-0.01 * np.arange(roll.size) / 0.3)  # decays to 0 within about 1 s
+        return roll, pitch
+
+    guard = ForecastTrackGuard(0.4, 0.06, 1.0)
+    events = _guard_run(guard, _sine_deck, forecast_of)
+    trips = [t for t, e in events if e.startswith("forecast off track")]
+    clears = [t for t, e in events if e.startswith("forecast back on track")]
+    assert len(trips) == 1 and 2.4 <= trips[0] <= 2.5, events
+    assert "J2 suspended" in events[0][1] and "error" in events[0][1]
+    assert len(clears) == 1 and 3.4 + 1.0 <= clears[0] <= 3.4 + 1.0 + 0.1, events
+    assert not guard.tripped
+
+
+def test_the_tracking_guard_compares_nothing_across_a_gap_and_is_off_at_zero_tolerance():
+    from companion.pipeline.forecast_quality import ForecastTrackGuard
+
+    wrong = lambda t: (np.zeros(301), np.zeros(301))  # noqa: E731 - a forecast of a level deck
+    off = ForecastTrackGuard(0.4, 0.0, 1.0)
+    assert _guard_run(off, _sine_deck, wrong) == [] and not off.tripped
+    # the only forecast was issued 2 s before the observation (a gap): no comparison, no verdict
+    guard = ForecastTrackGuard(0.4, 0.06, 1.0)
+    guard.offer(0.0, 0.01, np.zeros(301), np.zeros(301))
+    assert guard.observe(2.0, 0.3, 0.3) is None and not guard.tripped and math.isnan(guard.last_error_rad)
+    assert guard.observe(0.45, 0.3, 0.0) is not None and guard.tripped

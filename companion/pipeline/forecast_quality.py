@@ -313,3 +313,88 @@ class LandingModeLatch:
             if t_s - self._since_s >= self.dwell_s:
                 self.mode, self.reason, self._candidate = mode, reason, ""
         return self.mode, self.reason
+
+
+class ForecastTrackGuard:
+    """Does the forecast in use still follow the deck?  A fault detector for J2 (issue 15, paper-harsh seed
+    182: a forecast re-identified on 6 s of data passed its held-back check, J2 dived into a predicted tilt of
+    0.03 rad while the deck's measured tilt rose from 0.18 to 0.33 rad, and the first online score arrived,
+    one ``ready_horizon_s`` later, below the committed height).
+
+    The core :meth:`offer`\\ s every forecast it uses (grid ``t0_s + k·step_s``, deck roll b4 / pitch b5 in rad,
+    paper eq. 12) and hands every new deck observation to :meth:`observe`.  An observation (b4, b5) at
+    ``t_obs`` is compared with the newest forecast issued at least ``lag_s`` before it (and at most
+    ``lag_s`` + ``MAX_EXTRA_LAG_S``), read at ``t_obs`` by linear interpolation:
+
+        e = max(|b̂4(t_obs) − b4|, |b̂5(t_obs) − b5|)   (rad)
+
+    e > ``tolerance_rad`` trips the guard ("off track"); it clears once every check for ``recover_s`` has been
+    within the tolerance.  ``tolerance_rad`` ≤ 0 disables it.  Pure: times come in as arguments.
+    """
+
+    MAX_EXTRA_LAG_S = 0.25
+
+    def __init__(self, lag_s: float, tolerance_rad: float, recover_s: float):
+        self.lag_s = float(lag_s)
+        self.tolerance_rad = float(tolerance_rad)
+        self.recover_s = float(recover_s)
+        self._issued: deque = deque()  # (t0_s, step_s, roll (n,), pitch (n,)), oldest first
+        self.tripped = False
+        self.last_error_rad = math.nan
+        self.last_check_t_s = math.nan
+        self.trip_detail = ""
+        self._ok_since_s = math.nan
+
+    @property
+    def enabled(self) -> bool:
+        return self.tolerance_rad > 0 and self.lag_s > 0
+
+    def offer(self, t0_s: float, step_s: float, roll_rad: np.ndarray, pitch_rad: np.ndarray) -> None:
+        """A forecast the core uses (a repeat of the newest one's ``t0_s`` is ignored)."""
+        if not self.enabled or not (step_s > 0) or (self._issued and t0_s <= self._issued[-1][0]):
+            return
+        self._issued.append((float(t0_s), float(step_s), roll_rad, pitch_rad))
+        keep_from = t0_s - self.lag_s - 2.0 * self.MAX_EXTRA_LAG_S
+        while len(self._issued) > 1 and self._issued[0][0] < keep_from:
+            self._issued.popleft()
+
+    def observe(self, t_obs_s: float, roll_rad: float, pitch_rad: float) -> str | None:
+        """Check one deck observation; returns an event text when the guard trips or clears, else None."""
+        if not self.enabled:
+            return None
+        latest = t_obs_s - self.lag_s
+        chosen = None
+        for item in self._issued:  # oldest first: keep the newest one issued at least lag_s before
+            if item[0] <= latest + 1e-9:
+                chosen = item
+            else:
+                break
+        if chosen is None or chosen[0] < latest - self.MAX_EXTRA_LAG_S:
+            return None  # no forecast issued at the right lead time (start, or a gap): nothing to compare
+        t0, step, roll, pitch = chosen
+        x = (t_obs_s - t0) / step
+        if x > len(roll) - 1:
+            return None
+        grid = np.arange(len(roll))
+        r_hat = float(np.interp(x, grid, roll))
+        p_hat = float(np.interp(x, grid, pitch))
+        err = max(abs(r_hat - roll_rad), abs(p_hat - pitch_rad))
+        if not math.isfinite(err):
+            return None
+        self.last_error_rad, self.last_check_t_s = err, t_obs_s
+        if err > self.tolerance_rad:
+            self._ok_since_s = math.nan
+            if not self.tripped:
+                self.tripped = True
+                self.trip_detail = (f"deck roll/pitch {roll_rad:+.3f}/{pitch_rad:+.3f} rad measured, "
+                                    f"{r_hat:+.3f}/{p_hat:+.3f} forecast {t_obs_s - t0:.2f} s before "
+                                    f"(error {err:.3f} > {self.tolerance_rad:g} rad)")
+                return f"forecast off track: {self.trip_detail}: J2 suspended"
+            return None
+        if math.isnan(self._ok_since_s):
+            self._ok_since_s = t_obs_s
+        if self.tripped and t_obs_s - self._ok_since_s >= self.recover_s:
+            self.tripped = False
+            return (f"forecast back on track (errors within {self.tolerance_rad:g} rad for "
+                    f"{self.recover_s:g} s)")
+        return None

@@ -124,6 +124,13 @@ class ForecastConfig:
     # window_now (the mission commits a window-mode descent on it) needs the tilt bound below the threshold at
     # every forecast step within window_halfwidth_s of the touchdown horizon (0: at the touchdown step only)
     window_halfwidth_s: float = 0.2
+    # the forecast-tracking guard (companion.pipeline.forecast_quality.ForecastTrackGuard): each deck observation
+    # is compared with the forecast issued track_lag_s before it; a roll or pitch error above
+    # track_tolerance_rad suspends readiness, the landing mode and window_now (J2 off) until the errors stayed
+    # within it for track_recover_s (0 disables the guard)
+    track_lag_s: float = 0.4
+    track_tolerance_rad: float = 0.06
+    track_recover_s: float = 1.0
 
     def validate(self) -> list[tuple[str, str]]:
         problems = []
@@ -138,7 +145,7 @@ class ForecastConfig:
                 problems.append((key, "must be > 0"))
         for key in ("min_freq_hz", "ready_min_scored_s", "ar_ridge", "auto_background_after_s",
                     "ar_forgetting_s", "quality_min_scored_s", "window_min_predicted_s", "landing_mode_dwell_s",
-                    "window_halfwidth_s"):
+                    "window_halfwidth_s", "track_lag_s", "track_tolerance_rad", "track_recover_s"):
             if getattr(self, key) < 0:
                 problems.append((key, "must be >= 0"))
         if not 0 <= self.amp_gate < 1:
