@@ -82,25 +82,52 @@ def scenario_for(scenario: str, wind_m_s: float | None):
     return sc
 
 
-def run_one(spec: RunSpec) -> dict:
-    """Fly one run (worker entry point: top level, picklable argument) and return its ``runs.csv`` row."""
-    from companion.commands.sim import run_lockstep, scenario_label
+def lockstep_report(spec: RunSpec, record_dir: str | None = None) -> dict:
+    """Fly one run as a campaign flies it — the controller (and the standard baseline's seed), the wind override,
+    the camera or the pose-noise source — and return its landing report; ``record_dir`` records it like a daemon
+    run.  ``companion sim --lockstep --seed S`` with a campaign's options flies exactly the campaign's run S."""
+    from companion.commands.sim import run_lockstep
 
     cfg = spec.cfg
     cfg = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, controller=spec.controller,
                                                            standard_seed=int(spec.seed)))
+    source = None
+    if spec.camera == "pose-noise":
+        from companion.pose_noise import PoseNoiseSource
+
+        source = PoseNoiseSource(spec.pose_noise, spec.seed)
+    return run_lockstep(cfg, scenario_for(spec.scenario, spec.wind_m_s), spec.seed, spec.duration_s,
+                        camera=spec.camera == "render", deck_source=source, record_dir=record_dir)
+
+
+def single_spec(base_cfg, args) -> RunSpec:
+    """The :class:`RunSpec` of ``companion sim --lockstep`` without ``--seeds``: ``--seed`` (default the
+    scenario's), ``--controller`` (default the config's), one ``--wind-m-s``, ``--camera``/``--truth-deck``.
+    Raises ValueError (``--pose-noise-fit``) with the reason."""
+    from sitl.scenario import load_scenario
+
+    seed = args.seed if args.seed is not None else load_scenario(args.scenario).seed
+    camera = "truth-deck" if args.truth_deck else args.camera
+    model = None
+    if camera == "pose-noise":
+        from companion.pose_noise import model_for
+
+        model = model_for(scenario_for(args.scenario, None), args.pose_noise_fit)
+    wind = args.wind_m_s[0] if args.wind_m_s else None
+    return RunSpec(args.scenario, int(seed), args.controller or base_cfg.mpc.controller, wind, args.duration_s,
+                   camera, base_cfg, model)
+
+
+def run_one(spec: RunSpec) -> dict:
+    """Fly one run (worker entry point: top level, picklable argument) and return its ``runs.csv`` row."""
+    from companion.commands.sim import scenario_label
+
     row: dict[str, Any] = {k: None for k in RUN_COLUMNS}
     row.update(scenario=scenario_label(spec.scenario), seed=spec.seed, controller=spec.controller,
                wind_m_s=spec.wind_m_s)
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        source = None
-        if spec.camera == "pose-noise":
-            from companion.pose_noise import PoseNoiseSource
-
-            source = PoseNoiseSource(spec.pose_noise, spec.seed)
-        report = run_lockstep(cfg, scenario_for(spec.scenario, spec.wind_m_s), spec.seed, spec.duration_s,
-                              camera=spec.camera == "render", deck_source=source)
+        report = lockstep_report(spec)
     except Exception as exc:  # one broken run must not lose the campaign; it is counted as not landed
         row.update(landed=False, failure=False, error=f"{type(exc).__name__}: {exc}",
                    wall_s=round(time.perf_counter() - t0, 3), cpu_s=round(time.process_time() - c0, 3))
@@ -504,7 +531,7 @@ def main(base_cfg, args, record_dir: str) -> int:
     (or, with ``--faults``, a fault row is not safe)."""
     from companion.commands.sim import scenario_label
 
-    controllers = list(CONTROLLERS) if args.controller == "both" else [args.controller]
+    controllers = list(CONTROLLERS) if args.controller == "both" else [args.controller or "mpc_ne"]
     winds = list(dict.fromkeys(args.wind_m_s)) if args.wind_m_s else [None]
     seeds = range(args.seed_from, args.seed_from + args.seeds)
     jobs = args.jobs if args.jobs else machine_cores()

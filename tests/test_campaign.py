@@ -110,7 +110,10 @@ def test_yaml_path_is_named_by_its_stem(tmp_path):
                                   ["--lockstep", "--seeds", "2", "--wind-m-s", "13"],
                                   ["--lockstep", "--seeds", "2", "--jobs", "-1"],
                                   ["--lockstep", "--seeds", "2", "--truth-deck", "--camera", "pose-noise"],
-                                  ["--lockstep", "--seeds", "2", "--camera", "pose-noise", "--pose-noise-fit", "nope.json"]])
+                                  ["--lockstep", "--seeds", "2", "--camera", "pose-noise", "--pose-noise-fit", "nope.json"],
+                                  ["--lockstep", "--controller", "both"],              # one run, one controller
+                                  ["--lockstep", "--wind-m-s", "6", "9"],              # one run, one wind
+                                  ["--lockstep", "--camera", "pose-noise", "--pose-noise-fit", "nope.json"]])
 def test_bad_campaign_options_exit_2(argv, tmp_path):
     assert cli_main(["sim", "--record-dir", str(tmp_path), *argv]) == 2
     assert not any(tmp_path.glob("*campaign*"))
@@ -159,6 +162,26 @@ def test_short_campaign_writes_the_run_directory_and_does_not_depend_on_jobs(tmp
     for r, c in zip(serial, csv_rows):
         for k in _FIGURES:
             assert ("" if r[k] is None else str(r[k])) == c[k], (r["seed"], k)   # runs.csv holds the exact (repr) float of every figure
+
+
+def test_one_lockstep_run_with_a_campaigns_options_flies_that_campaigns_run(tmp_path, capsys):
+    """`companion sim --lockstep --seed S` with the campaign's --camera pose-noise, --controller and --wind-m-s
+    flies exactly the campaign's run S (same touchdown figures; seed 2 lands within the 60 s), recorded in --record-dir."""
+    opts = ["--scenario", "paper-harsh", "--camera", "pose-noise", "--controller", "standard", "--wind-m-s", "9",
+            "--duration-s", "60"]
+    out = tmp_path / "campaign"
+    assert cli_main(["sim", "--lockstep", *opts, "--seeds", "1", "--seed-from", "2", "--jobs", "1",
+                     "--output", str(out), "--record-dir", str(tmp_path)]) == 0
+    with open(out / "runs.csv", newline="") as f:
+        (row,) = list(csv.DictReader(f))
+    capsys.readouterr()
+    code = cli_main(["sim", "--lockstep", *opts, "--seed", "2", "--record-dir", str(tmp_path / "one"), "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == (0 if row["landed"] == "True" else 1)
+    assert report["attempts"] == int(row["attempts"]) and report["final_phase"] == row["final_phase"]
+    td = report["touchdown"]
+    assert repr(td["tilt_deg"]) == row["tilt_deg"] and repr(td["sink_m_s"]) == row["sink_m_s"]
+    assert len(list((tmp_path / "one").glob("*lockstep-paper-harsh/ticks.csv"))) == 1
 
 
 def test_a_second_contact_over_the_failure_tilt_is_a_failure_even_when_the_first_was_not():

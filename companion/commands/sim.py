@@ -56,16 +56,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed-from", type=int, default=1, help="campaign: first seed (default 1)")
     parser.add_argument("--jobs", type=int, default=0,
                         help="campaign: worker processes (default: the machine's cores); the figures do not depend on it")
-    parser.add_argument("--controller", choices=("mpc_ne", "standard", "both"), default="mpc_ne",
-                        help="campaign: MPC-NE, the paper's standard MPC baseline, or both (default mpc_ne)")
+    parser.add_argument("--controller", choices=("mpc_ne", "standard", "both"), default=None,
+                        help="with --lockstep: MPC-NE, the paper's standard MPC baseline, or both (campaign only); "
+                             "default: a campaign mpc_ne, one run the config's mpc.controller")
     parser.add_argument("--wind-m-s", type=float, nargs="+", default=None, metavar="W",
-                        help="campaign: override the scenario's mean wind (m/s, 0..12); several values = a sweep")
+                        help="with --lockstep: override the scenario's mean wind (m/s, 0..12); several values = a "
+                             "sweep (campaign only)")
     parser.add_argument("--camera", choices=("render", "pose-noise"), default="render",
-                        help="campaign: render the camera and run the detector, or draw deck poses from the detector's "
-                             "fitted error model (companion.pose_noise; --truth-deck: the true deck + 0.005 rad)")
+                        help="with --lockstep: render the camera and run the detector, or draw deck poses from the "
+                             "detector's fitted error model (companion.pose_noise; --truth-deck: the true deck + "
+                             "0.005 rad); one run with a campaign's options flies that campaign's run of its seed")
     parser.add_argument("--pose-noise-fit", default=None, metavar="BENCH_JSON",
-                        help="campaign, pose-noise: fit the model to this `companion bench vision --json` output "
-                             "(default: the bundled fit)")
+                        help="with --lockstep --camera pose-noise: fit the model to this `companion bench vision "
+                             "--json` output (default: the bundled fit)")
     parser.add_argument("--output", default=None,
                         help="campaign: run directory (default <record-dir>/<UTC time>-campaign-<scenario>)")
     parser.add_argument("--faults", nargs="*", default=None, metavar="NAME",
@@ -466,9 +469,15 @@ def campaign_stats(reports: list[dict]) -> dict:
             "attempts_mean": round(float(np.mean([r["attempts"] for r in reports])), 2) if reports else None}
 
 
-def campaign_args_problem(args: argparse.Namespace) -> str | None:
-    """What is wrong with the campaign options (exit 2 before anything runs), or None."""
-    if not args.lockstep:
+def campaign_args_problem(args: argparse.Namespace, single: bool = False) -> str | None:
+    """What is wrong with the campaign options (``single``: those of one lockstep run) — exit 2 before anything
+    runs — or None."""
+    if single:
+        if args.controller == "both":
+            return "--controller both needs --seeds N (one run flies one controller)"
+        if args.wind_m_s and len(args.wind_m_s) > 1:
+            return "several --wind-m-s values need --seeds N (one run flies one wind)"
+    elif not args.lockstep:
         return "--seeds needs --lockstep (a campaign runs in lockstep)"
     if args.jobs < 0:
         return f"--jobs must be >= 1 (got {args.jobs})"
@@ -576,8 +585,19 @@ def main(args: argparse.Namespace) -> int:
 
         return campaign.main(base, args, record_dir)
     if args.lockstep:
-        report = run_lockstep(base, args.scenario, args.seed, args.duration_s, camera=not args.truth_deck,
-                              record_dir=record_dir)
+        from companion import campaign
+
+        problem = campaign_args_problem(args, single=True)
+        spec = None
+        if not problem:
+            try:
+                spec = campaign.single_spec(base, args)
+            except ValueError as exc:
+                problem = f"--pose-noise-fit: {exc}"
+        if problem:
+            print(f"companion sim: {problem}", file=sys.stderr)
+            return 2
+        report = campaign.lockstep_report(spec, record_dir=record_dir)
         print(json.dumps(report, indent=2) if args.json else format_report(report))
         return 0 if report["landed"] else 1
     report = fly_realtime(base, args.scenario, record_dir, seed=args.seed, timeout_s=args.timeout_s,
