@@ -846,7 +846,8 @@ class Mission:
           (or at once when it cannot run: window mode, not ready), predicted windows instead:
         - ``window``: the committed descent through a predicted window (J2 off): committed when the forecast
           predicts one (``window_now``) with the x/y gate open at most window_commit_max_height_m above the deck,
-          kept until the gate closes;
+          kept until the gate closes or, above landing_committed_height_m, the measured landing mode is gone
+          (the forecast off track or stale);
         - ``hold``: waiting for a predicted window at window_hold_height_m (J2 off);
         - ``tilt_agnostic``: a plain descent (J2 off) while the deck's measured tilt is within the envelope;
         - a :class:`Go` (LANDING_MODE_ABORT) for ``abort`` with the forecast not ready (not once the descent is
@@ -858,6 +859,12 @@ class Mission:
         mode, ready = inp.landing_mode, inp.forecast_ready
         if not latch.xy_gate_open:
             latch.window_committed = False
+        if latch.window_committed and not mode and not committed:
+            # the window was predicted by a measured forecast that is gone now (off track, stale): above the
+            # committed height the descent through it is released (nothing to land with: hold, below)
+            latch.window_committed = False
+            c.events.append("window descent released above the committed height: no measured landing mode now "
+                            f"({inp.landing_mode_reason or 'forecast not measured'})")
         if latch.window_committed:
             return "window"
         if mode == "abort" and not ready and not committed:

@@ -347,3 +347,35 @@ def test_with_a_fresh_deck_pose_the_arrested_descent_is_measured_relative_to_the
     assert out[-1][1].phase == Phase.TOUCHDOWN and m.touchdown.reason == "height above deck"
     m, out = _land_ticks(0.3, fresh=True, deck_vz_m_s=None, seconds=1.0)
     assert m.touchdown is None
+
+
+def test_a_window_descent_is_released_above_the_committed_height_when_the_measured_mode_is_gone():
+    """Window mode, 1.1 m above the deck (below window_commit_max_height_m): a predicted window commits the
+    descent; when the landing mode disappears (the core's tracking guard: forecast off track) the descent is
+    released above the committed height (a hold, not a window descent), but not below it."""
+    from companion.messages import DeckPose
+
+    cfg = _cfg()
+    mc = cfg.mission
+
+    def decide(m, t, height_m, mode, window_now):
+        v = VehicleState(t, (0.0, 0.0, -(mc.gear_height_m + height_m)), (0.0, 0.0, 0.0))
+        fc = FlightControllerStatus(t, True, "OFFBOARD", landed_state=2)
+        pad = DeckPose(t, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0)
+        return m.update(MissionInputs(v, fc, pad, True, False, deck_z_ned_m=0.0, landing_mode=mode,
+                                      landing_mode_reason="forecast off track" if not mode else "measured",
+                                      window_now=window_now, trusted_horizon_s=0.5), t)
+
+    for height, released in ((1.1, True), (0.5, False)):
+        m = Mission(mc, cfg.safety)
+        m.phase, m.phase_since_s = Phase.LAND, 0.0
+        m.offboard.expect_offboard()
+        d = decide(m, 1.0, 1.1, "window", True)
+        assert d.landing_mode == "window" and any("committing to the descent" in e for e in d.events), d
+        d = decide(m, 1.05, height, "", False)
+        assert d.phase == Phase.LAND
+        if released:
+            assert d.landing_mode != "window" and not d.committed
+            assert any("window descent released" in e for e in d.events), d.events
+        else:
+            assert d.landing and d.committed and not any("released" in e for e in d.events)
