@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from companion.config import CompanionConfig
 from companion.core import FORECAST_MAX_AGE_S, RECORD_COLUMNS, Core, CoreInputs, vehicle_state_vector
@@ -71,11 +72,35 @@ def test_a_stale_forecast_is_not_ready():
 
 
 class _LevelDeckForecaster(OracleForecaster):
-    """Ready, and forecasts a level deck whatever the deck does."""
+    """Ready, and forecasts a level deck whatever the deck does (with a measured landing mode ``mode``)."""
+
+    mode = ""
 
     def forecast(self, t_s):
         z = np.zeros(self.n)
-        return DeckForecast(t_s, self.step_s, z, z, z, z, self.ready, "level", None)
+        return DeckForecast(t_s, self.step_s, z, z, z, z, self.ready, "level", None, landing_mode=self.mode,
+                            landing_mode_reason="measured", quality_measured=bool(self.mode), window_now=True,
+                            window_precision=1.0, window_predicted=1000)
+
+
+@pytest.mark.parametrize("mode", ["forecast", "window", "tilt_agnostic"])
+def test_off_track_suspends_the_modes_that_land_on_the_forecast_only(mode):
+    """Off track, the mission gets no ``forecast`` or ``window`` mode and no window; ``tilt_agnostic`` (which
+    does not use the forecast) stays."""
+    cfg = CompanionConfig()
+    fc = _LevelDeckForecaster(paper_harsh(0), ready_after_n=1)
+    fc.mode = mode
+    core = Core(cfg, fc, PController())
+    seen = []
+    update = core.mission.update
+    core.mission.update = lambda inp, t: (seen.append(inp), update(inp, t))[1]
+    for k in range(1, 21):
+        core.step(CoreInputs(None, None, (_pose(0.05 * k - 0.01, roll=0.2, pitch=0.0),)), 0.05 * k)
+    assert core.track.tripped
+    assert seen[0].landing_mode == mode and seen[0].window_now
+    last = seen[-1]
+    assert not last.forecast_ready and not last.window_now
+    assert last.landing_mode == ("tilt_agnostic" if mode == "tilt_agnostic" else "")
 
 
 def test_a_ready_forecast_that_does_not_follow_the_deck_is_not_ready():
