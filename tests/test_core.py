@@ -138,6 +138,27 @@ def test_core_lands_in_lockstep_against_the_sitl_world(tmp_path):
     assert report["loop"]["mpc_fallbacks"] == 0
 
 
+def test_paper_harsh_seed_182_is_caught_off_track_before_the_dive_commits(tmp_path):
+    """The render campaign's one failure (20.4°): a forecast re-identified on a few seconds of data passed its
+    held-back check and J2 dived into a predicted 0.03 rad while the deck's tilt rose to 0.33 rad.  The tracking
+    guard suspends it before the dive reaches the committed height, and the landing is a safe one."""
+    import csv
+    import glob
+
+    from companion.commands.sim import run_lockstep
+
+    cfg = CompanionConfig()
+    report = run_lockstep(cfg, "paper-harsh", seed=182, duration_s=120.0, camera=True, record_dir=str(tmp_path))
+    assert report["landed"] and report["touchdown"]["tilt_deg"] < 10.0, report["touchdown"]
+    (ticks,) = glob.glob(str(tmp_path / "*" / "ticks.csv"))
+    with open(ticks, newline="") as f:
+        rows = list(csv.DictReader(f))
+    first_off = min(float(r["t_s"]) for r in rows if r["forecast_off_track"] == "1")
+    first_below = min(float(r["t_s"]) for r in rows if r["phase"] == "LAND" and r["height_above_deck_m"] != ""
+                      and float(r["height_above_deck_m"]) < cfg.mission.landing_committed_height_m)
+    assert first_off < first_below
+
+
 def test_campaign_statistics():
     from companion.commands.sim import campaign_stats
 
