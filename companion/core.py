@@ -256,12 +256,12 @@ class Core:
         measured = usable and bool(getattr(forecast, "quality_measured", False)) and bool(forecast.landing_mode)
         mode, why = self.landing_mode_latch.update(t_s, forecast.landing_mode if measured else "",
                                                    forecast.landing_mode_reason if measured else "")
-        if off_track and mode in ("forecast", "window"):
-            # the modes that land on the forecast are suspended while it is off track (the latch keeps the measured
-            # one for later); tilt_agnostic and abort do not use the forecast and stay
-            mode, why = "", f"forecast off track: {self.track.trip_detail}"
         if off_track:
             measured = False  # no predicted window, no trusted horizon
+            if mode in ("forecast", "window"):
+                # the modes that land on the forecast are suspended while it is off track (the latch keeps the
+                # measured one for later); tilt_agnostic and abort do not use the forecast and stay
+                mode, why = "", f"forecast off track: {self.track.trip_detail}"
         if mode != self._mode_prev:
             events.append(f"landing mode {mode}: {why}" if mode else
                           "landing mode suspended: forecast off track" if off_track else "landing mode not measured")

@@ -373,11 +373,12 @@ class ForecastTrackGuard:
             return None  # no forecast issued at the right lead time (start, or a gap): nothing to compare
         t0, step, roll, pitch = chosen
         x = (t_obs_s - t0) / step
-        if x > len(roll) - 1:
+        k = int(x)
+        if k >= len(roll) - 1:
             return None
-        grid = np.arange(len(roll))
-        r_hat = float(np.interp(x, grid, roll))
-        p_hat = float(np.interp(x, grid, pitch))
+        f = x - k  # linear interpolation between grid steps k and k + 1
+        r_hat = float(roll[k] + f * (roll[k + 1] - roll[k]))
+        p_hat = float(pitch[k] + f * (pitch[k + 1] - pitch[k]))
         err = max(abs(r_hat - roll_rad), abs(p_hat - pitch_rad))
         if not math.isfinite(err):
             return None

@@ -106,8 +106,7 @@ class MpcNe:
         if isinstance(checked, MpcSolution):
             return checked
         w = self._tilt_weight(deck) if landing else None
-        mode = self._landing_mode(checked.state, checked.position_ned_m, w, landing,
-                                  bool(getattr(reference, "committed", False)))
+        mode = self._landing_mode(checked.state, checked.position_ned_m, w, landing, bool(reference.committed))
         return self._solve_mode(checked, w, mode)
 
     def check_inputs(self, state: np.ndarray, reference: MpcReference, landing: bool,

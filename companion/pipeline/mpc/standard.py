@@ -53,7 +53,7 @@ class StandardMpc:
         if t_s is not None:
             dt = 0.0 if self._last_t is None else max(float(t_s) - self._last_t, 0.0)
             self._last_t = float(t_s)
-        if getattr(reference, "committed", False):
+        if reference.committed:
             self._descending = True  # a committed descent is never held (MpcReference.committed)
         if not self._descending:
             err = math.hypot(x0[0] - pos[0], x0[3] - pos[1])
