@@ -256,15 +256,26 @@ class Core:
         measured = usable and bool(getattr(forecast, "quality_measured", False)) and bool(forecast.landing_mode)
         mode, why = self.landing_mode_latch.update(t_s, forecast.landing_mode if measured else "",
                                                    forecast.landing_mode_reason if measured else "")
+        suspended = ""
         if off_track:
             measured = False  # no predicted window, no trusted horizon
             if mode in ("forecast", "window"):
                 # the modes that land on the forecast are suspended while it is off track (the latch keeps the
                 # measured one for later); tilt_agnostic and abort do not use the forecast and stay
-                mode, why = "", f"forecast off track: {self.track.trip_detail}"
+                suspended = "forecast off track"
+        elif measured and mode == "forecast" and \
+                float(forecast.trusted_horizon_s) < self.cfg.forecast.touchdown_horizon_s:
+            # The latch holds a mode for landing_mode_dwell_s after its figures changed; J2 in mode forecast sees the
+            # deck only over the current trusted horizon, and one shorter than the touchdown's leaves the descent
+            # through the barrier unseen (a blind dive with "J2 on"; extreme seed 1: 27°): suspended until the
+            # figures support it again or the latch changes the mode.
+            suspended = (f"forecast trusted to {float(forecast.trusted_horizon_s):g} s < touchdown horizon "
+                         f"{self.cfg.forecast.touchdown_horizon_s:g} s")
+        if suspended:
+            mode, why = "", suspended
         if mode != self._mode_prev:
             events.append(f"landing mode {mode}: {why}" if mode else
-                          "landing mode suspended: forecast off track" if off_track else "landing mode not measured")
+                          f"landing mode suspended: {suspended}" if suspended else "landing mode not measured")
             self._mode_prev = mode
 
         vehicle = inputs.vehicle

@@ -75,12 +75,33 @@ class _LevelDeckForecaster(OracleForecaster):
     """Ready, and forecasts a level deck whatever the deck does (with a measured landing mode ``mode``)."""
 
     mode = ""
+    trusted_horizon_s = 5.0
 
     def forecast(self, t_s):
         z = np.zeros(self.n)
         return DeckForecast(t_s, self.step_s, z, z, z, z, self.ready, "level", None, landing_mode=self.mode,
                             landing_mode_reason="measured", quality_measured=bool(self.mode), window_now=True,
-                            window_precision=1.0, window_predicted=1000)
+                            window_precision=1.0, window_predicted=1000, trusted_horizon_s=self.trusted_horizon_s)
+
+
+def test_mode_forecast_is_suspended_while_its_trusted_horizon_is_shorter_than_the_touchdown_horizon():
+    """The latch holds mode forecast for its dwell after the figures changed; with the current trusted horizon
+    shorter than forecast.touchdown_horizon_s J2 would not see the descent through its barrier (extreme seed 1,
+    27°): the mission gets no mode until the trust is back."""
+    cfg = CompanionConfig()
+    fc = _LevelDeckForecaster(paper_harsh(0), ready_after_n=10**6)  # never ready: only the mode could land
+    fc.mode = "forecast"
+    core = Core(cfg, fc, PController())
+    seen, events = [], []
+    update = core.mission.update
+    core.mission.update = lambda inp, t: (seen.append(inp), update(inp, t))[1]
+    for k, trusted in enumerate([5.0] * 5 + [0.5] * 5 + [5.0] * 5, start=1):
+        fc.trusted_horizon_s = trusted
+        out = core.step(CoreInputs(None, None, (_pose(0.05 * k - 0.01, roll=0.0, pitch=0.0),)), 0.05 * k)
+        events += out.events
+    assert not core.track.tripped
+    assert [i.landing_mode for i in seen] == ["forecast"] * 5 + [""] * 5 + ["forecast"] * 5
+    assert any("landing mode suspended: forecast trusted to 0.5 s < touchdown horizon" in e for e in events)
 
 
 @pytest.mark.parametrize("mode", ["forecast", "window", "tilt_agnostic"])
