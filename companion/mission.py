@@ -443,6 +443,7 @@ class _PhaseLatch:
     xy_gate_open: bool = True                   # LAND: x/y error small enough for J2
     committed_j2: bool | None = None            # LAND: J2 when the descent was committed (None: not committed)
     window_committed: bool = False              # LAND (window mode): descending through a predicted window
+    window_holding: bool = False                # LAND (window mode): the last decision was the hold, not a descent
     dive_how: str | None = None                 # LAND: how the descent below the committed height began
     reacquire_z_m: float | None = None          # REACQUIRE: height where the climb started
     recentre_height_m: float | None = None      # LAND: height held while the x/y gate is closed
@@ -941,15 +942,18 @@ class Mission:
             use = latch.dive_how
             if use in ("ready", "forecast"):
                 use = "" if c.inp.forecast_ready else ("forecast" if c.inp.landing_mode == "forecast" else "window")
+            latch.window_holding = False
             return self._mpc(c, aim, landing=True, landing_mode=use, committed=True)
-        if below and not c.inp.landing_mode:
-            # Committed: this close the descent is finished whatever the forecast or the camera says now.  A descent
+        if below and not c.inp.landing_mode and not latch.window_holding:
+            # Committed: this close the descent is finished whatever the forecast or the camera says now (a
+            # window-mode hold that sagged below this height is no descent: it holds on, below).  A descent
             # committed with J2 keeps J2 to the deck: the tag leaves the view near the deck and the forecast may lapse
             # with it; dropping J2 then would slow the dive that J2 timed into a low-tilt window.  The core keeps
             # feeding the forecaster's extrapolation.
             if latch.committed_j2 is None:
                 latch.committed_j2 = bool(ready and latch.xy_gate_open)
             # never landing=False here: MPC-NE would hold above its waiting region, a climb away from the deck
+            latch.window_holding = False
             return self._mpc(c, aim, landing=True, landing_mode="" if latch.committed_j2 or ready else "committed",
                              committed=True)
         above = c.height > cfg.landing_committed_height_m
@@ -993,8 +997,10 @@ class Mission:
                 f_hold = min(1.0, max(0.0, (h_hold - lo) / (hi - lo))) if hi > lo else 1.0
                 v_hold = self._viewing_xy(pad_xy, h_hold, cfg.view_keep_ratio)
                 hold_xy = (pad_xy[0] + f_hold * (v_hold[0] - pad_xy[0]), pad_xy[1] + f_hold * (v_hold[1] - pad_xy[1]))
+                latch.window_holding = True
                 return self._mpc(c, (hold_xy[0], hold_xy[1], c.deck_z - cfg.window_hold_height_m), landing=False,
                                  landing_mode="hold")
+            latch.window_holding = False
             return self._mpc(c, aim, landing=True, landing_mode="" if how == "ready" else how)
         # No forecast, no J2: the deck reference would descend blind.  Hold the height where the lapse began (at
         # least lapse_hold_height_m, above the MPC's waiting region) until it is ready again.

@@ -366,6 +366,16 @@ def test_a_window_descent_is_released_above_the_committed_height_when_the_measur
                                       landing_mode_reason="forecast off track" if not mode else "measured",
                                       window_now=window_now, trusted_horizon_s=0.5), t)
 
+    # a window-mode hold that sagged below the committed height is no descent: with the mode gone it holds on
+    # (climbs to the lapse height) instead of finishing a "committed" descent (extreme seed 9, 20.9°)
+    m = Mission(mc, cfg.safety)
+    m.phase, m.phase_since_s = Phase.LAND, 0.0
+    m.offboard.expect_offboard()
+    d = decide(m, 1.0, 0.7, "window", False)
+    assert d.landing_mode == "hold" and not d.landing and not d.committed
+    d = decide(m, 1.05, 0.7, "", False)
+    assert not d.landing and not d.committed and d.reference_ned_m[2] < -(mc.gear_height_m + 0.7), d
+
     for height, released in ((1.1, True), (0.5, False)):
         m = Mission(mc, cfg.safety)
         m.phase, m.phase_since_s = Phase.LAND, 0.0
