@@ -16,7 +16,9 @@ the time from forecast-ready to touchdown ``ready_s``, of the sink speed relativ
 the offset from the pad centre ``offset_m`` over the landed runs; the median LAND phase duration ``land_phase_s``;
 ``tag_lost``, the share of runs that entered REACQUIRE (the tag out of view too long in ALIGN, WAIT, LAND or ABORT);
 ``more_than_one_contact``, the share of runs whose vehicle touched the deck more than once (a lift-off after a
-contact; a failure when any contact was at ≥ 20°: ``worst_tilt_deg``).
+contact; a failure when any contact was at ≥ 20°: ``worst_tilt_deg``); ``forecast_off_track``, the share of runs in
+which the forecast-tracking guard tripped at least once (``off_track_trips`` per run: J2 suspended because the
+forecast did not follow the deck) and ``off_track_trips`` (median / p95 over all runs).
 ``realtime_factor``: simulated seconds per CPU second of a worker (``realtime_factor_wall``: per wall-clock second).
 Every share carries its 95 % Wilson score interval (``wilson_95``: ``scipy.stats.binomtest(k, n).proportion_ci(
 method="wilson")``), so that 20 runs and 200 runs are read correctly.
@@ -50,7 +52,7 @@ PLOTS = ("tilt_histogram.png", "sink_offset.png", "ready_to_touchdown_cdf.png")
 
 RUN_COLUMNS = ("scenario", "seed", "controller", "wind_m_s", "landed", "final_phase", "attempts", "tilt_deg",
                "sink_m_s", "offset_m", "ready_s", "land_phase_s", "reacquire_s", "contacts", "worst_tilt_deg",
-               "crashed", "ditched", "failure", "sim_time_s", "wall_s", "cpu_s", "error")
+               "crashed", "ditched", "failure", "off_track_trips", "sim_time_s", "wall_s", "cpu_s", "error")
 
 
 @dataclass(frozen=True)
@@ -153,6 +155,7 @@ def row_from_report(report: dict) -> dict:
         "ditched": ditched,
         "failure": bool(crashed or ditched or any(a is not None and a >= FAILURE_TILT_DEG
                                                  for a in (tilt, td.get("worst_tilt_deg")))),
+        "off_track_trips": report.get("forecast_off_track_trips"),
         "sim_time_s": report.get("sim_time_s"),
     }
 
@@ -191,6 +194,7 @@ def group_stats(rows: Sequence[dict]) -> dict:
         "first_attempt": sum(1 for r in landed if r.get("attempts") == 1),
         "tag_lost": sum(1 for r in rows if (r.get("reacquire_s") or 0.0) > 0.0),
         "more_than_one_contact": sum(1 for r in rows if (r.get("contacts") or 0) > 1),
+        "off_track": sum(1 for r in rows if (r.get("off_track_trips") or 0) > 0),
     }
 
     def share(k: int) -> float | None:
@@ -210,6 +214,8 @@ def group_stats(rows: Sequence[dict]) -> dict:
         "land_phase_s": {"median": land["median"]},
         "tag_lost": share(counts["tag_lost"]),
         "more_than_one_contact": share(counts["more_than_one_contact"]),
+        "forecast_off_track": share(counts["off_track"]),
+        "off_track_trips": _med_p95([r.get("off_track_trips") for r in rows]),
         "errors": sum(1 for r in rows if r.get("error")),
         "counts": counts,
         "wilson_95": {
@@ -383,6 +389,9 @@ def summary_markdown(summary: dict) -> str:
     row("LAND phase s (median)", lambda s: _fmt(s["land_phase_s"]["median"], ".1f"))
     row("tag lost (REACQUIRE entered)", lambda s: _pct(s["tag_lost"]))
     row("came down more than once (lift-off after a contact)", lambda s: _pct(s.get("more_than_one_contact")))
+    row("forecast off track at least once (trips median / p95)",
+        lambda s: f"{_pct(s.get('forecast_off_track'))} ({_fmt((s.get('off_track_trips') or {}).get('median'), '.1f')}"
+                  f" / {_fmt((s.get('off_track_trips') or {}).get('p95'), '.1f')})")
     row("runs that raised", lambda s: str(s["errors"]))
     sweep = summary.get("wind_sweep")
     if sweep:

@@ -205,6 +205,7 @@ class TickRunner:
             "step_ms_max": round(self.step_ms_max, 3), "setpoints_sent": self.setpoints_sent,
             "send_errors": self.send_errors, "deck_poses": self.core.observations,
             "mpc_fallbacks": self.core.mpc_fallbacks,
+            "forecast_off_track_trips": self.core.track.trips,
             "forecaster_errors": getattr(fc, "errors", 0), "forecaster_dropped": getattr(fc, "dropped", 0),
             "actions": [[round(t, 3), r.action.value, r.accepted] for t, r in self.action_results],
         }
@@ -229,7 +230,8 @@ def landing_report(summary: dict[str, Any], touchdowns: list[dict], scenario: st
     ``{"scenario", "mode", "landed", "final_phase", "attempts", "phases": {phase: s}, "run_dir",
     "touchdown": {"tilt_deg", "sink_m_s", "offset_m", "time_since_ready_s", "success", "vehicle_deck_angle_deg",
     "detected_by_daemon", "contacts", "worst_tilt_deg"} | None, "loop": {"ticks", "overruns", "late_max_ms", "step_ms_max", "deadman_trips",
-    "mpc_fallbacks"}}``.  Landed = the mission ended in DONE and the simulator saw a touchdown."""
+    "mpc_fallbacks"}, "forecast_off_track_trips"}`` (the times the forecast-tracking guard tripped).  Landed = the
+    mission ended in DONE and the simulator saw a touchdown."""
     td_daemon = summary.get("touchdown") or {}
     report: dict[str, Any] = {
         "scenario": scenario, "mode": mode,
@@ -238,6 +240,7 @@ def landing_report(summary: dict[str, Any], touchdowns: list[dict], scenario: st
         "phases": summary.get("phase_durations_s", {}), "run_dir": run_dir, "touchdown": None,
         "loop": {k: summary.get(k, 0) for k in ("ticks", "overruns", "late_max_ms", "step_ms_max", "deadman_trips",
                                                 "mpc_fallbacks")},
+        "forecast_off_track_trips": summary.get("forecast_off_track_trips", 0),
     }
     if touchdowns:
         td = touchdowns[0]

@@ -198,3 +198,19 @@ def test_a_second_contact_over_the_failure_tilt_is_a_failure_even_when_the_first
     assert twice["failure"] and twice["contacts"] == 2 and twice["worst_tilt_deg"] == 24.3
     s = group_stats([once, twice])
     assert s["failures"] == 1 and s["more_than_one_contact"] == 0.5
+
+
+def test_the_forecast_tracking_guard_trips_are_counted_per_run_and_over_the_campaign():
+    from companion.campaign import group_stats, row_from_report, summary_markdown
+
+    base = {"landed": True, "final_phase": "DONE", "attempts": 1, "crashed": False, "ditched": False,
+            "phases": {"LAND": 12.0}, "sim_time_s": 40.0,
+            "touchdown": {"tilt_deg": 4.0, "sink_m_s": 0.4, "offset_m": 0.1, "time_since_ready_s": 8.0,
+                          "contacts": 1, "worst_tilt_deg": 4.0}}
+    rows = [row_from_report(dict(base, forecast_off_track_trips=n)) for n in (0, 0, 3, 1)]
+    assert [r["off_track_trips"] for r in rows] == [0, 0, 3, 1]
+    s = group_stats(rows)
+    assert s["forecast_off_track"] == 0.5 and s["counts"]["off_track"] == 2
+    assert s["off_track_trips"]["median"] == 0.5 and s["off_track_trips"]["p95"] == 2.7
+    md = summary_markdown({"mpc_ne": s})
+    assert "| forecast off track at least once (trips median / p95) | 50.0 % (0.5 / 2.7) |" in md

@@ -178,6 +178,9 @@ def test_paper_harsh_seed_182_is_caught_off_track_before_the_dive_commits(tmp_pa
     first_below = min(float(r["t_s"]) for r in rows if r["phase"] == "LAND" and r["height_above_deck_m"] != ""
                       and float(r["height_above_deck_m"]) < cfg.mission.landing_committed_height_m)
     assert first_off < first_below
+    # the report (and so the campaign's runs.csv) counts the trips: one per rising edge of forecast_off_track
+    edges = sum(1 for a, b in zip(rows, rows[1:]) if a["forecast_off_track"] == "0" and b["forecast_off_track"] == "1")
+    assert report["forecast_off_track_trips"] == edges + (rows[0]["forecast_off_track"] == "1") >= 1
 
 
 def test_campaign_statistics():

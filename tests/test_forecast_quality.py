@@ -259,7 +259,7 @@ def test_the_tracking_guard_stays_quiet_for_a_forecast_that_follows_the_deck():
 
     guard = ForecastTrackGuard(0.4, 0.06, 1.0)
     assert _guard_run(guard, _sine_deck, _sine_forecast) == []
-    assert not guard.tripped and guard.last_error_rad < 1e-6
+    assert not guard.tripped and guard.trips == 0 and guard.last_error_rad < 1e-6
 
 
 def test_the_tracking_guard_trips_on_a_forecast_that_departs_and_clears_once_it_follows_again():
@@ -281,7 +281,7 @@ def test_the_tracking_guard_trips_on_a_forecast_that_departs_and_clears_once_it_
     assert len(trips) == 1 and 2.4 <= trips[0] <= 2.5, events
     assert "J2 suspended" in events[0][1] and "error" in events[0][1]
     assert len(clears) == 1 and 3.4 + 1.0 <= clears[0] <= 3.4 + 1.0 + 0.1, events
-    assert not guard.tripped
+    assert not guard.tripped and guard.trips == 1
 
 
 def test_the_tracking_guard_compares_nothing_across_a_gap_and_is_off_at_zero_tolerance():

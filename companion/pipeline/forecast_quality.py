@@ -329,7 +329,8 @@ class ForecastTrackGuard:
         e = max(|b̂4(t_obs) − b4|, |b̂5(t_obs) − b5|)   (rad)
 
     e > ``tolerance_rad`` trips the guard ("off track"); it clears once every check for ``recover_s`` has been
-    within the tolerance.  ``tolerance_rad`` ≤ 0 disables it.  Pure: times come in as arguments.
+    within the tolerance.  ``tolerance_rad`` ≤ 0 disables it.  ``trips`` counts the times it tripped (the flight's
+    summary and the campaign's ``runs.csv`` carry it).  Pure: times come in as arguments.
     """
 
     MAX_EXTRA_LAG_S = 0.25
@@ -340,6 +341,7 @@ class ForecastTrackGuard:
         self.recover_s = float(recover_s)
         self._issued: deque = deque()  # (t0_s, step_s, roll (n,), pitch (n,)), oldest first
         self.tripped = False
+        self.trips = 0
         self.last_error_rad = math.nan
         self.last_check_t_s = math.nan
         self.trip_detail = ""
@@ -387,6 +389,7 @@ class ForecastTrackGuard:
             self._ok_since_s = math.nan
             if not self.tripped:
                 self.tripped = True
+                self.trips += 1
                 self.trip_detail = (f"deck roll/pitch {roll_rad:+.3f}/{pitch_rad:+.3f} rad measured, "
                                     f"{r_hat:+.3f}/{p_hat:+.3f} forecast {t_obs_s - t0:.2f} s before "
                                     f"(error {err:.3f} > {self.tolerance_rad:g} rad)")
