@@ -375,6 +375,29 @@ def scenario_from_dict(data: typing.Any, source: str = "<dict>") -> Scenario:
     return sc
 
 
+def parse_vehicle_overrides(items: typing.Iterable[str], option: str = "--vehicle") -> dict[str, float | int]:
+    """``KEY=VALUE`` command-line items (numbers; an integer literal stays an int) as a mapping for
+    :func:`with_vehicle`; ValueError names the item."""
+    out: dict[str, float | int] = {}
+    for it in items:
+        if "=" not in it:
+            raise ValueError(f"{option} {it!r}: expected KEY=VALUE")
+        k, v = it.split("=", 1)
+        try:
+            out[k.strip()] = int(v) if v.strip().lstrip("+-").isdigit() else float(v)
+        except ValueError:
+            raise ValueError(f"{option} {it!r}: VALUE must be a number") from None
+    return out
+
+
+def with_vehicle(sc: Scenario, overrides: dict[str, typing.Any], source: str = "--vehicle") -> Scenario:
+    """``sc`` with its vehicle keys replaced (the same validation as a scenario file: known keys, types, ranges)."""
+    if not overrides:
+        return sc
+    data = dict(dataclasses.asdict(sc.vehicle), **overrides)
+    return dataclasses.replace(sc, vehicle=_build(VehicleConfig, data, "vehicle", source))
+
+
 def available_scenarios() -> list[str]:
     """Names of the bundled scenarios (``sitl/scenarios/*.yaml``)."""
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))

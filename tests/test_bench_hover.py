@@ -34,3 +34,35 @@ def test_hover_bench_rejects_bad_arguments(capsys):
     assert "wind" in capsys.readouterr().err
     assert main(["bench", "hover", "--sea", "nonsense"]) == 2
     assert "nonsense" in capsys.readouterr().err
+    assert main(["bench", "hover", "--vehicle", "no_such_key=1"]) == 2
+    assert "vehicle.no_such_key" in capsys.readouterr().err
+    assert main(["bench", "hover", "--vehicle", "response_time_scale=fast"]) == 2
+    assert "response_time_scale=fast" in capsys.readouterr().err
+
+
+def test_hover_bench_holds_wait_where_a_landing_mode_would_allow_a_landing(capsys):
+    """In still air over the paper-harsh deck the forecaster measures a landing mode that lets WAIT enter LAND
+    without readiness (``window``); the bench hides it as well as readiness, so the whole hover is measured."""
+    rc = main(["bench", "hover", "--no-camera", "--wind-m-s", "0", "--gust-m-s", "1", "--gust-tau-s", "2.5",
+               "--wind-max-m-s", "4", "--seconds", "60", "--seed", "0", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    (run,) = out["runs"]
+    assert run["phases"] == {"WAIT": 1.0} and run["measured_s"] >= 59.9
+
+
+def test_hover_bench_margin_flies_every_variant_with_its_vehicle(capsys):
+    from companion.bench.hover import MARGIN_VARIANTS
+
+    rc = main(["bench", "hover", "--margin", "--no-camera", "--wind-m-s", "0", "--gust-m-s", "0.5", "--seconds", "4",
+               "--settle-s", "1", "--seed", "1", "--vehicle", "mass_kg=2.0", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and set(out["margin"]) == set(MARGIN_VARIANTS)
+    assert out["config"]["vehicle"] == {"mass_kg": 2.0}
+    for name, m in out["margin"].items():
+        assert m["vehicle"] == MARGIN_VARIANTS[name]
+        (run,) = m["runs"]
+        assert run["phases"] == {"WAIT": 1.0}, name
+        first, second = run["ref"]["xy_rms_first_half_m"], run["ref"]["xy_rms_second_half_m"]
+        assert math.isfinite(first) and math.isfinite(second)
+        assert min(first, second) <= run["ref"]["xy_rms_m"] <= max(first, second) + 1e-12

@@ -14,19 +14,14 @@ import numpy as np
 import pytest
 import yaml
 
+from companion.bench.hover import MARGIN_VARIANTS
 from companion.commands.sim import run_lockstep
 from companion.config import CompanionConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 
-VARIANTS = {
-    "nominal": {},
-    "time_x0.5": {"response_time_scale": 0.5},
-    "time_x2": {"response_time_scale": 2.0},
-    "dead_plus_100ms": {"extra_dead_time_s": 0.1},
-    "gain_x0.7": {"response_gain_scale": 0.7},
-    "gain_x1.3": {"response_gain_scale": 1.3},
-}
+# the variants (the same set as ``companion bench hover --margin``, which flies them in gusts too)
+VARIANTS = MARGIN_VARIANTS
 
 
 def _scenario(tmp_path: Path, knobs: dict) -> str:

@@ -2,7 +2,8 @@
 
     companion bench hover [--scenario paper-harsh] [--wind-m-s 6] [--gust-m-s 1.5] [--gust-tau-s S]
                           [--wind-max-m-s 12] [--wind-from-deg D] [--height-m 3] [--seconds 60] [--settle-s 5]
-                          [--seeds 1 | --seed S] [--no-camera] [--sea calm] [--json]
+                          [--seeds 1 | --seed S] [--no-camera] [--sea calm] [--vehicle KEY=VALUE ...] [--margin]
+                          [--json]
 
 The daemon's own tick (:class:`companion.runner.TickRunner`: mission, MPC-NE with its response model and
 disturbance observer, safety filter) flies the lockstep SITL world (:class:`sitl.world.World`, the scenario's
@@ -23,6 +24,15 @@ Measured from ``--settle-s`` after WAIT first begins, for ``--seconds`` of simul
 - ``phases``: the share of the measured ticks per mission phase (a tag lost in a gust shows as REACQUIRE);
 - the wind the world blew (mean speed, gust std measured).
 
+``ref`` also carries the RMS of the first and the second half of the measured hover (``xy_rms_first_half_m``,
+``xy_rms_second_half_m``): a loop that rings more and more shows a second half above the first.
+
+``--vehicle KEY=VALUE`` (repeatable) replaces scenario vehicle keys (a vehicle unlike the controller's model, e.g.
+``response_time_scale=2``).  ``--margin`` flies the margin variants of issue 12, item 3 (:data:`MARGIN_VARIANTS`:
+the nominal vehicle, time constant ×0.5 and ×2 — the stub's knob time-scales the whole closed loop, its dead time
+with it — dead time +100 ms, gain ×0.7 and ×1.3) on top of ``--vehicle`` and prints one row per variant and seed
+(JSON: ``{"config", "margin": {variant: {"runs", "median"}}}``).
+
 Seeds: ``--seeds N`` runs seeds 0..N-1 (``--seed S``: one seed) and prints one row each plus the median.  JSON:
 ``{"config": {...}, "runs": [{"seed", "ref": {...}, "pad": {...}, "tag_in_view", "phases", "wind", ...}],
 "median": {...}}``.  Exit 1 when a run never reached WAIT (no hover to measure), 2 on bad arguments.
@@ -42,8 +52,19 @@ from pathlib import Path
 import numpy as np
 
 
+MARGIN_VARIANTS: dict[str, dict[str, float]] = {
+    "nominal": {},
+    "time_x0.5": {"response_time_scale": 0.5},
+    "time_x2": {"response_time_scale": 2.0},
+    "dead_plus_100ms": {"extra_dead_time_s": 0.1},
+    "gain_x0.7": {"response_gain_scale": 0.7},
+    "gain_x1.3": {"response_gain_scale": 1.3},
+}
+
+
 class _NeverReady:
-    """A forecaster view that computes forecasts as usual but never reports ready (the mission stays in WAIT)."""
+    """A forecaster view that computes forecasts as usual but never reports ready and never a measured landing mode
+    (``window`` and ``tilt_agnostic`` let WAIT enter LAND without readiness): the mission stays in WAIT."""
 
     def __init__(self, inner):
         self._inner = inner
@@ -52,7 +73,9 @@ class _NeverReady:
         self._inner.update(obs)
 
     def forecast(self, t_s: float):
-        return self._inner.forecast(t_s)
+        fc = self._inner.forecast(t_s)
+        return dataclasses.replace(fc, ready=False, landing_mode="", landing_mode_reason="", window_now=False,
+                                   quality_measured=False, trusted_horizon_s=0.0)
 
     def stop(self) -> None:
         return self._inner.stop()
@@ -83,6 +106,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, default=1, help="run seeds 0..N-1 (default 1)")
     parser.add_argument("--seed", type=int, default=None, help="run this one seed")
     parser.add_argument("--no-camera", action="store_true", help="true deck + noise instead of camera + vision")
+    parser.add_argument("--vehicle", action="append", default=[], metavar="KEY=VALUE",
+                        help="replace a scenario vehicle key (e.g. response_time_scale=2); repeatable")
+    parser.add_argument("--margin", action="store_true",
+                        help="fly the margin variants (time constant x0.5/x2, dead time +100 ms, gain x0.7/x1.3)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -99,7 +126,17 @@ def _scenario(args):
     sc = dataclasses.replace(sc, wind=wind)
     if args.sea:
         sc = dataclasses.replace(sc, sea=dataclasses.replace(sc.sea, model=str(args.sea)))
-    return sc
+    from sitl.scenario import parse_vehicle_overrides, with_vehicle
+
+    return with_vehicle(sc, parse_vehicle_overrides(args.vehicle))
+
+
+def _num(v) -> float:
+    """A flight-record field as a float: a tick without a reference records it blank (or None): NaN."""
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def hover_run(base_cfg, scenario, seed: int, *, height_m: float, seconds: float, settle_s: float,
@@ -171,8 +208,7 @@ def hover_run(base_cfg, scenario, seed: int, *, height_m: float, seconds: float,
             v = world.vehicle_state
             pos = np.asarray(v.position_ned_m, dtype=float)
             rec = res.output.record
-            ref = np.array([rec.get("ref_x_m", math.nan), rec.get("ref_y_m", math.nan), rec.get("ref_z_m", math.nan)],
-                           dtype=float)
+            ref = np.array([_num(rec.get(k)) for k in ("ref_x_m", "ref_y_m", "ref_z_m")], dtype=float)
             pad = np.asarray(world.deck_state.centre_ned_m, dtype=float)
             if np.all(np.isfinite(ref)):
                 err_ref.append(pos - ref)
@@ -191,6 +227,7 @@ def hover_run(base_cfg, scenario, seed: int, *, height_m: float, seconds: float,
     ep = np.array(err_pad)
     h_ref = np.hypot(er[:, 0], er[:, 1]) if len(er) else np.array([math.nan])
     h_pad = np.hypot(ep[:, 0], ep[:, 1])
+    half = len(h_ref) // 2
     wv = np.array(winds)
     speed = np.hypot(wv[:, 0], wv[:, 1])
     n = sum(phases.values())
@@ -198,7 +235,9 @@ def hover_run(base_cfg, scenario, seed: int, *, height_m: float, seconds: float,
         "ref": {"xy_rms_m": float(np.sqrt(np.mean(h_ref ** 2))), "xy_max_m": float(np.max(h_ref)),
                 "z_rms_m": float(np.sqrt(np.mean(er[:, 2] ** 2))) if len(er) else math.nan,
                 "rms_3d_m": float(np.sqrt(np.mean(np.sum(er ** 2, axis=1)))) if len(er) else math.nan,
-                "xy_mean_offset_m": [float(x) for x in er[:, :2].mean(axis=0)] if len(er) else [math.nan] * 2},
+                "xy_mean_offset_m": [float(x) for x in er[:, :2].mean(axis=0)] if len(er) else [math.nan] * 2,
+                "xy_rms_first_half_m": float(np.sqrt(np.mean(h_ref[:half] ** 2))) if half else math.nan,
+                "xy_rms_second_half_m": float(np.sqrt(np.mean(h_ref[half:] ** 2))) if half else math.nan},
         "pad": {"xy_rms_m": float(np.sqrt(np.mean(h_pad ** 2))), "xy_max_m": float(np.max(h_pad)),
                 "reference_shift_mean_m": float(np.mean(shift)) if shift else math.nan},
         "tag_in_view": (detected / frames) if frames else None,
@@ -215,15 +254,26 @@ def _median(runs: list[dict]) -> dict:
         return {}
     med = lambda xs: float(np.median([x for x in xs if x is not None and np.isfinite(x)])) if xs else math.nan
     return {"ref_xy_rms_m": med([r["ref"]["xy_rms_m"] for r in ok]), "ref_xy_max_m": med([r["ref"]["xy_max_m"] for r in ok]),
+            "ref_xy_rms_first_half_m": med([r["ref"]["xy_rms_first_half_m"] for r in ok]),
+            "ref_xy_rms_second_half_m": med([r["ref"]["xy_rms_second_half_m"] for r in ok]),
             "ref_z_rms_m": med([r["ref"]["z_rms_m"] for r in ok]), "ref_rms_3d_m": med([r["ref"]["rms_3d_m"] for r in ok]),
             "pad_xy_rms_m": med([r["pad"]["xy_rms_m"] for r in ok]), "pad_xy_max_m": med([r["pad"]["xy_max_m"] for r in ok]),
             "tag_in_view": med([r["tag_in_view"] for r in ok if r["tag_in_view"] is not None])
             if any(r["tag_in_view"] is not None for r in ok) else None}
 
 
+def _heading(args: argparse.Namespace, conf: dict) -> str:
+    vehicle = ", ".join(f"{k}={v:g}" for k, v in conf["vehicle"].items())
+    return (f"hover {args.height_m:g} m above the pad, {conf['scenario']} (sea {conf['sea']}), wind "
+            f"{conf['wind_m_s']:g} m/s from {conf['wind_from_deg']:g}° gusts σ {conf['gust_m_s']:g} m/s "
+            f"(τ {conf['gust_tau_s']:g} s, clip {conf['wind_max_m_s']:g}), {args.seconds:g} s after "
+            f"{args.settle_s:g} s settling, camera {'on' if conf['camera'] else 'off'}"
+            + (f", vehicle {vehicle}" if vehicle else ""))
+
+
 def main(args: argparse.Namespace) -> int:
     from companion.config import ConfigError, default_config_path, load_config
-    from sitl.scenario import ScenarioError
+    from sitl.scenario import ScenarioError, parse_vehicle_overrides
 
     for key in ("seconds", "height_m"):
         if not getattr(args, key) > 0:
@@ -250,19 +300,45 @@ def main(args: argparse.Namespace) -> int:
         print(f"companion bench hover: {exc}", file=sys.stderr)
         return 2
     seeds = [args.seed] if args.seed is not None else list(range(args.seeds))
-    runs = [hover_run(base, sc, s, height_m=args.height_m, seconds=args.seconds, settle_s=args.settle_s,
-                      camera=not args.no_camera, max_approach_s=args.max_approach_s) for s in seeds]
     conf = {"scenario": args.scenario, "sea": sc.sea.model, "wind_m_s": sc.wind.mean_m_s, "gust_m_s": sc.wind.gust_std_m_s,
             "gust_tau_s": sc.wind.gust_tau_s, "wind_max_m_s": sc.wind.max_m_s, "wind_from_deg": sc.wind.from_deg,
-            "height_m": args.height_m, "seconds": args.seconds, "settle_s": args.settle_s, "camera": not args.no_camera}
+            "height_m": args.height_m, "seconds": args.seconds, "settle_s": args.settle_s, "camera": not args.no_camera,
+            "vehicle": parse_vehicle_overrides(args.vehicle)}
+
+    def fly(scenario) -> list[dict]:
+        return [hover_run(base, scenario, s, height_m=args.height_m, seconds=args.seconds, settle_s=args.settle_s,
+                          camera=not args.no_camera, max_approach_s=args.max_approach_s) for s in seeds]
+
+    if args.margin:
+        from sitl.scenario import with_vehicle
+
+        margin = {}
+        for name, knobs in MARGIN_VARIANTS.items():
+            runs = fly(with_vehicle(sc, knobs, f"margin variant {name}"))
+            margin[name] = {"vehicle": knobs, "runs": runs, "median": _median(runs)}
+        if args.json:
+            print(json.dumps({"config": conf, "margin": margin}))
+        else:
+            print(_heading(args, conf) + "; margin variants")
+            print("variant | seed | ref xy RMS m (1st / 2nd half) | ref xy max m | pad xy RMS m | tag in view | phases")
+            for name, m in margin.items():
+                for r in m["runs"]:
+                    if "ref" not in r:
+                        print(f"{name} | {r['seed']} | no hover measured (WAIT reached: {r['reached_wait']})")
+                        continue
+                    f = r["ref"]
+                    tag = "-" if r["tag_in_view"] is None else f"{100 * r['tag_in_view']:5.1f} %"
+                    ph = ", ".join(f"{k} {100 * v:.0f} %" for k, v in r["phases"].items())
+                    print(f"{name} | {r['seed']} | {f['xy_rms_m']:.3f} ({f['xy_rms_first_half_m']:.3f} / "
+                          f"{f['xy_rms_second_half_m']:.3f}) | {f['xy_max_m']:.3f} | {r['pad']['xy_rms_m']:.3f} | "
+                          f"{tag} | {ph}")
+        return 0 if all("ref" in r for m in margin.values() for r in m["runs"]) else 1
+    runs = fly(sc)
     result = {"config": conf, "runs": runs, "median": _median(runs)}
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"hover {args.height_m:g} m above the pad, {conf['scenario']} (sea {conf['sea']}), wind "
-              f"{conf['wind_m_s']:g} m/s from {conf['wind_from_deg']:g}° gusts σ {conf['gust_m_s']:g} m/s "
-              f"(τ {conf['gust_tau_s']:g} s, clip {conf['wind_max_m_s']:g}), {args.seconds:g} s after "
-              f"{args.settle_s:g} s settling, camera {'on' if conf['camera'] else 'off'}")
+        print(_heading(args, conf))
         print("seed | ref xy RMS / max m | ref z RMS m | 3-D RMS m | pad xy RMS / max m (ref shift) | tag in view | "
               "wind mean/max m/s | phases")
         for r in runs:

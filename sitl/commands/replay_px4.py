@@ -400,19 +400,6 @@ def run(path: str | Path = DEFAULT_INPUT, vehicle: dict | None = None, setpoint_
     return compare(rec, replay(rec, vehicle, setpoint_lag_s, estimator), setpoint_lag_s)
 
 
-def _parse_overrides(items: list[str]) -> dict:
-    out = {}
-    for it in items:
-        if "=" not in it:
-            raise ValueError(f"--vehicle {it!r}: expected KEY=VALUE")
-        k, v = it.split("=", 1)
-        try:
-            out[k.strip()] = float(v) if any(c in v for c in ".eE") or not v.strip().lstrip("+-").isdigit() else int(v)
-        except ValueError:
-            raise ValueError(f"--vehicle {it!r}: VALUE must be a number") from None
-    return out
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input", default=DEFAULT_INPUT,
                         help=f"PX4 recording CSV (default {DEFAULT_INPUT}, relative to the current directory)")
@@ -426,10 +413,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from sitl.scenario import ScenarioError
+    from sitl.scenario import ScenarioError, parse_vehicle_overrides
 
     try:
-        overrides = _parse_overrides(args.vehicle)
+        overrides = parse_vehicle_overrides(args.vehicle)
         res = run(args.input, overrides, args.setpoint_lag_s, not args.no_estimator_replay)
     except (RecordingError, ScenarioError, ValueError) as exc:
         print(f"companion-sitl replay-px4: {exc}", file=sys.stderr)
