@@ -10,9 +10,11 @@ order before anything is computed from them.
 
 Figures (:func:`group_stats`; DESIGN.md §7, issue 15): over the ``runs`` of a group, shares (fractions of ``runs``)
 ``landed``, ``under_deg`` (landed with deck tilt at touchdown < 5/10/15/20°), ``landed_within_50s`` (landed at most
-50 s after the forecast became ready), ``first_attempt`` (landed on the first attempt); ``failures`` (a count: a
+50 s after the forecast first became ready: the paper's "within 50 seconds of reaching its FFT accuracy threshold";
+a readiness that lapsed and came back does not restart the clock), ``first_attempt`` (landed on the first attempt); ``failures`` (a count: a
 touchdown at ≥ 20° deck tilt, a crash or a ditching); median and 95th percentile (numpy's linear interpolation) of
-the time from forecast-ready to touchdown ``ready_s``, of the sink speed relative to the deck ``sink_m_s`` and of
+the time from the forecast first ready to touchdown ``ready_s`` (``ready_streak_s`` per run: from the start of the
+ready streak the touchdown came in), of the sink speed relative to the deck ``sink_m_s`` and of
 the offset from the pad centre ``offset_m`` over the landed runs; the median LAND phase duration ``land_phase_s``;
 ``tag_lost``, the share of runs that entered REACQUIRE (the tag out of view too long in ALIGN, WAIT, LAND or ABORT);
 ``more_than_one_contact``, the share of runs whose vehicle touched the deck more than once (a lift-off after a
@@ -25,7 +27,7 @@ method="wilson")``), so that 20 runs and 200 runs are read correctly.
 
 The run directory (:func:`write_run_dir`): ``summary.json``, ``summary.md``, ``runs.csv`` (one row per run) and the
 plots (matplotlib, Agg): touchdown-tilt histogram MPC-NE vs standard, sink and offset distributions, the CDF of the
-time from forecast-ready to touchdown with the 50 s mark, and with several winds the wind sweep.
+time from the forecast first ready to touchdown with the 50 s mark, and with several winds the wind sweep.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ CONFIDENCE = 0.95
 PLOTS = ("tilt_histogram.png", "sink_offset.png", "ready_to_touchdown_cdf.png")
 
 RUN_COLUMNS = ("scenario", "seed", "controller", "wind_m_s", "landed", "final_phase", "attempts", "tilt_deg",
-               "sink_m_s", "offset_m", "ready_s", "land_phase_s", "reacquire_s", "contacts", "worst_tilt_deg",
+               "sink_m_s", "offset_m", "ready_s", "ready_streak_s", "land_phase_s", "reacquire_s", "contacts", "worst_tilt_deg",
                "crashed", "ditched", "failure", "off_track_trips", "sim_time_s", "wall_s", "cpu_s", "error")
 
 
@@ -148,7 +150,8 @@ def row_from_report(report: dict) -> dict:
     return {
         "landed": bool(report.get("landed")), "final_phase": report.get("final_phase"),
         "attempts": report.get("attempts"), "tilt_deg": tilt, "sink_m_s": td.get("sink_m_s"),
-        "offset_m": td.get("offset_m"), "ready_s": td.get("time_since_ready_s"),
+        "offset_m": td.get("offset_m"), "ready_s": td.get("time_since_first_ready_s"),
+        "ready_streak_s": td.get("time_since_ready_s"),
         "land_phase_s": (report.get("phases") or {}).get("LAND"),
         "reacquire_s": (report.get("phases") or {}).get("REACQUIRE", 0.0),
         "contacts": td.get("contacts"), "worst_tilt_deg": td.get("worst_tilt_deg"), "crashed": crashed,
@@ -379,10 +382,10 @@ def summary_markdown(summary: dict) -> str:
     for d in TILT_LIMITS_DEG:
         row(f"under {d}°", lambda s, d=str(d): f"{_pct(s['under_deg'][d])} {_ci(s['wilson_95']['under_deg'][d])}")
     row("failures", lambda s: f"{s['failures']} {_ci(s['wilson_95']['failures'])}")
-    row(f"landed within {WITHIN_S:g} s of forecast-ready",
+    row(f"landed within {WITHIN_S:g} s of the forecast first ready",
         lambda s: f"{_pct(s['landed_within_50s'])} {_ci(s['wilson_95']['landed_within_50s'])}")
     row("first attempt", lambda s: f"{_pct(s['first_attempt'])} {_ci(s['wilson_95']['first_attempt'])}")
-    row("ready → touchdown s (median / p95)", lambda s: f"{_fmt(s['ready_s']['median'], '.1f')} / "
+    row("first ready → touchdown s (median / p95)", lambda s: f"{_fmt(s['ready_s']['median'], '.1f')} / "
                                                          f"{_fmt(s['ready_s']['p95'], '.1f')}")
     row("sink m/s (median / p95)", lambda s: f"{_fmt(s['sink_m_s']['median'])} / {_fmt(s['sink_m_s']['p95'])}")
     row("offset m (median / p95)", lambda s: f"{_fmt(s['offset_m']['median'])} / {_fmt(s['offset_m']['p95'])}")
@@ -468,7 +471,7 @@ def make_plots(out_dir: Path, rows: Sequence[dict], summary: dict) -> list[Path]
     fig.suptitle("Touchdown sink speed and offset (landed runs)")
     files.append(_save(fig, out_dir / "sink_offset.png"))
 
-    # Time from forecast-ready to touchdown: empirical CDF over all runs (a run that never landed never reaches it).
+    # Time from the forecast first ready to touchdown: empirical CDF over all runs (a run that never landed never reaches it).
     fig, ax = plt.subplots(figsize=(7, 4.5))
     ready = {c: np.sort([r["ready_s"] for r in landed[c] if r.get("ready_s") is not None]) for c in ctrls}
     t_max = 1.05 * max([WITHIN_S] + [float(t[-1]) for t in ready.values() if len(t)])
@@ -481,7 +484,7 @@ def make_plots(out_dir: Path, rows: Sequence[dict], summary: dict) -> list[Path]
     ax.axvline(WITHIN_S, color="red", ls="--", lw=1, label=f"{WITHIN_S:g} s")
     ax.set_xlim(0.0, t_max)
     ax.set_ylim(0.0, 1.02)
-    ax.set_xlabel("time from forecast-ready to touchdown (s)")
+    ax.set_xlabel("time from the forecast first ready to touchdown (s)")
     ax.set_ylabel("share of runs landed")
     ax.set_title("Forecast-ready → touchdown")
     ax.legend(fontsize=8, loc="lower right")

@@ -228,7 +228,8 @@ def landing_report(summary: dict[str, Any], touchdowns: list[dict], scenario: st
     simulator's touchdown record (ground truth: deck tilt, sink speed relative to the deck, offset from the pad).
 
     ``{"scenario", "mode", "landed", "final_phase", "attempts", "phases": {phase: s}, "run_dir",
-    "touchdown": {"tilt_deg", "sink_m_s", "offset_m", "time_since_ready_s", "success", "vehicle_deck_angle_deg",
+    "touchdown": {"tilt_deg", "sink_m_s", "offset_m", "time_since_first_ready_s", "time_since_ready_s", "success",
+    "vehicle_deck_angle_deg",
     "detected_by_daemon", "contacts", "worst_tilt_deg"} | None, "loop": {"ticks", "overruns", "late_max_ms", "step_ms_max", "deadman_trips",
     "mpc_fallbacks"}, "forecast_off_track_trips"}`` (the times the forecast-tracking guard tripped).  Landed = the
     mission ended in DONE and the simulator saw a touchdown."""
@@ -244,10 +245,12 @@ def landing_report(summary: dict[str, Any], touchdowns: list[dict], scenario: st
     }
     if touchdowns:
         td = touchdowns[0]
-        since = td_daemon.get("time_since_ready_s")
+        since = td_daemon.get("time_since_ready_s")          # from the start of the ready streak it landed in
+        first = td_daemon.get("time_since_first_ready_s")    # from the first time the forecast was ready
         report["touchdown"] = {
             "tilt_deg": td["deck_tilt_deg"], "sink_m_s": td["sink_speed_m_s"], "offset_m": td["offset_m"],
             "time_since_ready_s": since if since is not None and math.isfinite(since) else None,
+            "time_since_first_ready_s": first if first is not None and math.isfinite(first) else None,
             "success": td["success"], "vehicle_deck_angle_deg": td.get("vehicle_deck_angle_deg"),
             "detected_by_daemon": td_daemon.get("reason"),
             # every contact the simulator saw: a vehicle that lifted off after the first (its touchdown not
@@ -263,10 +266,11 @@ def format_report(r: dict) -> str:
              f"(final phase {r['final_phase']}, attempts {r['attempts']})"]
     td = r.get("touchdown")
     if td:
-        since = td["time_since_ready_s"]
+        since, first = td["time_since_ready_s"], td.get("time_since_first_ready_s")
         lines.append(f"  touchdown: deck tilt {td['tilt_deg']:.2f} deg ({'< 20 deg: success' if td['success'] else '>= 20 deg'}), "
                      f"sink {td['sink_m_s']:.2f} m/s, offset {td['offset_m']:.3f} m, "
-                     f"{'%.1f s' % since if since is not None else 'n/a'} after the forecast was ready")
+                     f"{'%.1f s' % first if first is not None else 'n/a'} after the forecast was first ready "
+                     f"({'%.1f s' % since if since is not None else 'n/a'} into the ready streak it landed in)")
         if td.get("contacts", 1) > 1:
             lines.append(f"  WARNING: {td['contacts']} contacts with the deck (the vehicle lifted off after the first); "
                          f"the worst at {td['worst_tilt_deg']:.1f} deg")

@@ -200,6 +200,24 @@ def test_a_second_contact_over_the_failure_tilt_is_a_failure_even_when_the_first
     assert s["failures"] == 1 and s["more_than_one_contact"] == 0.5
 
 
+def test_within_50_s_counts_from_the_first_time_the_forecast_was_ready():
+    """The paper: "within 50 seconds of reaching its FFT accuracy threshold".  A readiness that lapsed and came back
+    does not restart the clock: a touchdown 2 s into a late ready streak but 61 s after the first ready is late."""
+    from companion.campaign import group_stats, row_from_report
+
+    base = {"landed": True, "final_phase": "DONE", "attempts": 1, "crashed": False, "ditched": False,
+            "phases": {"LAND": 60.0}, "sim_time_s": 90.0}
+    late = row_from_report(dict(base, touchdown={"tilt_deg": 4.0, "sink_m_s": 0.4, "offset_m": 0.1,
+                                                 "time_since_ready_s": 2.0, "time_since_first_ready_s": 61.0,
+                                                 "contacts": 1, "worst_tilt_deg": 4.0}))
+    soon = row_from_report(dict(base, touchdown={"tilt_deg": 4.0, "sink_m_s": 0.4, "offset_m": 0.1,
+                                                 "time_since_ready_s": 2.0, "time_since_first_ready_s": 12.0,
+                                                 "contacts": 1, "worst_tilt_deg": 4.0}))
+    assert (late["ready_s"], late["ready_streak_s"]) == (61.0, 2.0)
+    s = group_stats([late, soon])
+    assert s["landed_within_50s"] == 0.5 and s["ready_s"]["median"] == 36.5
+
+
 def test_the_forecast_tracking_guard_trips_are_counted_per_run_and_over_the_campaign():
     from companion.campaign import group_stats, row_from_report, summary_markdown
 

@@ -171,6 +171,8 @@ def test_paper_harsh_seed_182_is_caught_off_track_before_the_dive_commits(tmp_pa
     cfg = CompanionConfig()
     report = run_lockstep(cfg, "paper-harsh", seed=182, duration_s=120.0, camera=True, record_dir=str(tmp_path))
     assert report["landed"] and report["touchdown"]["tilt_deg"] < 10.0, report["touchdown"]
+    # its readiness lapsed (off track) and came back: the clock of "within 50 s" runs from the first ready
+    assert report["touchdown"]["time_since_first_ready_s"] > report["touchdown"]["time_since_ready_s"] >= 0.0
     (ticks,) = glob.glob(str(tmp_path / "*" / "ticks.csv"))
     with open(ticks, newline="") as f:
         rows = list(csv.DictReader(f))

@@ -164,6 +164,7 @@ def test_complete_landing_in_paper_harsh_with_report(tmp_path):
             assert isinstance(td[key], float), key
         # Safety properties of a real-time landing (its figures are asserted in lockstep).
         assert td["success"] and td["tilt_deg"] < 20.0 and td["time_since_ready_s"] >= 0.0
+        assert td["time_since_first_ready_s"] >= td["time_since_ready_s"]
         assert {"ALIGN", "LAND", "TOUCHDOWN"} <= set(report["phases"])
         cols = read_ticks(run_dir)
         sent = [i for i, s in enumerate(cols["sp_sent"]) if s == 1]

@@ -92,13 +92,15 @@ def test_the_tick_never_sends_after_the_deadman_acted():
 
 def test_one_landing_report_shape_for_lockstep_and_realtime():
     summary = {"final_phase": "DONE", "attempts": 1, "phase_durations_s": {"LAND": 3.0}, "ticks": 10,
-               "touchdown": {"reason": "landed state", "time_since_ready_s": 4.0}}
+               "touchdown": {"reason": "landed state", "time_since_ready_s": 4.0, "time_since_first_ready_s": 9.5}}
     td = [{"deck_tilt_deg": 3.0, "sink_m_s": 0.4, "sink_speed_m_s": 0.4, "offset_m": 0.1, "success": True,
            "vehicle_deck_angle_deg": 2.0}]
     a = landing_report(summary, td, "calm", "lockstep", None)
     b = landing_report({**summary, "overruns": 2, "deadman_trips": 0}, td, "calm", "realtime", "/x")
     assert a.keys() == b.keys() and a["touchdown"].keys() == b["touchdown"].keys() and a["loop"].keys() == b["loop"].keys()
     assert a["landed"] and a["touchdown"]["time_since_ready_s"] == 4.0
+    assert a["touchdown"]["time_since_first_ready_s"] == 9.5
+    assert "9.5 s after the forecast was first ready (4.0 s into the ready streak it landed in)" in format_report(a)
     assert not landing_report(summary, [], "calm", "lockstep", None)["landed"]  # no touchdown seen by the simulator
     assert a["touchdown"]["contacts"] == 1 and a["touchdown"]["worst_tilt_deg"] == 3.0
     # a lift-off after an unconfirmed first contact and a second contact at 24 deg: the report says so

@@ -187,9 +187,10 @@ def main(args: argparse.Namespace) -> int:
     td = fig["touchdown"]
     if td:
         if "tilt_deg" in td:
-            since = td.get("time_since_ready_s")
+            since, first = td.get("time_since_ready_s"), td.get("time_since_first_ready_s")
             print(f"  touchdown: tilt {td['tilt_deg']:.2f} deg, sink {td['sink_m_s']:.2f} m/s, offset {td['offset_m']:.3f} m, "
-                  f"time since forecast ready {since if since is None else round(since, 1)} s")
+                  f"time since forecast first ready {first if first is None else round(first, 1)} s "
+                  f"(since its last ready streak began {since if since is None else round(since, 1)} s)")
         else:
             print(f"  touchdown (daemon's view): {td}")
     if fig["phases"]:

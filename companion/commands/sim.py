@@ -449,7 +449,8 @@ def finish_daemon(p: subprocess.Popen, timeout_s: float, watch: PhaseWatch | Non
 
 def campaign_stats(reports: list[dict]) -> dict:
     """Landing statistics of a campaign (DESIGN.md §7): success = landed with deck tilt < 20°; shares of touchdowns
-    under 5/10/15/20°; medians of sink speed, offset and time since the forecast was ready."""
+    under 5/10/15/20°; medians of sink speed, offset and time since the forecast was ready (since the start of the
+    ready streak the touchdown came in, and since the forecast was first ready)."""
     import numpy as np
 
     tds = [r["touchdown"] for r in reports if r.get("landed") and r.get("touchdown")]
@@ -466,6 +467,7 @@ def campaign_stats(reports: list[dict]) -> dict:
                          "max": round(float(np.max(tilt)), 2) if len(tilt) else None},
             "sink_m_s_median": med("sink_m_s"), "offset_m_median": med("offset_m"),
             "time_since_ready_s_median": med("time_since_ready_s"),
+            "time_since_first_ready_s_median": med("time_since_first_ready_s"),
             "attempts_mean": round(float(np.mean([r["attempts"] for r in reports])), 2) if reports else None}
 
 
