@@ -842,9 +842,10 @@ class Mission:
         land to the paper's (J2 once the forecast is ready), which stays:
 
         - ``ready``: J2 with the ready forecast over the whole horizon (any mode, or none measured);
-        - ``forecast``: mode ``forecast``, not ready: J2 with the forecast over its trusted horizon;
-        - in modes ``forecast`` and ``window``, once J2 has had j2_window_fallback_after_s of LAND without landing
-          (or at once when it cannot run: window mode, not ready), predicted windows instead:
+        - ``forecast``: mode ``forecast``, not ready: J2 with the forecast over its trusted horizon, for
+          j2_window_fallback_after_s of LAND;
+        - not ready, in mode ``forecast`` after that and in mode ``window`` at once, predicted windows instead
+          (a ready forecast keeps J2, ``ready``, however long LAND lasts):
         - ``window``: the committed descent through a predicted window (J2 off): committed when the forecast
           predicts one (``window_now``) with the x/y gate open at most window_commit_max_height_m above the deck,
           kept until the gate closes or, above landing_committed_height_m, the measured landing mode is gone
@@ -871,10 +872,13 @@ class Mission:
         if mode == "abort" and not ready and not committed:
             self._mode_abort_why = inp.landing_mode_reason
             return go(Reason.LANDING_MODE_ABORT, why=inp.landing_mode_reason)
-        # J2 first (paper): while the forecast is ready or trusted over the descent (mode forecast), for
-        # j2_window_fallback_after_s; then, or at once when J2 cannot run, predicted windows (modes forecast/window)
-        j2_can = ready or mode == "forecast"
-        if mode in ("forecast", "window") and not (j2_can and self._in_phase_s(c) < cfg.j2_window_fallback_after_s):
+        # J2 first (paper): a ready forecast keeps J2 on in every mode, however long LAND has lasted.  Without
+        # readiness, mode forecast gives J2 (over the trusted horizon) j2_window_fallback_after_s of LAND; then, and
+        # in mode window at once, predicted windows.  (Falling back to windows with a ready forecast held 13 of 200
+        # pose-noise paper-harsh landings 37-113 s after the first ready, J2 switched off, waiting for windows that
+        # J2 would have found sooner: within 50 s 0.945 -> 0.995, tilt unchanged.)
+        j2_unready = mode == "forecast" and self._in_phase_s(c) < cfg.j2_window_fallback_after_s
+        if not ready and mode in ("forecast", "window") and not j2_unready:
             if inp.window_now and latch.xy_gate_open and math.isfinite(c.height) and \
                     c.height <= cfg.window_commit_max_height_m:
                 latch.window_committed = True

@@ -389,3 +389,34 @@ def test_a_window_descent_is_released_above_the_committed_height_when_the_measur
             assert any("window descent released" in e for e in d.events), d.events
         else:
             assert d.landing and d.committed and not any("released" in e for e in d.events)
+
+
+def test_a_ready_forecast_keeps_j2_on_however_long_land_lasts_and_only_an_unready_one_falls_back_to_windows():
+    """Mode forecast (or window) 40 s into LAND, past j2_window_fallback_after_s: with a ready forecast the landing
+    is the paper's (J2 with the ready forecast), not a hold for predicted windows (which kept 13 of 200
+    pose-noise paper-harsh landings waiting 37-113 s); without readiness mode forecast falls back to the window
+    hold after the fallback time and runs J2 over its trusted horizon before it."""
+    from companion.messages import DeckPose
+
+    cfg = _cfg()
+    mc = cfg.mission
+    assert mc.j2_window_fallback_after_s < 40.0
+
+    def decide(t_in_land, mode, ready):
+        m = Mission(mc, cfg.safety)
+        m.phase, m.phase_since_s, m.phase_log = Phase.LAND, 0.0, [(0.0, Phase.LAND.value)]  # LAND since t = 0
+        m.offboard.expect_offboard()
+        t = float(t_in_land)
+        v = VehicleState(t, (0.0, 0.0, -(mc.gear_height_m + 1.1)), (0.0, 0.0, 0.0))
+        fc = FlightControllerStatus(t, True, "OFFBOARD", landed_state=2)
+        pad = DeckPose(t, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0)
+        return m.update(MissionInputs(v, fc, pad, True, ready, deck_z_ned_m=0.0, landing_mode=mode,
+                                      landing_mode_reason="measured", window_now=False, trusted_horizon_s=1.3), t)
+
+    for mode in ("forecast", "window"):
+        d = decide(40.0, mode, True)
+        assert d.landing and d.landing_mode == "", (mode, d)          # J2 with the ready forecast
+    d = decide(40.0, "forecast", False)
+    assert not d.landing and d.landing_mode == "hold", d                 # unready: predicted windows now
+    d = decide(10.0, "forecast", False)
+    assert d.landing and d.landing_mode == "forecast", d                 # unready: J2 over the trusted horizon first

@@ -42,8 +42,8 @@ through :class:`LandingModeLatch` (``landing_mode_dwell_s``); a ready forecast k
 every mode, and the mode adds:
 
 - ``forecast`` — LAND at once, J2 with the forecast over the steps k·step_s ≤ ``trusted_horizon_s``
-  (:class:`companion.pipeline.mpc.DeckTilt` ``trusted_horizon_s``); after ``mission.j2_window_fallback_after_s``
-  without a landing, as ``window``;
+  (:class:`companion.pipeline.mpc.DeckTilt` ``trusted_horizon_s``); not ready, after
+  ``mission.j2_window_fallback_after_s`` without a landing, as ``window`` (a ready forecast keeps J2 on);
 - ``window`` — hover at ``mission.window_hold_height_m`` until ``window_now`` (the bound with ``window_sigma_k``
   calibrated σ below the threshold at every step within ``window_halfwidth_s`` of ``touchdown_horizon_s``, and
   the measured ``window_precision`` ≥ ``window_min_precision``), then commit to the descent with J2's tilt
