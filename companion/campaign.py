@@ -11,8 +11,8 @@ order before anything is computed from them.
 Figures (:func:`group_stats`; DESIGN.md §7, issue 15): over the ``runs`` of a group, shares (fractions of ``runs``)
 ``landed``, ``under_deg`` (landed with deck tilt at touchdown < 5/10/15/20°), ``landed_within_50s`` (landed at most
 50 s after the forecast first became ready: the paper's "within 50 seconds of reaching its FFT accuracy threshold";
-a readiness that lapsed and came back does not restart the clock), ``first_attempt`` (landed on the first attempt); ``failures`` (a count: a
-touchdown at ≥ 20° deck tilt, a crash or a ditching); median and 95th percentile (numpy's linear interpolation) of
+a readiness that lapsed and came back does not restart the clock), ``first_attempt`` (landed on the first attempt);
+``failures`` (a count: a touchdown at ≥ 20° deck tilt, a crash or a ditching); median and 95th percentile (numpy's linear interpolation) of
 the time from the forecast first ready to touchdown ``ready_s`` (``ready_streak_s`` per run: from the start of the
 ready streak the touchdown came in), of the sink speed relative to the deck ``sink_m_s`` and of
 the offset from the pad centre ``offset_m`` over the landed runs; the median LAND phase duration ``land_phase_s``;
@@ -53,8 +53,9 @@ CONFIDENCE = 0.95
 PLOTS = ("tilt_histogram.png", "sink_offset.png", "ready_to_touchdown_cdf.png")
 
 RUN_COLUMNS = ("scenario", "seed", "controller", "wind_m_s", "landed", "final_phase", "attempts", "tilt_deg",
-               "sink_m_s", "offset_m", "ready_s", "ready_streak_s", "land_phase_s", "reacquire_s", "contacts", "worst_tilt_deg",
-               "crashed", "ditched", "failure", "off_track_trips", "sim_time_s", "wall_s", "cpu_s", "error")
+               "sink_m_s", "offset_m", "ready_s", "ready_streak_s", "land_phase_s", "reacquire_s", "contacts",
+               "worst_tilt_deg", "crashed", "ditched", "failure", "off_track_trips", "sim_time_s", "wall_s", "cpu_s",
+               "error")
 
 
 @dataclass(frozen=True)
@@ -386,7 +387,7 @@ def summary_markdown(summary: dict) -> str:
         lambda s: f"{_pct(s['landed_within_50s'])} {_ci(s['wilson_95']['landed_within_50s'])}")
     row("first attempt", lambda s: f"{_pct(s['first_attempt'])} {_ci(s['wilson_95']['first_attempt'])}")
     row("first ready → touchdown s (median / p95)", lambda s: f"{_fmt(s['ready_s']['median'], '.1f')} / "
-                                                         f"{_fmt(s['ready_s']['p95'], '.1f')}")
+                                                               f"{_fmt(s['ready_s']['p95'], '.1f')}")
     row("sink m/s (median / p95)", lambda s: f"{_fmt(s['sink_m_s']['median'])} / {_fmt(s['sink_m_s']['p95'])}")
     row("offset m (median / p95)", lambda s: f"{_fmt(s['offset_m']['median'])} / {_fmt(s['offset_m']['p95'])}")
     row("LAND phase s (median)", lambda s: _fmt(s["land_phase_s"]["median"], ".1f"))
@@ -471,7 +472,8 @@ def make_plots(out_dir: Path, rows: Sequence[dict], summary: dict) -> list[Path]
     fig.suptitle("Touchdown sink speed and offset (landed runs)")
     files.append(_save(fig, out_dir / "sink_offset.png"))
 
-    # Time from the forecast first ready to touchdown: empirical CDF over all runs (a run that never landed never reaches it).
+    # Time from the forecast first ready to touchdown: empirical CDF over all runs (a run that never landed never
+    # reaches it).
     fig, ax = plt.subplots(figsize=(7, 4.5))
     ready = {c: np.sort([r["ready_s"] for r in landed[c] if r.get("ready_s") is not None]) for c in ctrls}
     t_max = 1.05 * max([WITHIN_S] + [float(t[-1]) for t in ready.values() if len(t)])

@@ -876,7 +876,7 @@ class Mission:
         # readiness, mode forecast gives J2 (over the trusted horizon) j2_window_fallback_after_s of LAND; then, and
         # in mode window at once, predicted windows.  (Falling back to windows with a ready forecast held 13 of 200
         # pose-noise paper-harsh landings 37-113 s after the first ready, J2 switched off, waiting for windows that
-        # J2 would have found sooner: within 50 s 0.945 -> 0.995, tilt unchanged.)
+        # J2 found sooner when left on: landed within 50 s of the first ready 0.945 -> 0.99, tilt unchanged.)
         j2_unready = mode == "forecast" and self._in_phase_s(c) < cfg.j2_window_fallback_after_s
         if not ready and mode in ("forecast", "window") and not j2_unready:
             if inp.window_now and latch.xy_gate_open and math.isfinite(c.height) and \

@@ -113,8 +113,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _scenario(args):
-    from sitl.scenario import load_scenario
+def _scenario(args, vehicle: dict):
+    from sitl.scenario import load_scenario, with_vehicle
 
     sc = load_scenario(args.scenario)
     w = sc.wind
@@ -126,9 +126,7 @@ def _scenario(args):
     sc = dataclasses.replace(sc, wind=wind)
     if args.sea:
         sc = dataclasses.replace(sc, sea=dataclasses.replace(sc.sea, model=str(args.sea)))
-    from sitl.scenario import parse_vehicle_overrides, with_vehicle
-
-    return with_vehicle(sc, parse_vehicle_overrides(args.vehicle))
+    return with_vehicle(sc, vehicle)
 
 
 def _num(v) -> float:
@@ -289,7 +287,8 @@ def main(args: argparse.Namespace) -> int:
         print(exc.report(path), file=sys.stderr)
         return 2
     try:
-        sc = _scenario(args)
+        vehicle = parse_vehicle_overrides(args.vehicle)
+        sc = _scenario(args, vehicle)
         from sitl.sea import SEAS
 
         if sc.sea.model not in SEAS:
@@ -303,7 +302,7 @@ def main(args: argparse.Namespace) -> int:
     conf = {"scenario": args.scenario, "sea": sc.sea.model, "wind_m_s": sc.wind.mean_m_s, "gust_m_s": sc.wind.gust_std_m_s,
             "gust_tau_s": sc.wind.gust_tau_s, "wind_max_m_s": sc.wind.max_m_s, "wind_from_deg": sc.wind.from_deg,
             "height_m": args.height_m, "seconds": args.seconds, "settle_s": args.settle_s, "camera": not args.no_camera,
-            "vehicle": parse_vehicle_overrides(args.vehicle)}
+            "vehicle": vehicle}
 
     def fly(scenario) -> list[dict]:
         return [hover_run(base, scenario, s, height_m=args.height_m, seconds=args.seconds, settle_s=args.settle_s,

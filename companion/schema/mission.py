@@ -81,8 +81,8 @@ class MissionConfig:
     this many seconds (its envelope; outside it the mission keeps waiting and times out with the reason).
     ``landing_mode_abort_after_s``: the mode ``abort`` ends the landing (ABORT: climb to abort_height_m, then
     hand back, with the mode's reason) once WAIT has lasted this long.  ``j2_window_fallback_after_s``: in mode
-    ``forecast`` without readiness LAND gives J2 this long to find its window, then holds at window_hold_height_m and commits
-    through predicted windows (J2 off) — a ready forecast keeps J2 on (the paper's landing) in any mode.
+    ``forecast`` without readiness LAND gives J2 this long to find its window, then holds at window_hold_height_m and
+    commits through predicted windows (J2 off) — a ready forecast keeps J2 on (the paper's landing) in any mode.
     """
 
     autostart: bool = False
